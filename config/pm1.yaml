@@ -1,0 +1,23 @@
+# 3-PRS PM I (the paper's Table 2): equilateral base R = 125 mm, platform r = 80 mm, stroke [105, 195] mm.
+# SI units throughout: metres, radians, seconds. Load with
+#   ros2 run prs3_ros prs3_node --ros-args --params-file config/pm1.yaml
+prs3_kinematics:
+  ros__parameters:
+    mechanism:
+      preset: pm1
+      leg_length_m: 0.2        # the paper gives none; 0.2 m reaches about +-30 deg at home height
+      mode: above              # spherical joint above the slider
+      pm1:
+        R_m: 0.125
+        r_m: 0.080
+    limits:
+      stroke_m: [0.105, 0.195]
+      tilt_max_rad: [0.5235987755982988, 0.5235987755982988]   # +-30 deg
+      cone_max_rad: 0.0        # 0 = no spherical-joint cone check
+      max_velocity_m_s: [0.1, 0.1, 0.1]
+      max_acceleration_m_s2: [1.0, 1.0, 1.0]
+      max_jerk_m_s3: [20.0, 20.0, 20.0]
+    control_rate_hz: 500.0
+    joint_names: [slider_1, slider_2, slider_3]
+    base_frame: prs3_base
+    command_out_type: none     # none | Float64MultiArray | JointTrajectory

@@ -1,0 +1,308 @@
+"""``prs3-analyze``: reproduce the paper's parasitic-motion tables and figures, and map the workspace.
+
+Output compared with the paper is in its units, with the unit in the key (``x_max_mm``, ``phi_max_deg``);
+everything else is SI.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from .config import load_parameters, mechanism_from_params
+from .kinematics import Mechanism, Status, pm1, pm2
+
+RANGES_DEG = (60, 45, 30, 15, 10, 5)
+_KEYS = (("x_max_mm", 0, 1e3), ("y_max_mm", 1, 1e3), ("phi_max_deg", 2, 180.0 / math.pi))
+
+
+def paper_mechanism(kind: str, size_m: float) -> Mechanism:
+    """PM I with platform circumradius ``r = size_m`` or PM II with ``e = size_m`` (others: Table 2/4).
+
+    The paper varies r and e beyond what fits its base (r = 250 mm > R = 125 mm); the parasitic motion
+    depends only on the tilt and r or e, so the tables need no reachable link.
+    """
+    if kind == "pm1":
+        return pm1(r=size_m)
+    if kind == "pm2":
+        return pm2(e=size_m)
+    raise ValueError(f"mechanism must be pm1 or pm2, got {kind!r}")
+
+
+def _grid(range_deg: float, step_deg: float) -> np.ndarray:
+    count = int(round(2 * range_deg / step_deg))
+    if not math.isclose(count * step_deg, 2 * range_deg, rel_tol=0, abs_tol=1e-9):
+        raise ValueError(f"step {step_deg} deg does not divide the range [-{range_deg}, {range_deg}] deg")
+    return np.radians(np.linspace(-range_deg, range_deg, count + 1))
+
+
+def exact_maximum(mech: Mechanism, component: int, range_deg: float, start: Sequence[Sequence[float]]):
+    """The true maximum of ``|component|`` of the parasitic motion over the continuous square
+    ``[-range, range]^2`` (radians), by bounded L-BFGS-B from each start point; returns
+    ``(value_SI, psi_rad, theta_rad)``."""
+    from scipy.optimize import minimize
+
+    bound = math.radians(range_deg)
+
+    def negative(q: np.ndarray) -> float:
+        return -abs(mech.parasitic(float(q[0]), float(q[1]))[component])
+
+    best = (-math.inf, 0.0, 0.0)
+    for q0 in start:
+        res = minimize(negative, np.asarray(q0, float), method="L-BFGS-B",
+                       bounds=[(-bound, bound), (-bound, bound)], options={"ftol": 1e-15, "gtol": 1e-12})
+        value = -float(res.fun)
+        if value > best[0]:
+            best = (value, float(res.x[0]), float(res.x[1]))
+    return best
+
+
+def paper_table(kind: str, size_mm: float, step_deg: float) -> dict[str, Any]:
+    """Table 3 (PM I) or Table 5 (PM II): grid and true maxima of |x|, |y| (mm) and |phi| (deg) for each
+    tilt range. ``size_mm`` is r (PM I) or e (PM II)."""
+    mech = paper_mechanism(kind, size_mm * 1e-3)
+    rows = []
+    for range_deg in RANGES_DEG:
+        g = _grid(range_deg, step_deg)
+        surfaces = mech.parasitic(g[:, None], g[None, :])
+        grid: dict[str, float] = {}
+        exact: dict[str, Any] = {}
+        corners = [(s * math.radians(range_deg), t * math.radians(range_deg))
+                   for s in (-1, 1) for t in (-1, 1)]
+        for key, comp, scale in _KEYS:
+            mag = np.abs(surfaces[comp])
+            grid[key] = float(mag.max() * scale)
+            order = np.argsort(mag, axis=None)[::-1][:4]
+            starts = [(g[i // g.size], g[i % g.size]) for i in order] + corners
+            value, psi, theta = exact_maximum(mech, comp, range_deg, starts)
+            value = max(value, float(mag.max()))
+            exact[key] = value * scale
+            exact[key.replace("_max_", "_argmax_").rsplit("_", 1)[0] + "_deg"] = [
+                round(math.degrees(psi), 6), round(math.degrees(theta), 6)]
+        rows.append({"range_deg": range_deg, "grid": grid, "exact": exact})
+    return {"mechanism": kind, "size_mm": size_mm, "step_deg": step_deg, "rows": rows}
+
+
+def _format_table(table: dict[str, Any]) -> str:
+    name = {"pm1": "PM I (Table 3)", "pm2": "PM II (Table 5)"}[table["mechanism"]]
+    size = "r" if table["mechanism"] == "pm1" else "e"
+    lines = [f"{name}, {size} = {table['size_mm']:g} mm, grid step {table['step_deg']:g} deg",
+             f"{'range':>8} | {'x_max_mm':>10} {'y_max_mm':>10} {'phi_max_deg':>11} | exact maxima "
+             "(continuous square)"]
+    notes = []
+    for row in table["rows"]:
+        g, e = row["grid"], row["exact"]
+        lines.append(f"+-{row['range_deg']:>3} deg | {g['x_max_mm']:10.4f} {g['y_max_mm']:10.4f} "
+                     f"{g['phi_max_deg']:11.4f} | x {e['x_max_mm']:.4f} at {tuple(e['x_argmax_deg'])}, "
+                     f"y {e['y_max_mm']:.4f}, phi {e['phi_max_deg']:.4f}")
+        for key, _, _ in _KEYS:
+            if round(e[key], 4) != round(g[key], 4):
+                arg = e[key.replace("_max_", "_argmax_").rsplit("_", 1)[0] + "_deg"]
+                notes.append(f"  +-{row['range_deg']} deg: the grid maximum {key} = {g[key]:.4f} misses the "
+                             f"true maximum {e[key]:.4f} at (psi, theta) = ({arg[0]:.3f}, {arg[1]:.3f}) deg, "
+                             "between grid points")
+    if notes:
+        lines.append("Where the grid (and so the paper's table) is below the true maximum:")
+        lines.extend(notes)
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------- figures
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _surface_panel(fig, ax, mech, comp, range_deg, title, unit_scale, unit):
+    g = np.radians(np.linspace(-range_deg, range_deg, 241))
+    values = mech.parasitic(g[:, None], g[None, :])[comp] * unit_scale
+    deg = np.degrees(g)
+    mesh = ax.pcolormesh(deg, deg, values.T, shading="auto", cmap="viridis")
+    ax.contour(deg, deg, values.T, levels=9, colors="white", linewidths=0.5)
+    ax.set_xlabel("psi [deg]")
+    ax.set_ylabel("theta [deg]")
+    ax.set_title(title)
+    ax.set_aspect("equal")
+    fig.colorbar(mesh, ax=ax, label=unit)
+
+
+def write_figures(out_dir: str | Path) -> list[Path]:
+    """Write PNG figures like the paper's Figures 5-9 and 16-17; returns the paths."""
+    plt = _pyplot()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    specs = [
+        ("fig05_pm1_x.png", "pm1", 0, "PM I parasitic x", "x [mm]", 1e3, "r"),
+        ("fig06_pm1_y.png", "pm1", 1, "PM I parasitic y", "y [mm]", 1e3, "r"),
+        ("fig16_pm2_x.png", "pm2", 0, "PM II parasitic x", "x [mm]", 1e3, "e"),
+    ]
+    for fname, kind, comp, title, unit, scale, sym in specs:
+        fig, axes = plt.subplots(1, 3, figsize=(16, 4.8), constrained_layout=True)
+        for ax, size_mm in zip(axes, (250, 175, 100)):
+            _surface_panel(fig, ax, paper_mechanism(kind, size_mm * 1e-3), comp, 60,
+                           f"{title}, {sym} = {size_mm} mm", scale, unit)
+        fig.suptitle(f"{title} over psi, theta in [-60, 60] deg")
+        paths.append(out / fname)
+        fig.savefig(paths[-1], dpi=110)
+        plt.close(fig)
+    fig, axes = plt.subplots(1, 3, figsize=(16, 4.8), constrained_layout=True)
+    for ax, range_deg in zip(axes, (60, 30, 5)):
+        _surface_panel(fig, ax, paper_mechanism("pm1", 0.25), 2, range_deg,
+                       f"PM I phi, psi and theta in [-{range_deg}, {range_deg}] deg", 180 / math.pi,
+                       "phi [deg]")
+    fig.suptitle("PM I parasitic rotation phi, r = 250 mm")
+    paths.append(out / "fig07_pm1_phi.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+    sizes_mm = np.linspace(35, 350, 64)
+    for fname, kind, comp, label, sym in (("fig08_pm1_x_vs_r.png", "pm1", 0, "x", "r"),
+                                          ("fig09_pm1_y_vs_r.png", "pm1", 1, "y", "r"),
+                                          ("fig17_pm2_x_vs_e.png", "pm2", 0, "x", "e")):
+        fig, ax = plt.subplots(figsize=(7.5, 5), constrained_layout=True)
+        for range_deg in RANGES_DEG:
+            g = np.radians(np.linspace(-range_deg, range_deg, 121))
+            # The maxima scale linearly with the size: compute the unit-size maximum once.
+            unit = float(np.abs(paper_mechanism(kind, 1.0).parasitic(g[:, None], g[None, :])[comp]).max())
+            ax.plot(sizes_mm, unit * sizes_mm, label=f"+-{range_deg} deg")
+        ax.set_xlabel(f"{sym} [mm]")
+        ax.set_ylabel(f"max |{label}| [mm]")
+        ax.set_title(f"{'PM I' if kind == 'pm1' else 'PM II'}: maximum parasitic {label} versus {sym}")
+        ax.grid(True, alpha=0.3)
+        ax.legend(title="psi, theta range")
+        paths.append(out / fname)
+        fig.savefig(paths[-1], dpi=110)
+        plt.close(fig)
+    return paths
+
+
+# ---------------------------------------------------------------------- workspace
+def workspace_report(mech: Mechanism, z: float, step_deg: float = 0.5) -> dict[str, Any]:
+    """Reachable tilt region at height ``z`` (metres) on a (psi, theta) grid with ``step_deg``."""
+    # Both grids run exactly to the tilt limits (radians), so the edge poses are tested, not rounded away.
+    n_psi = int(round(2 * math.degrees(mech.tilt_max[0]) / step_deg)) + 1
+    n_theta = int(round(2 * math.degrees(mech.tilt_max[1]) / step_deg)) + 1
+    g_psi = np.linspace(-mech.tilt_max[0], mech.tilt_max[0], n_psi)
+    g_theta = np.linspace(-mech.tilt_max[1], mech.tilt_max[1], n_theta)
+    batch = mech.inverse_batch(g_psi[:, None], g_theta[None, :], z)
+    ok = batch.status == Status.OK
+    deg_psi, deg_theta = np.degrees(g_psi), np.degrees(g_theta)
+    cp, ct = n_psi // 2, n_theta // 2
+    square = 0.0
+    for k in range(0, min(cp, ct) + 1):
+        if ok[cp - k:cp + k + 1, ct - k:ct + k + 1].all():
+            square = float(min(deg_psi[cp + k], deg_theta[ct + k]))
+        else:
+            break
+
+    def axis_extent(line: np.ndarray, deg: np.ndarray) -> list[float]:
+        centre = line.size // 2
+        if not line[centre]:
+            return [0.0, 0.0]
+        lo = hi = centre
+        while lo > 0 and line[lo - 1]:
+            lo -= 1
+        while hi < line.size - 1 and line[hi + 1]:
+            hi += 1
+        return [round(float(deg[lo]), 9), round(float(deg[hi]), 9)]
+
+    counts = {s.name.lower(): int(np.count_nonzero(batch.status == s)) for s in Status}
+    return {"mechanism": mech.name, "z_m": z, "step_deg": step_deg,
+            "reachable_fraction": float(ok.mean()),
+            "square_tilt_deg": round(square, 9),
+            "psi_extent_deg_at_theta0": axis_extent(ok[:, ct], deg_psi),
+            "theta_extent_deg_at_psi0": axis_extent(ok[cp, :], deg_theta),
+            "status_counts": counts, "_psi_deg": deg_psi, "_theta_deg": deg_theta,
+            "_status": batch.status}
+
+
+def write_workspace_png(report: dict[str, Any], path: str | Path) -> Path:
+    plt = _pyplot()
+    from matplotlib.colors import ListedColormap
+
+    fig, ax = plt.subplots(figsize=(7, 6), constrained_layout=True)
+    colours = ["#2e8b57", "#000000", "#bbbbbb", "#d62728", "#ff7f0e", "#9467bd"]
+    mesh = ax.pcolormesh(report["_psi_deg"], report["_theta_deg"], report["_status"].T, cmap=ListedColormap(colours), vmin=-0.5,
+                         vmax=len(colours) - 0.5, shading="auto")
+    bar = fig.colorbar(mesh, ax=ax, ticks=range(len(colours)))
+    bar.ax.set_yticklabels([s.name.lower() for s in Status])
+    sq = report["square_tilt_deg"]
+    ax.plot([-sq, sq, sq, -sq, -sq], [-sq, -sq, sq, sq, -sq], "w--", lw=1.2,
+            label=f"square +-{sq:g} deg")
+    ax.legend(loc="upper right")
+    ax.set_xlabel("psi [deg]")
+    ax.set_ylabel("theta [deg]")
+    ax.set_title(f"{report['mechanism']} workspace at z = {report['z_m'] * 1e3:.2f} mm "
+                 f"({report['reachable_fraction'] * 100:.1f} % reachable)")
+    ax.set_aspect("equal")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+# ---------------------------------------------------------------------- CLI
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="prs3-analyze", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    t = sub.add_parser("table", help="reproduce Table 3 (pm1) or Table 5 (pm2)")
+    t.add_argument("--mechanism", choices=("pm1", "pm2"), required=True)
+    t.add_argument("--size-mm", type=float, required=True, help="r for PM I, e for PM II [mm]")
+    t.add_argument("--step-deg", type=float, default=5.0, help="grid step [deg] (the paper's is 5)")
+    t.add_argument("--json", action="store_true", help="print JSON instead of text")
+    p = sub.add_parser("plot", help="write PNG figures like the paper's Figures 5-9, 16-17")
+    p.add_argument("--out-dir", default="figures")
+    w = sub.add_parser("workspace", help="reachable tilt region of a configured mechanism")
+    w.add_argument("--config", required=True, help="parameter YAML, e.g. config/pm1.yaml")
+    w.add_argument("--z-m", type=float, default=None, help="platform height [m] (default: home)")
+    w.add_argument("--step-deg", type=float, default=0.5)
+    w.add_argument("--png", default=None, help="output PNG (default: workspace_<mechanism>.png)")
+    w.add_argument("--json", action="store_true")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        if args.command == "table":
+            if not (args.size_mm > 0 and args.step_deg > 0):
+                raise ValueError("--size-mm and --step-deg must be positive")
+            table = paper_table(args.mechanism, args.size_mm, args.step_deg)
+            print(json.dumps(table, indent=2) if args.json else _format_table(table))
+        elif args.command == "plot":
+            for path in write_figures(args.out_dir):
+                print(path)
+        else:
+            mech = mechanism_from_params(load_parameters(args.config))
+            z = mech.home_z if args.z_m is None else args.z_m
+            report = workspace_report(mech, z, args.step_deg)
+            png = write_workspace_png(report, args.png or f"workspace_{mech.name}.png")
+            public = {k: v for k, v in report.items() if not k.startswith("_")}
+            public["png"] = str(png)
+            if args.json:
+                print(json.dumps(public, indent=2))
+            else:
+                print(f"{mech.name} at z = {z:.6f} m (home {mech.home_z:.6f} m), step {args.step_deg:g} deg")
+                print(f"  reachable: {public['reachable_fraction'] * 100:.1f} % of the tilt-limit square")
+                print(f"  largest square of tilts reachable: +-{public['square_tilt_deg']:g} deg")
+                print(f"  psi extent at theta = 0: {public['psi_extent_deg_at_theta0']} deg")
+                print(f"  theta extent at psi = 0: {public['theta_extent_deg_at_psi0']} deg")
+                print(f"  status counts: {public['status_counts']}")
+                print(f"  map: {png}")
+    except (ValueError, OSError) as exc:
+        print(f"prs3-analyze: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,135 @@
+"""Mechanism and motion configuration from flat parameter dictionaries (no ROS).
+
+The same dotted names serve the node's ROS parameters and the YAML files in ``config/``
+(``prs3_kinematics: ros__parameters: {mechanism: {preset: pm1, ...}}`` flattens to
+``mechanism.preset``). SI units: metres, radians, seconds.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping
+
+from .kinematics import Leg, Mechanism, pm1, pm2
+
+__all__ = ["DEFAULTS", "MotionLimits", "flatten", "load_parameters", "mechanism_from_params",
+           "motion_limits_from_params"]
+
+NODE_NAME = "prs3_kinematics"
+
+#: Every parameter with its default. Dotted names; lists are per-slider or per-leg values.
+DEFAULTS: dict[str, Any] = {
+    "mechanism.preset": "pm1",            # pm1 | pm2 | custom
+    "mechanism.leg_length_m": 0.2,
+    "mechanism.mode": "above",            # working mode: spherical joint above | below the slider
+    "mechanism.pm1.R_m": 0.125,
+    "mechanism.pm1.r_m": 0.080,
+    "mechanism.pm2.a_m": 0.125,
+    "mechanism.pm2.b_m": 0.150,
+    "mechanism.pm2.c_m": 0.080,
+    "mechanism.pm2.e_m": 0.060,
+    # custom legs: 9 values each (leg 1 xyz, leg 2 xyz, leg 3 xyz), lengths 3 values
+    "mechanism.custom.base_m": [0.0] * 9,
+    "mechanism.custom.rail": [0.0, 0.0, 1.0] * 3,
+    "mechanism.custom.normal": [0.0] * 9,
+    "mechanism.custom.attach_m": [0.0] * 9,
+    "mechanism.custom.length_m": [0.2] * 3,
+    "limits.stroke_m": [0.105, 0.195],
+    "limits.tilt_max_rad": [math.radians(60.0), math.radians(60.0)],
+    "limits.cone_max_rad": 0.0,           # 0 disables the spherical-joint cone check
+    "limits.max_velocity_m_s": [0.1, 0.1, 0.1],
+    "limits.max_acceleration_m_s2": [1.0, 1.0, 1.0],
+    "limits.max_jerk_m_s3": [20.0, 20.0, 20.0],
+}
+
+
+def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested mapping -> dotted keys, as ROS does with a parameter YAML file."""
+    out: dict[str, Any] = {}
+    for key, value in tree.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            out.update(flatten(value, name + "."))
+        else:
+            out[name] = value
+    return out
+
+
+def load_parameters(path: str | Path, node_name: str = NODE_NAME) -> dict[str, Any]:
+    """Read a ROS 2 parameter YAML file and return the node's parameters as dotted keys.
+
+    Accepts ``node_name``, ``/node_name`` or ``/**`` as the top-level key.
+    """
+    import yaml
+
+    data = yaml.safe_load(Path(path).read_text()) or {}
+    for key in (node_name, "/" + node_name, "/**"):
+        if key in data:
+            return flatten(data[key].get("ros__parameters", {}))
+    raise ValueError(f"{path}: no '{node_name}: ros__parameters:' section")
+
+
+def _get(params: Mapping[str, Any], name: str) -> Any:
+    return params[name] if name in params else DEFAULTS[name]
+
+
+def _floats(params: Mapping[str, Any], name: str, count: int) -> list[float]:
+    values = [float(v) for v in _get(params, name)]
+    if len(values) != count or not all(math.isfinite(v) for v in values):
+        raise ValueError(f"{name} must hold {count} finite numbers, got {values!r}")
+    return values
+
+
+def mechanism_from_params(params: Mapping[str, Any]) -> Mechanism:
+    """Build the :class:`~prs3_ros.kinematics.Mechanism` the parameters describe.
+
+    Raises ``ValueError`` with the parameter's name when a value is unusable.
+    """
+    preset = str(_get(params, "mechanism.preset"))
+    length = float(_get(params, "mechanism.leg_length_m"))
+    stroke = tuple(_floats(params, "limits.stroke_m", 2))
+    tilt = tuple(_floats(params, "limits.tilt_max_rad", 2))
+    cone = float(_get(params, "limits.cone_max_rad"))
+    common = dict(stroke=stroke, tilt_max=tilt, cone_max=cone if cone > 0.0 else None,
+                  mode=str(_get(params, "mechanism.mode")))
+    if preset == "pm1":
+        return pm1(float(_get(params, "mechanism.pm1.R_m")), float(_get(params, "mechanism.pm1.r_m")),
+                   length, **common)
+    if preset == "pm2":
+        return pm2(*(float(_get(params, f"mechanism.pm2.{k}_m")) for k in "abce"), length, **common)
+    if preset == "custom":
+        base = _floats(params, "mechanism.custom.base_m", 9)
+        rail = _floats(params, "mechanism.custom.rail", 9)
+        normal = _floats(params, "mechanism.custom.normal", 9)
+        attach = _floats(params, "mechanism.custom.attach_m", 9)
+        lengths = _floats(params, "mechanism.custom.length_m", 3)
+        legs = tuple(Leg(base=base[3 * i:3 * i + 3], rail=rail[3 * i:3 * i + 3],
+                         normal=normal[3 * i:3 * i + 3], attach=attach[3 * i:3 * i + 3],
+                         length=lengths[i]) for i in range(3))
+        return Mechanism(legs=legs, **common)
+    raise ValueError(f"mechanism.preset must be pm1, pm2 or custom, got {preset!r}")
+
+
+@dataclass(frozen=True)
+class MotionLimits:
+    """Per-slider kinematic limits for trajectory generation (SI units)."""
+
+    max_velocity: tuple[float, float, float]
+    max_acceleration: tuple[float, float, float]
+    max_jerk: tuple[float, float, float]
+
+    def __post_init__(self) -> None:
+        for name in ("max_velocity", "max_acceleration", "max_jerk"):
+            values = tuple(float(v) for v in getattr(self, name))
+            if len(values) != 3 or not all(math.isfinite(v) and v > 0.0 for v in values):
+                raise ValueError(f"{name} must be three positive finite numbers, got {values!r}")
+            object.__setattr__(self, name, values)
+
+
+def motion_limits_from_params(params: Mapping[str, Any]) -> MotionLimits:
+    """The :class:`MotionLimits` the parameters describe; ``ValueError`` when unusable."""
+    return MotionLimits(max_velocity=tuple(_floats(params, "limits.max_velocity_m_s", 3)),
+                        max_acceleration=tuple(_floats(params, "limits.max_acceleration_m_s2", 3)),
+                        max_jerk=tuple(_floats(params, "limits.max_jerk_m_s3", 3)))

@@ -1,0 +1,32 @@
+"""ament_python shell: installs the package, its index marker, package.xml, config/ and launch/."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "prs3_ros"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "bench"]),
+    package_data={package_name: ["py.typed"]},
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/config", glob("config/*.yaml")),
+        ("share/" + package_name + "/launch", glob("launch/*.launch.py")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="prs3_ros developers",
+    maintainer_email="dev@prs3-ros.invalid",
+    description="3-PRS spindle head: kinematics, parasitic-motion compensation, ruckig slider trajectories",
+    license="Apache-2.0",
+    tests_require=["pytest"],
+    entry_points={
+        "console_scripts": [
+            "prs3-analyze = prs3_ros.analysis:main",
+        ],
+    },
+)
