@@ -27,6 +27,9 @@ setup(
     entry_points={
         "console_scripts": [
             "prs3-analyze = prs3_ros.analysis:main",
+            "prs3_node = prs3_ros.node:main",
+            "prs3_mock_cnc = prs3_ros.mock_cnc:main",
+            "prs3_echo = prs3_ros.monitor:main",
         ],
     },
 )

@@ -1,0 +1,202 @@
+"""The spindle-head control step without ROS: goal checking, compensated inverse kinematics, ruckig
+slider motion, and forward kinematics of the commanded sliders every cycle.
+
+The node (:mod:`prs3_ros.node`) only converts messages and calls this class, so everything here is
+testable and measurable without DDS.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+from .config import MotionLimits
+from .kinematics import ConvergenceError, Mechanism, WorkspaceError
+from .trajectory import PlanError, SliderState, SliderTrajectory
+
+__all__ = ["CycleOutput", "GoalRejected", "SpindleHeadController"]
+
+#: Fraction of the stroke (and of the tilt limits) within which a state counts as "near a limit".
+NEAR_LIMIT_FRACTION = 0.02
+
+
+class GoalRejected(ValueError):
+    """A goal that was not accepted; the running motion is untouched.
+
+    Attributes: ``limit`` (``"non_finite"``, ``"quaternion"``, ``"frame"``, ``"tilt"``, ``"reach"``,
+    ``"stroke"``, ``"cone"``, ``"trajectory_stroke"``, ``"ruckig"``), ``leg`` (1-based or None),
+    ``value``, ``bound``.
+    """
+
+    def __init__(self, message: str, *, limit: str, leg: int | None = None, value: float | None = None,
+                 bound: float | None = None) -> None:
+        super().__init__(message)
+        self.limit = limit
+        self.leg = leg
+        self.value = value
+        self.bound = bound
+
+
+@dataclass(frozen=True)
+class CycleOutput:
+    """What one control cycle commands and predicts (SI units, base frame).
+
+    ``state`` is the commanded slider state; ``psi, theta, z`` and the parasitic ``x, y, phi`` are the
+    forward kinematics of ``state.position``; ``fk_iterations`` the Newton steps it took (-1 when it
+    failed this cycle and the previous pose was kept).
+    """
+
+    state: SliderState
+    psi: float
+    theta: float
+    z: float
+    x: float
+    y: float
+    phi: float
+    fk_iterations: int
+    moving: bool
+
+
+class SpindleHeadController:
+    """Goal -> compensated IK -> ruckig -> commanded sliders -> seeded forward kinematics.
+
+    Args:
+        mechanism: the head's kinematics and limits.
+        limits: per-slider velocity, acceleration and jerk limits.
+        cycle_time_s: control period (s).
+        start: initial slider positions (m); default the mechanism's home.
+    """
+
+    def __init__(self, mechanism: Mechanism, limits: MotionLimits, *, cycle_time_s: float,
+                 start: Sequence[float] | None = None) -> None:
+        self.mechanism = mechanism
+        self.limits = limits
+        home = mechanism.inverse_tuple(*mechanism.home)
+        self.trajectory = SliderTrajectory(limits, mechanism.stroke, cycle_time_s=cycle_time_s,
+                                           start=home if start is None else start)
+        self.goal: tuple[float, float, float] | None = None
+        self.goals_accepted = 0
+        self.goals_rejected = 0
+        self.fk_failures = 0
+        self.holds = 0
+        self.last_rejection: GoalRejected | None = None
+        self.last_hold_reason: str | None = None
+        self._pending: tuple[Mechanism, MotionLimits] | None = None
+        self._pose = self._solve_pose(self.trajectory.state.position, None)
+        self._last_iterations = 0
+
+    # ------------------------------------------------------------------ inputs
+    def set_measured(self, position: Sequence[float]) -> bool:
+        """Start from measured slider positions (m). Only before the first accepted goal, and only at
+        positions forward kinematics can resolve; returns whether they were taken."""
+        if self.goals_accepted or self.trajectory.moving:
+            return False
+        pos = tuple(float(v) for v in position)
+        if len(pos) != 3 or not all(math.isfinite(v) for v in pos):
+            return False
+        try:
+            pose = self._solve_pose(pos, self._pose[:3])
+        except (ConvergenceError, WorkspaceError):
+            return False
+        self.trajectory.reset(pos)
+        self._pose = pose
+        return True
+
+    def submit(self, psi: float, theta: float, z: float) -> tuple[float, float, float]:
+        """Check a goal and, if it passes, re-plan towards it from the current commanded state.
+
+        Returns the slider targets (m). Raises :class:`GoalRejected` with the reason otherwise; the running
+        motion then continues unchanged. A ruckig failure makes the head hold (decelerate to rest).
+        """
+        try:
+            target = self.mechanism.inverse_tuple(psi, theta, z)
+        except WorkspaceError as exc:
+            raise self._reject(str(exc), limit=exc.limit, leg=exc.leg, value=exc.value, bound=exc.bound)
+        try:
+            self.trajectory.plan(target)
+        except PlanError as exc:
+            if exc.reason == "ruckig":
+                self.trajectory.hold()
+                self.holds += 1
+                self.last_hold_reason = str(exc)
+            raise self._reject(str(exc), limit="trajectory_stroke" if exc.reason == "stroke" else exc.reason,
+                               leg=exc.leg, value=exc.value, bound=exc.bound)
+        self.goal = (float(psi), float(theta), float(z))
+        self.goals_accepted += 1
+        self.last_rejection = None
+        return target
+
+    def reject(self, message: str, *, limit: str) -> GoalRejected:
+        """Record a goal refused before it reached the kinematics (bad message, wrong frame)."""
+        return self._reject(message, limit=limit)
+
+    def _reject(self, message: str, **info) -> GoalRejected:
+        err = GoalRejected(message, **info)
+        self.goals_rejected += 1
+        self.last_rejection = err
+        return err
+
+    def configure(self, mechanism: Mechanism, limits: MotionLimits) -> bool:
+        """Stage a new mechanism and limits; they take effect at the start of a cycle while the head is at
+        rest (never mid-motion: ruckig would otherwise brake 'as fast as possible' to the new limits).
+        Returns True when applied at once."""
+        self._pending = (mechanism, limits)
+        return self._apply_pending()
+
+    def _apply_pending(self) -> bool:
+        if self._pending is None or self.trajectory.moving:
+            return False
+        mechanism, limits = self._pending
+        self._pending = None
+        self.mechanism = mechanism
+        self.limits = limits
+        self.trajectory.set_limits(limits, mechanism.stroke)
+        try:
+            self._pose = self._solve_pose(self.trajectory.state.position, self._pose[:3])
+        except (ConvergenceError, WorkspaceError):
+            self.fk_failures += 1
+        return True
+
+    @property
+    def pending_configuration(self) -> bool:
+        """True while a staged configuration waits for the head to come to rest."""
+        return self._pending is not None
+
+    # ------------------------------------------------------------------ the cycle
+    def _solve_pose(self, position, guess):
+        res = self.mechanism.forward_solve(position, guess)
+        self._last_iterations = res.iterations
+        return (res.psi, res.theta, res.z, res.x, res.y, res.phi)
+
+    def step(self) -> CycleOutput:
+        """One control cycle: advance the plan, then forward kinematics of the commanded sliders seeded
+        from the previous cycle. Never returns a non-finite value: a failed forward solve keeps the last
+        valid pose (and counts in :attr:`fk_failures`)."""
+        self._apply_pending()
+        state = self.trajectory.step()
+        iterations = -1
+        try:
+            self._pose = self._solve_pose(state.position, self._pose[:3])
+            iterations = self._last_iterations
+        except (ConvergenceError, WorkspaceError):
+            self.fk_failures += 1
+        psi, theta, z, x, y, phi = self._pose
+        return CycleOutput(state, psi, theta, z, x, y, phi, iterations, self.trajectory.moving)
+
+    # ------------------------------------------------------------------ monitoring
+    def near_limits(self, out: CycleOutput) -> list[str]:
+        """Human-readable list of the limits the commanded state is close to (empty when clear)."""
+        notes = []
+        lo, hi = self.mechanism.stroke
+        margin = NEAR_LIMIT_FRACTION * (hi - lo)
+        for i, d in enumerate(out.state.position):
+            if d - lo < margin:
+                notes.append(f"leg {i + 1} slider {d:.6g} m within {margin:.3g} m of stroke min {lo:.6g} m")
+            elif hi - d < margin:
+                notes.append(f"leg {i + 1} slider {d:.6g} m within {margin:.3g} m of stroke max {hi:.6g} m")
+        for name, value, bound in (("psi", out.psi, self.mechanism.tilt_max[0]),
+                                   ("theta", out.theta, self.mechanism.tilt_max[1])):
+            if abs(value) > (1.0 - NEAR_LIMIT_FRACTION) * bound:
+                notes.append(f"tilt {name} {value:.6g} rad near limit {bound:.6g} rad")
+        return notes

@@ -1,0 +1,183 @@
+"""The one place that turns ROS messages into plain values and back.
+
+Pose goals: the tilt ``(psi, theta)`` comes from the tool axis, the third column of the orientation
+``T = Ry(theta) Rx(psi) Rz(phi)``, which is ``(sin(theta) cos(psi), -sin(psi), cos(theta) cos(psi))``
+whatever phi is; the height from ``position.z``. ``position.x``, ``position.y`` and the rotation about
+the tool axis are *outputs* of a 3-PRS head (its parasitic motion), so a goal's values there are ignored:
+the node publishes what they will be on ``parasitic_offset``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+from builtin_interfaces.msg import Duration as DurationMsg
+from geometry_msgs.msg import PoseStamped
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from .kinematics import Mechanism, rotation
+from .trajectory import SliderState
+
+__all__ = ["InvalidMessage", "goal_from_pose", "quaternion_from_angles", "joint_state_msg", "pose_goal_msg", "pose_msg",
+           "positions_from_joint_state", "quaternion_from_matrix", "tilt_from_quaternion"]
+
+#: A goal quaternion whose norm is within this of 1 is normalised; further off, it is refused.
+QUATERNION_NORM_TOLERANCE = 1e-2
+
+
+class InvalidMessage(ValueError):
+    """A message that cannot be a goal; ``limit`` names the check (``non_finite``, ``quaternion``,
+    ``frame``, ``tilt``)."""
+
+    def __init__(self, message: str, *, limit: str) -> None:
+        super().__init__(message)
+        self.limit = limit
+
+
+def tilt_from_quaternion(qx: float, qy: float, qz: float, qw: float) -> tuple[float, float]:
+    """``(psi, theta)`` of the tool axis of a quaternion (radians). Normalises a slightly non-unit one;
+    raises :class:`InvalidMessage` for a non-finite, zero or far-from-unit quaternion, or a tool axis
+    pointing at or below the base plane (|tilt| >= 90 degrees)."""
+    if not all(math.isfinite(v) for v in (qx, qy, qz, qw)):
+        raise InvalidMessage(f"non-finite quaternion ({qx:.6g}, {qy:.6g}, {qz:.6g}, {qw:.6g})",
+                             limit="non_finite")
+    norm = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+    if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
+        raise InvalidMessage(f"quaternion norm {norm:.6g} is not close to 1 (tolerance "
+                             f"{QUATERNION_NORM_TOLERANCE:g})", limit="quaternion")
+    qx, qy, qz, qw = qx / norm, qy / norm, qz / norm, qw / norm
+    # third column of the rotation matrix
+    ax = 2.0 * (qx * qz + qw * qy)
+    ay = 2.0 * (qy * qz - qw * qx)
+    az = 1.0 - 2.0 * (qx * qx + qy * qy)
+    if az <= 0.0:
+        raise InvalidMessage(f"tool axis ({ax:.3g}, {ay:.3g}, {az:.3g}) points at or below the base plane",
+                             limit="tilt")
+    return math.atan2(-ay, math.hypot(ax, az)), math.atan2(ax, az)
+
+
+def goal_from_pose(msg: PoseStamped, *, base_frame: str) -> tuple[float, float, float]:
+    """``(psi, theta, z)`` of a pose goal; raises :class:`InvalidMessage` for a wrong frame, non-finite
+    numbers or an unusable quaternion. An empty ``frame_id`` is refused too: a goal must say its frame."""
+    if msg.header.frame_id != base_frame:
+        raise InvalidMessage(f"goal frame '{msg.header.frame_id}' is not the base frame '{base_frame}'",
+                             limit="frame")
+    p = msg.pose.position
+    if not all(math.isfinite(v) for v in (p.x, p.y, p.z)):
+        raise InvalidMessage(f"non-finite goal position ({p.x:.6g}, {p.y:.6g}, {p.z:.6g})", limit="non_finite")
+    q = msg.pose.orientation
+    psi, theta = tilt_from_quaternion(q.x, q.y, q.z, q.w)
+    return psi, theta, p.z
+
+
+def quaternion_from_matrix(m) -> tuple[float, float, float, float]:
+    """Unit quaternion ``(x, y, z, w)`` of a rotation matrix (Shepperd's method, numerically stable)."""
+    m00, m01, m02 = float(m[0][0]), float(m[0][1]), float(m[0][2])
+    m10, m11, m12 = float(m[1][0]), float(m[1][1]), float(m[1][2])
+    m20, m21, m22 = float(m[2][0]), float(m[2][1]), float(m[2][2])
+    tr = m00 + m11 + m22
+    if tr > 0.0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        return ((m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s, 0.25 * s)
+    if m00 > m11 and m00 > m22:
+        s = 2.0 * math.sqrt(1.0 + m00 - m11 - m22)
+        return (0.25 * s, (m01 + m10) / s, (m02 + m20) / s, (m21 - m12) / s)
+    if m11 > m22:
+        s = 2.0 * math.sqrt(1.0 + m11 - m00 - m22)
+        return ((m01 + m10) / s, 0.25 * s, (m12 + m21) / s, (m02 - m20) / s)
+    s = 2.0 * math.sqrt(1.0 + m22 - m00 - m11)
+    return ((m02 + m20) / s, (m12 + m21) / s, 0.25 * s, (m10 - m01) / s)
+
+
+def quaternion_from_angles(psi: float, theta: float, phi: float) -> tuple[float, float, float, float]:
+    """Quaternion ``(x, y, z, w)`` of ``Ry(theta) Rx(psi) Rz(phi)`` in plain math (control-rate path)."""
+    cy, sy = math.cos(0.5 * theta), math.sin(0.5 * theta)
+    cx, sx = math.cos(0.5 * psi), math.sin(0.5 * psi)
+    cz, sz = math.cos(0.5 * phi), math.sin(0.5 * phi)
+    # q_y * q_x, then * q_z (Hamilton product)
+    w1, x1, y1, z1 = cy * cx, cy * sx, sy * cx, -sy * sx
+    return (x1 * cz + y1 * sz, y1 * cz - x1 * sz, w1 * sz + z1 * cz, w1 * cz - z1 * sz)
+
+
+def pose_msg(position: Sequence[float], quaternion: Sequence[float], *, frame_id: str,
+             stamp=None) -> PoseStamped:
+    """A ``PoseStamped`` from a position (m) and a quaternion ``(x, y, z, w)``."""
+    msg = PoseStamped()
+    msg.header.frame_id = frame_id
+    if stamp is not None:
+        msg.header.stamp = stamp
+    msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = (float(v) for v in position)
+    (msg.pose.orientation.x, msg.pose.orientation.y, msg.pose.orientation.z,
+     msg.pose.orientation.w) = (float(v) for v in quaternion)
+    return msg
+
+
+def pose_goal_msg(psi: float, theta: float, z: float, *, frame_id: str = "prs3_base", stamp=None,
+                  mechanism: Mechanism | None = None) -> PoseStamped:
+    """A pose goal for the node from ``(psi, theta, z)`` (radians, metres).
+
+    Without ``mechanism`` the orientation is ``Ry(theta) Rx(psi)`` and x = y = 0; with it, the message is
+    the platform's true pose: the parasitic ``x, y, phi`` filled in (the node reads only the tilt and z).
+    """
+    x = y = phi = 0.0
+    if mechanism is not None:
+        x, y, phi = mechanism.parasitic(float(psi), float(theta), float(z))
+    return pose_msg((x, y, z), quaternion_from_matrix(rotation(psi, theta, phi)), frame_id=frame_id,
+                    stamp=stamp)
+
+
+def offset_msg(x: float, y: float, phi: float, *, frame_id: str, stamp) -> PoseStamped:
+    """The parasitic offset as a pose: position ``(x, y, 0)``, orientation the rotation phi about Z."""
+    half = 0.5 * phi
+    return pose_msg((x, y, 0.0), (0.0, 0.0, math.sin(half), math.cos(half)), frame_id=frame_id, stamp=stamp)
+
+
+def joint_state_msg(names: Sequence[str], state: SliderState, *, stamp) -> JointState:
+    """Commanded slider positions (m) and velocities (m/s) in ``names`` order."""
+    msg = JointState()
+    msg.header.stamp = stamp
+    msg.name = list(names)
+    msg.position = [float(v) for v in state.position]
+    msg.velocity = [float(v) for v in state.velocity]
+    return msg
+
+
+def float64_array_msg(names: Sequence[str], values: Sequence[float]) -> Float64MultiArray:
+    """Positions for a ``JointGroupPositionController`` (``joints`` order = ``names``)."""
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label="joints", size=len(names), stride=len(names))]
+    msg.data = [float(v) for v in values]
+    return msg
+
+
+def joint_trajectory_msg(names: Sequence[str], samples: Sequence[tuple[float, SliderState]], *,
+                         stamp) -> JointTrajectory:
+    """A ``JointTrajectory`` from ``[(time_from_start_s, state), ...]`` (strictly increasing times)."""
+    msg = JointTrajectory()
+    msg.header.stamp = stamp
+    msg.joint_names = list(names)
+    for t, state in samples:
+        point = JointTrajectoryPoint()
+        point.positions = [float(v) for v in state.position]
+        point.velocities = [float(v) for v in state.velocity]
+        point.accelerations = [float(v) for v in state.acceleration]
+        sec = int(math.floor(t))
+        point.time_from_start = DurationMsg(sec=sec, nanosec=min(999_999_999, int(round((t - sec) * 1e9))))
+        msg.points.append(point)
+    return msg
+
+
+def positions_from_joint_state(msg: JointState, names: Sequence[str]) -> tuple[float, float, float] | None:
+    """Slider positions in ``names`` order from a ``JointState`` that may list joints in any order;
+    None when a name is missing or a value is non-finite."""
+    index = {name: i for i, name in enumerate(msg.name)}
+    out = []
+    for name in names:
+        i = index.get(name)
+        if i is None or i >= len(msg.position) or not math.isfinite(msg.position[i]):
+            return None
+        out.append(float(msg.position[i]))
+    return (out[0], out[1], out[2])

@@ -1,0 +1,93 @@
+"""``prs3_echo``: a compact live view of the head's compensated joint commands and parasitic offsets.
+
+One line every ``--every`` control cycles: the commanded sliders (mm), their velocities (mm/s), the
+predicted parasitic x, y (um) and phi (mrad), and the /diagnostics level. A stand-in for
+``ros2 topic echo`` on machines without ros2cli.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from typing import Sequence
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from sensor_msgs.msg import JointState
+
+LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
+
+
+class Monitor(Node):
+    def __init__(self, every: int) -> None:
+        super().__init__("prs3_echo")
+        self.every = every
+        self.count = 0
+        self.offset = None
+        self.level = "-"
+        self.reason = ""
+        qos = QoSProfile(depth=10)
+        self.create_subscription(JointState, "joint_commands", self.on_joints, qos)
+        self.create_subscription(PoseStamped, "parasitic_offset", self.on_offset, qos)
+        self.create_subscription(DiagnosticArray, "/diagnostics", self.on_diag, qos)
+
+    def on_offset(self, msg: PoseStamped) -> None:
+        self.offset = msg
+
+    def on_diag(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            level = status.level if isinstance(status.level, int) else int.from_bytes(status.level, "little")
+            self.level = LEVELS.get(level, str(level))
+            self.reason = status.message if level else ""
+
+    def on_joints(self, msg: JointState) -> None:
+        self.count += 1
+        if self.count % self.every:
+            return
+        pos = " ".join(f"{v * 1e3:8.3f}" for v in msg.position)
+        vel = " ".join(f"{v * 1e3:7.2f}" for v in msg.velocity)
+        line = f"#{self.count:6d} d[mm] {pos} | v[mm/s] {vel}"
+        if self.offset is not None:
+            p, q = self.offset.pose.position, self.offset.pose.orientation
+            phi = 2.0 * math.atan2(q.z, q.w)
+            line += f" | parasitic x {p.x * 1e6:8.1f} um y {p.y * 1e6:8.1f} um phi {phi * 1e3:7.3f} mrad"
+        line += f" | {self.level}"
+        if self.reason:
+            line += f": {self.reason[:70]}"
+        print(line, flush=True)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    ros_args = []
+    if "--ros-args" in argv:
+        i = argv.index("--ros-args")
+        argv, ros_args = argv[:i], argv[i:]
+    parser = argparse.ArgumentParser(prog="prs3_echo", description=__doc__)
+    parser.add_argument("--every", type=int, default=50, help="print one line every N joint commands")
+    parser.add_argument("--duration-s", type=float, default=0.0, help="stop after this long (0 = never)")
+    args = parser.parse_args(argv)
+    rclpy.init(args=["prs3_echo"] + ros_args)
+    node = None
+    try:
+        node = Monitor(max(1, args.every))
+        end = time.monotonic() + args.duration_s if args.duration_s > 0 else math.inf
+        while rclpy.ok() and time.monotonic() < end:
+            rclpy.spin_once(node, timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

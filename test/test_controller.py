@@ -1,0 +1,181 @@
+"""Trajectory and controller layers without ROS: limits respected, targets reached, never NaN."""
+
+import math
+
+import numpy as np
+import pytest
+from ruckig import RuckigError
+
+from prs3_ros.config import MotionLimits
+from prs3_ros.controller import GoalRejected, SpindleHeadController
+from prs3_ros.kinematics import pm1, pm2
+from prs3_ros.trajectory import PlanError, SliderTrajectory
+
+LIMITS = MotionLimits(max_velocity=(0.1, 0.08, 0.12), max_acceleration=(1.0, 0.8, 1.2),
+                      max_jerk=(20.0, 15.0, 25.0))
+DT = 0.002
+
+
+def run(ctl, cycles):
+    outs = [ctl.step() for _ in range(cycles)]
+    return outs
+
+
+def assert_within_limits(outs, limits, dt):
+    pos = np.array([o.state.position for o in outs])
+    vel = np.array([o.state.velocity for o in outs])
+    acc = np.array([o.state.acceleration for o in outs])
+    assert np.isfinite(pos).all() and np.isfinite(vel).all()
+    assert (np.abs(vel) <= np.array(limits.max_velocity) + 1e-9).all()
+    assert (np.abs(acc) <= np.array(limits.max_acceleration) + 1e-9).all()
+    fd_acc = np.diff(vel, axis=0) / dt
+    assert (np.abs(fd_acc) <= np.array(limits.max_acceleration) + 1e-6).all()
+    fd_vel = np.diff(pos, axis=0) / dt
+    assert (np.abs(fd_vel) <= np.array(limits.max_velocity) + 1e-6).all()
+
+
+@pytest.mark.parametrize("mech", [pm1(), pm2()], ids=["pm1", "pm2"])
+def test_step_goal_settles_on_inverse(mech):
+    ctl = SpindleHeadController(mech, LIMITS, cycle_time_s=DT)
+    goal = (0.2, -0.15, mech.home_z + 0.005)
+    target = ctl.submit(*goal)
+    outs = run(ctl, 1500)
+    assert not outs[-1].moving
+    np.testing.assert_allclose(outs[-1].state.position, mech.inverse(*goal), atol=1e-9)
+    np.testing.assert_allclose(target, mech.inverse(*goal), atol=1e-15)
+    assert_within_limits(outs, LIMITS, DT)
+    # parasitic offset once settled equals the closed form at the goal
+    np.testing.assert_allclose((outs[-1].x, outs[-1].y, outs[-1].phi), mech.parasitic(*goal[:2]), atol=1e-10)
+    np.testing.assert_allclose((outs[-1].psi, outs[-1].theta, outs[-1].z), goal, atol=1e-10)
+    # during motion it is the forward kinematics of the commanded sliders
+    for out in outs[::37]:
+        np.testing.assert_allclose(mech.inverse(out.psi, out.theta, out.z), out.state.position, atol=1e-10)
+        np.testing.assert_allclose((out.x, out.y, out.phi), mech.parasitic(out.psi, out.theta), atol=1e-12)
+        assert 0 <= out.fk_iterations <= 3
+
+
+def test_circle_stream_is_followed_without_stopping():
+    mech = pm1()
+    ctl = SpindleHeadController(mech, LIMITS, cycle_time_s=DT)
+    outs = []
+    # 200 goals/s, 500 Hz control: a goal every 2.5 cycles
+    for k in range(2500):
+        t = k * DT
+        if k % 5 in (0, 2):
+            psi, theta = 0.15 * math.sin(2 * math.pi * t / 4.0), 0.15 * math.cos(2 * math.pi * t / 4.0)
+            ctl.submit(psi, theta, mech.home_z)
+        outs.append(ctl.step())
+    assert_within_limits(outs, LIMITS, DT)
+    speed = np.linalg.norm([o.state.velocity for o in outs[500:]], axis=1)
+    assert speed.min() > 1e-3, "the head stopped between goals"
+    # it tracks: after the start the commanded tilt stays near the goal circle
+    radius = np.hypot([o.psi for o in outs[1000:]], [o.theta for o in outs[1000:]])
+    assert np.abs(radius - 0.15).max() < 0.02
+
+
+def test_rejected_goal_leaves_motion_untouched():
+    mech = pm1()
+    ctl = SpindleHeadController(mech, LIMITS, cycle_time_s=DT)
+    ctl.submit(0.1, 0.1, mech.home_z)
+    run(ctl, 20)
+    before = ctl.trajectory.target
+    for bad, limit in [((math.nan, 0.0, mech.home_z), "non_finite"), ((1.2, 0.0, mech.home_z), "tilt"),
+                       ((0.0, 0.0, mech.home_z + 1.0), "stroke")]:
+        with pytest.raises(GoalRejected) as err:
+            ctl.submit(*bad)
+        assert err.value.limit == limit
+        assert ctl.trajectory.target == before
+    assert ctl.goals_rejected == 3 and ctl.goals_accepted == 1
+    outs = run(ctl, 1000)
+    np.testing.assert_allclose(outs[-1].state.position, mech.inverse(0.1, 0.1, mech.home_z), atol=1e-9)
+
+
+def test_overshoot_beyond_stroke_is_refused_before_it_starts():
+    mech = pm1()
+    ctl = SpindleHeadController(mech, LIMITS, cycle_time_s=DT)
+    lo, hi = mech.stroke
+    # sliders near the top of the stroke, still moving up fast (e.g. a hand-over from another planner)
+    ctl.trajectory.reset((0.19, 0.19, 0.19), velocity=(0.1, 0.08, 0.1))
+    with pytest.raises(GoalRejected) as err:
+        ctl.submit(0.0, 0.0, mech.home_z + 0.04)  # its sliders at 0.19 m are inside the stroke; braking is not
+    assert err.value.limit == "trajectory_stroke" and err.value.value > hi and err.value.leg == 1
+    assert "above stroke max" in str(err.value)
+    assert not ctl.trajectory.moving and ctl.trajectory.state.velocity == (0.1, 0.08, 0.1)
+    # from a state that can still brake inside the stroke, a goal is accepted and the motion stays inside
+    ctl.trajectory.reset((0.185, 0.185, 0.185), velocity=(0.05, 0.05, 0.05))
+    ctl.submit(0.0, 0.0, mech.home_z)
+    outs = run(ctl, 1500)
+    assert max(max(o.state.position) for o in outs) <= hi
+    np.testing.assert_allclose(outs[-1].state.position, mech.inverse(*mech.home), atol=1e-9)
+
+
+def test_ruckig_error_makes_the_head_hold():
+    mech = pm1()
+    ctl = SpindleHeadController(mech, LIMITS, cycle_time_s=DT)
+    ctl.submit(0.2, 0.0, mech.home_z)
+    moving = run(ctl, 100)
+    real = ctl.trajectory._otg
+
+    class Failing:
+        calls = 0
+
+        def calculate(self, inp, trajectory):
+            Failing.calls += 1
+            if Failing.calls == 1:
+                raise RuckigError("[ruckig] injected failure")
+            return real.calculate(inp, trajectory)
+
+    ctl.trajectory._otg = Failing()
+    with pytest.raises(GoalRejected) as err:
+        ctl.submit(-0.2, 0.0, mech.home_z)
+    assert err.value.limit == "ruckig" and "injected" in str(err.value)
+    assert ctl.holds == 1 and "injected" in ctl.last_hold_reason
+    outs = run(ctl, 500)
+    assert_within_limits(moving + outs, LIMITS, DT)
+    assert not outs[-1].moving and np.abs(outs[-1].state.velocity).max() == 0
+    # the next valid goal works
+    ctl.submit(0.0, 0.0, mech.home_z)
+    outs = run(ctl, 1500)
+    np.testing.assert_allclose(outs[-1].state.position, mech.inverse(*mech.home), atol=1e-9)
+
+
+def test_measured_start_only_before_first_goal():
+    mech = pm1()
+    ctl = SpindleHeadController(mech, LIMITS, cycle_time_s=DT)
+    measured = mech.inverse(0.05, -0.05, mech.home_z)
+    assert ctl.set_measured(measured)
+    out = ctl.step()
+    np.testing.assert_allclose(out.state.position, measured)
+    np.testing.assert_allclose((out.psi, out.theta), (0.05, -0.05), atol=1e-10)
+    assert not ctl.set_measured([math.nan, 0.1, 0.1])
+    ctl.submit(0.0, 0.0, mech.home_z)
+    assert not ctl.set_measured(measured)
+
+
+def test_configuration_waits_for_rest():
+    mech = pm1()
+    ctl = SpindleHeadController(mech, LIMITS, cycle_time_s=DT)
+    ctl.submit(0.1, 0.0, mech.home_z)
+    ctl.step()
+    slow = MotionLimits(max_velocity=(0.01,) * 3, max_acceleration=(0.5,) * 3, max_jerk=(10.0,) * 3)
+    assert not ctl.configure(mech, slow)
+    assert ctl.pending_configuration and ctl.limits is LIMITS
+    run(ctl, 1000)
+    assert not ctl.pending_configuration and ctl.limits is slow
+    ctl.submit(0.0, 0.0, mech.home_z)
+    outs = run(ctl, 3000)
+    assert_within_limits(outs, slow, DT)
+
+
+def test_trajectory_samples_for_joint_trajectory_output():
+    traj = SliderTrajectory(LIMITS, (0.105, 0.195), cycle_time_s=DT, start=(0.15, 0.15, 0.15))
+    duration = traj.plan((0.16, 0.14, 0.155))
+    samples = traj.sample(0.01)
+    times = [t for t, _ in samples]
+    assert all(b > a for a, b in zip(times, times[1:]))
+    assert times[-1] == pytest.approx(duration)
+    assert samples[-1][1].velocity == (0.0, 0.0, 0.0) or max(map(abs, samples[-1][1].velocity)) < 1e-12
+    np.testing.assert_allclose(samples[-1][1].position, (0.16, 0.14, 0.155), atol=1e-9)
+    with pytest.raises(PlanError):
+        traj.plan((math.nan, 0.15, 0.15))
+    assert traj.target == (0.16, 0.14, 0.155)
