@@ -1,0 +1,153 @@
+"""Helpers for tests that run the node and the mock CNC as real processes over real DDS.
+
+Every test module gets a ROS_DOMAIN_ID of its own and ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, so the
+traffic stays on this machine and parallel runs do not hear each other.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile
+from sensor_msgs.msg import JointState
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def domain_id(offset: int) -> int:
+    """A domain id of the test's own: 100..199, from the process id and a per-module offset."""
+    return 100 + (os.getpid() * 7 + offset) % 100
+
+
+def ros_env(domain: int) -> dict[str, str]:
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(domain)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["PYTHONPATH"] = str(REPO) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def start(module: str, args: list[str], domain: int, log: Path) -> subprocess.Popen:
+    """Start ``python -m module args`` with the test's DDS environment, output to ``log``."""
+    handle = open(log, "w")
+    return subprocess.Popen([sys.executable, "-m", module, *args], env=ros_env(domain), stdout=handle,
+                            stderr=subprocess.STDOUT, cwd=REPO)
+
+
+def stop(proc: subprocess.Popen, timeout: float = 10.0) -> int:
+    """SIGINT, as ros2 launch does; returns the exit code."""
+    if proc.poll() is None:
+        proc.send_signal(2)
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return proc.returncode
+
+
+def stamp_ns(stamp) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+class Probe:
+    """An in-test rclpy node (private Context) that publishes goals and records the node's outputs."""
+
+    def __init__(self, domain: int, namespace: str = "") -> None:
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.node = rclpy.create_node("prs3_test_probe", namespace=namespace or None, context=self.context)
+        self.lock = threading.Lock()
+        self.joints: list[tuple[int, tuple, tuple]] = []
+        self.offsets: dict[int, tuple[float, float, float]] = {}
+        self.poses: dict[int, PoseStamped] = {}
+        self.diagnostics: list = []
+        qos = QoSProfile(depth=1000)
+        self.node.create_subscription(JointState, "joint_commands", self._on_joints, qos)
+        self.node.create_subscription(PoseStamped, "parasitic_offset", self._on_offset, qos)
+        self.node.create_subscription(PoseStamped, "platform_pose", self._on_pose, qos)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, qos)
+        self.goal_pub = self.node.create_publisher(PoseStamped, "pose_goal", QoSProfile(depth=1000))
+        self.joint_state_pub = self.node.create_publisher(JointState, "joint_states", QoSProfile(depth=10))
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        try:
+            while self.context.ok():
+                self.executor.spin_once(timeout_sec=0.05)
+        except Exception:  # context shut down under us at the end of a test
+            pass
+
+    def _on_joints(self, msg: JointState) -> None:
+        with self.lock:
+            self.joints.append((stamp_ns(msg.header.stamp), tuple(msg.position), tuple(msg.velocity)))
+
+    def _on_offset(self, msg: PoseStamped) -> None:
+        q = msg.pose.orientation
+        with self.lock:
+            self.offsets[stamp_ns(msg.header.stamp)] = (msg.pose.position.x, msg.pose.position.y,
+                                                        2.0 * math.atan2(q.z, q.w))
+
+    def _on_pose(self, msg: PoseStamped) -> None:
+        with self.lock:
+            self.poses[stamp_ns(msg.header.stamp)] = msg
+
+    def _on_diag(self, msg: DiagnosticArray) -> None:
+        with self.lock:
+            for status in msg.status:
+                level = status.level if isinstance(status.level, int) else int.from_bytes(status.level, "little")
+                values = {kv.key: kv.value for kv in status.values}
+                self.diagnostics.append((time.monotonic(), level, status.message, values))
+
+    # ------------------------------------------------------------------ helpers
+    def wait_for(self, predicate, timeout: float, what: str) -> None:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            with self.lock:
+                if predicate():
+                    return
+            time.sleep(0.02)
+        raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+    def wait_connected(self, timeout: float = 20.0) -> None:
+        """Until the node listens to our goals and we hear its joint commands."""
+        self.wait_for(lambda: self.goal_pub.get_subscription_count() > 0 and len(self.joints) > 5, timeout,
+                      "the node to connect")
+
+    def clear(self) -> None:
+        with self.lock:
+            self.joints.clear()
+            self.offsets.clear()
+            self.poses.clear()
+            self.diagnostics.clear()
+
+    def snapshot(self):
+        with self.lock:
+            return list(self.joints), dict(self.offsets), dict(self.poses), list(self.diagnostics)
+
+    def settled(self, target, tol: float = 1e-6, cycles: int = 20) -> bool:
+        """True once the last ``cycles`` joint commands sit on ``target`` at rest."""
+        tail = self.joints[-cycles:]
+        return len(tail) == cycles and all(
+            max(abs(a - b) for a, b in zip(pos, target)) <= tol and max(map(abs, vel)) == 0.0
+            for _, pos, vel in tail)
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+        self._thread.join(timeout=2.0)

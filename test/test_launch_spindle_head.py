@@ -1,0 +1,86 @@
+"""launch_testing test of launch/spindle_head.launch.py with the mock CNC stream.
+
+Runs under `colcon test` on a real ROS 2 Jazzy install; skipped where launch_testing is missing (the
+pip-only path), where test_processes.py checks the same behaviour with plain processes.
+"""
+
+import math
+import os
+import time
+import unittest
+
+import pytest
+
+launch_testing = pytest.importorskip("launch_testing")
+launch_ros = pytest.importorskip("launch_ros")
+
+import launch  # noqa: E402
+import launch_testing.actions  # noqa: E402
+import launch_testing.asserts  # noqa: E402
+import rclpy  # noqa: E402
+from ament_index_python.packages import get_package_share_directory  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from geometry_msgs.msg import PoseStamped  # noqa: E402
+from launch.launch_description_sources import PythonLaunchDescriptionSource  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+
+from prs3_ros.config import load_parameters, mechanism_from_params  # noqa: E402
+
+SHARE = get_package_share_directory("prs3_ros")
+CONFIG = os.path.join(SHARE, "config", "pm1.yaml")
+
+
+@pytest.mark.launch_test
+def generate_test_description():
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    os.environ.setdefault("ROS_DOMAIN_ID", str(150 + os.getpid() % 50))
+    head = launch.actions.IncludeLaunchDescription(
+        PythonLaunchDescriptionSource(os.path.join(SHARE, "launch", "spindle_head.launch.py")),
+        launch_arguments={"config": CONFIG, "mock": "true", "mock_pattern": "circle",
+                          "mock_malformed_every": "25"}.items())
+    return launch.LaunchDescription([head, launch_testing.actions.ReadyToTest()])
+
+
+class TestSpindleHead(unittest.TestCase):
+    @classmethod
+    def setUpClass(cls):
+        rclpy.init()
+        cls.node = rclpy.create_node("prs3_launch_test_probe")
+
+    @classmethod
+    def tearDownClass(cls):
+        cls.node.destroy_node()
+        rclpy.shutdown()
+
+    def test_commands_offsets_and_diagnostics(self, proc_output):
+        joints, offsets, diags = [], {}, []
+        self.node.create_subscription(JointState, "joint_commands", joints.append, 1000)
+        self.node.create_subscription(
+            PoseStamped, "parasitic_offset",
+            lambda m: offsets.__setitem__((m.header.stamp.sec, m.header.stamp.nanosec), m), 1000)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 100)
+        end = time.monotonic() + 8.0
+        while time.monotonic() < end:
+            rclpy.spin_once(self.node, timeout_sec=0.05)
+        self.assertGreater(len(joints), 500)
+        mech = mechanism_from_params(load_parameters(CONFIG))
+        moving = [j for j in joints if max(map(abs, j.velocity)) > 1e-4]
+        self.assertGreater(len(moving), 100, "the mock stream did not move the head")
+        for j in joints:
+            self.assertTrue(all(math.isfinite(v) for v in list(j.position) + list(j.velocity)))
+            self.assertTrue(all(mech.stroke[0] <= v <= mech.stroke[1] for v in j.position))
+        for j in moving[::25]:
+            key = (j.header.stamp.sec, j.header.stamp.nanosec)
+            if key in offsets:
+                res = mech.forward_solve(list(j.position))
+                p = offsets[key].pose.position
+                self.assertAlmostEqual(p.x, res.x, delta=1e-9)
+                self.assertAlmostEqual(p.y, res.y, delta=1e-9)
+        messages = [s.message for d in diags for s in d.status]
+        self.assertTrue(any("goal rejected" in m for m in messages), "malformed goals left no ERROR")
+
+
+@launch_testing.post_shutdown_test()
+class TestShutdown(unittest.TestCase):
+    def test_exit_codes(self, proc_info):
+        launch_testing.asserts.assertExitCodes(proc_info)
