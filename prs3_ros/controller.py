@@ -84,6 +84,7 @@ class SpindleHeadController:
         self.last_hold_reason: str | None = None
         self._pending: tuple[Mechanism, MotionLimits] | None = None
         self._pose = self._solve_pose(self.trajectory.state.position, None)
+        self._previous_pose = self._pose
         self._last_iterations = 0
 
     # ------------------------------------------------------------------ inputs
@@ -100,7 +101,7 @@ class SpindleHeadController:
         except (ConvergenceError, WorkspaceError):
             return False
         self.trajectory.reset(pos)
-        self._pose = pose
+        self._pose = self._previous_pose = pose
         return True
 
     def submit(self, psi: float, theta: float, z: float) -> tuple[float, float, float]:
@@ -153,7 +154,8 @@ class SpindleHeadController:
         self.limits = limits
         self.trajectory.set_limits(limits, mechanism.stroke)
         try:
-            self._pose = self._solve_pose(self.trajectory.state.position, self._pose[:3])
+            self._pose = self._previous_pose = self._solve_pose(self.trajectory.state.position,
+                                                                self._pose[:3])
         except (ConvergenceError, WorkspaceError):
             self.fk_failures += 1
         return True
@@ -176,11 +178,22 @@ class SpindleHeadController:
         self._apply_pending()
         state = self.trajectory.step()
         iterations = -1
+        # Seed from the previous cycle's solution, extrapolated linearly along the last step: in smooth
+        # motion that guess is second-order close, and one Newton step lands on 1e-12 m.
+        last, before = self._pose, self._previous_pose
+        guess = (2.0 * last[0] - before[0], 2.0 * last[1] - before[1], 2.0 * last[2] - before[2])
         try:
-            self._pose = self._solve_pose(state.position, self._pose[:3])
+            pose = self._solve_pose(state.position, guess)
             iterations = self._last_iterations
         except (ConvergenceError, WorkspaceError):
-            self.fk_failures += 1
+            try:  # the plain previous solution, should the extrapolation have been poor
+                pose = self._solve_pose(state.position, last[:3])
+                iterations = self._last_iterations
+            except (ConvergenceError, WorkspaceError):
+                pose = None
+                self.fk_failures += 1
+        if pose is not None:
+            self._previous_pose, self._pose = last, pose
         psi, theta, z, x, y, phi = self._pose
         return CycleOutput(state, psi, theta, z, x, y, phi, iterations, self.trajectory.moving)
 

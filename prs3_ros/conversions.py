@@ -103,9 +103,10 @@ def quaternion_from_angles(psi: float, theta: float, phi: float) -> tuple[float,
 
 
 def pose_msg(position: Sequence[float], quaternion: Sequence[float], *, frame_id: str,
-             stamp=None) -> PoseStamped:
-    """A ``PoseStamped`` from a position (m) and a quaternion ``(x, y, z, w)``."""
-    msg = PoseStamped()
+             stamp=None, out: PoseStamped | None = None) -> PoseStamped:
+    """A ``PoseStamped`` from a position (m) and a quaternion ``(x, y, z, w)``; fills ``out`` when given
+    (the control loop reuses its messages)."""
+    msg = PoseStamped() if out is None else out
     msg.header.frame_id = frame_id
     if stamp is not None:
         msg.header.stamp = stamp
@@ -129,26 +130,32 @@ def pose_goal_msg(psi: float, theta: float, z: float, *, frame_id: str = "prs3_b
                     stamp=stamp)
 
 
-def offset_msg(x: float, y: float, phi: float, *, frame_id: str, stamp) -> PoseStamped:
+def offset_msg(x: float, y: float, phi: float, *, frame_id: str, stamp,
+               out: PoseStamped | None = None) -> PoseStamped:
     """The parasitic offset as a pose: position ``(x, y, 0)``, orientation the rotation phi about Z."""
     half = 0.5 * phi
-    return pose_msg((x, y, 0.0), (0.0, 0.0, math.sin(half), math.cos(half)), frame_id=frame_id, stamp=stamp)
+    return pose_msg((x, y, 0.0), (0.0, 0.0, math.sin(half), math.cos(half)), frame_id=frame_id, stamp=stamp,
+                    out=out)
 
 
-def joint_state_msg(names: Sequence[str], state: SliderState, *, stamp) -> JointState:
-    """Commanded slider positions (m) and velocities (m/s) in ``names`` order."""
-    msg = JointState()
+def joint_state_msg(names: Sequence[str], state: SliderState, *, stamp,
+                    out: JointState | None = None) -> JointState:
+    """Commanded slider positions (m) and velocities (m/s) in ``names`` order; fills ``out`` if given."""
+    msg = JointState() if out is None else out
     msg.header.stamp = stamp
-    msg.name = list(names)
+    if list(msg.name) != list(names):
+        msg.name = list(names)
     msg.position = [float(v) for v in state.position]
     msg.velocity = [float(v) for v in state.velocity]
     return msg
 
 
-def float64_array_msg(names: Sequence[str], values: Sequence[float]) -> Float64MultiArray:
+def float64_array_msg(names: Sequence[str], values: Sequence[float],
+                      out: Float64MultiArray | None = None) -> Float64MultiArray:
     """Positions for a ``JointGroupPositionController`` (``joints`` order = ``names``)."""
-    msg = Float64MultiArray()
-    msg.layout.dim = [MultiArrayDimension(label="joints", size=len(names), stride=len(names))]
+    msg = Float64MultiArray() if out is None else out
+    if not msg.layout.dim:
+        msg.layout.dim = [MultiArrayDimension(label="joints", size=len(names), stride=len(names))]
     msg.data = [float(v) for v in values]
     return msg
 

@@ -585,18 +585,20 @@ class Mechanism:
                         and abs(psi) < 1.5 and abs(theta) < 1.5):
                     raise ConvergenceError("iterate left the workspace", reason="diverged",
                                            iterations=it, residual=err)
-                (e0, e1, e2), par, jac = self._kinematics(psi, theta, z, jacobian=True, check=False)
+                (e0, e1, e2), par = self._kinematics(psi, theta, z, jacobian=False, check=False)
+                f0, f1, f2 = e0 - d0, e1 - d1, e2 - d2
+                err = max(abs(f0), abs(f1), abs(f2))
+                if err <= tol_m:
+                    return ForwardResult(psi, theta, z, par[0], par[1], par[2], it, err)
+                if it == max_iterations:
+                    break
+                # the Jacobian only when a step is needed: the converged pose costs one plain inverse
+                _, _, jac = self._kinematics(psi, theta, z, jacobian=True, check=False)
             except ConvergenceError as exc:
                 raise ConvergenceError(
                     f"forward kinematics diverged after {it} iterations for d={(d0, d1, d2)} ({exc})",
                     reason="diverged" if exc.reason != "singular" else "singular", iterations=it,
                     residual=err) from None
-            f0, f1, f2 = e0 - d0, e1 - d1, e2 - d2
-            err = max(abs(f0), abs(f1), abs(f2))
-            if err <= tol_m:
-                return ForwardResult(psi, theta, z, par[0], par[1], par[2], it, err)
-            if it == max_iterations:
-                break
             step = _solve3(jac, (f0, f1, f2))
             if step is None:
                 raise ConvergenceError(f"forward kinematics: singular Jacobian at iteration {it}",

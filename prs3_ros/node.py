@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from typing import Any
 
 import rclpy
@@ -101,8 +102,16 @@ class Prs3Node(Node):
         self.create_subscription(PoseStamped, "pose_goal", self._on_goal, QoSProfile(depth=100))
         self.create_subscription(JointState, "joint_states", self._on_joint_states, qos)
         self._timer = self.create_timer(1.0 / self._settings["control_rate_hz"], self._on_cycle)
+        # /diagnostics on a timer of its own, so its work never lands inside a control cycle
+        self._diag_timer = self.create_timer(1.0 / self._settings["diagnostics_rate_hz"],
+                                             self._publish_diagnostics)
+        self._msgs = {"joints": JointState(), "offset": PoseStamped(), "pose": PoseStamped(),
+                      "array": Float64MultiArray()}
         self._cycle = 0
-        self._last_diag = 0.0
+        self._compute_s: deque[float] = deque(maxlen=2000)  # per-cycle compute time, for /diagnostics
+        self._period_s: deque[float] = deque(maxlen=2000)   # time between cycle starts
+        self._last_start = None
+        self.missed_cycles = 0
         self._rejected_at = -math.inf
         self._last_out = None
         self._measured_start = False
@@ -167,10 +176,15 @@ class Prs3Node(Node):
         self._settings = settings
         self.controller.configure(settings["mechanism"], settings["limits"])
         if settings["control_rate_hz"] != old["control_rate_hz"]:
+            self._last_start = None  # a new period: not a missed cycle
+            self._period_s.clear()
             self.controller.trajectory.set_cycle_time(1.0 / settings["control_rate_hz"])
-            self._timer.cancel()
             self.destroy_timer(self._timer)
             self._timer = self.create_timer(1.0 / settings["control_rate_hz"], self._on_cycle)
+        if settings["diagnostics_rate_hz"] != old["diagnostics_rate_hz"]:
+            self.destroy_timer(self._diag_timer)
+            self._diag_timer = self.create_timer(1.0 / settings["diagnostics_rate_hz"],
+                                                 self._publish_diagnostics)
         if (settings["command_out_type"], settings["command_out_topic"]) != (
                 old["command_out_type"], old["command_out_topic"]):
             self._make_command_publisher()
@@ -218,31 +232,47 @@ class Prs3Node(Node):
     def _on_cycle(self) -> None:
         if not self.context.ok():  # shutting down: the publishers are gone
             return
+        started = time.perf_counter()
+        if self._last_start is not None:
+            period = started - self._last_start
+            self._period_s.append(period)
+            if period > 1.5 / self._settings["control_rate_hz"]:
+                self.missed_cycles += 1
+        self._last_start = started
         if self._staged is not None:
             self._apply_staged()
         out = self.controller.step()
         self._last_out = out
         stamp = self.get_clock().now().to_msg()
         frame = self._settings["base_frame"]
-        joints = conv.joint_state_msg(self._settings["joint_names"], out.state, stamp=stamp)
-        joints.header.frame_id = frame
-        self._pub_joints.publish(joints)
-        self._pub_offset.publish(conv.offset_msg(out.x, out.y, out.phi, frame_id=frame, stamp=stamp))
+        names = self._settings["joint_names"]
+        msgs = self._msgs  # reused every cycle: building messages anew costs more than the kinematics
+        msgs["joints"].header.frame_id = frame
+        self._pub_joints.publish(conv.joint_state_msg(names, out.state, stamp=stamp, out=msgs["joints"]))
+        self._pub_offset.publish(conv.offset_msg(out.x, out.y, out.phi, frame_id=frame, stamp=stamp,
+                                                 out=msgs["offset"]))
         self._pub_pose.publish(conv.pose_msg((out.x, out.y, out.z),
                                              conv.quaternion_from_angles(out.psi, out.theta, out.phi),
-                                             frame_id=frame, stamp=stamp))
+                                             frame_id=frame, stamp=stamp, out=msgs["pose"]))
         if self._settings["command_out_type"] == "Float64MultiArray":
-            self._pub_command.publish(conv.float64_array_msg(self._settings["joint_names"],
-                                                             out.state.position))
+            self._pub_command.publish(conv.float64_array_msg(names, out.state.position, out=msgs["array"]))
         self._cycle += 1
-        now = time.monotonic()
-        if now - self._last_diag >= 1.0 / self._settings["diagnostics_rate_hz"]:
-            self._publish_diagnostics()
+        self._compute_s.append(time.perf_counter() - started)
+
+    def timing(self) -> dict[str, float]:
+        """Per-cycle compute time and control period over the last 2000 cycles (microseconds)."""
+        out: dict[str, float] = {"missed_cycles": self.missed_cycles}
+        for name, values in (("compute", self._compute_s), ("period", self._period_s)):
+            if values:
+                ordered = sorted(values)
+                out[f"{name}_p50_us"] = ordered[len(ordered) // 2] * 1e6
+                out[f"{name}_p99_us"] = ordered[min(len(ordered) - 1, int(0.99 * len(ordered)))] * 1e6
+                out[f"{name}_max_us"] = ordered[-1] * 1e6
+        return out
 
     # ------------------------------------------------------------------ diagnostics
     def _publish_diagnostics(self) -> None:
         now = time.monotonic()
-        self._last_diag = now
         ctl = self.controller
         out = self._last_out
         status = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: spindle head",
@@ -251,6 +281,7 @@ class Prs3Node(Node):
         values = {"goals_accepted": ctl.goals_accepted, "goals_rejected": ctl.goals_rejected,
                   "fk_failures": ctl.fk_failures, "holds": ctl.holds, "cycles": self._cycle,
                   "start": "measured joint_states" if self._measured_start else "home"}
+        values.update({k: f"{v:.1f}" if isinstance(v, float) else v for k, v in self.timing().items()})
         if out is not None:
             cond = ctl.mechanism.condition_number(out.psi, out.theta, out.z)
             values.update({"psi_rad": f"{out.psi:.9g}", "theta_rad": f"{out.theta:.9g}", "z_m": f"{out.z:.9g}",

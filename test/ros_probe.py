@@ -71,6 +71,7 @@ class Probe:
         self.node = rclpy.create_node("prs3_test_probe", namespace=namespace or None, context=self.context)
         self.lock = threading.Lock()
         self.joints: list[tuple[int, tuple, tuple]] = []
+        self.recv_times: list[float] = []  # time.monotonic() at arrival of each joint command
         self.offsets: dict[int, tuple[float, float, float]] = {}
         self.poses: dict[int, PoseStamped] = {}
         self.diagnostics: list = []
@@ -94,8 +95,10 @@ class Probe:
             pass
 
     def _on_joints(self, msg: JointState) -> None:
+        now = time.monotonic()
         with self.lock:
             self.joints.append((stamp_ns(msg.header.stamp), tuple(msg.position), tuple(msg.velocity)))
+            self.recv_times.append(now)
 
     def _on_offset(self, msg: PoseStamped) -> None:
         q = msg.pose.orientation
@@ -132,6 +135,7 @@ class Probe:
     def clear(self) -> None:
         with self.lock:
             self.joints.clear()
+            self.recv_times.clear()
             self.offsets.clear()
             self.poses.clear()
             self.diagnostics.clear()
