@@ -265,6 +265,9 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--config", required=True, help="parameter YAML, e.g. config/pm1.yaml")
     w.add_argument("--z-m", type=float, default=None, help="platform height [m] (default: home)")
     w.add_argument("--step-deg", type=float, default=0.5)
+    w.add_argument("--range-deg", type=float, default=None,
+                   help="scan +-RANGE in both tilts instead of the configured tilt limits (shows what the "
+                        "stroke and link length alone allow)")
     w.add_argument("--png", default=None, help="output PNG (default: workspace_<mechanism>.png)")
     w.add_argument("--json", action="store_true")
     return parser
@@ -283,6 +286,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(path)
         else:
             mech = mechanism_from_params(load_parameters(args.config))
+            if args.range_deg is not None:
+                import dataclasses
+
+                if not 0 < args.range_deg < 90:
+                    raise ValueError("--range-deg must lie in (0, 90)")
+                limit = math.radians(args.range_deg)
+                mech = dataclasses.replace(mech, tilt_max=(limit, limit))
             z = mech.home_z if args.z_m is None else args.z_m
             report = workspace_report(mech, z, args.step_deg)
             png = write_workspace_png(report, args.png or f"workspace_{mech.name}.png")

@@ -47,8 +47,8 @@ __all__ = [
 ]
 
 #: Condition number of the dimensionless slider Jacobian (see :meth:`Mechanism.condition_number`) above
-#: which a pose counts as near-singular. At home PM I gives about 1.8 and PM II about 2.3 with the default
-#: link length; 20 means a slider velocity error is amplified twenty-fold more in one direction of
+#: which a pose counts as near-singular. At home PM I gives 1.41 and PM II 2.82 with the default link
+#: length; 20 means a slider velocity error is amplified twenty-fold more in one direction of
 #: (psi, theta, z) than in another, which the node reports as a WARN and a controller should avoid.
 SINGULARITY_CONDITION_THRESHOLD = 20.0
 
