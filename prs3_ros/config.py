@@ -114,18 +114,34 @@ def mechanism_from_params(params: Mapping[str, Any]) -> Mechanism:
 
 @dataclass(frozen=True)
 class MotionLimits:
-    """Per-slider kinematic limits for trajectory generation (SI units)."""
+    """Per-joint kinematic limits for trajectory generation (SI units), one value per joint."""
 
-    max_velocity: tuple[float, float, float]
-    max_acceleration: tuple[float, float, float]
-    max_jerk: tuple[float, float, float]
+    max_velocity: tuple[float, ...]
+    max_acceleration: tuple[float, ...]
+    max_jerk: tuple[float, ...]
 
     def __post_init__(self) -> None:
+        count = len(tuple(self.max_velocity))
         for name in ("max_velocity", "max_acceleration", "max_jerk"):
             values = tuple(float(v) for v in getattr(self, name))
-            if len(values) != 3 or not all(math.isfinite(v) and v > 0.0 for v in values):
-                raise ValueError(f"{name} must be three positive finite numbers, got {values!r}")
+            if len(values) != count or count == 0 or not all(math.isfinite(v) and v > 0.0 for v in values):
+                raise ValueError(f"{name} must be {count or 'some'} positive finite numbers, got {values!r}")
             object.__setattr__(self, name, values)
+
+    @property
+    def dofs(self) -> int:
+        return len(self.max_velocity)
+
+    def scaled(self, k: float) -> "MotionLimits":
+        """The limits of the same motion slowed in time by ``1/k``: velocity k, acceleration k^2, jerk k^3."""
+        return MotionLimits(tuple(v * k for v in self.max_velocity),
+                            tuple(a * k * k for a in self.max_acceleration),
+                            tuple(j * k ** 3 for j in self.max_jerk))
+
+    def __add__(self, other: "MotionLimits") -> "MotionLimits":
+        """Concatenate the joints of two limit sets (e.g. X/Y axes and sliders)."""
+        return MotionLimits(self.max_velocity + other.max_velocity,
+                            self.max_acceleration + other.max_acceleration, self.max_jerk + other.max_jerk)
 
 
 def motion_limits_from_params(params: Mapping[str, Any]) -> MotionLimits:

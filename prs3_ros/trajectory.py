@@ -1,4 +1,4 @@
-"""Jerk-limited slider motion with ruckig (no ROS).
+"""Jerk-limited joint motion with ruckig (no ROS): the three sliders, or any set of joints.
 
 Each accepted goal is planned once, state to state, from the current commanded state (position, velocity,
 acceleration) with ``Ruckig.calculate``; every control cycle samples the plan at the elapsed time. That
@@ -12,7 +12,9 @@ import math
 from dataclasses import dataclass
 from typing import Sequence
 
-from ruckig import ControlInterface, InputParameter, Result, Ruckig, RuckigError, Trajectory
+from ruckig import ControlInterface, InputParameter, Result, Ruckig, RuckigError, Synchronization, Trajectory
+
+import numpy as np
 
 from .config import MotionLimits
 
@@ -37,42 +39,54 @@ class PlanError(ValueError):
 
 @dataclass(frozen=True)
 class SliderState:
-    """Commanded slider state: positions (m), velocities (m/s), accelerations (m/s^2), per slider."""
+    """Commanded joint state: positions (m), velocities (m/s), accelerations (m/s^2), per joint."""
 
-    position: tuple[float, float, float]
-    velocity: tuple[float, float, float]
-    acceleration: tuple[float, float, float]
+    position: tuple[float, ...]
+    velocity: tuple[float, ...]
+    acceleration: tuple[float, ...]
 
 
 class SliderTrajectory:
-    """Plans and samples jerk-limited motion of the three sliders.
+    """Plans and samples jerk-limited motion of ``limits.dofs`` joints (the three sliders by default).
 
     Args:
-        limits: per-slider velocity, acceleration and jerk limits.
-        stroke: ``(min_m, max_m)`` every planned position must stay inside.
+        limits: per-joint velocity, acceleration and jerk limits.
+        bounds: ``(min, max)`` every planned position must stay inside: one pair for all joints (the
+            stroke) or one pair per joint.
         cycle_time_s: control period; :meth:`step` advances by it.
-        start: initial slider positions at rest (m).
+        start: initial positions at rest.
+        names: joint names for messages (default ``leg 1``, ``leg 2``, ...).
+        bound_labels: what each joint's bounds are called in messages (default ``stroke``).
+        phase_sync: plan phase-synchronised motion (every joint's profile a scaled copy of the others',
+            so from rest to rest the motion is a straight line in joint space), where ruckig can.
     """
 
-    def __init__(self, limits: MotionLimits, stroke: tuple[float, float], *, cycle_time_s: float,
-                 start: Sequence[float]) -> None:
+    def __init__(self, limits: MotionLimits, bounds, *, cycle_time_s: float, start: Sequence[float],
+                 names: Sequence[str] | None = None, bound_labels: Sequence[str] | None = None,
+                 phase_sync: bool = False) -> None:
         if not (math.isfinite(cycle_time_s) and cycle_time_s > 0.0):
             raise ValueError(f"cycle_time_s must be positive, got {cycle_time_s!r}")
         self.cycle_time_s = float(cycle_time_s)
-        self._otg = Ruckig(3)
-        self.limits = limits
-        self.stroke = (float(stroke[0]), float(stroke[1]))
+        self.dofs = limits.dofs
+        self._otg = Ruckig(self.dofs)
+        self.names = tuple(names) if names is not None else tuple(f"leg {i + 1}" for i in range(self.dofs))
+        self.bound_labels = tuple(bound_labels) if bound_labels is not None else ("stroke",) * self.dofs
+        self.phase_sync = phase_sync
         self._trajectory: Trajectory | None = None
         self._elapsed = 0.0
+        self.set_limits(limits, bounds)
         self.reset(start)
 
     # ------------------------------------------------------------------ state
-    def reset(self, position: Sequence[float], velocity: Sequence[float] = (0.0, 0.0, 0.0),
-              acceleration: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
+    def reset(self, position: Sequence[float], velocity: Sequence[float] | None = None,
+              acceleration: Sequence[float] | None = None) -> None:
         """Drop any plan and take the given state (m, m/s, m/s^2); at rest by default."""
+        n = self.dofs
+        velocity = (0.0,) * n if velocity is None else velocity
+        acceleration = (0.0,) * n if acceleration is None else acceleration
         values = [tuple(float(v) for v in vec) for vec in (position, velocity, acceleration)]
-        if any(len(vec) != 3 or not all(math.isfinite(v) for v in vec) for vec in values):
-            raise PlanError(f"state must be three finite numbers each, got {values!r}", reason="non_finite")
+        if any(len(vec) != n or not all(math.isfinite(v) for v in vec) for vec in values):
+            raise PlanError(f"state must be {n} finite numbers each, got {values!r}", reason="non_finite")
         self._state = SliderState(*values)
         self._trajectory = None
         self._elapsed = 0.0
@@ -83,7 +97,7 @@ class SliderTrajectory:
         return self._state
 
     @property
-    def target(self) -> tuple[float, float, float] | None:
+    def target(self) -> tuple[float, ...] | None:
         """Target of the running plan, or None when idle."""
         return self._target if self._trajectory is not None else None
 
@@ -91,6 +105,16 @@ class SliderTrajectory:
     def moving(self) -> bool:
         """True while a plan is running (not yet at its end)."""
         return self._trajectory is not None
+
+    @property
+    def elapsed_s(self) -> float:
+        """Time since the running plan started (s)."""
+        return self._elapsed
+
+    @property
+    def plan_trajectory(self) -> Trajectory | None:
+        """The running ruckig trajectory (None when idle)."""
+        return self._trajectory
 
     @property
     def remaining_s(self) -> float:
@@ -101,7 +125,9 @@ class SliderTrajectory:
 
     # ------------------------------------------------------------------ planning
     def _input(self) -> InputParameter:
-        inp = InputParameter(3)
+        inp = InputParameter(self.dofs)
+        if self.phase_sync:
+            inp.synchronization = Synchronization.Phase
         inp.current_position = list(self._state.position)
         inp.current_velocity = list(self._state.velocity)
         inp.current_acceleration = list(self._state.acceleration)
@@ -111,7 +137,7 @@ class SliderTrajectory:
         return inp
 
     def _calculate(self, inp: InputParameter) -> Trajectory:
-        trajectory = Trajectory(3)
+        trajectory = Trajectory(self.dofs)
         try:
             result = self._otg.calculate(inp, trajectory)
         except RuckigError as exc:  # the Python binding throws on invalid input
@@ -121,14 +147,15 @@ class SliderTrajectory:
         return trajectory
 
     def _check_stroke(self, trajectory: Trajectory) -> None:
-        lo, hi = self.stroke
         for i, ext in enumerate(trajectory.position_extrema):
+            lo, hi = self.bounds[i]
+            label = self.bound_labels[i]
             if ext.min < lo - 1e-12:
-                raise PlanError(f"leg {i + 1} trajectory reaches {ext.min:.6g} m below stroke min {lo:.6g} m "
+                raise PlanError(f"{self.names[i]} trajectory reaches {ext.min:.6g} m below {label} min {lo:.6g} m "
                                 f"(overshoot at t = {ext.t_min:.3f} s)", reason="stroke", leg=i + 1,
                                 value=ext.min, bound=lo)
             if ext.max > hi + 1e-12:
-                raise PlanError(f"leg {i + 1} trajectory reaches {ext.max:.6g} m above stroke max {hi:.6g} m "
+                raise PlanError(f"{self.names[i]} trajectory reaches {ext.max:.6g} m above {label} max {hi:.6g} m "
                                 f"(overshoot at t = {ext.t_max:.3f} s)", reason="stroke", leg=i + 1,
                                 value=ext.max, bound=hi)
 
@@ -139,12 +166,12 @@ class SliderTrajectory:
         the stroke.
         """
         tgt = tuple(float(v) for v in target)
-        if len(tgt) != 3 or not all(math.isfinite(v) for v in tgt):
-            raise PlanError(f"target must be three finite numbers, got {tgt!r}", reason="non_finite")
+        if len(tgt) != self.dofs or not all(math.isfinite(v) for v in tgt):
+            raise PlanError(f"target must be {self.dofs} finite numbers, got {tgt!r}", reason="non_finite")
         inp = self._input()
         inp.target_position = list(tgt)
-        inp.target_velocity = [0.0, 0.0, 0.0]
-        inp.target_acceleration = [0.0, 0.0, 0.0]
+        inp.target_velocity = [0.0] * self.dofs
+        inp.target_acceleration = [0.0] * self.dofs
         trajectory = self._calculate(inp)
         self._check_stroke(trajectory)
         self._trajectory = trajectory
@@ -159,8 +186,8 @@ class SliderTrajectory:
         """
         inp = self._input()
         inp.control_interface = ControlInterface.Velocity
-        inp.target_velocity = [0.0, 0.0, 0.0]
-        inp.target_acceleration = [0.0, 0.0, 0.0]
+        inp.target_velocity = [0.0] * self.dofs
+        inp.target_acceleration = [0.0] * self.dofs
         try:
             trajectory = self._calculate(inp)
         except PlanError:
@@ -173,10 +200,16 @@ class SliderTrajectory:
         self._elapsed = 0.0
         return trajectory.duration
 
-    def set_limits(self, limits: MotionLimits, stroke: tuple[float, float]) -> None:
-        """New limits for the next plan (the running plan keeps the limits it was made with)."""
+    def set_limits(self, limits: MotionLimits, bounds) -> None:
+        """New limits and position bounds for the next plan (the running plan keeps its own)."""
+        if limits.dofs != self.dofs:
+            raise ValueError(f"limits for {limits.dofs} joints given to a {self.dofs}-joint trajectory")
+        pairs = [tuple(float(v) for v in b) for b in bounds] if np.ndim(bounds) == 2 else \
+            [(float(bounds[0]), float(bounds[1]))] * self.dofs
+        if len(pairs) != self.dofs:
+            raise ValueError(f"bounds must be one (min, max) pair or {self.dofs} of them")
         self.limits = limits
-        self.stroke = (float(stroke[0]), float(stroke[1]))
+        self.bounds = pairs
 
     def set_cycle_time(self, cycle_time_s: float) -> None:
         """New control period for the next :meth:`step`."""
@@ -193,7 +226,7 @@ class SliderTrajectory:
         duration = self._trajectory.duration
         if self._elapsed >= duration:
             pos, _, _ = self._trajectory.at_time(duration)
-            self._state = SliderState(tuple(pos), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+            self._state = SliderState(tuple(pos), (0.0,) * self.dofs, (0.0,) * self.dofs)
             self._trajectory = None
             return self._state
         pos, vel, acc = self._trajectory.at_time(self._elapsed)
