@@ -43,6 +43,7 @@ __all__ = [
     "WorkspaceError",
     "pm1",
     "pm2",
+    "rotate",
     "rotation",
 ]
 
@@ -643,6 +644,17 @@ class Mechanism:
     def home(self) -> tuple[float, float, float]:
         """Home pose ``(psi, theta, z) = (0, 0, home_z)``."""
         return (0.0, 0.0, self.home_z)
+
+
+def rotate(psi: float, theta: float, phi: float, v: Sequence[float]) -> tuple[float, float, float]:
+    """``Ry(theta) Rx(psi) Rz(phi) @ v`` for one vector, in plain math (the control-cycle path)."""
+    sp, cp, st, ct = math.sin(psi), math.cos(psi), math.sin(theta), math.cos(theta)
+    sf, cf = math.sin(phi), math.cos(phi)
+    vx, vy, vz = v
+    # Rz(phi) v, then Rx(psi), then Ry(theta)
+    ax, ay = cf * vx - sf * vy, sf * vx + cf * vy
+    by, bz = cp * ay - sp * vz, sp * ay + cp * vz
+    return (ct * ax + st * bz, by, -st * ax + ct * bz)
 
 
 def rotation(psi, theta, phi):

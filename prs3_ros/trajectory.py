@@ -124,16 +124,17 @@ class SliderTrajectory:
         return max(0.0, self._trajectory.duration - self._elapsed)
 
     # ------------------------------------------------------------------ planning
-    def _input(self) -> InputParameter:
+    def _input(self, limits: MotionLimits | None = None) -> InputParameter:
+        limits = self.limits if limits is None else limits
         inp = InputParameter(self.dofs)
         if self.phase_sync:
             inp.synchronization = Synchronization.Phase
         inp.current_position = list(self._state.position)
         inp.current_velocity = list(self._state.velocity)
         inp.current_acceleration = list(self._state.acceleration)
-        inp.max_velocity = list(self.limits.max_velocity)
-        inp.max_acceleration = list(self.limits.max_acceleration)
-        inp.max_jerk = list(self.limits.max_jerk)
+        inp.max_velocity = list(limits.max_velocity)
+        inp.max_acceleration = list(limits.max_acceleration)
+        inp.max_jerk = list(limits.max_jerk)
         return inp
 
     def _calculate(self, inp: InputParameter) -> Trajectory:
@@ -159,25 +160,34 @@ class SliderTrajectory:
                                 f"(overshoot at t = {ext.t_max:.3f} s)", reason="stroke", leg=i + 1,
                                 value=ext.max, bound=hi)
 
-    def plan(self, target: Sequence[float]) -> float:
-        """Re-plan from the current commanded state to ``target`` (m) at rest; returns the duration (s).
-
-        Raises :class:`PlanError` (and keeps the running plan) when ruckig fails or the motion would leave
-        the stroke.
-        """
+    def preview(self, target: Sequence[float], limits: MotionLimits | None = None) -> Trajectory:
+        """The plan :meth:`plan` would start (from the current state to ``target`` at rest, inside the
+        bounds), without starting it; ``limits`` overrides the limits for this plan only."""
         tgt = tuple(float(v) for v in target)
         if len(tgt) != self.dofs or not all(math.isfinite(v) for v in tgt):
             raise PlanError(f"target must be {self.dofs} finite numbers, got {tgt!r}", reason="non_finite")
-        inp = self._input()
+        inp = self._input(limits)
         inp.target_position = list(tgt)
         inp.target_velocity = [0.0] * self.dofs
         inp.target_acceleration = [0.0] * self.dofs
         trajectory = self._calculate(inp)
         self._check_stroke(trajectory)
+        return trajectory
+
+    def start(self, trajectory: Trajectory, target: Sequence[float]) -> float:
+        """Run a previewed plan from now; returns its duration (s)."""
         self._trajectory = trajectory
-        self._target = tgt
+        self._target = tuple(float(v) for v in target)
         self._elapsed = 0.0
         return trajectory.duration
+
+    def plan(self, target: Sequence[float]) -> float:
+        """Re-plan from the current commanded state to ``target`` (m) at rest; returns the duration (s).
+
+        Raises :class:`PlanError` (and keeps the running plan) when ruckig fails or the motion would leave
+        the bounds.
+        """
+        return self.start(self.preview(target), target)
 
     def hold(self) -> float:
         """Decelerate to rest within the limits (velocity control to zero); returns the time to stop (s).

@@ -1,0 +1,335 @@
+"""The five-axis control step without ROS: tool-tip goals -> X, Y and the three sliders, compensated.
+
+``interpolation="joint"``: ruckig plans the five joints; the tip then leaves the straight line between
+goals (the mapping is non-linear), and each move's largest deviation from that line is measured.
+``interpolation="tool"``: ruckig plans the tip and the tilt ``(x, y, z, psi, theta)`` phase-synchronised
+(a straight line from rest to rest) and every cycle solves the inverse for all five joints, so the tip
+follows the planned path exactly. Before such a plan starts, the joints' velocities and accelerations along
+it are checked at the control period; where a joint would exceed its limits, the tool-space limits are
+scaled down (a slower copy of the same path) until none does.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+from .config import MotionLimits
+from .controller import GoalRejected
+from .kinematics import ConvergenceError, WorkspaceError
+from .tcp import Machine
+from .trajectory import PlanError, SliderState, SliderTrajectory
+
+__all__ = ["FiveAxisController", "FiveAxisOutput", "JOINTS", "TOOL_COORDINATES"]
+
+JOINTS = ("axis X", "axis Y", "leg 1", "leg 2", "leg 3")
+TOOL_COORDINATES = ("tip x", "tip y", "tip z", "psi", "theta")
+#: Time step of the directional derivative that gives joint velocities in tool mode (s).
+_DERIVATIVE_STEP_S = 1e-4
+
+
+@dataclass(frozen=True)
+class FiveAxisOutput:
+    """One cycle: commanded joints ``(X, Y, d1, d2, d3)``, the tip in {M} and the head pose behind it,
+    and the largest distance of the tip from the current move's straight line so far (m)."""
+
+    state: SliderState
+    tip: tuple[float, float, float]
+    psi: float
+    theta: float
+    z: float
+    x: float
+    y: float
+    phi: float
+    fk_iterations: int
+    moving: bool
+    line_deviation_m: float
+
+
+def _segment_distance(p, a, b) -> float:
+    """Distance of point ``p`` from the segment ``a``-``b``."""
+    ab = [b[i] - a[i] for i in range(3)]
+    ap = [p[i] - a[i] for i in range(3)]
+    den = ab[0] ** 2 + ab[1] ** 2 + ab[2] ** 2
+    t = 0.0 if den == 0.0 else max(0.0, min(1.0, (ap[0] * ab[0] + ap[1] * ab[1] + ap[2] * ab[2]) / den))
+    return math.sqrt(sum((ap[i] - t * ab[i]) ** 2 for i in range(3)))
+
+
+class FiveAxisController:
+    """Tool-tip goals for a 3-PRS head on X/Y axes.
+
+    Args:
+        machine: head, tool and axes.
+        joint_limits: limits of the five joints ``(X, Y, d1, d2, d3)``.
+        tool_limits: limits of ``(tip x, tip y, tip z, psi, theta)`` (m, rad and their rates), used in
+            tool interpolation.
+        cycle_time_s: control period (s).
+        interpolation: ``"joint"`` or ``"tool"``.
+        start: initial joints; default X = Y = 0 (or mid-travel) and the head at home.
+    """
+
+    def __init__(self, machine: Machine, joint_limits: MotionLimits, tool_limits: MotionLimits, *,
+                 cycle_time_s: float, interpolation: str = "joint",
+                 start: Sequence[float] | None = None) -> None:
+        if joint_limits.dofs != 5 or tool_limits.dofs != 5:
+            raise ValueError("five-axis limits need five values each")
+        self.machine = machine
+        self.joint_limits = joint_limits
+        self.tool_limits = tool_limits
+        self.interpolation = self._check_interpolation(interpolation)
+        if start is None:
+            xy = [0.0 if lo <= 0.0 <= hi else 0.5 * (lo + hi) for lo, hi in (machine.x_travel, machine.y_travel)]
+            start = tuple(xy) + machine.head.inverse_tuple(*machine.head.home)
+        self.joints = SliderTrajectory(joint_limits, machine.bounds, cycle_time_s=cycle_time_s, start=start,
+                                       names=JOINTS, bound_labels=("travel", "travel", "stroke", "stroke",
+                                                                   "stroke"))
+        self.tool = SliderTrajectory(tool_limits, self._tool_bounds(), cycle_time_s=cycle_time_s,
+                                     start=(0.0,) * 5, names=TOOL_COORDINATES,
+                                     bound_labels=("", "", "", "tilt", "tilt"), phase_sync=True)
+        self.goals_accepted = 0
+        self.goals_rejected = 0
+        self.fk_failures = 0
+        self.holds = 0
+        self.last_rejection: GoalRejected | None = None
+        self.last_hold_reason: str | None = None
+        self.moves_completed = 0
+        self.last_move_deviation_m: float | None = None
+        self.last_limit_scale = 1.0
+        pose = machine.forward(start)
+        self._out = FiveAxisOutput(self.joints.state, pose.tip, pose.psi, pose.theta, pose.z, pose.x,
+                                   pose.y, pose.phi, pose.iterations, False, 0.0)
+        self._previous = self._out
+        self._move: tuple | None = None  # (start tip, goal tip)
+        self._deviation = 0.0
+        self._pending: tuple | None = None
+
+    @staticmethod
+    def _check_interpolation(value: str) -> str:
+        if value not in ("joint", "tool"):
+            raise ValueError(f"interpolation must be 'joint' or 'tool', got {value!r}")
+        return value
+
+    def _tool_bounds(self):
+        pmax, tmax = self.machine.head.tilt_max
+        return [(-math.inf, math.inf)] * 3 + [(-pmax, pmax), (-tmax, tmax)]
+
+    @property
+    def mechanism(self):
+        return self.machine.head
+
+    @property
+    def trajectory(self) -> SliderTrajectory:
+        """The planner that drives the joints now."""
+        return self.tool if self.interpolation == "tool" else self.joints
+
+    def _reject(self, message: str, **info) -> GoalRejected:
+        err = GoalRejected(message, **info)
+        self.goals_rejected += 1
+        self.last_rejection = err
+        return err
+
+    def reject(self, message: str, *, limit: str) -> GoalRejected:
+        """Record a goal refused before it reached the kinematics (bad message, wrong frame)."""
+        return self._reject(message, limit=limit)
+
+    # ------------------------------------------------------------------ goals
+    def submit(self, tip: Sequence[float], psi: float, theta: float) -> tuple[float, ...]:
+        """Check a tool-tip goal (tip in {M}, tool axis at tilt ``(psi, theta)``) and move towards it.
+
+        Returns the joint targets ``(X, Y, d1, d2, d3)``; raises :class:`GoalRejected` with the reason
+        (the running motion continues unchanged)."""
+        tip = tuple(float(v) for v in tip)
+        try:
+            target = self.machine.inverse(tip, psi, theta)
+        except (WorkspaceError, ConvergenceError) as exc:
+            raise self._reject(str(exc), limit=getattr(exc, "limit", "reach"), leg=getattr(exc, "leg", None),
+                               value=getattr(exc, "value", None), bound=getattr(exc, "bound", None))
+        try:
+            if self.interpolation == "joint":
+                self.joints.plan(target)
+            else:
+                self._plan_tool(tip, float(psi), float(theta))
+        except PlanError as exc:
+            if exc.reason == "ruckig":
+                self.trajectory.hold()
+                self.holds += 1
+                self.last_hold_reason = str(exc)
+            raise self._reject(str(exc), limit="trajectory_stroke" if exc.reason == "stroke" else exc.reason,
+                               leg=exc.leg, value=exc.value, bound=exc.bound)
+        except WorkspaceError as exc:
+            raise self._reject(f"the straight tool path leaves the workspace: {exc}", limit=exc.limit,
+                               leg=exc.leg, value=exc.value, bound=exc.bound)
+        self._start_move(tip)
+        self.goals_accepted += 1
+        self.last_rejection = None
+        return target
+
+    def _start_move(self, goal_tip) -> None:
+        if self._move is not None:
+            self._finish_move()
+        self._move = (self._out.tip, goal_tip)
+        self._deviation = 0.0
+
+    def _finish_move(self) -> None:
+        self.last_move_deviation_m = self._deviation
+        self.moves_completed += 1
+        self._move = None
+
+    def _plan_tool(self, tip, psi: float, theta: float) -> None:
+        if not self.tool.moving:  # start from where the joints are
+            out = self._out
+            self.tool.reset(out.tip + (out.psi, out.theta))
+        target = tip + (psi, theta)
+        limits = self.tool_limits
+        scale = 1.0
+        for _ in range(6):
+            trajectory = self.tool.preview(target, limits)
+            ratio = self._joint_limit_ratio(trajectory)
+            if ratio <= 1.0:
+                self.tool.start(trajectory, target)
+                self.last_limit_scale = scale
+                return
+            # a slower copy of the same path: velocities scale with k, accelerations with k^2
+            k = 0.98 / ratio
+            scale *= k
+            limits = limits.scaled(k)
+        raise PlanError(f"no tool-space speed keeps the joints within their limits (last scale {scale:.3g})",
+                        reason="joint_limits")
+
+    def _joint_limit_ratio(self, trajectory) -> float:
+        """Largest ratio of a joint's velocity or acceleration to its limit along ``trajectory``, taken at
+        the control period exactly as the cycle will command them (accelerations as a square root, the
+        time scale that would fix them). Raises ``WorkspaceError`` where the path leaves the workspace."""
+        dt = self.tool.cycle_time_s
+        count = max(1, int(math.ceil(trajectory.duration / dt)))
+        v_prev = self._out.state.velocity
+        vmax, amax = self.joint_limits.max_velocity, self.joint_limits.max_acceleration
+        worst = 0.0
+        for k in range(1, count + 1):
+            pos, vel, _ = trajectory.at_time(min(k * dt, trajectory.duration))
+            self.machine.inverse(pos[:3], pos[3], pos[4])  # every commanded pose inside the limits
+            _, v = self._joints_at(pos, vel)
+            for i in range(5):
+                worst = max(worst, abs(v[i]) / vmax[i], math.sqrt(abs(v[i] - v_prev[i]) / dt / amax[i]))
+            v_prev = v
+        return worst
+
+    def _joints_at(self, pos, vel) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """Joints and joint velocities at a tool-space state: the inverse and its directional derivative
+        along the tool velocity (central difference, exact to ~1e-12 of the velocity)."""
+        q = self.machine.inverse(pos[:3], pos[3], pos[4], check=False)
+        h = _DERIVATIVE_STEP_S
+        ahead = [p + h * v for p, v in zip(pos, vel)]
+        behind = [p - h * v for p, v in zip(pos, vel)]
+        qa = self.machine.inverse(ahead[:3], ahead[3], ahead[4], check=False)
+        qb = self.machine.inverse(behind[:3], behind[3], behind[4], check=False)
+        return q, tuple((a - b) / (2.0 * h) for a, b in zip(qa, qb))
+
+    # ------------------------------------------------------------------ configuration
+    def configure(self, machine: Machine, joint_limits: MotionLimits, tool_limits: MotionLimits,
+                  interpolation: str) -> bool:
+        """Stage new settings; applied at the start of a cycle once the head is at rest."""
+        self._check_interpolation(interpolation)
+        self._pending = (machine, joint_limits, tool_limits, interpolation)
+        return self._apply_pending()
+
+    @property
+    def pending_configuration(self) -> bool:
+        return self._pending is not None
+
+    def _apply_pending(self) -> bool:
+        if self._pending is None or self.trajectory.moving:
+            return False
+        machine, joint_limits, tool_limits, interpolation = self._pending
+        self._pending = None
+        self.machine, self.joint_limits, self.tool_limits = machine, joint_limits, tool_limits
+        self.interpolation = interpolation
+        self.joints.set_limits(joint_limits, machine.bounds)
+        self.tool.set_limits(tool_limits, self._tool_bounds())
+        return True
+
+    def set_measured(self, position: Sequence[float]) -> bool:
+        """Start from measured joints ``(X, Y, d1, d2, d3)`` before the first goal; returns whether taken."""
+        if self.goals_accepted or self.trajectory.moving:
+            return False
+        pos = tuple(float(v) for v in position)
+        if len(pos) != 5 or not all(math.isfinite(v) for v in pos):
+            return False
+        try:
+            pose = self.machine.forward(pos, (self._out.psi, self._out.theta, self._out.z))
+        except (ConvergenceError, WorkspaceError):
+            return False
+        self.joints.reset(pos)
+        self._out = self._previous = FiveAxisOutput(self.joints.state, pose.tip, pose.psi, pose.theta, pose.z,
+                                                    pose.x, pose.y, pose.phi, pose.iterations, False, 0.0)
+        return True
+
+    # ------------------------------------------------------------------ the cycle
+    def step(self) -> FiveAxisOutput:
+        """One control cycle; never returns a non-finite value (a failed solve keeps the last pose)."""
+        self._apply_pending()
+        last = self._out
+        try:
+            out = self._step_tool() if self.interpolation == "tool" else self._step_joint()
+        except (ConvergenceError, WorkspaceError):
+            self.fk_failures += 1
+            out = FiveAxisOutput(last.state, last.tip, last.psi, last.theta, last.z, last.x, last.y, last.phi,
+                                 -1, self.trajectory.moving, self._deviation)
+        if self._move is not None:
+            self._deviation = max(self._deviation, _segment_distance(out.tip, *self._move))
+            out = FiveAxisOutput(out.state, out.tip, out.psi, out.theta, out.z, out.x, out.y, out.phi,
+                                 out.fk_iterations, out.moving, self._deviation)
+            if not out.moving:
+                self._finish_move()
+        self._previous, self._out = last, out
+        return out
+
+    def _step_joint(self) -> FiveAxisOutput:
+        state = self.joints.step()
+        last, before = self._out, self._previous
+        guess = (2.0 * last.psi - before.psi, 2.0 * last.theta - before.theta, 2.0 * last.z - before.z)
+        try:
+            pose = self.machine.forward(state.position, guess)
+        except ConvergenceError:
+            pose = self.machine.forward(state.position, (last.psi, last.theta, last.z))
+        return FiveAxisOutput(state, pose.tip, pose.psi, pose.theta, pose.z, pose.x, pose.y, pose.phi,
+                              pose.iterations, self.joints.moving, 0.0)
+
+    def _step_tool(self) -> FiveAxisOutput:
+        s = self.tool.step()
+        tip, psi, theta = s.position[:3], s.position[3], s.position[4]
+        _, _, z, x, y, phi = self.machine.head_pose_for_tip(tip, psi, theta)
+        q, vel = self._joints_at(s.position, s.velocity)
+        dt = self.tool.cycle_time_s
+        acc = tuple((v - w) / dt for v, w in zip(vel, self._out.state.velocity))
+        state = SliderState(q, vel, acc)
+        self.joints.reset(q, vel, acc)  # the joint planner follows, to take over in joint mode
+        return FiveAxisOutput(state, tuple(tip), psi, theta, z, x, y, phi, 0, self.tool.moving, 0.0)
+
+    # ------------------------------------------------------------------ output helpers
+    def sample(self, period_s: float) -> list[tuple[float, SliderState]]:
+        """The rest of the running plan as joint states every ``period_s`` (for JointTrajectory output)."""
+        if self.interpolation == "joint":
+            return self.joints.sample(period_s)
+        out = []
+        prev_t, prev_v = 0.0, self._out.state.velocity
+        for t, s in self.tool.sample(period_s):
+            q, v = self._joints_at(s.position, s.velocity)
+            out.append((t, SliderState(q, v, tuple((a - b) / (t - prev_t) for a, b in zip(v, prev_v)))))
+            prev_t, prev_v = t, v
+        return out
+
+    def near_limits(self, out: FiveAxisOutput) -> list[str]:
+        """Limits the commanded joints are close to (as the three-slider controller reports them)."""
+        notes = []
+        for i, (lo, hi) in enumerate(self.machine.bounds):
+            margin = 0.02 * (hi - lo)
+            value = out.state.position[i]
+            if value - lo < margin or hi - value < margin:
+                notes.append(f"{JOINTS[i]} at {value:.6g} m within {margin:.3g} m of [{lo:.6g}, {hi:.6g}] m")
+        for name, value, bound in (("psi", out.psi, self.machine.head.tilt_max[0]),
+                                   ("theta", out.theta, self.machine.head.tilt_max[1])):
+            if abs(value) > 0.98 * bound:
+                notes.append(f"tilt {name} {value:.6g} rad near limit {bound:.6g} rad")
+        return notes

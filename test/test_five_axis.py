@@ -1,0 +1,110 @@
+"""Five-axis controller without ROS: tool interpolation keeps the tip on the line, joint interpolation
+reports its deviation, both keep every joint inside its limits."""
+
+import math
+
+import numpy as np
+import pytest
+
+from prs3_ros.config import MotionLimits
+from prs3_ros.controller import GoalRejected
+from prs3_ros.five_axis import FiveAxisController, _segment_distance
+from prs3_ros.kinematics import pm1, pm2
+from prs3_ros.tcp import Machine
+
+DT = 0.002
+JOINT = MotionLimits(max_velocity=(0.2, 0.2, 0.1, 0.1, 0.1), max_acceleration=(2.0, 2.0, 1.0, 1.0, 1.0),
+                     max_jerk=(40.0, 40.0, 20.0, 20.0, 20.0))
+TOOL = MotionLimits(max_velocity=(0.1, 0.1, 0.05, 0.5, 0.5), max_acceleration=(1.0, 1.0, 0.5, 5.0, 5.0),
+                    max_jerk=(20.0, 20.0, 10.0, 100.0, 100.0))
+
+
+def machine(head=None):
+    return Machine(head or pm1(tilt_max=(0.5236, 0.5236)), tool_offset=(0.0, 0.0, -0.12))
+
+
+def tip_at_home(m):
+    head = m.head
+    return m.tip_of(0.0, 0.0, 0.0, 0.0, head.home_z, 0.0, 0.0, 0.0)
+
+
+def run(ctl, cycles):
+    return [ctl.step() for _ in range(cycles)]
+
+
+def check_joint_limits(outs, limits=JOINT, dt=DT):
+    pos = np.array([o.state.position for o in outs])
+    vel = np.array([o.state.velocity for o in outs])
+    assert np.isfinite(pos).all() and np.isfinite(vel).all()
+    assert (np.abs(vel) <= np.array(limits.max_velocity) * (1 + 1e-9)).all(), np.abs(vel).max(axis=0)
+    acc = np.diff(vel, axis=0) / dt
+    assert (np.abs(acc) <= np.array(limits.max_acceleration) * (1 + 1e-6)).all(), np.abs(acc).max(axis=0)
+
+
+@pytest.mark.parametrize("head", [pm1(tilt_max=(0.5236, 0.5236)), pm2(tilt_max=(0.5236, 0.5236))],
+                         ids=["pm1", "pm2"])
+def test_tool_interpolation_keeps_the_tip_on_the_line(head):
+    m = machine(head)
+    ctl = FiveAxisController(m, JOINT, TOOL, cycle_time_s=DT, interpolation="tool")
+    a = tip_at_home(m)
+    b = (a[0] + 0.03, a[1] - 0.02, a[2] + 0.005)
+    ctl.submit(a, 0.0, 0.0)
+    run(ctl, 50)
+    target = ctl.submit(b, 0.25, -0.2)
+    outs = run(ctl, 2000)
+    assert not outs[-1].moving
+    for o in outs:
+        assert _segment_distance(o.tip, a, b) < 1e-9
+        # the commanded joints really put the tip there
+        back = m.forward(o.state.position)
+        assert max(abs(p - q) for p, q in zip(back.tip, o.tip)) < 1e-9
+    np.testing.assert_allclose(outs[-1].state.position, target, atol=1e-9)
+    check_joint_limits(outs)
+    assert ctl.last_move_deviation_m < 1e-9
+
+
+def test_tool_limits_are_scaled_when_a_joint_would_exceed_its_own():
+    m = machine()
+    slow_joints = MotionLimits(max_velocity=(0.2, 0.2, 0.02, 0.02, 0.02),
+                               max_acceleration=(2.0, 2.0, 0.2, 0.2, 0.2), max_jerk=(40.0,) * 2 + (20.0,) * 3)
+    ctl = FiveAxisController(m, slow_joints, TOOL, cycle_time_s=DT, interpolation="tool")
+    a = tip_at_home(m)
+    ctl.submit(a, 0.3, 0.0)
+    outs = run(ctl, 4000)
+    assert ctl.last_limit_scale < 0.9  # it had to slow down
+    check_joint_limits(outs, slow_joints)
+    assert max(np.abs([o.state.velocity for o in outs]).max(axis=0)[2:]) > 0.5 * 0.02  # but not crawl
+
+
+def test_joint_interpolation_reports_the_deviation_from_the_line():
+    m = machine()
+    ctl = FiveAxisController(m, JOINT, TOOL, cycle_time_s=DT, interpolation="joint")
+    a = tip_at_home(m)
+    ctl.submit(a, 0.0, 0.0)
+    run(ctl, 10)
+    b = (a[0] + 0.02, a[1], a[2])
+    ctl.submit(b, 0.3, 0.2)
+    outs = run(ctl, 3000)
+    assert not outs[-1].moving
+    measured = max(_segment_distance(o.tip, a, b) for o in outs)
+    assert ctl.last_move_deviation_m == pytest.approx(measured, abs=1e-12)
+    assert measured > 1e-4  # joint space really bends the tip path
+    np.testing.assert_allclose(outs[-1].tip, b, atol=1e-9)
+    check_joint_limits(outs)
+
+
+def test_bad_tip_goals_refused_motion_untouched():
+    m = machine()
+    ctl = FiveAxisController(m, JOINT, TOOL, cycle_time_s=DT, interpolation="tool")
+    a = tip_at_home(m)
+    ctl.submit((a[0] + 0.01, a[1], a[2]), 0.1, 0.0)
+    run(ctl, 10)
+    before = ctl.trajectory.target
+    for goal, limit in [(((0.5, 0.0, a[2]), 0.0, 0.0), "xy_travel"), (((0.0, 0.0, a[2] + 0.2), 0.0, 0.0), "stroke"),
+                        (((math.nan, 0.0, a[2]), 0.0, 0.0), "non_finite"), (((0.0, 0.0, a[2]), 0.9, 0.0), "tilt")]:
+        with pytest.raises(GoalRejected) as err:
+            ctl.submit(*goal)
+        assert err.value.limit == limit
+        assert ctl.trajectory.target == before
+    outs = run(ctl, 2000)
+    np.testing.assert_allclose(outs[-1].tip, (a[0] + 0.01, a[1], a[2]), atol=1e-9)
