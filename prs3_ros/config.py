@@ -14,8 +14,8 @@ from typing import Any, Mapping
 
 from .kinematics import Leg, Mechanism, pm1, pm2
 
-__all__ = ["DEFAULTS", "MotionLimits", "flatten", "load_parameters", "mechanism_from_params",
-           "motion_limits_from_params"]
+__all__ = ["DEFAULTS", "MotionLimits", "flatten", "load_parameters", "machine_from_params",
+           "mechanism_from_params", "motion_limits_from_params", "five_axis_limits_from_params"]
 
 NODE_NAME = "prs3_kinematics"
 
@@ -42,6 +42,18 @@ DEFAULTS: dict[str, Any] = {
     "limits.max_velocity_m_s": [0.1, 0.1, 0.1],
     "limits.max_acceleration_m_s2": [1.0, 1.0, 1.0],
     "limits.max_jerk_m_s3": [20.0, 20.0, 20.0],
+    # five-axis (axes: head_xy): the head on the machine's X/Y axes, tool tip in the platform frame
+    "machine.tool_length_m": 0.1,         # tool tip at (tool_offset_xy_m, -tool_length_m) in the platform frame
+    "machine.tool_offset_xy_m": [0.0, 0.0],
+    "machine.base_offset_m": [0.0, 0.0, 0.0],   # origin of the head's base frame in {M} at X = Y = 0
+    "machine.xy_travel_m": [-0.3, 0.3, -0.3, 0.3],  # [x min, x max, y min, y max]
+    "limits.xy_max_velocity_m_s": [0.2, 0.2],
+    "limits.xy_max_acceleration_m_s2": [2.0, 2.0],
+    "limits.xy_max_jerk_m_s3": [40.0, 40.0],
+    # tool space (interpolation: tool): [tip x, tip y, tip z in m/s...; psi, theta in rad/s...]
+    "limits.tool_max_velocity": [0.05, 0.05, 0.05, 0.5, 0.5],
+    "limits.tool_max_acceleration": [0.5, 0.5, 0.5, 5.0, 5.0],
+    "limits.tool_max_jerk": [10.0, 10.0, 10.0, 100.0, 100.0],
 }
 
 
@@ -149,3 +161,29 @@ def motion_limits_from_params(params: Mapping[str, Any]) -> MotionLimits:
     return MotionLimits(max_velocity=tuple(_floats(params, "limits.max_velocity_m_s", 3)),
                         max_acceleration=tuple(_floats(params, "limits.max_acceleration_m_s2", 3)),
                         max_jerk=tuple(_floats(params, "limits.max_jerk_m_s3", 3)))
+
+
+def machine_from_params(params: Mapping[str, Any], mechanism: Mechanism | None = None):
+    """The five-axis :class:`~prs3_ros.tcp.Machine` (head on X/Y axes, tool) the parameters describe."""
+    from .tcp import Machine
+
+    head = mechanism_from_params(params) if mechanism is None else mechanism
+    length = float(_get(params, "machine.tool_length_m"))
+    if not math.isfinite(length):
+        raise ValueError(f"machine.tool_length_m must be finite, got {length!r}")
+    ox, oy = _floats(params, "machine.tool_offset_xy_m", 2)
+    travel = _floats(params, "machine.xy_travel_m", 4)
+    return Machine(head, tool_offset=(ox, oy, -length),
+                   base_offset=tuple(_floats(params, "machine.base_offset_m", 3)),
+                   x_travel=(travel[0], travel[1]), y_travel=(travel[2], travel[3]))
+
+
+def five_axis_limits_from_params(params: Mapping[str, Any]) -> tuple[MotionLimits, MotionLimits]:
+    """``(joint limits of X, Y, d1, d2, d3; tool-space limits of x, y, z, psi, theta)``."""
+    xy = MotionLimits(max_velocity=tuple(_floats(params, "limits.xy_max_velocity_m_s", 2)),
+                      max_acceleration=tuple(_floats(params, "limits.xy_max_acceleration_m_s2", 2)),
+                      max_jerk=tuple(_floats(params, "limits.xy_max_jerk_m_s3", 2)))
+    tool = MotionLimits(max_velocity=tuple(_floats(params, "limits.tool_max_velocity", 5)),
+                        max_acceleration=tuple(_floats(params, "limits.tool_max_acceleration", 5)),
+                        max_jerk=tuple(_floats(params, "limits.tool_max_jerk", 5)))
+    return xy + motion_limits_from_params(params), tool

@@ -197,6 +197,14 @@ class SpindleHeadController:
         psi, theta, z, x, y, phi = self._pose
         return CycleOutput(state, psi, theta, z, x, y, phi, iterations, self.trajectory.moving)
 
+    def set_cycle_time(self, cycle_time_s: float) -> None:
+        """New control period from the next cycle on."""
+        self.trajectory.set_cycle_time(cycle_time_s)
+
+    def sample(self, period_s: float):
+        """The rest of the running plan every ``period_s`` (for JointTrajectory output)."""
+        return self.trajectory.sample(period_s)
+
     # ------------------------------------------------------------------ monitoring
     def near_limits(self, out: CycleOutput) -> list[str]:
         """Human-readable list of the limits the commanded state is close to (empty when clear)."""

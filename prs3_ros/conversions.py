@@ -21,7 +21,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from .kinematics import Mechanism, rotation
 from .trajectory import SliderState
 
-__all__ = ["InvalidMessage", "goal_from_pose", "quaternion_from_angles", "joint_state_msg", "pose_goal_msg", "pose_msg",
+__all__ = ["InvalidMessage", "goal_from_pose", "quaternion_from_angles", "tool_goal_from_pose", "joint_state_msg", "pose_goal_msg", "pose_msg",
            "positions_from_joint_state", "quaternion_from_matrix", "tilt_from_quaternion"]
 
 #: A goal quaternion whose norm is within this of 1 is normalised; further off, it is refused.
@@ -177,7 +177,21 @@ def joint_trajectory_msg(names: Sequence[str], samples: Sequence[tuple[float, Sl
     return msg
 
 
-def positions_from_joint_state(msg: JointState, names: Sequence[str]) -> tuple[float, float, float] | None:
+def tool_goal_from_pose(msg: PoseStamped, *, machine_frame: str) -> tuple[tuple[float, float, float], float, float]:
+    """``(tip, psi, theta)`` of a tool goal: tip position in the machine frame (m), tilt of the tool axis
+    (the orientation's third column). Raises :class:`InvalidMessage` like :func:`goal_from_pose`."""
+    if msg.header.frame_id != machine_frame:
+        raise InvalidMessage(f"tool goal frame '{msg.header.frame_id}' is not the machine frame "
+                             f"'{machine_frame}'", limit="frame")
+    p = msg.pose.position
+    if not all(math.isfinite(v) for v in (p.x, p.y, p.z)):
+        raise InvalidMessage(f"non-finite tool tip ({p.x:.6g}, {p.y:.6g}, {p.z:.6g})", limit="non_finite")
+    q = msg.pose.orientation
+    psi, theta = tilt_from_quaternion(q.x, q.y, q.z, q.w)
+    return (p.x, p.y, p.z), psi, theta
+
+
+def positions_from_joint_state(msg: JointState, names: Sequence[str]) -> tuple[float, ...] | None:
     """Slider positions in ``names`` order from a ``JointState`` that may list joints in any order;
     None when a name is missing or a value is non-finite."""
     index = {name: i for i, name in enumerate(msg.name)}
@@ -187,4 +201,4 @@ def positions_from_joint_state(msg: JointState, names: Sequence[str]) -> tuple[f
         if i is None or i >= len(msg.position) or not math.isfinite(msg.position[i]):
             return None
         out.append(float(msg.position[i]))
-    return (out[0], out[1], out[2])
+    return tuple(out)

@@ -100,9 +100,15 @@ class FiveAxisController:
         self._out = FiveAxisOutput(self.joints.state, pose.tip, pose.psi, pose.theta, pose.z, pose.x,
                                    pose.y, pose.phi, pose.iterations, False, 0.0)
         self._previous = self._out
+        self._sync_tool()
         self._move: tuple | None = None  # (start tip, goal tip)
         self._deviation = 0.0
         self._pending: tuple | None = None
+
+    def _sync_tool(self) -> None:
+        """Put the (idle) tool-space planner where the joints are, at rest."""
+        out = self._out
+        self.tool.reset(out.tip + (out.psi, out.theta))
 
     @staticmethod
     def _check_interpolation(value: str) -> str:
@@ -178,8 +184,7 @@ class FiveAxisController:
 
     def _plan_tool(self, tip, psi: float, theta: float) -> None:
         if not self.tool.moving:  # start from where the joints are
-            out = self._out
-            self.tool.reset(out.tip + (out.psi, out.theta))
+            self._sync_tool()
         target = tip + (psi, theta)
         limits = self.tool_limits
         scale = 1.0
@@ -247,7 +252,14 @@ class FiveAxisController:
         self.interpolation = interpolation
         self.joints.set_limits(joint_limits, machine.bounds)
         self.tool.set_limits(tool_limits, self._tool_bounds())
+        self.joints.reset(self._out.state.position)
+        self._sync_tool()
         return True
+
+    def set_cycle_time(self, cycle_time_s: float) -> None:
+        """New control period from the next cycle on."""
+        self.joints.set_cycle_time(cycle_time_s)
+        self.tool.set_cycle_time(cycle_time_s)
 
     def set_measured(self, position: Sequence[float]) -> bool:
         """Start from measured joints ``(X, Y, d1, d2, d3)`` before the first goal; returns whether taken."""
@@ -263,6 +275,7 @@ class FiveAxisController:
         self.joints.reset(pos)
         self._out = self._previous = FiveAxisOutput(self.joints.state, pose.tip, pose.psi, pose.theta, pose.z,
                                                     pose.x, pose.y, pose.phi, pose.iterations, False, 0.0)
+        self._sync_tool()
         return True
 
     # ------------------------------------------------------------------ the cycle

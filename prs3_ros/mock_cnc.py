@@ -4,7 +4,9 @@ Patterns (all SI units):
   step     one goal (``--psi``, ``--theta``, ``--z``), repeated every ``--hold-s`` with alternating sign
   circle   psi = A sin(w t), theta = A cos(w t) at ``--rate-hz`` goals per second (period ``--period-s``)
   random   a random walk inside the reachable workspace (checked with the kinematics), seeded
-With ``--malformed-every N`` every N-th message is broken (NaN, inf, zero quaternion, wrong frame,
+With a head_xy configuration (``axes: head_xy``) the goals are tool-tip goals on ``tool_goal`` in the
+machine frame: the tip held at ``--tip`` (default: under the head at home) while the tool axis follows the
+pattern, the classic RTCP check. With ``--malformed-every N`` every N-th message is broken (NaN, inf, zero quaternion, wrong frame,
 out-of-range tilt, unreachable z, in turn), for tests of the node's input checks.
 """
 
@@ -22,8 +24,8 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from .config import load_parameters, mechanism_from_params
-from .conversions import pose_goal_msg
+from .config import load_parameters, machine_from_params, mechanism_from_params
+from .conversions import pose_goal_msg, pose_msg, quaternion_from_angles
 from .kinematics import Mechanism, WorkspaceError, pm1
 
 MALFORMED_KINDS = ("nan", "inf", "zero_quaternion", "wrong_frame", "tilt", "unreachable_z")
@@ -79,12 +81,16 @@ def malformed(kind: str, good: PoseStamped, mech: Mechanism) -> PoseStamped:
 class MockCnc(Node):
     """Publishes one pattern of pose goals on ``pose_goal``."""
 
-    def __init__(self, args: argparse.Namespace, mech: Mechanism) -> None:
+    def __init__(self, args: argparse.Namespace, mech: Mechanism, machine=None, machine_frame: str = "") -> None:
         super().__init__("prs3_mock_cnc")
         self.args = args
         self.mech = mech
+        self.machine = machine
+        self.machine_frame = machine_frame
         self.z = mech.home_z if args.z is None else args.z
-        self.pub = self.create_publisher(PoseStamped, "pose_goal",
+        if machine is not None:
+            self.tip = tuple(args.tip) if args.tip else machine.tip_of(0.0, 0.0, 0.0, 0.0, self.z, 0.0, 0.0, 0.0)
+        self.pub = self.create_publisher(PoseStamped, "tool_goal" if machine is not None else "pose_goal",
                                          QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
         self.sent = 0
         self.t0 = None
@@ -114,7 +120,11 @@ class MockCnc(Node):
             psi, theta = circle(t, a.amplitude_rad, a.period_s)
         else:
             psi, theta = next(self.walk)
-        msg = pose_goal_msg(psi, theta, self.z, frame_id=a.frame, stamp=now.to_msg(), mechanism=self.mech)
+        if self.machine is not None:
+            msg = pose_msg(self.tip, quaternion_from_angles(psi, theta, 0.0), frame_id=self.machine_frame,
+                           stamp=now.to_msg())
+        else:
+            msg = pose_goal_msg(psi, theta, self.z, frame_id=a.frame, stamp=now.to_msg(), mechanism=self.mech)
         self.sent += 1
         if a.malformed_every and self.sent % a.malformed_every == 0:
             kind = MALFORMED_KINDS[(self.sent // a.malformed_every - 1) % len(MALFORMED_KINDS)]
@@ -134,6 +144,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--psi", type=float, default=0.15, help="step goal psi [rad]")
     p.add_argument("--theta", type=float, default=-0.1, help="step goal theta [rad]")
     p.add_argument("--z", type=float, default=None, help="platform height [m] (default: home)")
+    p.add_argument("--tip", type=float, nargs=3, default=None, metavar=("X", "Y", "Z"),
+                   help="head_xy: tool tip to hold in the machine frame [m]")
     p.add_argument("--hold-s", type=float, default=2.0, help="time between step goals [s]")
     p.add_argument("--once", action="store_true", help="step: send one goal only")
     p.add_argument("--step-rad", type=float, default=0.004, help="random walk: largest change per goal")
@@ -151,11 +163,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         i = argv.index("--ros-args")
         argv, ros_args = argv[:i], argv[i:]
     args = build_parser().parse_args(argv)
-    mech = mechanism_from_params(load_parameters(args.config)) if args.config else pm1()
+    params = load_parameters(args.config) if args.config else {}
+    mech = mechanism_from_params(params) if args.config else pm1()
+    machine = machine_from_params(params, mech) if params.get("axes") == "head_xy" else None
     rclpy.init(args=["prs3_mock_cnc"] + ros_args)
     node = None
     try:
-        node = MockCnc(args, mech)
+        node = MockCnc(args, mech, machine, str(params.get("machine_frame", "prs3_machine")))
         while rclpy.ok() and not node.done:
             rclpy.spin_once(node, timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -1,9 +1,11 @@
-"""``prs3_node``: the thin rclpy adapter around :class:`~prs3_ros.controller.SpindleHeadController`.
+"""``prs3_node``: the thin rclpy adapter around :class:`~prs3_ros.controller.SpindleHeadController`
+(``axes: head``) and :class:`~prs3_ros.five_axis.FiveAxisController` (``axes: head_xy``).
 
-Subscribes ``pose_goal`` (PoseStamped) and ``joint_states`` (JointState); publishes every control cycle
-``joint_commands`` (JointState), ``parasitic_offset`` and ``platform_pose`` (PoseStamped), optionally a
-ros2_control command (Float64MultiArray or JointTrajectory), and ``/diagnostics``. All topics but
-``/diagnostics`` are relative, so a namespace can hold several heads.
+Subscribes ``pose_goal`` (head) or ``tool_goal`` (head_xy), both PoseStamped, and ``joint_states``;
+publishes every control cycle ``joint_commands`` (JointState), ``parasitic_offset`` and ``platform_pose``
+(PoseStamped), in head_xy also ``tcp_pose``, optionally a ros2_control command (Float64MultiArray or
+JointTrajectory), and ``/diagnostics``. All topics but ``/diagnostics`` are relative, so a namespace can
+hold several heads.
 """
 
 from __future__ import annotations
@@ -23,12 +25,14 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64, Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 from . import conversions as conv
-from .config import DEFAULTS, mechanism_from_params, motion_limits_from_params
+from .config import (DEFAULTS, five_axis_limits_from_params, machine_from_params, mechanism_from_params,
+                     motion_limits_from_params)
 from .controller import GoalRejected, SpindleHeadController
+from .five_axis import FiveAxisController
 from .kinematics import SINGULARITY_CONDITION_THRESHOLD
 
 COMMAND_OUT_TYPES = ("none", "Float64MultiArray", "JointTrajectory")
@@ -58,6 +62,16 @@ _DESCRIPTIONS = {
     "limits.max_velocity_m_s": "per-slider velocity limit [m/s]",
     "limits.max_acceleration_m_s2": "per-slider acceleration limit [m/s^2]",
     "limits.max_jerk_m_s3": "per-slider jerk limit [m/s^3]",
+    "machine.tool_length_m": "head_xy: tool tip at (tool_offset_xy_m, -tool_length_m) in the platform frame [m]",
+    "machine.tool_offset_xy_m": "head_xy: lateral tool tip offset in the platform frame [m]",
+    "machine.base_offset_m": "head_xy: origin of the head's base frame in the machine frame at X = Y = 0 [m]",
+    "machine.xy_travel_m": "head_xy: [x min, x max, y min, y max] travel of the X/Y axes [m]",
+    "limits.xy_max_velocity_m_s": "head_xy: X, Y velocity limits [m/s]",
+    "limits.xy_max_acceleration_m_s2": "head_xy: X, Y acceleration limits [m/s^2]",
+    "limits.xy_max_jerk_m_s3": "head_xy: X, Y jerk limits [m/s^3]",
+    "limits.tool_max_velocity": "interpolation tool: [x, y, z m/s; psi, theta rad/s]",
+    "limits.tool_max_acceleration": "interpolation tool: [x, y, z m/s^2; psi, theta rad/s^2]",
+    "limits.tool_max_jerk": "interpolation tool: [x, y, z m/s^3; psi, theta rad/s^3]",
 }
 
 NODE_PARAMETERS: dict[str, tuple[Any, str]] = {
@@ -69,6 +83,11 @@ NODE_PARAMETERS: dict[str, tuple[Any, str]] = {
                               "slider_trajectory_controller/joint_trajectory)"),
     "trajectory_sample_period_s": (0.01, "point spacing of JointTrajectory output [s]"),
     "diagnostics_rate_hz": (10.0, "rate of /diagnostics [Hz]"),
+    "axes": ("head", "joints driven: 'head' (three sliders, pose_goal) or 'head_xy' (X, Y and the sliders, "
+                     "tool_goal with tool-centre-point compensation); start-up only"),
+    "interpolation": ("joint", "head_xy: 'joint' (ruckig in joint space) or 'tool' (ruckig in tool space, "
+                               "the tip on the straight line)"),
+    "machine_frame": ("prs3_machine", "head_xy: frame of tool_goal and tcp_pose"),
 }
 _RANGES = {"control_rate_hz": (1.0, 2000.0), "trajectory_sample_period_s": (0.001, 1.0),
            "diagnostics_rate_hz": (0.1, 100.0), "mechanism.leg_length_m": (1e-3, 10.0),
@@ -87,8 +106,13 @@ class Prs3Node(Node):
         params = self._current()
         self._settings = self._validate(params)  # raises on a bad launch configuration
         mechanism, limits = self._settings["mechanism"], self._settings["limits"]
-        self.controller = SpindleHeadController(mechanism, limits,
-                                                cycle_time_s=1.0 / self._settings["control_rate_hz"])
+        self.five_axis = self._settings["axes"] == "head_xy"
+        cycle = 1.0 / self._settings["control_rate_hz"]
+        if self.five_axis:
+            self.controller = FiveAxisController(self._settings["machine"], *self._settings["five_axis_limits"],
+                                                 cycle_time_s=cycle, interpolation=self._settings["interpolation"])
+        else:
+            self.controller = SpindleHeadController(mechanism, limits, cycle_time_s=cycle)
         self._staged: dict[str, Any] | None = None
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -100,13 +124,17 @@ class Prs3Node(Node):
         self._pub_command = None
         self._make_command_publisher()
         self.create_subscription(PoseStamped, "pose_goal", self._on_goal, QoSProfile(depth=100))
+        self.create_subscription(PoseStamped, "tool_goal", self._on_tool_goal, QoSProfile(depth=100))
+        self._pub_tcp = self.create_publisher(PoseStamped, "tcp_pose", qos) if self.five_axis else None
+        self._pub_deviation = self.create_publisher(Float64, "tcp_line_deviation", qos) if self.five_axis else None
+        self._moves_reported = 0
         self.create_subscription(JointState, "joint_states", self._on_joint_states, qos)
         self._timer = self.create_timer(1.0 / self._settings["control_rate_hz"], self._on_cycle)
         # /diagnostics on a timer of its own, so its work never lands inside a control cycle
         self._diag_timer = self.create_timer(1.0 / self._settings["diagnostics_rate_hz"],
                                              self._publish_diagnostics)
         self._msgs = {"joints": JointState(), "offset": PoseStamped(), "pose": PoseStamped(),
-                      "array": Float64MultiArray()}
+                      "tcp": PoseStamped(), "array": Float64MultiArray()}
         self._cycle = 0
         self._compute_s: deque[float] = deque(maxlen=2000)  # per-cycle compute time, for /diagnostics
         self._period_s: deque[float] = deque(maxlen=2000)   # time between cycle starts
@@ -115,9 +143,10 @@ class Prs3Node(Node):
         self._rejected_at = -math.inf
         self._last_out = None
         self._measured_start = False
+        goal_topic = "tool_goal" if self.five_axis else "pose_goal"
         self.get_logger().info(
-            f"{mechanism.name} head at {self._settings['control_rate_hz']:g} Hz, home z "
-            f"{mechanism.home_z:.6f} m, goals on {self.resolve_topic_name('pose_goal')}")
+            f"{mechanism.name} head ({self._settings['axes']}) at {self._settings['control_rate_hz']:g} Hz, "
+            f"home z {mechanism.home_z:.6f} m, goals on {self.resolve_topic_name(goal_topic)}")
 
     # ------------------------------------------------------------------ parameters
     def _declare(self, name: str, default: Any, text: str) -> None:
@@ -139,9 +168,19 @@ class Prs3Node(Node):
         rate = float(params["control_rate_hz"])
         if not (math.isfinite(rate) and 1.0 <= rate <= 2000.0):
             raise ValueError(f"control_rate_hz must lie in [1, 2000], got {rate!r}")
+        axes = str(params["axes"])
+        if axes not in ("head", "head_xy"):
+            raise ValueError(f"axes must be 'head' or 'head_xy', got {axes!r}")
+        count = 5 if axes == "head_xy" else 3
         names = [str(n) for n in params["joint_names"]]
-        if len(names) != 3 or len(set(names)) != 3 or not all(names):
-            raise ValueError(f"joint_names must be three distinct non-empty names, got {names!r}")
+        if len(names) != count or len(set(names)) != count or not all(names):
+            raise ValueError(f"joint_names must be {count} distinct non-empty names for axes '{axes}' "
+                             f"({'X, Y, then the sliders' if count == 5 else 'the sliders'}), got {names!r}")
+        interpolation = str(params["interpolation"])
+        if interpolation not in ("joint", "tool"):
+            raise ValueError(f"interpolation must be 'joint' or 'tool', got {interpolation!r}")
+        machine = machine_from_params(params, mechanism) if axes == "head_xy" else None
+        five_limits = five_axis_limits_from_params(params) if axes == "head_xy" else None
         out_type = str(params["command_out_type"])
         if out_type not in COMMAND_OUT_TYPES:
             raise ValueError(f"command_out_type must be one of {COMMAND_OUT_TYPES}, got {out_type!r}")
@@ -155,7 +194,9 @@ class Prs3Node(Node):
         return {"mechanism": mechanism, "limits": limits, "control_rate_hz": rate, "joint_names": names,
                 "base_frame": str(params["base_frame"]), "command_out_type": out_type,
                 "command_out_topic": topic, "trajectory_sample_period_s": period,
-                "diagnostics_rate_hz": diag}
+                "diagnostics_rate_hz": diag, "axes": axes, "interpolation": interpolation,
+                "machine": machine, "five_axis_limits": five_limits,
+                "machine_frame": str(params["machine_frame"])}
 
     def _on_set_parameters(self, changed: list[Parameter]) -> SetParametersResult:
         params = self._current()
@@ -167,6 +208,8 @@ class Prs3Node(Node):
             settings = self._validate(params)
         except (ValueError, TypeError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
+        if settings["axes"] != self._settings["axes"]:
+            return SetParametersResult(successful=False, reason="axes is read at start-up only")
         self._staged = settings  # applied by the next control cycle, never mid-computation
         return SetParametersResult(successful=True)
 
@@ -174,11 +217,15 @@ class Prs3Node(Node):
         settings, self._staged = self._staged, None
         old = self._settings
         self._settings = settings
-        self.controller.configure(settings["mechanism"], settings["limits"])
+        if self.five_axis:
+            self.controller.configure(settings["machine"], *settings["five_axis_limits"],
+                                      settings["interpolation"])
+        else:
+            self.controller.configure(settings["mechanism"], settings["limits"])
         if settings["control_rate_hz"] != old["control_rate_hz"]:
             self._last_start = None  # a new period: not a missed cycle
             self._period_s.clear()
-            self.controller.trajectory.set_cycle_time(1.0 / settings["control_rate_hz"])
+            self.controller.set_cycle_time(1.0 / settings["control_rate_hz"])
             self.destroy_timer(self._timer)
             self._timer = self.create_timer(1.0 / settings["control_rate_hz"], self._on_cycle)
         if settings["diagnostics_rate_hz"] != old["diagnostics_rate_hz"]:
@@ -204,6 +251,9 @@ class Prs3Node(Node):
     # ------------------------------------------------------------------ callbacks
     def _on_goal(self, msg: PoseStamped) -> None:
         try:
+            if self.five_axis:
+                raise conv.InvalidMessage("axes is 'head_xy': send tool-tip goals on tool_goal",
+                                          limit="axes")
             psi, theta, z = conv.goal_from_pose(msg, base_frame=self._settings["base_frame"])
             self.controller.submit(psi, theta, z)
         except conv.InvalidMessage as exc:
@@ -212,8 +262,26 @@ class Prs3Node(Node):
         except GoalRejected as exc:
             self._rejected(exc)
             return
+        self._publish_plan()
+
+    def _on_tool_goal(self, msg: PoseStamped) -> None:
+        try:
+            if not self.five_axis:
+                raise conv.InvalidMessage("tool_goal needs axes 'head_xy' (the X/Y axes compensate the tip)",
+                                          limit="axes")
+            tip, psi, theta = conv.tool_goal_from_pose(msg, machine_frame=self._settings["machine_frame"])
+            self.controller.submit(tip, psi, theta)
+        except conv.InvalidMessage as exc:
+            self._rejected(self.controller.reject(str(exc), limit=exc.limit))
+            return
+        except GoalRejected as exc:
+            self._rejected(exc)
+            return
+        self._publish_plan()
+
+    def _publish_plan(self) -> None:
         if self._settings["command_out_type"] == "JointTrajectory":
-            samples = self.controller.trajectory.sample(self._settings["trajectory_sample_period_s"])
+            samples = self.controller.sample(self._settings["trajectory_sample_period_s"])
             self._pub_command.publish(conv.joint_trajectory_msg(
                 self._settings["joint_names"], samples, stamp=self.get_clock().now().to_msg()))
 
@@ -256,6 +324,13 @@ class Prs3Node(Node):
                                              frame_id=frame, stamp=stamp, out=msgs["pose"]))
         if self._settings["command_out_type"] == "Float64MultiArray":
             self._pub_command.publish(conv.float64_array_msg(names, out.state.position, out=msgs["array"]))
+        if self.five_axis:
+            self._pub_tcp.publish(conv.pose_msg(out.tip, conv.quaternion_from_angles(out.psi, out.theta, out.phi),
+                                                frame_id=self._settings["machine_frame"], stamp=stamp,
+                                                out=msgs["tcp"]))
+            if self.controller.moves_completed != self._moves_reported:
+                self._moves_reported = self.controller.moves_completed
+                self._pub_deviation.publish(Float64(data=float(self.controller.last_move_deviation_m)))
         self._cycle += 1
         self._compute_s.append(time.perf_counter() - started)
 
@@ -295,6 +370,12 @@ class Prs3Node(Node):
                             f"{SINGULARITY_CONDITION_THRESHOLD:g}")
             if near:
                 level, message = DiagnosticStatus.WARN, "; ".join(near)
+        if self.five_axis:
+            values.update({"interpolation": ctl.interpolation, "tip_m": " ".join(f"{v:.9g}" for v in out.tip)
+                           if out is not None else "", "moves_completed": ctl.moves_completed,
+                           "last_move_line_deviation_m": "" if ctl.last_move_deviation_m is None
+                           else f"{ctl.last_move_deviation_m:.9g}",
+                           "last_tool_limit_scale": f"{ctl.last_limit_scale:.4g}"})
         if ctl.last_hold_reason is not None and ctl.trajectory.moving is False and ctl.holds:
             values["last_hold"] = ctl.last_hold_reason
         if ctl.last_rejection is not None and now - self._rejected_at < REJECTION_HOLD_S:

@@ -108,3 +108,22 @@ def test_bad_tip_goals_refused_motion_untouched():
         assert ctl.trajectory.target == before
     outs = run(ctl, 2000)
     np.testing.assert_allclose(outs[-1].tip, (a[0] + 0.01, a[1], a[2]), atol=1e-9)
+
+
+@pytest.mark.parametrize("mode", ["joint", "tool"])
+def test_idle_start_holds_the_start_joints_and_mode_switch_keeps_them(mode):
+    m = machine()
+    ctl = FiveAxisController(m, JOINT, TOOL, cycle_time_s=DT, interpolation=mode)
+    start = (0.0, 0.0) + m.head.inverse_tuple(*m.head.home)
+    for out in run(ctl, 5):
+        np.testing.assert_allclose(out.state.position, start, atol=1e-12)
+        np.testing.assert_allclose(out.tip, tip_at_home(m), atol=1e-12)
+    a = tip_at_home(m)
+    ctl.submit((a[0] + 0.01, a[1], a[2]), 0.1, 0.05)
+    end = run(ctl, 1500)[-1]
+    other = "tool" if mode == "joint" else "joint"
+    assert ctl.configure(m, JOINT, TOOL, other)
+    for out in run(ctl, 5):
+        np.testing.assert_allclose(out.state.position, end.state.position, atol=1e-12)
+    ctl.submit(a, 0.0, 0.0)
+    np.testing.assert_allclose(run(ctl, 2000)[-1].state.position, start, atol=1e-9)
