@@ -5,6 +5,9 @@
 A. Per-cycle compute, in process: the controller's step (ruckig sample + seeded forward kinematics), the
    node's whole control callback (that plus message conversion and four publishes), against a bare
    ``Ruckig.update`` + ``pass_to_input`` cycle, all under a 200 Hz stream of circle goals.
+   Five-axis (axes: head_xy): the controller's step in tool interpolation (inverse of all five joints
+   and its derivative every cycle) against joint interpolation (ruckig in joint space + forward
+   kinematics), under a 200 Hz RTCP stream (tip held, tool axis on a circle).
 B. The node as its own process over DDS: control-period jitter and missed cycles (the node's own
    measurements on /diagnostics, and the joint_commands stamps seen here), and the latency from a goal
    published by this process to the first joint command that moves towards it.
@@ -31,7 +34,9 @@ import rclpy  # noqa: E402
 from rclpy.context import Context  # noqa: E402
 from ruckig import InputParameter, OutputParameter, Ruckig  # noqa: E402
 
-from prs3_ros.config import load_parameters, mechanism_from_params, motion_limits_from_params  # noqa: E402
+from prs3_ros.config import (five_axis_limits_from_params, load_parameters, machine_from_params,  # noqa: E402
+                             mechanism_from_params, motion_limits_from_params)
+from prs3_ros.five_axis import FiveAxisController  # noqa: E402
 from prs3_ros.controller import SpindleHeadController  # noqa: E402
 from prs3_ros.conversions import pose_goal_msg  # noqa: E402
 from prs3_ros.node import Prs3Node  # noqa: E402
@@ -107,6 +112,34 @@ def in_process(rate_hz: float, cycles: int) -> None:
     print(f"  goal handling (IK + ruckig plan, 200/s)  {stats_us(goal_s)}")
 
 
+def five_axis(rate_hz: float, cycles: int) -> None:
+    params = load_parameters(REPO / "config" / "pm1_xy.yaml")
+    machine = machine_from_params(params)
+    joint_limits, tool_limits = five_axis_limits_from_params(params)
+    tip = machine.tip_of(0.0, 0.0, 0.0, 0.0, machine.head.home_z, 0.0, 0.0, 0.0)
+    every = max(1, int(round(rate_hz / 200.0)))
+    results = {}
+    for mode in ("joint", "tool"):
+        ctl = FiveAxisController(machine, joint_limits, tool_limits, cycle_time_s=1.0 / rate_hz,
+                                 interpolation=mode)
+        step_s, goal_s = [], []
+        for k in range(cycles):
+            if k % every == 0:
+                psi, theta, _ = circle_goal(k, rate_hz, 0.0)
+                t0 = time.perf_counter()
+                ctl.submit(tip, 0.5 * psi, 0.5 * theta)
+                goal_s.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            ctl.step()
+            step_s.append(time.perf_counter() - t0)
+        results[mode] = (step_s, goal_s)
+    base = statistics.median(results["joint"][0])
+    for mode in ("joint", "tool"):
+        step_s, goal_s = results[mode]
+        print(f"  {mode:5s} interpolation step  {stats_us(step_s)}   p50 ratio to joint "
+              f"{statistics.median(step_s) / base:4.2f}x | goal handling {stats_us(goal_s)}")
+
+
 def over_dds(rate_hz: float, seconds: float) -> None:
     params = load_parameters(CONFIG)
     mech = mechanism_from_params(params)
@@ -167,6 +200,9 @@ def main() -> int:
     for rate in (500.0, 1000.0):
         print(f"\n== {rate:g} Hz, in process, {args.cycles} cycles under a 200 Hz circle-goal stream")
         in_process(rate, args.cycles)
+    for rate in (500.0, 1000.0):
+        print(f"\n== {rate:g} Hz, five-axis controller, {args.cycles} cycles under a 200 Hz RTCP stream")
+        five_axis(rate, args.cycles)
     for rate in (500.0, 1000.0):
         print(f"\n== {rate:g} Hz, node process over DDS, {args.seconds:g} s of step goals")
         over_dds(rate, args.seconds)

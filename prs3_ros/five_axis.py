@@ -27,6 +27,10 @@ JOINTS = ("axis X", "axis Y", "leg 1", "leg 2", "leg 3")
 TOOL_COORDINATES = ("tip x", "tip y", "tip z", "psi", "theta")
 #: Time step of the directional derivative that gives joint velocities in tool mode (s).
 _DERIVATIVE_STEP_S = 1e-4
+#: Most points at which a tool-space plan's joint velocities and accelerations are checked.
+LIMIT_CHECK_SAMPLES = 60
+#: Fraction of each joint limit a checked plan may use (the rest covers peaks between samples).
+LIMIT_CHECK_MARGIN = 0.98
 
 
 @dataclass(frozen=True)
@@ -196,29 +200,42 @@ class FiveAxisController:
                 self.last_limit_scale = scale
                 return
             # a slower copy of the same path: velocities scale with k, accelerations with k^2
-            k = 0.98 / ratio
+            k = 0.99 / ratio
             scale *= k
             limits = limits.scaled(k)
         raise PlanError(f"no tool-space speed keeps the joints within their limits (last scale {scale:.3g})",
                         reason="joint_limits")
 
     def _joint_limit_ratio(self, trajectory) -> float:
-        """Largest ratio of a joint's velocity or acceleration to its limit along ``trajectory``, taken at
-        the control period exactly as the cycle will command them (accelerations as a square root, the
-        time scale that would fix them). Raises ``WorkspaceError`` where the path leaves the workspace."""
+        """Largest ratio of a joint's velocity or acceleration to its limit along ``trajectory``
+        (accelerations as a square root: the time scale that would fix them). Raises ``WorkspaceError``
+        where the path leaves the workspace.
+
+        Sampled at no more than :data:`LIMIT_CHECK_SAMPLES` points (a goal stream re-plans hundreds of
+        times a second), each with central differences over one control period around it, so the
+        figures are the ones the cycle will command; :data:`LIMIT_CHECK_MARGIN` covers the peaks between
+        samples."""
         dt = self.tool.cycle_time_s
-        count = max(1, int(math.ceil(trajectory.duration / dt)))
-        v_prev = self._out.state.velocity
+        duration = trajectory.duration
+        count = max(1, min(LIMIT_CHECK_SAMPLES, int(math.ceil(duration / dt))))
+        spacing = duration / count
         vmax, amax = self.joint_limits.max_velocity, self.joint_limits.max_acceleration
+        inverse = self.machine.inverse
+
+        def joints(t: float, check: bool = False):
+            pos = trajectory.at_time(min(max(t, 0.0), duration))[0]
+            return inverse(pos[:3], pos[3], pos[4], check=check)
+
         worst = 0.0
         for k in range(1, count + 1):
-            pos, vel, _ = trajectory.at_time(min(k * dt, trajectory.duration))
-            self.machine.inverse(pos[:3], pos[3], pos[4])  # every commanded pose inside the limits
-            _, v = self._joints_at(pos, vel)
+            t = k * spacing
+            q = joints(t, check=True)  # every sampled pose inside the limits
+            qa, qb = joints(t + dt), joints(t - dt)
             for i in range(5):
-                worst = max(worst, abs(v[i]) / vmax[i], math.sqrt(abs(v[i] - v_prev[i]) / dt / amax[i]))
-            v_prev = v
-        return worst
+                v = (qa[i] - qb[i]) / (2.0 * dt)
+                a = (qa[i] - 2.0 * q[i] + qb[i]) / (dt * dt)
+                worst = max(worst, abs(v) / vmax[i], math.sqrt(abs(a) / amax[i]))
+        return worst / LIMIT_CHECK_MARGIN
 
     def _joints_at(self, pos, vel) -> tuple[tuple[float, ...], tuple[float, ...]]:
         """Joints and joint velocities at a tool-space state: the inverse and its directional derivative

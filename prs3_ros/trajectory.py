@@ -20,6 +20,9 @@ from .config import MotionLimits
 
 __all__ = ["PlanError", "SliderState", "SliderTrajectory"]
 
+#: Displacement, velocity and acceleration below which a joint counts as already at its target (SI).
+_SNAP = 1e-12
+
 
 class PlanError(ValueError):
     """A plan that was refused: ruckig failed, or the motion would leave the stroke.
@@ -167,6 +170,13 @@ class SliderTrajectory:
         if len(tgt) != self.dofs or not all(math.isfinite(v) for v in tgt):
             raise PlanError(f"target must be {self.dofs} finite numbers, got {tgt!r}", reason="non_finite")
         inp = self._input(limits)
+        # A joint already at its target (to 1e-12) and at rest (to 1e-12) is put there exactly: ruckig's
+        # profile for a displacement of a few ulps can swing by micrometres (seen with phase sync).
+        pos, vel, acc = list(inp.current_position), list(inp.current_velocity), list(inp.current_acceleration)
+        for i in range(self.dofs):
+            if abs(tgt[i] - pos[i]) <= _SNAP and abs(vel[i]) <= _SNAP and abs(acc[i]) <= _SNAP:
+                pos[i], vel[i], acc[i] = tgt[i], 0.0, 0.0
+        inp.current_position, inp.current_velocity, inp.current_acceleration = pos, vel, acc
         inp.target_position = list(tgt)
         inp.target_velocity = [0.0] * self.dofs
         inp.target_acceleration = [0.0] * self.dofs

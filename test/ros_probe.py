@@ -65,11 +65,12 @@ def stamp_ns(stamp) -> int:
 class Probe:
     """An in-test rclpy node (private Context) that publishes goals and records the node's outputs."""
 
-    def __init__(self, domain: int, namespace: str = "") -> None:
+    def __init__(self, domain: int, namespace: str = "", *, poses: bool = True) -> None:
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain)
         self.node = rclpy.create_node("prs3_test_probe", namespace=namespace or None, context=self.context)
         self.lock = threading.Lock()
+        self.error: Exception | None = None
         self.joints: list[tuple[int, tuple, tuple]] = []
         self.recv_times: list[float] = []  # time.monotonic() at arrival of each joint command
         self.offsets: dict[int, tuple[float, float, float]] = {}
@@ -77,8 +78,9 @@ class Probe:
         self.diagnostics: list = []
         qos = QoSProfile(depth=1000)
         self.node.create_subscription(JointState, "joint_commands", self._on_joints, qos)
-        self.node.create_subscription(PoseStamped, "parasitic_offset", self._on_offset, qos)
-        self.node.create_subscription(PoseStamped, "platform_pose", self._on_pose, qos)
+        if poses:  # 500 Hz topics cost the probe CPU: leave them out where a test needs none
+            self.node.create_subscription(PoseStamped, "parasitic_offset", self._on_offset, qos)
+            self.node.create_subscription(PoseStamped, "platform_pose", self._on_pose, qos)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, qos)
         self.goal_pub = self.node.create_publisher(PoseStamped, "pose_goal", QoSProfile(depth=1000))
         self.joint_state_pub = self.node.create_publisher(JointState, "joint_states", QoSProfile(depth=10))
@@ -91,8 +93,9 @@ class Probe:
         try:
             while self.context.ok():
                 self.executor.spin_once(timeout_sec=0.05)
-        except Exception:  # context shut down under us at the end of a test
-            pass
+        except Exception as exc:  # a callback failed: keep it for wait_for; at shutdown, nothing to say
+            if self.context.ok():
+                self.error = exc
 
     def _on_joints(self, msg: JointState) -> None:
         now = time.monotonic()
@@ -121,6 +124,8 @@ class Probe:
     def wait_for(self, predicate, timeout: float, what: str) -> None:
         end = time.monotonic() + timeout
         while time.monotonic() < end:
+            if self.error is not None:
+                raise AssertionError(f"the probe's callback failed: {self.error!r}")
             with self.lock:
                 if predicate():
                     return

@@ -179,3 +179,22 @@ def test_trajectory_samples_for_joint_trajectory_output():
     with pytest.raises(PlanError):
         traj.plan((math.nan, 0.15, 0.15))
     assert traj.target == (0.16, 0.14, 0.155)
+
+
+def test_a_few_ulps_from_target_do_not_make_ruckig_swing():
+    """Regression: with phase sync, ruckig planned a micrometre excursion for a 5e-17 m displacement."""
+    tool = MotionLimits(max_velocity=(0.05, 0.05, 0.05, 0.5, 0.5), max_acceleration=(0.5, 0.5, 0.5, 5.0, 5.0),
+                        max_jerk=(10.0, 10.0, 10.0, 100.0, 100.0))
+    z0 = 0.2248717526990508
+    traj = SliderTrajectory(tool, [(-1.0, 1.0)] * 5, cycle_time_s=DT, start=(0.0, 0.0, z0, 0.0, 0.12),
+                            phase_sync=True)
+    # the state and goal the node logged when it happened (a tool-mode RTCP stream)
+    traj.reset((2.6251768650127324e-46, 9.275624923044988e-45, 0.22487175269905077, 1.0666666666666667e-06,
+                0.11999999448287511),
+               velocity=(-1.6933166972247356e-46, -5.983052330194067e-45, 1.7887782730111827e-17, 0.0008,
+                         -4.137843662635708e-06),
+               acceleration=(-8.466583486123678e-44, -2.991526165097033e-42, 8.943891365055913e-15, 0.4,
+                             -0.002068921831317854))
+    traj.plan((0.0, 0.0, z0, 0.0024727301351972998, 0.11997452065200546))
+    zs = [traj.step().position[2] for _ in range(200)]
+    assert max(abs(z - z0) for z in zs) < 1e-15

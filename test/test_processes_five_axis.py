@@ -26,7 +26,7 @@ DT = 1.0 / float(PARAMS["control_rate_hz"])
 
 class TcpProbe(Probe):
     def __init__(self, domain):
-        super().__init__(domain)
+        super().__init__(domain, poses=False)
         self.tcp: list[tuple[int, tuple]] = []
         self.deviations: list[float] = []
         self.node.create_subscription(PoseStamped, "tcp_pose", self._on_tcp, 1000)
@@ -167,4 +167,6 @@ def test_rtcp_mock_stream_holds_the_tip_while_the_head_sweeps(head_xy, tmp_path)
     check_joint_limits(joints)
     xy_travel = np.ptp([j[1][0] for j in joints]) + np.ptp([j[1][1] for j in joints])
     assert xy_travel > 1e-3  # the X/Y axes work to hold the tip
-    assert max(max(abs(a - b) for a, b in zip(p, HOME_TIP)) for _, p in tcp) < 1e-6
+    devs = [max(abs(a - b) for a, b in zip(p, HOME_TIP)) for _, p in tcp]
+    assert len(devs) > 100
+    assert max(devs) < 1e-6, (max(devs), next(i for i, d in enumerate(devs) if d >= 1e-6))
