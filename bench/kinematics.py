@@ -126,11 +126,19 @@ def main() -> int:
                     mech.home_z + 0.01 * np.sin(2 * math.pi * t))
         guess = None
         counts: Counter[int] = Counter()
+        extrapolated: Counter[int] = Counter()
+        last = before = None
         for p in poses:
-            res = mech.forward_solve(mech.inverse_tuple(*p), guess)
+            d = mech.inverse_tuple(*p)
+            res = mech.forward_solve(d, guess)
             counts[res.iterations] += 1
             guess = (res.psi, res.theta, res.z)
-        print(f"{name}: iterations per cycle {dict(sorted(counts.items()))}")
+            if last is not None and before is not None:  # the node's seed
+                seed = tuple(2 * a - b for a, b in zip(last, before))
+                extrapolated[mech.forward_solve(d, seed).iterations] += 1
+            before, last = last, guess
+        print(f"{name}: iterations per cycle, previous solution as seed {dict(sorted(counts.items()))}; "
+              f"extrapolated seed {dict(sorted(extrapolated.items()))}")
     return 0
 
 

@@ -15,7 +15,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .config import load_parameters, mechanism_from_params
+from .config import load_parameters, machine_from_params, mechanism_from_params
 from .kinematics import Mechanism, Status, pm1, pm2
 
 RANGES_DEG = (60, 45, 30, 15, 10, 5)
@@ -250,6 +250,37 @@ def write_workspace_png(report: dict[str, Any], path: str | Path) -> Path:
     return Path(path)
 
 
+# ---------------------------------------------------------------------- five-axis tip error
+TCP_TILTS_DEG = ((5.0, 0.0), (0.0, 10.0), (10.0, 10.0), (15.0, -10.0), (20.0, 20.0), (-20.0, 15.0))
+
+
+def tcp_error_table(machine, tilts_deg=TCP_TILTS_DEG) -> list[dict[str, float]]:
+    """Tool-tip error (mm) at a programmed tip (under the head, 10 mm above its home height, so that the
+    head can drop as the tilt lifts the tool), for a few tilts: without any
+    compensation (parasitic x, y plus the tool lever), compensating only the tool lever (what a TCP
+    that ignores parasitic motion gets: the parasitic x, y), and with this package's compensation."""
+    head = machine.head
+    tip = machine.tip_of(0.0, 0.0, 0.0, 0.0, head.home_z + 0.01, 0.0, 0.0, 0.0)
+    rows = []
+    for psi_deg, theta_deg in tilts_deg:
+        psi, theta = math.radians(psi_deg), math.radians(theta_deg)
+        X, Y, z, x, y, phi = machine.head_pose_for_tip(tip, psi, theta)
+        lever = np.subtract(machine.tip_of(0.0, 0.0, psi, theta, z, 0.0, 0.0, phi),
+                            machine.tip_of(0.0, 0.0, 0.0, 0.0, z, 0.0, 0.0, 0.0))
+
+        def miss(joints) -> float:
+            got = machine.forward(joints).tip
+            return float(np.linalg.norm(np.subtract(got, tip))) * 1e3
+
+        naive = machine.uncompensated(tip, psi, theta)
+        lever_only = (X + x, Y + y) + tuple(machine.head.inverse_tuple(psi, theta, z))
+        rows.append({"psi_deg": psi_deg, "theta_deg": theta_deg, "parasitic_x_mm": x * 1e3,
+                     "parasitic_y_mm": y * 1e3, "lever_mm": float(np.linalg.norm(lever)) * 1e3,
+                     "error_uncompensated_mm": miss(naive), "error_lever_only_mm": miss(lever_only),
+                     "error_compensated_mm": miss(machine.inverse(tip, psi, theta))})
+    return rows
+
+
 # ---------------------------------------------------------------------- CLI
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="prs3-analyze", description=__doc__)
@@ -270,6 +301,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "stroke and link length alone allow)")
     w.add_argument("--png", default=None, help="output PNG (default: workspace_<mechanism>.png)")
     w.add_argument("--json", action="store_true")
+    c = sub.add_parser("tcp", help="tool-tip error with and without five-axis compensation")
+    c.add_argument("--config", default=None, help="parameter YAML (default: config/pm1_xy.yaml values)")
+    c.add_argument("--json", action="store_true")
     return parser
 
 
@@ -284,6 +318,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         elif args.command == "plot":
             for path in write_figures(args.out_dir):
                 print(path)
+        elif args.command == "tcp":
+            machine = machine_from_params(load_parameters(args.config) if args.config else
+                                          {"machine.tool_length_m": 0.12})
+            rows = tcp_error_table(machine)
+            if args.json:
+                print(json.dumps(rows, indent=2))
+            else:
+                t = machine.tool_offset
+                print(f"{machine.head.name}, tool tip at ({t[0] * 1e3:g}, {t[1] * 1e3:g}, {t[2] * 1e3:g}) mm "
+                      "in the platform frame; tip errors in mm")
+                print(f"{'psi':>6} {'theta':>6} | {'par. x':>8} {'par. y':>8} {'lever':>8} | "
+                      f"{'no comp.':>9} {'lever only':>10} {'prs3_ros':>9}")
+                for r in rows:
+                    print(f"{r['psi_deg']:6g} {r['theta_deg']:6g} | {r['parasitic_x_mm']:8.3f} "
+                          f"{r['parasitic_y_mm']:8.3f} {r['lever_mm']:8.3f} | {r['error_uncompensated_mm']:9.3f} "
+                          f"{r['error_lever_only_mm']:10.3f} {r['error_compensated_mm']:9.1e}")
         else:
             mech = mechanism_from_params(load_parameters(args.config))
             if args.range_deg is not None:

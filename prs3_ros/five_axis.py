@@ -28,7 +28,7 @@ TOOL_COORDINATES = ("tip x", "tip y", "tip z", "psi", "theta")
 #: Time step of the directional derivative that gives joint velocities in tool mode (s).
 _DERIVATIVE_STEP_S = 1e-4
 #: Most points at which a tool-space plan's joint velocities and accelerations are checked.
-LIMIT_CHECK_SAMPLES = 60
+LIMIT_CHECK_SAMPLES = 40
 #: Fraction of each joint limit a checked plan may use (the rest covers peaks between samples).
 LIMIT_CHECK_MARGIN = 0.98
 

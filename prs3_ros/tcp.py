@@ -117,11 +117,12 @@ class Machine:
         z = pz - oz - self.tool_offset[2]
         # z sets the parasitic motion only when a leg plane is not vertical: a fixed point, exact in one
         # pass for the paper's mechanisms
+        independent_of_z = self.head.closed_form != "none"  # vertical leg planes: one pass is exact
         for _ in range(50):
             x, y, phi = self.head.parasitic(psi, theta, z)
             rx, ry, rz = rotate(psi, theta, phi, self.tool_offset)
             z_new = pz - oz - rz
-            if abs(z_new - z) <= 1e-15:
+            if independent_of_z or abs(z_new - z) <= 1e-15:
                 break
             z = z_new
         else:

@@ -9,6 +9,7 @@ for size in 250 100; do
   python -m prs3_ros.analysis table --mechanism pm2 --size-mm "$size" --step-deg 5
   echo
 done
+python -m prs3_ros.analysis tcp --config config/pm1_xy.yaml
 python -m prs3_ros.analysis plot --out-dir figures
 for m in pm1 pm2; do
   python -m prs3_ros.analysis workspace --config "config/$m.yaml" --png "figures/workspace_$m.png"

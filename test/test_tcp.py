@@ -79,3 +79,17 @@ def test_bad_tip_goals_are_refused_with_the_reason():
     assert err.value.limit == "tilt"
     with pytest.raises(ValueError, match="x_travel"):
         Machine(pm1(), x_travel=(0.3, -0.3))
+
+
+def test_tcp_error_table_of_the_analysis_cli():
+    from prs3_ros.analysis import main, tcp_error_table
+
+    rows = tcp_error_table(MACHINES["pm1"])
+    assert len(rows) >= 5
+    for r in rows:
+        assert r["error_compensated_mm"] < 1e-6
+        # an on-axis tool: compensating the lever alone leaves exactly the parasitic x, y
+        assert r["error_lever_only_mm"] == pytest.approx(math.hypot(r["parasitic_x_mm"], r["parasitic_y_mm"]),
+                                                         abs=1e-9)
+        assert r["error_uncompensated_mm"] > r["error_lever_only_mm"]
+    assert main(["tcp"]) == 0
