@@ -113,7 +113,7 @@ class SpindleHeadController:
         try:
             target = self.mechanism.inverse_tuple(psi, theta, z)
         except WorkspaceError as exc:
-            raise self._reject(str(exc), limit=exc.limit, leg=exc.leg, value=exc.value, bound=exc.bound)
+            raise self._reject(str(exc), limit=exc.limit, leg=exc.leg, value=exc.value, bound=exc.bound) from None
         try:
             self.trajectory.plan(target)
         except PlanError as exc:
@@ -122,7 +122,7 @@ class SpindleHeadController:
                 self.holds += 1
                 self.last_hold_reason = str(exc)
             raise self._reject(str(exc), limit="trajectory_stroke" if exc.reason == "stroke" else exc.reason,
-                               leg=exc.leg, value=exc.value, bound=exc.bound)
+                               leg=exc.leg, value=exc.value, bound=exc.bound) from None
         self.goal = (float(psi), float(theta), float(z))
         self.goals_accepted += 1
         self.last_rejection = None

@@ -154,7 +154,7 @@ class FiveAxisController:
             target = self.machine.inverse(tip, psi, theta)
         except (WorkspaceError, ConvergenceError) as exc:
             raise self._reject(str(exc), limit=getattr(exc, "limit", "reach"), leg=getattr(exc, "leg", None),
-                               value=getattr(exc, "value", None), bound=getattr(exc, "bound", None))
+                               value=getattr(exc, "value", None), bound=getattr(exc, "bound", None)) from None
         try:
             if self.interpolation == "joint":
                 self.joints.plan(target)
@@ -166,10 +166,10 @@ class FiveAxisController:
                 self.holds += 1
                 self.last_hold_reason = str(exc)
             raise self._reject(str(exc), limit="trajectory_stroke" if exc.reason == "stroke" else exc.reason,
-                               leg=exc.leg, value=exc.value, bound=exc.bound)
+                               leg=exc.leg, value=exc.value, bound=exc.bound) from None
         except WorkspaceError as exc:
             raise self._reject(f"the straight tool path leaves the workspace: {exc}", limit=exc.limit,
-                               leg=exc.leg, value=exc.value, bound=exc.bound)
+                               leg=exc.leg, value=exc.value, bound=exc.bound) from None
         self._start_move(tip)
         self.goals_accepted += 1
         self.last_rejection = None

@@ -1,7 +1,6 @@
 """Five-axis mode (axes: head_xy) as real processes over DDS: tool-tip goals, tcp_pose, line deviation."""
 
 import math
-import threading
 import time
 
 import numpy as np
