@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from typing import Sequence
 
 from .config import MotionLimits
-from .kinematics import ConvergenceError, Mechanism, WorkspaceError
+from .kinematics import ConvergenceError, LimitError, Mechanism, WorkspaceError
 from .trajectory import PlanError, SliderState, SliderTrajectory
 
 __all__ = ["CycleOutput", "GoalRejected", "SpindleHeadController"]
@@ -21,21 +21,47 @@ __all__ = ["CycleOutput", "GoalRejected", "SpindleHeadController"]
 NEAR_LIMIT_FRACTION = 0.02
 
 
-class GoalRejected(ValueError):
+class GoalRejected(LimitError):
     """A goal that was not accepted; the running motion is untouched.
 
-    Attributes: ``limit`` (``"non_finite"``, ``"quaternion"``, ``"frame"``, ``"tilt"``, ``"reach"``,
-    ``"stroke"``, ``"cone"``, ``"trajectory_stroke"``, ``"ruckig"``), ``leg`` (1-based or None),
-    ``value``, ``bound``.
+    ``limit``: ``"non_finite"``, ``"quaternion"``, ``"frame"``, ``"axes"``, ``"tilt"``, ``"reach"``,
+    ``"stroke"``, ``"cone"``, ``"xy_travel"``, ``"trajectory_stroke"``, ``"joint_limits"`` or ``"ruckig"``.
     """
 
-    def __init__(self, message: str, *, limit: str, leg: int | None = None, value: float | None = None,
-                 bound: float | None = None) -> None:
-        super().__init__(message)
-        self.limit = limit
-        self.leg = leg
-        self.value = value
-        self.bound = bound
+
+class GoalLog:
+    """What both controllers count and remember about goals, for /diagnostics."""
+
+    def __init__(self) -> None:
+        self.goals_accepted = 0
+        self.goals_rejected = 0
+        self.fk_failures = 0
+        self.holds = 0
+        self.last_rejection: GoalRejected | None = None
+        self.last_hold_reason: str | None = None
+
+    def reject(self, message: str, *, limit: str) -> GoalRejected:
+        """Record a goal refused before it reached the kinematics (bad message, wrong frame)."""
+        return self._reject(message, limit=limit)
+
+    def _reject(self, message: str, **info) -> GoalRejected:
+        err = GoalRejected(message, **info)
+        self.goals_rejected += 1
+        self.last_rejection = err
+        return err
+
+    def _rejected_plan(self, exc: PlanError, trajectory: SliderTrajectory) -> GoalRejected:
+        """A refused plan as a rejected goal; a ruckig failure also makes the head hold."""
+        if exc.reason == "ruckig":
+            trajectory.hold()
+            self.holds += 1
+            self.last_hold_reason = str(exc)
+        return self._reject(str(exc), limit="trajectory_stroke" if exc.reason == "stroke" else exc.reason,
+                            leg=exc.leg, value=exc.value, bound=exc.bound)
+
+    def _accepted(self) -> None:
+        self.goals_accepted += 1
+        self.last_rejection = None
 
 
 @dataclass(frozen=True)
@@ -58,7 +84,7 @@ class CycleOutput:
     moving: bool
 
 
-class SpindleHeadController:
+class SpindleHeadController(GoalLog):
     """Goal -> compensated IK -> ruckig -> commanded sliders -> seeded forward kinematics.
 
     Args:
@@ -70,18 +96,13 @@ class SpindleHeadController:
 
     def __init__(self, mechanism: Mechanism, limits: MotionLimits, *, cycle_time_s: float,
                  start: Sequence[float] | None = None) -> None:
+        super().__init__()
         self.mechanism = mechanism
         self.limits = limits
         home = mechanism.inverse_tuple(*mechanism.home)
         self.trajectory = SliderTrajectory(limits, mechanism.stroke, cycle_time_s=cycle_time_s,
                                            start=home if start is None else start)
         self.goal: tuple[float, float, float] | None = None
-        self.goals_accepted = 0
-        self.goals_rejected = 0
-        self.fk_failures = 0
-        self.holds = 0
-        self.last_rejection: GoalRejected | None = None
-        self.last_hold_reason: str | None = None
         self._pending: tuple[Mechanism, MotionLimits] | None = None
         self._pose = self._solve_pose(self.trajectory.state.position, None)
         self._previous_pose = self._pose
@@ -117,26 +138,10 @@ class SpindleHeadController:
         try:
             self.trajectory.plan(target)
         except PlanError as exc:
-            if exc.reason == "ruckig":
-                self.trajectory.hold()
-                self.holds += 1
-                self.last_hold_reason = str(exc)
-            raise self._reject(str(exc), limit="trajectory_stroke" if exc.reason == "stroke" else exc.reason,
-                               leg=exc.leg, value=exc.value, bound=exc.bound) from None
+            raise self._rejected_plan(exc, self.trajectory) from None
         self.goal = (float(psi), float(theta), float(z))
-        self.goals_accepted += 1
-        self.last_rejection = None
+        self._accepted()
         return target
-
-    def reject(self, message: str, *, limit: str) -> GoalRejected:
-        """Record a goal refused before it reached the kinematics (bad message, wrong frame)."""
-        return self._reject(message, limit=limit)
-
-    def _reject(self, message: str, **info) -> GoalRejected:
-        err = GoalRejected(message, **info)
-        self.goals_rejected += 1
-        self.last_rejection = err
-        return err
 
     def configure(self, mechanism: Mechanism, limits: MotionLimits) -> bool:
         """Stage a new mechanism and limits; they take effect at the start of a cycle while the head is at

@@ -21,7 +21,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from .kinematics import Mechanism, rotation
 from .trajectory import SliderState
 
-__all__ = ["InvalidMessage", "goal_from_pose", "quaternion_from_angles", "tool_goal_from_pose", "joint_state_msg", "pose_goal_msg", "pose_msg",
+__all__ = ["run_node", "split_ros_args", "InvalidMessage", "goal_from_pose", "quaternion_from_angles", "tool_goal_from_pose", "joint_state_msg", "pose_goal_msg", "pose_msg",
            "positions_from_joint_state", "quaternion_from_matrix", "tilt_from_quaternion"]
 
 #: A goal quaternion whose norm is within this of 1 is normalised; further off, it is refused.
@@ -35,6 +35,35 @@ class InvalidMessage(ValueError):
     def __init__(self, message: str, *, limit: str) -> None:
         super().__init__(message)
         self.limit = limit
+
+
+def split_ros_args(argv):
+    """``(own arguments, ROS arguments from --ros-args on)`` of a command line."""
+    argv = list(argv)
+    if "--ros-args" in argv:
+        i = argv.index("--ros-args")
+        return argv[:i], argv[i:]
+    return argv, []
+
+
+def run_node(name: str, ros_args, make_node, until) -> None:
+    """Init rclpy, make the node, spin it until ``until(node)`` or Ctrl-C, and shut down cleanly (the tools'
+    main loop)."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    rclpy.init(args=[name] + list(ros_args))
+    node = None
+    try:
+        node = make_node()
+        while rclpy.ok() and not until(node):
+            rclpy.spin_once(node, timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
 
 
 def tilt_from_quaternion(qx: float, qy: float, qz: float, qw: float) -> tuple[float, float]:

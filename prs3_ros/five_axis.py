@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from typing import Sequence
 
 from .config import MotionLimits
-from .controller import GoalRejected
+from .controller import GoalLog
 from .kinematics import ConvergenceError, WorkspaceError
 from .tcp import Machine
 from .trajectory import PlanError, SliderState, SliderTrajectory
@@ -60,7 +60,7 @@ def _segment_distance(p, a, b) -> float:
     return math.sqrt(sum((ap[i] - t * ab[i]) ** 2 for i in range(3)))
 
 
-class FiveAxisController:
+class FiveAxisController(GoalLog):
     """Tool-tip goals for a 3-PRS head on X/Y axes.
 
     Args:
@@ -78,6 +78,7 @@ class FiveAxisController:
                  start: Sequence[float] | None = None) -> None:
         if joint_limits.dofs != 5 or tool_limits.dofs != 5:
             raise ValueError("five-axis limits need five values each")
+        super().__init__()
         self.machine = machine
         self.joint_limits = joint_limits
         self.tool_limits = tool_limits
@@ -91,12 +92,6 @@ class FiveAxisController:
         self.tool = SliderTrajectory(tool_limits, self._tool_bounds(), cycle_time_s=cycle_time_s,
                                      start=(0.0,) * 5, names=TOOL_COORDINATES,
                                      bound_labels=("", "", "", "tilt", "tilt"), phase_sync=True)
-        self.goals_accepted = 0
-        self.goals_rejected = 0
-        self.fk_failures = 0
-        self.holds = 0
-        self.last_rejection: GoalRejected | None = None
-        self.last_hold_reason: str | None = None
         self.moves_completed = 0
         self.last_move_deviation_m: float | None = None
         self.last_limit_scale = 1.0
@@ -133,16 +128,6 @@ class FiveAxisController:
         """The planner that drives the joints now."""
         return self.tool if self.interpolation == "tool" else self.joints
 
-    def _reject(self, message: str, **info) -> GoalRejected:
-        err = GoalRejected(message, **info)
-        self.goals_rejected += 1
-        self.last_rejection = err
-        return err
-
-    def reject(self, message: str, *, limit: str) -> GoalRejected:
-        """Record a goal refused before it reached the kinematics (bad message, wrong frame)."""
-        return self._reject(message, limit=limit)
-
     # ------------------------------------------------------------------ goals
     def submit(self, tip: Sequence[float], psi: float, theta: float) -> tuple[float, ...]:
         """Check a tool-tip goal (tip in {M}, tool axis at tilt ``(psi, theta)``) and move towards it.
@@ -152,27 +137,22 @@ class FiveAxisController:
         tip = tuple(float(v) for v in tip)
         try:
             target = self.machine.inverse(tip, psi, theta)
-        except (WorkspaceError, ConvergenceError) as exc:
-            raise self._reject(str(exc), limit=getattr(exc, "limit", "reach"), leg=getattr(exc, "leg", None),
-                               value=getattr(exc, "value", None), bound=getattr(exc, "bound", None)) from None
+        except WorkspaceError as exc:
+            raise self._reject(str(exc), limit=exc.limit, leg=exc.leg, value=exc.value, bound=exc.bound) from None
+        except ConvergenceError as exc:
+            raise self._reject(str(exc), limit="reach") from None
         try:
             if self.interpolation == "joint":
                 self.joints.plan(target)
             else:
                 self._plan_tool(tip, float(psi), float(theta))
         except PlanError as exc:
-            if exc.reason == "ruckig":
-                self.trajectory.hold()
-                self.holds += 1
-                self.last_hold_reason = str(exc)
-            raise self._reject(str(exc), limit="trajectory_stroke" if exc.reason == "stroke" else exc.reason,
-                               leg=exc.leg, value=exc.value, bound=exc.bound) from None
+            raise self._rejected_plan(exc, self.trajectory) from None
         except WorkspaceError as exc:
             raise self._reject(f"the straight tool path leaves the workspace: {exc}", limit=exc.limit,
                                leg=exc.leg, value=exc.value, bound=exc.bound) from None
         self._start_move(tip)
-        self.goals_accepted += 1
-        self.last_rejection = None
+        self._accepted()
         return target
 
     def _start_move(self, goal_tip) -> None:

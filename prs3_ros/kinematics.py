@@ -37,6 +37,7 @@ __all__ = [
     "ForwardResult",
     "InverseBatch",
     "Leg",
+    "LimitError",
     "Mechanism",
     "SINGULARITY_CONDITION_THRESHOLD",
     "Status",
@@ -64,12 +65,12 @@ PAPER_STROKE_M = (0.105, 0.195)
 PAPER_TILT_MAX_RAD = (math.radians(60.0), math.radians(60.0))
 
 
-class WorkspaceError(ValueError):
-    """A pose the mechanism cannot take.
+class LimitError(ValueError):
+    """Base of the package's typed refusals: something would break a limit.
 
     Attributes:
-        limit: which limit: ``"non_finite"``, ``"tilt"``, ``"reach"``, ``"stroke"`` or ``"cone"``.
-        leg: 1-based leg number, or ``None`` when the limit is not a leg's.
+        limit: which limit (each subclass documents its names).
+        leg: 1-based leg (or joint) number, or ``None`` when the limit is not a leg's.
         value: the offending value (SI units), ``None`` where it has none.
         bound: the bound it violated (SI units), ``None`` where it has none.
     """
@@ -81,6 +82,11 @@ class WorkspaceError(ValueError):
         self.leg = leg
         self.value = value
         self.bound = bound
+
+
+class WorkspaceError(LimitError):
+    """A pose the mechanism cannot take; ``limit`` is ``"non_finite"``, ``"tilt"``, ``"reach"``,
+    ``"stroke"`` or ``"cone"`` (``"xy_travel"`` for the five-axis machine)."""
 
 
 class ConvergenceError(RuntimeError):

@@ -18,14 +18,12 @@ import random
 import sys
 from typing import Iterator, Sequence
 
-import rclpy
 from geometry_msgs.msg import PoseStamped
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from .config import load_parameters, machine_from_params, mechanism_from_params
-from .conversions import pose_goal_msg, pose_msg, quaternion_from_angles
+from .conversions import pose_goal_msg, pose_msg, quaternion_from_angles, run_node, split_ros_args
 from .kinematics import Mechanism, WorkspaceError, pm1
 
 MALFORMED_KINDS = ("nan", "inf", "zero_quaternion", "wrong_frame", "tilt", "unreachable_z")
@@ -157,27 +155,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    ros_args = []
-    if "--ros-args" in argv:
-        i = argv.index("--ros-args")
-        argv, ros_args = argv[:i], argv[i:]
+    argv, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
     params = load_parameters(args.config) if args.config else {}
     mech = mechanism_from_params(params) if args.config else pm1()
     machine = machine_from_params(params, mech) if params.get("axes") == "head_xy" else None
-    rclpy.init(args=["prs3_mock_cnc"] + ros_args)
-    node = None
-    try:
-        node = MockCnc(args, mech, machine, str(params.get("machine_frame", "prs3_machine")))
-        while rclpy.ok() and not node.done:
-            rclpy.spin_once(node, timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node("prs3_mock_cnc", ros_args,
+             lambda: MockCnc(args, mech, machine, str(params.get("machine_frame", "prs3_machine"))),
+             lambda node: node.done)
     return 0
 
 

@@ -13,13 +13,13 @@ import sys
 import time
 from typing import Sequence
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
+
+from .conversions import run_node, split_ros_args
 
 LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
 
@@ -64,28 +64,13 @@ class Monitor(Node):
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    ros_args = []
-    if "--ros-args" in argv:
-        i = argv.index("--ros-args")
-        argv, ros_args = argv[:i], argv[i:]
+    argv, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
     parser = argparse.ArgumentParser(prog="prs3_echo", description=__doc__)
     parser.add_argument("--every", type=int, default=50, help="print one line every N joint commands")
     parser.add_argument("--duration-s", type=float, default=0.0, help="stop after this long (0 = never)")
     args = parser.parse_args(argv)
-    rclpy.init(args=["prs3_echo"] + ros_args)
-    node = None
-    try:
-        node = Monitor(max(1, args.every))
-        end = time.monotonic() + args.duration_s if args.duration_s > 0 else math.inf
-        while rclpy.ok() and time.monotonic() < end:
-            rclpy.spin_once(node, timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    end = time.monotonic() + args.duration_s if args.duration_s > 0 else math.inf
+    run_node("prs3_echo", ros_args, lambda: Monitor(max(1, args.every)), lambda node: time.monotonic() >= end)
     return 0
 
 

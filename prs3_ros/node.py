@@ -250,36 +250,28 @@ class Prs3Node(Node):
 
     # ------------------------------------------------------------------ callbacks
     def _on_goal(self, msg: PoseStamped) -> None:
-        try:
-            if self.five_axis:
-                raise conv.InvalidMessage("axes is 'head_xy': send tool-tip goals on tool_goal",
-                                          limit="axes")
-            psi, theta, z = conv.goal_from_pose(msg, base_frame=self._settings["base_frame"])
-            self.controller.submit(psi, theta, z)
-        except conv.InvalidMessage as exc:
-            self._rejected(self.controller.reject(str(exc), limit=exc.limit))
-            return
-        except GoalRejected as exc:
-            self._rejected(exc)
-            return
-        self._publish_plan()
+        self._handle(msg, tool=False)
 
     def _on_tool_goal(self, msg: PoseStamped) -> None:
+        self._handle(msg, tool=True)
+
+    def _handle(self, msg: PoseStamped, *, tool: bool) -> None:
+        """Convert a goal, hand it to the controller; a refusal goes to /diagnostics with its reason."""
         try:
-            if not self.five_axis:
-                raise conv.InvalidMessage("tool_goal needs axes 'head_xy' (the X/Y axes compensate the tip)",
-                                          limit="axes")
-            tip, psi, theta = conv.tool_goal_from_pose(msg, machine_frame=self._settings["machine_frame"])
-            self.controller.submit(tip, psi, theta)
+            if tool != self.five_axis:
+                raise conv.InvalidMessage(
+                    "tool_goal needs axes 'head_xy' (the X/Y axes compensate the tip)" if tool else
+                    "axes is 'head_xy': send tool-tip goals on tool_goal", limit="axes")
+            if tool:
+                self.controller.submit(*conv.tool_goal_from_pose(msg, machine_frame=self._settings["machine_frame"]))
+            else:
+                self.controller.submit(*conv.goal_from_pose(msg, base_frame=self._settings["base_frame"]))
         except conv.InvalidMessage as exc:
             self._rejected(self.controller.reject(str(exc), limit=exc.limit))
             return
         except GoalRejected as exc:
             self._rejected(exc)
             return
-        self._publish_plan()
-
-    def _publish_plan(self) -> None:
         if self._settings["command_out_type"] == "JointTrajectory":
             samples = self.controller.sample(self._settings["trajectory_sample_period_s"])
             self._pub_command.publish(conv.joint_trajectory_msg(

@@ -17,6 +17,7 @@ from ruckig import ControlInterface, InputParameter, Result, Ruckig, RuckigError
 import numpy as np
 
 from .config import MotionLimits
+from .kinematics import LimitError
 
 __all__ = ["PlanError", "SliderState", "SliderTrajectory"]
 
@@ -24,20 +25,19 @@ __all__ = ["PlanError", "SliderState", "SliderTrajectory"]
 _SNAP = 1e-12
 
 
-class PlanError(ValueError):
-    """A plan that was refused: ruckig failed, or the motion would leave the stroke.
+class PlanError(LimitError):
+    """A plan that was refused: ruckig failed, or the motion would leave the bounds.
 
-    Attributes: ``reason`` (``"ruckig"``, ``"stroke"`` or ``"non_finite"``), ``leg`` (1-based or None),
-    ``value`` and ``bound`` (metres) for a stroke violation.
+    ``reason`` (the same as ``limit``): ``"ruckig"``, ``"stroke"``, ``"non_finite"`` or
+    ``"joint_limits"``; ``leg`` (1-based joint), ``value`` and ``bound`` for a bound violation.
     """
 
-    def __init__(self, message: str, *, reason: str, leg: int | None = None, value: float | None = None,
-                 bound: float | None = None) -> None:
-        super().__init__(message)
-        self.reason = reason
-        self.leg = leg
-        self.value = value
-        self.bound = bound
+    def __init__(self, message: str, *, reason: str, **info) -> None:
+        super().__init__(message, limit=reason, **info)
+
+    @property
+    def reason(self) -> str:
+        return self.limit
 
 
 @dataclass(frozen=True)

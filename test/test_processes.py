@@ -78,15 +78,16 @@ def test_step_goal_settles_on_inverse_within_limits(head):
     go_and_settle(probe, MECH.home)
     goal = (0.2, -0.12, MECH.home_z + 0.004)
     target = go_and_settle(probe, goal)
+    time.sleep(0.05)  # the cycle's other topics may still be on their way
     joints, offsets, poses, _ = probe.snapshot()
     np.testing.assert_allclose(joints[-1][1], target, atol=1e-6)
     pos, vel = check_limits(joints)
     assert np.abs(vel).max() > 0.5 * min(LIMITS.max_velocity)  # it really moved
     # settled: the parasitic offset is the closed form at the goal
-    last_stamp = joints[-1][0]
+    last_stamp = max(stamp for stamp, _, _ in joints if stamp in offsets)
     np.testing.assert_allclose(offsets[last_stamp], MECH.parasitic(goal[0], goal[1]), atol=1e-9)
     # during motion: the forward kinematics of that very cycle's commanded sliders
-    moving = [j for j in joints if max(map(abs, j[2])) > 1e-3 and j[0] in offsets]
+    moving = [j for j in joints if max(map(abs, j[2])) > 1e-3 and j[0] in offsets and j[0] in poses]
     assert len(moving) > 50
     guess = None
     for stamp, d, _ in moving:
