@@ -213,16 +213,21 @@ class SpindleHeadController(GoalLog):
     # ------------------------------------------------------------------ monitoring
     def near_limits(self, out: CycleOutput) -> list[str]:
         """Human-readable list of the limits the commanded state is close to (empty when clear)."""
-        notes = []
-        lo, hi = self.mechanism.stroke
+        return near_limit_notes(self.trajectory, out.state.position, self.mechanism, out.psi, out.theta)
+
+
+def near_limit_notes(trajectory: SliderTrajectory, position, mechanism: Mechanism, psi: float,
+                     theta: float) -> list[str]:
+    """The joints within :data:`NEAR_LIMIT_FRACTION` of their bounds, and the tilts as near theirs."""
+    notes = []
+    for name, label, (lo, hi), value in zip(trajectory.names, trajectory.bound_labels, trajectory.bounds,
+                                            position):
         margin = NEAR_LIMIT_FRACTION * (hi - lo)
-        for i, d in enumerate(out.state.position):
-            if d - lo < margin:
-                notes.append(f"leg {i + 1} slider {d:.6g} m within {margin:.3g} m of stroke min {lo:.6g} m")
-            elif hi - d < margin:
-                notes.append(f"leg {i + 1} slider {d:.6g} m within {margin:.3g} m of stroke max {hi:.6g} m")
-        for name, value, bound in (("psi", out.psi, self.mechanism.tilt_max[0]),
-                                   ("theta", out.theta, self.mechanism.tilt_max[1])):
-            if abs(value) > (1.0 - NEAR_LIMIT_FRACTION) * bound:
-                notes.append(f"tilt {name} {value:.6g} rad near limit {bound:.6g} rad")
-        return notes
+        if value - lo < margin:
+            notes.append(f"{name} at {value:.6g} m within {margin:.3g} m of {label} min {lo:.6g} m")
+        elif hi - value < margin:
+            notes.append(f"{name} at {value:.6g} m within {margin:.3g} m of {label} max {hi:.6g} m")
+    for name, value, bound in (("psi", psi, mechanism.tilt_max[0]), ("theta", theta, mechanism.tilt_max[1])):
+        if abs(value) > (1.0 - NEAR_LIMIT_FRACTION) * bound:
+            notes.append(f"tilt {name} {value:.6g} rad near limit {bound:.6g} rad")
+    return notes

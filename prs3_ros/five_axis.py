@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from typing import Sequence
 
 from .config import MotionLimits
-from .controller import GoalLog
+from .controller import GoalLog, near_limit_notes
 from .kinematics import ConvergenceError, WorkspaceError
 from .tcp import Machine
 from .trajectory import PlanError, SliderState, SliderTrajectory
@@ -332,14 +332,4 @@ class FiveAxisController(GoalLog):
 
     def near_limits(self, out: FiveAxisOutput) -> list[str]:
         """Limits the commanded joints are close to (as the three-slider controller reports them)."""
-        notes = []
-        for i, (lo, hi) in enumerate(self.machine.bounds):
-            margin = 0.02 * (hi - lo)
-            value = out.state.position[i]
-            if value - lo < margin or hi - value < margin:
-                notes.append(f"{JOINTS[i]} at {value:.6g} m within {margin:.3g} m of [{lo:.6g}, {hi:.6g}] m")
-        for name, value, bound in (("psi", out.psi, self.machine.head.tilt_max[0]),
-                                   ("theta", out.theta, self.machine.head.tilt_max[1])):
-            if abs(value) > 0.98 * bound:
-                notes.append(f"tilt {name} {value:.6g} rad near limit {bound:.6g} rad")
-        return notes
+        return near_limit_notes(self.joints, out.state.position, self.machine.head, out.psi, out.theta)

@@ -198,3 +198,16 @@ def test_a_few_ulps_from_target_do_not_make_ruckig_swing():
     traj.plan((0.0, 0.0, z0, 0.0024727301351972998, 0.11997452065200546))
     zs = [traj.step().position[2] for _ in range(200)]
     assert max(abs(z - z0) for z in zs) < 1e-15
+
+
+def test_near_limit_notes_name_the_joint_and_the_limit():
+    mech = pm1(tilt_max=(0.3, 0.3))
+    ctl = SpindleHeadController(mech, LIMITS, cycle_time_s=DT)
+    ctl.trajectory.reset((0.1055, 0.15, 0.194))
+    out = ctl.step()
+    notes = ctl.near_limits(out)
+    assert any("leg 1 at 0.1055 m" in n and "stroke min 0.105 m" in n for n in notes), notes
+    assert any("leg 3 at 0.194 m" in n and "stroke max 0.195 m" in n for n in notes), notes
+    assert not any("leg 2" in n for n in notes)
+    ctl.trajectory.reset(mech.inverse(0.297, 0.0, mech.home_z))
+    assert any("tilt psi" in n for n in ctl.near_limits(ctl.step()))

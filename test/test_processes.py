@@ -299,3 +299,19 @@ def test_measured_start_and_namespace(tmp_path):
     finally:
         probe.close()
         assert stop(proc) == 0, (tmp_path / "node.log").read_text()
+
+
+def test_diagnostics_ok_at_rest_and_warn_near_a_limit(head):
+    _, probe, _, _ = head
+    go_and_settle(probe, MECH.home)
+    probe.wait_for(lambda: any(d[1] == 0 for d in probe.diagnostics), 5.0, "an OK status")
+    near = (0.99 * MECH.tilt_max[0], 0.0, MECH.home_z)
+    go_and_settle(probe, near)
+    probe.clear()
+    probe.wait_for(lambda: len(probe.diagnostics) >= 3, 5.0, "diagnostics")
+    _, _, _, diags = probe.snapshot()
+    assert all(d[1] == 1 and "tilt psi" in d[2] for d in diags), [d[2] for d in diags]
+    values = diags[-1][3]
+    assert float(values["psi_rad"]) == pytest.approx(near[0], abs=1e-9)
+    assert float(values["compute_p99_us"]) > 0 and int(values["cycles"]) > 0
+    go_and_settle(probe, MECH.home)
