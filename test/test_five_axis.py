@@ -127,3 +127,33 @@ def test_idle_start_holds_the_start_joints_and_mode_switch_keeps_them(mode):
         np.testing.assert_allclose(out.state.position, end.state.position, atol=1e-12)
     ctl.submit(a, 0.0, 0.0)
     np.testing.assert_allclose(run(ctl, 2000)[-1].state.position, start, atol=1e-9)
+
+
+def test_tool_mode_samples_for_joint_trajectory_output():
+    m = machine()
+    ctl = FiveAxisController(m, JOINT, TOOL, cycle_time_s=DT, interpolation="tool")
+    a = tip_at_home(m)
+    target = ctl.submit((a[0] + 0.02, a[1] + 0.01, a[2]), 0.2, -0.1)
+    samples = ctl.sample(0.01)
+    times = [t for t, _ in samples]
+    assert all(b > a for a, b in zip(times, times[1:]))
+    np.testing.assert_allclose(samples[-1][1].position, target, atol=1e-9)
+    assert max(map(abs, samples[-1][1].velocity)) < 1e-6
+    for _, s in samples:
+        assert np.isfinite(s.position).all() and np.isfinite(s.velocity).all()
+        assert (np.abs(s.velocity) <= np.array(JOINT.max_velocity) * 1.01).all()
+        back = m.forward(s.position)  # every sampled joint set keeps the tip on the line
+        assert _segment_distance(back.tip, a, (a[0] + 0.02, a[1] + 0.01, a[2])) < 1e-9
+
+
+def test_five_axis_measured_start():
+    m = machine()
+    ctl = FiveAxisController(m, JOINT, TOOL, cycle_time_s=DT, interpolation="tool")
+    measured = (0.01, -0.02) + m.head.inverse_tuple(0.05, -0.04, m.head.home_z)
+    assert ctl.set_measured(measured)
+    out = ctl.step()
+    np.testing.assert_allclose(out.state.position, measured, atol=1e-12)
+    assert (out.psi, out.theta) == pytest.approx((0.05, -0.04), abs=1e-10)
+    assert not ctl.set_measured((math.nan,) * 5)
+    ctl.submit(tip_at_home(m), 0.0, 0.0)
+    assert not ctl.set_measured(measured)
