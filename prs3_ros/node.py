@@ -140,6 +140,7 @@ class Prs3Node(Node):
         self._period_s: deque[float] = deque(maxlen=2000)   # time between cycle starts
         self._last_start = None
         self.missed_cycles = 0
+        self.non_finite_cycles = 0
         self._rejected_at = -math.inf
         self._last_out = None
         self._measured_start = False
@@ -302,6 +303,13 @@ class Prs3Node(Node):
         if self._staged is not None:
             self._apply_staged()
         out = self.controller.step()
+        # Last line of defence: a non-finite value never leaves the node; the last valid cycle is repeated.
+        values = out.state.position + out.state.velocity + (out.psi, out.theta, out.z, out.x, out.y, out.phi)
+        if not math.isfinite(math.fsum(values)):
+            self.non_finite_cycles += 1
+            if self._last_out is None:
+                return
+            out = self._last_out
         self._last_out = out
         stamp = self.get_clock().now().to_msg()
         frame = self._settings["base_frame"]
@@ -347,6 +355,7 @@ class Prs3Node(Node):
         level, message = DiagnosticStatus.OK, "tracking" if (out and out.moving) else "at rest"
         values = {"goals_accepted": ctl.goals_accepted, "goals_rejected": ctl.goals_rejected,
                   "fk_failures": ctl.fk_failures, "holds": ctl.holds, "cycles": self._cycle,
+                  "non_finite_cycles_suppressed": self.non_finite_cycles,
                   "start": "measured joint_states" if self._measured_start else "home"}
         values.update({k: f"{v:.1f}" if isinstance(v, float) else v for k, v in self.timing().items()})
         if out is not None:

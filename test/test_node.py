@@ -1,0 +1,65 @@
+"""The node in process, with a private rclpy Context per test: no DDS traffic needed to check it."""
+
+import dataclasses
+import math
+
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.parameter import Parameter
+
+from prs3_ros.conversions import pose_goal_msg, pose_msg, quaternion_from_angles
+from prs3_ros.node import Prs3Node
+from ros_probe import domain_id
+
+
+@pytest.fixture
+def node():
+    context = Context()
+    rclpy.init(context=context, domain_id=domain_id(60))
+    n = Prs3Node(context=context, parameter_overrides=[Parameter("control_rate_hz", value=500.0)])
+    n.destroy_timer(n._timer)  # the test drives the cycles
+    yield n
+    n.destroy_node()
+    rclpy.try_shutdown(context=context)
+
+
+def test_a_non_finite_cycle_is_never_published(node):
+    node._on_cycle()
+    good = list(node._msgs["joints"].position)
+    real_step = node.controller.step
+
+    def broken():
+        out = real_step()
+        return dataclasses.replace(out, x=math.nan)
+
+    node.controller.step = broken
+    node._on_cycle()
+    assert node.non_finite_cycles == 1
+    assert list(node._msgs["joints"].position) == good
+    assert all(math.isfinite(v) for v in (node._msgs["offset"].pose.position.x, node._msgs["pose"].pose.position.x))
+
+
+def test_goals_are_converted_and_delegated(node):
+    node._on_goal(pose_goal_msg(0.1, -0.05, node.controller.mechanism.home_z, frame_id="prs3_base"))
+    assert node.controller.goals_accepted == 1
+    node._on_goal(pose_goal_msg(0.1, -0.05, 5.0, frame_id="prs3_base"))
+    node._on_tool_goal(pose_msg((0, 0, 0.2), quaternion_from_angles(0, 0, 0), frame_id="prs3_machine"))
+    assert node.controller.goals_rejected == 2
+    assert node.controller.last_rejection.limit == "axes"
+    for _ in range(400):
+        node._on_cycle()
+    target = node.controller.mechanism.inverse(0.1, -0.05, node.controller.mechanism.home_z)
+    assert max(abs(a - b) for a, b in zip(node._msgs["joints"].position, target)) < 1e-9
+
+
+def test_parameter_changes_validated_and_staged(node):
+    bad = node.set_parameters([Parameter("joint_names", value=["a", "a", "b"])])[0]
+    assert not bad.successful and "distinct" in bad.reason
+    bad = node.set_parameters([Parameter("axes", value="head_xy")])[0]
+    assert not bad.successful
+    ok = node.set_parameters([Parameter("limits.stroke_m", value=[0.1, 0.2])])[0]
+    assert ok.successful
+    assert node.controller.mechanism.stroke == (0.105, 0.195)  # not mid-computation: at the next cycle
+    node._on_cycle()
+    assert node.controller.mechanism.stroke == (0.1, 0.2)
