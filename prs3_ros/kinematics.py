@@ -266,10 +266,7 @@ class Mechanism:
         when the general solver fails; the array path puts NaN there instead.
         """
         if np.ndim(psi) == 0 and np.ndim(theta) == 0 and np.ndim(z) == 0:
-            psi, theta, z = float(psi), float(theta), float(z)
-            if self.closed_form != "none":
-                return self._parasitic_closed(psi, theta)
-            return self._parasitic_newton(psi, theta, z)
+            return self.parasitic_scalar(float(psi), float(theta), float(z))
         if self.closed_form == "pm1":
             return _pm1_parasitic_array(np.asarray(psi, float), np.asarray(theta, float),
                                         self.closed_form_size)
@@ -279,6 +276,12 @@ class Mechanism:
             x *= -self.closed_form_size
             return x, np.zeros_like(x), np.zeros_like(x)
         return self._parasitic_newton_array(psi, theta, z)
+
+    def parasitic_scalar(self, psi: float, theta: float, z: float = 0.0) -> tuple[float, float, float]:
+        """:meth:`parasitic` for Python floats, without the array dispatch (the control-cycle path)."""
+        if self.closed_form != "none":
+            return self._parasitic_closed(psi, theta)
+        return self._parasitic_newton(psi, theta, z)
 
     def _parasitic_closed(self, psi: float, theta: float) -> tuple[float, float, float]:
         sp, cp, st, ct = math.sin(psi), math.cos(psi), math.sin(theta), math.cos(theta)
@@ -398,10 +401,7 @@ class Mechanism:
     def _kinematics(self, psi: float, theta: float, z: float, *, jacobian: bool, check: bool):
         """Scalar core: sliders (and optionally the Jacobian rows) at a pose, in plain math."""
         sp, cp, st, ct = math.sin(psi), math.cos(psi), math.sin(theta), math.cos(theta)
-        if self.closed_form != "none":
-            x, y, phi = self._parasitic_closed(psi, theta)
-        else:
-            x, y, phi = self._parasitic_newton(psi, theta, z)
+        x, y, phi = self.parasitic_scalar(psi, theta, z)
         sf, cf = math.sin(phi), math.cos(phi)
         t11 = ct * cf + st * sp * sf
         t12 = -ct * sf + st * sp * cf

@@ -119,7 +119,7 @@ class Machine:
         # pass for the paper's mechanisms
         independent_of_z = self.head.closed_form != "none"  # vertical leg planes: one pass is exact
         for _ in range(50):
-            x, y, phi = self.head.parasitic(psi, theta, z)
+            x, y, phi = self.head.parasitic_scalar(psi, theta, z)
             rx, ry, rz = rotate(psi, theta, phi, self.tool_offset)
             z_new = pz - oz - rz
             if independent_of_z or abs(z_new - z) <= 1e-15:
