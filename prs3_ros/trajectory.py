@@ -109,23 +109,6 @@ class SliderTrajectory:
         """True while a plan is running (not yet at its end)."""
         return self._trajectory is not None
 
-    @property
-    def elapsed_s(self) -> float:
-        """Time since the running plan started (s)."""
-        return self._elapsed
-
-    @property
-    def plan_trajectory(self) -> Trajectory | None:
-        """The running ruckig trajectory (None when idle)."""
-        return self._trajectory
-
-    @property
-    def remaining_s(self) -> float:
-        """Time left in the running plan (s)."""
-        if self._trajectory is None:
-            return 0.0
-        return max(0.0, self._trajectory.duration - self._elapsed)
-
     # ------------------------------------------------------------------ planning
     def _input(self, limits: MotionLimits | None = None) -> InputParameter:
         limits = self.limits if limits is None else limits
