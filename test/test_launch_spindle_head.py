@@ -32,13 +32,17 @@ CONFIG = os.path.join(SHARE, "config", "pm1.yaml")
 
 @pytest.mark.launch_test
 def generate_test_description():
+    # the test's own DDS domain, localhost only: for this process (the probe) and, through the launch
+    # context, for the launched ones
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     os.environ.setdefault("ROS_DOMAIN_ID", str(150 + os.getpid() % 50))
+    env = [launch.actions.SetEnvironmentVariable(name, os.environ[name])
+           for name in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")]
     head = launch.actions.IncludeLaunchDescription(
         PythonLaunchDescriptionSource(os.path.join(SHARE, "launch", "spindle_head.launch.py")),
         launch_arguments={"config": CONFIG, "mock": "true", "mock_pattern": "circle",
                           "mock_malformed_every": "25"}.items())
-    return launch.LaunchDescription([head, launch_testing.actions.ReadyToTest()])
+    return launch.LaunchDescription(env + [head, launch_testing.actions.ReadyToTest()])
 
 
 class TestSpindleHead(unittest.TestCase):
