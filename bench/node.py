@@ -74,7 +74,7 @@ def in_process(rate_hz: float, cycles: int) -> None:
         ctl.step()
         step_s.append(time.perf_counter() - t0)
 
-    otg = Ruckig(3, dt)
+    otg = Ruckig(dofs=3, delta_time=dt)
     inp, out = InputParameter(3), OutputParameter(3)
     inp.current_position = list(mech.inverse_tuple(*mech.home))
     inp.max_velocity, inp.max_acceleration = list(limits.max_velocity), list(limits.max_acceleration)

@@ -71,7 +71,7 @@ class SliderTrajectory:
             raise ValueError(f"cycle_time_s must be positive, got {cycle_time_s!r}")
         self.cycle_time_s = float(cycle_time_s)
         self.dofs = limits.dofs
-        self._otg = Ruckig(self.dofs)
+        self._otg = Ruckig(dofs=self.dofs)  # offline: calculate() whole plans, no delta_time
         self.names = tuple(names) if names is not None else tuple(f"leg {i + 1}" for i in range(self.dofs))
         self.bound_labels = tuple(bound_labels) if bound_labels is not None else ("stroke",) * self.dofs
         self.phase_sync = phase_sync
