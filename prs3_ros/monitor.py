@@ -52,7 +52,8 @@ class Monitor(Node):
             return
         pos = " ".join(f"{v * 1e3:8.3f}" for v in msg.position)
         vel = " ".join(f"{v * 1e3:7.2f}" for v in msg.velocity)
-        line = f"#{self.count:6d} d[mm] {pos} | v[mm/s] {vel}"
+        label = "d[mm]" if len(msg.position) == 3 else "X Y d[mm]"  # five-axis: the axes first
+        line = f"#{self.count:6d} {label} {pos} | v[mm/s] {vel}"
         if self.offset is not None:
             p, q = self.offset.pose.position, self.offset.pose.orientation
             phi = 2.0 * math.atan2(q.z, q.w)
