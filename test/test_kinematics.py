@@ -5,6 +5,7 @@ import json
 import math
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -341,3 +342,24 @@ def test_leg_validation():
         kin.Leg(base=(0, 0, 0), rail=(0, 0, 1), normal=(1, 0, 0), attach=(0, 0, 0), length=-1)
     with pytest.raises(ValueError, match="stroke"):
         pm1(stroke=(0.2, 0.1))
+
+
+def test_analysis_cli_json_contract(capsys, tmp_path):
+    from prs3_ros.analysis import main
+
+    assert main(["table", "--mechanism", "pm1", "--size-mm", "250", "--step-deg", "5", "--json"]) == 0
+    table = json.loads(capsys.readouterr().out)
+    assert (table["mechanism"], table["size_mm"], table["step_deg"]) == ("pm1", 250, 5)
+    assert [r["range_deg"] for r in table["rows"]] == [60, 45, 30, 15, 10, 5]
+    for row in table["rows"]:
+        assert set(row["grid"]) == {"x_max_mm", "y_max_mm", "phi_max_deg"}
+        assert {"x_max_mm", "y_max_mm", "phi_max_deg", "x_argmax_deg"} <= set(row["exact"])
+        assert row["exact"]["x_max_mm"] >= row["grid"]["x_max_mm"] - 1e-9
+    assert main(["table", "--mechanism", "pm1", "--size-mm", "250", "--step-deg", "7"]) == 2  # 7 does not divide
+    assert "does not divide" in capsys.readouterr().err
+    png = tmp_path / "ws.png"
+    assert main(["workspace", "--config", str(Path(__file__).parents[1] / "config" / "pm1.yaml"), "--json",
+                 "--png", str(png)]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert png.stat().st_size > 10_000 and 0.5 < report["reachable_fraction"] <= 1.0
+    assert report["square_tilt_deg"] == pytest.approx(23.0)
