@@ -347,6 +347,10 @@ class Prs3Node(Node):
 
     # ------------------------------------------------------------------ diagnostics
     def _publish_diagnostics(self) -> None:
+        self._pub_diag.publish(self.diagnostics_msg())
+
+    def diagnostics_msg(self) -> DiagnosticArray:
+        """The /diagnostics message for the state of now."""
         now = time.monotonic()
         ctl = self.controller
         out = self._last_out
@@ -377,7 +381,7 @@ class Prs3Node(Node):
                            "last_move_line_deviation_m": "" if ctl.last_move_deviation_m is None
                            else f"{ctl.last_move_deviation_m:.9g}",
                            "last_tool_limit_scale": f"{ctl.last_limit_scale:.4g}"})
-        if ctl.last_hold_reason is not None and ctl.trajectory.moving is False and ctl.holds:
+        if ctl.last_hold_reason is not None:
             values["last_hold"] = ctl.last_hold_reason
         if ctl.last_rejection is not None and now - self._rejected_at < REJECTION_HOLD_S:
             exc = ctl.last_rejection
@@ -388,7 +392,7 @@ class Prs3Node(Node):
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.status = [status]
-        self._pub_diag.publish(msg)
+        return msg
 
 
 def main(args: list[str] | None = None) -> None:

@@ -63,3 +63,34 @@ def test_parameter_changes_validated_and_staged(node):
     assert node.controller.mechanism.stroke == (0.105, 0.195)  # not mid-computation: at the next cycle
     node._on_cycle()
     assert node.controller.mechanism.stroke == (0.1, 0.2)
+
+
+def test_ruckig_failure_holds_and_diagnostics_say_why(node):
+    from ruckig import RuckigError
+
+    home_z = node.controller.mechanism.home_z
+    node._on_goal(pose_goal_msg(0.2, 0.0, home_z, frame_id="prs3_base"))
+    for _ in range(50):
+        node._on_cycle()
+    planner = node.controller.trajectory
+    real = planner._otg
+
+    class FailOnce:
+        failed = False
+
+        def calculate(self, inp, traj):
+            if not FailOnce.failed:
+                FailOnce.failed = True
+                raise RuckigError("[ruckig] injected")
+            return real.calculate(inp, traj)
+
+    planner._otg = FailOnce()
+    node._on_goal(pose_goal_msg(-0.2, 0.0, home_z, frame_id="prs3_base"))
+    status = node.diagnostics_msg().status[0]
+    values = {kv.key: kv.value for kv in status.values}
+    assert status.level == b"\x02" or status.level == 2
+    assert "injected" in status.message and "injected" in values["last_hold"]
+    assert values["rejected_limit"] == "ruckig" and values["holds"] == "1"
+    for _ in range(500):
+        node._on_cycle()
+    assert max(map(abs, node._msgs["joints"].velocity)) == 0.0  # held: at rest, not at the refused goal
