@@ -50,14 +50,18 @@ class GoalLog:
         self.last_rejection = err
         return err
 
+    def _rejected_limit(self, exc: LimitError, *, prefix: str = "", limit: str | None = None) -> GoalRejected:
+        """A limit error as a rejected goal, keeping its leg, value and bound."""
+        return self._reject(prefix + str(exc), limit=exc.limit if limit is None else limit, leg=exc.leg,
+                            value=exc.value, bound=exc.bound)
+
     def _rejected_plan(self, exc: PlanError, trajectory: SliderTrajectory) -> GoalRejected:
         """A refused plan as a rejected goal; a ruckig failure also makes the head hold."""
         if exc.reason == "ruckig":
             trajectory.hold()
             self.holds += 1
             self.last_hold_reason = str(exc)
-        return self._reject(str(exc), limit="trajectory_stroke" if exc.reason == "stroke" else exc.reason,
-                            leg=exc.leg, value=exc.value, bound=exc.bound)
+        return self._rejected_limit(exc, limit="trajectory_stroke" if exc.reason == "stroke" else None)
 
     def _accepted(self) -> None:
         self.goals_accepted += 1
@@ -102,7 +106,6 @@ class SpindleHeadController(GoalLog):
         home = mechanism.inverse_tuple(*mechanism.home)
         self.trajectory = SliderTrajectory(limits, mechanism.stroke, cycle_time_s=cycle_time_s,
                                            start=home if start is None else start)
-        self.goal: tuple[float, float, float] | None = None
         self._pending: tuple[Mechanism, MotionLimits] | None = None
         self._pose = self._solve_pose(self.trajectory.state.position, None)
         self._previous_pose = self._pose
@@ -134,12 +137,11 @@ class SpindleHeadController(GoalLog):
         try:
             target = self.mechanism.inverse_tuple(psi, theta, z)
         except WorkspaceError as exc:
-            raise self._reject(str(exc), limit=exc.limit, leg=exc.leg, value=exc.value, bound=exc.bound) from None
+            raise self._rejected_limit(exc) from None
         try:
             self.trajectory.plan(target)
         except PlanError as exc:
             raise self._rejected_plan(exc, self.trajectory) from None
-        self.goal = (float(psi), float(theta), float(z))
         self._accepted()
         return target
 

@@ -138,7 +138,7 @@ class FiveAxisController(GoalLog):
         try:
             target = self.machine.inverse(tip, psi, theta)
         except WorkspaceError as exc:
-            raise self._reject(str(exc), limit=exc.limit, leg=exc.leg, value=exc.value, bound=exc.bound) from None
+            raise self._rejected_limit(exc) from None
         except ConvergenceError as exc:
             raise self._reject(str(exc), limit="reach") from None
         try:
@@ -149,8 +149,7 @@ class FiveAxisController(GoalLog):
         except PlanError as exc:
             raise self._rejected_plan(exc, self.trajectory) from None
         except WorkspaceError as exc:
-            raise self._reject(f"the straight tool path leaves the workspace: {exc}", limit=exc.limit,
-                               leg=exc.leg, value=exc.value, bound=exc.bound) from None
+            raise self._rejected_limit(exc, prefix="the straight tool path leaves the workspace: ") from None
         self._start_move(tip)
         self._accepted()
         return target

@@ -296,7 +296,7 @@ class Mechanism:
     def _parasitic_newton(self, psi: float, theta: float, z: float, *, tol: float = 1e-14,
                           max_iterations: int = 50) -> tuple[float, float, float]:
         """Solve the three leg-plane constraints for (x, y, phi) by Newton's method (plain math)."""
-        rows = self._plane_terms(psi, theta, z)
+        rows = self._plane_terms(math.sin(psi), math.cos(psi), math.sin(theta), math.cos(theta), z)
         x = y = phi = 0.0
         for it in range(max_iterations + 1):
             c, s = math.cos(phi), math.sin(phi)
@@ -319,10 +319,10 @@ class Mechanism:
             f"(residual {err:.3g} m)", reason="max_iterations" if math.isfinite(err) else "diverged",
             iterations=max_iterations, residual=err)
 
-    def _plane_terms(self, psi: float, theta: float, z: float) -> list[tuple[float, ...]]:
+    def _plane_terms(self, sp, cp, st, ct, z) -> list[tuple]:
         """Per leg ``(n_x, n_y, alpha, beta, k)`` such that the leg-plane residual is
-        ``n_x x + n_y y + alpha cos(phi) + beta sin(phi) + k``."""
-        sp, cp, st, ct = math.sin(psi), math.cos(psi), math.sin(theta), math.cos(theta)
+        ``n_x x + n_y y + alpha cos(phi) + beta sin(phi) + k``, from the sines and cosines of psi and
+        theta; floats give floats, arrays give arrays (the scalar and the batch solver share it)."""
         rows = []
         for bx, by, bz, _, _, _, nx, ny, nz, sx, sy, sz, _ in self._flat:
             # m = (Ry(theta) Rx(psi))^T n
@@ -336,17 +336,8 @@ class Mechanism:
     def _parasitic_newton_array(self, psi, theta, z, *, tol: float = 1e-14, max_iterations: int = 50):
         psi, theta, z = np.broadcast_arrays(np.asarray(psi, float), np.asarray(theta, float),
                                             np.asarray(z, float))
-        sp, cp, st, ct = np.sin(psi), np.cos(psi), np.sin(theta), np.cos(theta)
-        nxs, nys, alphas, betas, ks = [], [], [], [], []
-        for bx, by, bz, _, _, _, nx, ny, nz, sx, sy, sz, _ in self._flat:
-            mx = ct * nx - st * nz
-            my = st * sp * nx + cp * ny + ct * sp * nz
-            mz = st * cp * nx - sp * ny + ct * cp * nz
-            nxs.append(nx)
-            nys.append(ny)
-            alphas.append(mx * sx + my * sy)
-            betas.append(my * sx - mx * sy)
-            ks.append(mz * sz + nz * z - (nx * bx + ny * by + nz * bz))
+        rows = self._plane_terms(np.sin(psi), np.cos(psi), np.sin(theta), np.cos(theta), z)
+        nxs, nys, alphas, betas, ks = (list(col) for col in zip(*rows))
         x = np.zeros(psi.shape)
         y = np.zeros(psi.shape)
         phi = np.zeros(psi.shape)
@@ -510,10 +501,11 @@ class Mechanism:
         d = np.empty(shape + (3,))
         lo, hi = self.stroke
         sign = -1.0 if self.mode == "above" else 1.0
+        position = np.stack([x, y, z], axis=-1)
+        ws = []  # each leg's vector from rail origin to spherical joint, for the cone check below
         for i, leg in enumerate(self.legs):
-            s = np.asarray(leg.attach)
-            r = t @ s
-            w = np.stack([x, y, z], axis=-1) + r - np.asarray(leg.base)
+            w = position + t @ np.asarray(leg.attach) - np.asarray(leg.base)
+            ws.append(w)
             u = np.asarray(leg.rail)
             uw = w @ u
             disc = uw * uw - np.einsum("...k,...k->...", w, w) + leg.length ** 2
@@ -529,8 +521,7 @@ class Mechanism:
         if self.cone_max is not None:
             normal = t[..., :, 2]
             for i, leg in enumerate(self.legs):
-                rho = (np.stack([x, y, z], axis=-1) + t @ np.asarray(leg.attach) - np.asarray(leg.base)
-                       - d[..., i, None] * np.asarray(leg.rail))
+                rho = ws[i] - d[..., i, None] * np.asarray(leg.rail)
                 with np.errstate(invalid="ignore"):
                     ang = np.arccos(np.clip(np.einsum("...k,...k->...", rho, normal) / leg.length, -1, 1))
                 free = status == Status.OK
