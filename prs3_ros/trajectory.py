@@ -67,9 +67,7 @@ class SliderTrajectory:
     def __init__(self, limits: MotionLimits, bounds, *, cycle_time_s: float, start: Sequence[float],
                  names: Sequence[str] | None = None, bound_labels: Sequence[str] | None = None,
                  phase_sync: bool = False) -> None:
-        if not (math.isfinite(cycle_time_s) and cycle_time_s > 0.0):
-            raise ValueError(f"cycle_time_s must be positive, got {cycle_time_s!r}")
-        self.cycle_time_s = float(cycle_time_s)
+        self.set_cycle_time(cycle_time_s)
         self.dofs = limits.dofs
         self._otg = Ruckig(dofs=self.dofs)  # offline: calculate() whole plans, no delta_time
         self.names = tuple(names) if names is not None else tuple(f"leg {i + 1}" for i in range(self.dofs))
@@ -197,11 +195,7 @@ class SliderTrajectory:
             # Cannot even plan a stop (limits unusable): freeze the commanded position.
             self.reset(self._state.position)
             return 0.0
-        self._trajectory = trajectory
-        end, _, _ = trajectory.at_time(trajectory.duration)
-        self._target = tuple(end)
-        self._elapsed = 0.0
-        return trajectory.duration
+        return self.start(trajectory, trajectory.at_time(trajectory.duration)[0])
 
     def set_limits(self, limits: MotionLimits, bounds) -> None:
         """New limits and position bounds for the next plan (the running plan keeps its own)."""
