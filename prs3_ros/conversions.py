@@ -18,7 +18,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from .kinematics import Mechanism, rotation
+from .kinematics import Mechanism, WorkspaceError, rotation, tilt_from_axis
 from .trajectory import SliderState
 
 __all__ = ["run_node", "split_ros_args", "InvalidMessage", "goal_from_pose", "quaternion_from_angles", "tool_goal_from_pose", "joint_state_msg", "pose_goal_msg", "pose_msg",
@@ -79,27 +79,32 @@ def tilt_from_quaternion(qx: float, qy: float, qz: float, qw: float) -> tuple[fl
                              f"{QUATERNION_NORM_TOLERANCE:g})", limit="quaternion")
     qx, qy, qz, qw = qx / norm, qy / norm, qz / norm, qw / norm
     # third column of the rotation matrix
-    ax = 2.0 * (qx * qz + qw * qy)
-    ay = 2.0 * (qy * qz - qw * qx)
-    az = 1.0 - 2.0 * (qx * qx + qy * qy)
-    if az <= 0.0:
-        raise InvalidMessage(f"tool axis ({ax:.3g}, {ay:.3g}, {az:.3g}) points at or below the base plane",
-                             limit="tilt")
-    return math.atan2(-ay, math.hypot(ax, az)), math.atan2(ax, az)
+    axis = (2.0 * (qx * qz + qw * qy), 2.0 * (qy * qz - qw * qx), 1.0 - 2.0 * (qx * qx + qy * qy))
+    try:
+        return tilt_from_axis(axis)
+    except WorkspaceError as exc:
+        raise InvalidMessage(str(exc), limit=exc.limit) from None
+
+
+def _checked_pose(msg: PoseStamped, frame: str, frame_kind: str, what: str):
+    """``((x, y, z), psi, theta)`` of a goal in ``frame``, or :class:`InvalidMessage` saying why not."""
+    if msg.header.frame_id != frame:
+        raise InvalidMessage(f"{what} frame '{msg.header.frame_id}' is not the {frame_kind} frame '{frame}'",
+                             limit="frame")
+    p = msg.pose.position
+    if not all(math.isfinite(v) for v in (p.x, p.y, p.z)):
+        raise InvalidMessage(f"non-finite {'tool tip' if what == 'tool goal' else 'goal position'} "
+                             f"({p.x:.6g}, {p.y:.6g}, {p.z:.6g})", limit="non_finite")
+    q = msg.pose.orientation
+    psi, theta = tilt_from_quaternion(q.x, q.y, q.z, q.w)
+    return (p.x, p.y, p.z), psi, theta
 
 
 def goal_from_pose(msg: PoseStamped, *, base_frame: str) -> tuple[float, float, float]:
     """``(psi, theta, z)`` of a pose goal; raises :class:`InvalidMessage` for a wrong frame, non-finite
     numbers or an unusable quaternion. An empty ``frame_id`` is refused too: a goal must say its frame."""
-    if msg.header.frame_id != base_frame:
-        raise InvalidMessage(f"goal frame '{msg.header.frame_id}' is not the base frame '{base_frame}'",
-                             limit="frame")
-    p = msg.pose.position
-    if not all(math.isfinite(v) for v in (p.x, p.y, p.z)):
-        raise InvalidMessage(f"non-finite goal position ({p.x:.6g}, {p.y:.6g}, {p.z:.6g})", limit="non_finite")
-    q = msg.pose.orientation
-    psi, theta = tilt_from_quaternion(q.x, q.y, q.z, q.w)
-    return psi, theta, p.z
+    position, psi, theta = _checked_pose(msg, base_frame, "base", "goal")
+    return psi, theta, position[2]
 
 
 def quaternion_from_matrix(m) -> tuple[float, float, float, float]:
@@ -209,15 +214,7 @@ def joint_trajectory_msg(names: Sequence[str], samples: Sequence[tuple[float, Sl
 def tool_goal_from_pose(msg: PoseStamped, *, machine_frame: str) -> tuple[tuple[float, float, float], float, float]:
     """``(tip, psi, theta)`` of a tool goal: tip position in the machine frame (m), tilt of the tool axis
     (the orientation's third column). Raises :class:`InvalidMessage` like :func:`goal_from_pose`."""
-    if msg.header.frame_id != machine_frame:
-        raise InvalidMessage(f"tool goal frame '{msg.header.frame_id}' is not the machine frame "
-                             f"'{machine_frame}'", limit="frame")
-    p = msg.pose.position
-    if not all(math.isfinite(v) for v in (p.x, p.y, p.z)):
-        raise InvalidMessage(f"non-finite tool tip ({p.x:.6g}, {p.y:.6g}, {p.z:.6g})", limit="non_finite")
-    q = msg.pose.orientation
-    psi, theta = tilt_from_quaternion(q.x, q.y, q.z, q.w)
-    return (p.x, p.y, p.z), psi, theta
+    return _checked_pose(msg, machine_frame, "machine", "tool goal")
 
 
 def positions_from_joint_state(msg: JointState, names: Sequence[str]) -> tuple[float, ...] | None:

@@ -46,6 +46,7 @@ __all__ = [
     "pm2",
     "rotate",
     "rotation",
+    "tilt_from_axis",
 ]
 
 #: Condition number of the dimensionless slider Jacobian (see :meth:`Mechanism.condition_number`) above
@@ -641,6 +642,19 @@ class Mechanism:
     def home(self) -> tuple[float, float, float]:
         """Home pose ``(psi, theta, z) = (0, 0, home_z)``."""
         return (0.0, 0.0, self.home_z)
+
+
+def tilt_from_axis(axis: Sequence[float]) -> tuple[float, float]:
+    """``(psi, theta)`` of a tool axis ``T e_z = (sin(theta) cos(psi), -sin(psi), cos(theta) cos(psi))``
+    (any positive length; it must point above the base plane)."""
+    ax, ay, az = (float(v) for v in axis)
+    norm = math.sqrt(ax * ax + ay * ay + az * az)
+    if not (math.isfinite(norm) and norm > 0.0):
+        raise WorkspaceError(f"tool axis {tuple(axis)} is not a usable direction", limit="non_finite")
+    ax, ay, az = ax / norm, ay / norm, az / norm
+    if az <= 0.0:
+        raise WorkspaceError(f"tool axis ({ax:.3g}, {ay:.3g}, {az:.3g}) points at or below the base plane", limit="tilt")
+    return math.atan2(-ay, math.hypot(ax, az)), math.atan2(ax, az)
 
 
 def rotate(psi: float, theta: float, phi: float, v: Sequence[float]) -> tuple[float, float, float]:

@@ -20,7 +20,7 @@ from typing import NamedTuple, Sequence
 
 from .kinematics import ConvergenceError, Mechanism, WorkspaceError, rotate
 
-__all__ = ["Machine", "TipPose", "tilt_from_axis"]
+__all__ = ["Machine", "TipPose"]
 
 
 class TipPose(NamedTuple):
@@ -34,19 +34,6 @@ class TipPose(NamedTuple):
     y: float
     phi: float
     iterations: int
-
-
-def tilt_from_axis(axis: Sequence[float]) -> tuple[float, float]:
-    """``(psi, theta)`` of a tool axis ``T e_z = (sin(theta) cos(psi), -sin(psi), cos(theta) cos(psi))``
-    (any positive length; it must point above the base plane)."""
-    ax, ay, az = (float(v) for v in axis)
-    norm = math.sqrt(ax * ax + ay * ay + az * az)
-    if not (math.isfinite(norm) and norm > 0.0):
-        raise WorkspaceError(f"tool axis {tuple(axis)} is not a usable direction", limit="non_finite")
-    ax, ay, az = ax / norm, ay / norm, az / norm
-    if az <= 0.0:
-        raise WorkspaceError(f"tool axis {(ax, ay, az)} points at or below the base plane", limit="tilt")
-    return math.atan2(-ay, math.hypot(ax, az)), math.atan2(ax, az)
 
 
 def _pair(name: str, value: Sequence[float]) -> tuple[float, float]:

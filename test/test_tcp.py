@@ -7,7 +7,8 @@ import pytest
 
 from conftest import skewed_mechanism
 from prs3_ros.kinematics import WorkspaceError, pm1, pm2, rotation
-from prs3_ros.tcp import Machine, tilt_from_axis
+from prs3_ros.kinematics import tilt_from_axis
+from prs3_ros.tcp import Machine
 
 MACHINES = {
     "pm1": Machine(pm1(tilt_max=(0.6, 0.6)), tool_offset=(0.0, 0.0, -0.12), base_offset=(0.01, -0.02, 0.05)),
