@@ -216,16 +216,17 @@ class FiveAxisController(GoalLog):
                 worst = max(worst, abs(v) / vmax[i], math.sqrt(abs(a) / amax[i]))
         return worst / LIMIT_CHECK_MARGIN
 
-    def _joints_at(self, pos, vel) -> tuple[tuple[float, ...], tuple[float, ...]]:
-        """Joints and joint velocities at a tool-space state: the inverse and its directional derivative
-        along the tool velocity (central difference, exact to ~1e-12 of the velocity)."""
-        q = self.machine.inverse(pos[:3], pos[3], pos[4], check=False)
+    def _joints_at(self, pos, vel):
+        """Joints, joint velocities and the head pose ``(X, Y, z, x, y, phi)`` at a tool-space state: the
+        inverse and its directional derivative along the tool velocity (central difference, exact to
+        ~1e-12 of the velocity)."""
+        q, pose = self.machine.inverse_with_pose(pos[:3], pos[3], pos[4])
         h = _DERIVATIVE_STEP_S
         ahead = [p + h * v for p, v in zip(pos, vel)]
         behind = [p - h * v for p, v in zip(pos, vel)]
         qa = self.machine.inverse(ahead[:3], ahead[3], ahead[4], check=False)
         qb = self.machine.inverse(behind[:3], behind[3], behind[4], check=False)
-        return q, tuple((a - b) / (2.0 * h) for a, b in zip(qa, qb))
+        return q, tuple((a - b) / (2.0 * h) for a, b in zip(qa, qb)), pose
 
     # ------------------------------------------------------------------ configuration
     def configure(self, machine: Machine, joint_limits: MotionLimits, tool_limits: MotionLimits,
@@ -308,8 +309,7 @@ class FiveAxisController(GoalLog):
     def _step_tool(self) -> FiveAxisOutput:
         s = self.tool.step()
         tip, psi, theta = s.position[:3], s.position[3], s.position[4]
-        _, _, z, x, y, phi = self.machine.head_pose_for_tip(tip, psi, theta)
-        q, vel = self._joints_at(s.position, s.velocity)
+        q, vel, (_, _, z, x, y, phi) = self._joints_at(s.position, s.velocity)
         dt = self.tool.cycle_time_s
         acc = tuple((v - w) / dt for v, w in zip(vel, self._out.state.velocity))
         state = SliderState(q, vel, acc)
@@ -324,7 +324,7 @@ class FiveAxisController(GoalLog):
         out = []
         prev_t, prev_v = 0.0, self._out.state.velocity
         for t, s in self.tool.sample(period_s):
-            q, v = self._joints_at(s.position, s.velocity)
+            q, v, _ = self._joints_at(s.position, s.velocity)
             out.append((t, SliderState(q, v, tuple((a - b) / (t - prev_t) for a, b in zip(v, prev_v)))))
             prev_t, prev_v = t, v
         return out

@@ -125,10 +125,9 @@ class Machine:
         Raises :class:`WorkspaceError`: the head's limits (naming the leg), or ``limit="xy_travel"``
         naming the axis. ``check=False`` skips the limits (for derivatives taken at a limit's edge).
         """
-        X, Y, z, _, _, _ = self.head_pose_for_tip(tip, psi, theta)
         if not check:
-            d, _ = self.head._kinematics(float(psi), float(theta), z, jacobian=False, check=False)
-            return (X, Y) + d
+            return self.inverse_with_pose(tip, psi, theta)[0]
+        X, Y, z, _, _, _ = self.head_pose_for_tip(tip, psi, theta)
         for name, value, (lo, hi) in (("X", X, self.x_travel), ("Y", Y, self.y_travel)):
             if value < lo:
                 raise WorkspaceError(f"axis {name} {value:.6g} m below travel min {lo:.6g} m",
@@ -138,6 +137,13 @@ class Machine:
                                      limit="xy_travel", value=value, bound=hi)
         d1, d2, d3 = self.head.inverse_tuple(psi, theta, z)
         return (X, Y, d1, d2, d3)
+
+    def inverse_with_pose(self, tip: Sequence[float], psi: float, theta: float):
+        """``(joints, (X, Y, z, x, y, phi))``: :meth:`inverse` without limit checks, together with the head
+        pose it solved on the way (the tool-interpolation cycle needs both)."""
+        pose = self.head_pose_for_tip(tip, psi, theta)
+        d, _ = self.head._kinematics(float(psi), float(theta), pose[2], jacobian=False, check=False)
+        return (pose[0], pose[1]) + d, pose
 
     def uncompensated(self, tip: Sequence[float], psi: float,
                       theta: float) -> tuple[float, float, float, float, float]:
