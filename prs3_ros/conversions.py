@@ -1,10 +1,25 @@
-"""The one place that turns ROS messages into plain values and back.
+# Copyright 2026 prs3_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The one place that turns ROS messages into plain values and back.
 
 Pose goals: the tilt ``(psi, theta)`` comes from the tool axis, the third column of the orientation
-``T = Ry(theta) Rx(psi) Rz(phi)``, which is ``(sin(theta) cos(psi), -sin(psi), cos(theta) cos(psi))``
-whatever phi is; the height from ``position.z``. ``position.x``, ``position.y`` and the rotation about
-the tool axis are *outputs* of a 3-PRS head (its parasitic motion), so a goal's values there are ignored:
-the node publishes what they will be on ``parasitic_offset``.
+``T = Ry(theta) Rx(psi) Rz(phi)``, which is ``(sin(theta) cos(psi), -sin(psi), cos(theta)
+cos(psi))`` whatever phi is; the height from ``position.z``. ``position.x``, ``position.y`` and the
+rotation about the tool axis are *outputs* of a 3-PRS head (its parasitic motion), so a goal's
+values there are ignored: the node publishes what they will be on ``parasitic_offset``.
 """
 
 from __future__ import annotations
@@ -18,19 +33,34 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from .kinematics import Mechanism, WorkspaceError, rotation, tilt_from_axis
+from .kinematics import Mechanism, rotation, tilt_from_axis, WorkspaceError
 from .trajectory import SliderState
 
-__all__ = ["run_node", "split_ros_args", "InvalidMessage", "goal_from_pose", "quaternion_from_angles", "tool_goal_from_pose", "joint_state_msg", "pose_goal_msg", "pose_msg",
-           "positions_from_joint_state", "quaternion_from_matrix", "tilt_from_quaternion"]
+__all__ = [
+    'run_node',
+    'split_ros_args',
+    'InvalidMessage',
+    'goal_from_pose',
+    'quaternion_from_angles',
+    'tool_goal_from_pose',
+    'joint_state_msg',
+    'pose_goal_msg',
+    'pose_msg',
+    'positions_from_joint_state',
+    'quaternion_from_matrix',
+    'tilt_from_quaternion',
+]
 
 #: A goal quaternion whose norm is within this of 1 is normalised; further off, it is refused.
 QUATERNION_NORM_TOLERANCE = 1e-2
 
 
 class InvalidMessage(ValueError):
-    """A message that cannot be a goal; ``limit`` names the check (``non_finite``, ``quaternion``,
-    ``frame``, ``tilt``)."""
+    """
+    A message that cannot be a goal.
+
+    ``limit`` names the check (``non_finite``, ``quaternion``, ``frame``, ``tilt``).
+    """
 
     def __init__(self, message: str, *, limit: str) -> None:
         super().__init__(message)
@@ -40,15 +70,18 @@ class InvalidMessage(ValueError):
 def split_ros_args(argv):
     """``(own arguments, ROS arguments from --ros-args on)`` of a command line."""
     argv = list(argv)
-    if "--ros-args" in argv:
-        i = argv.index("--ros-args")
+    if '--ros-args' in argv:
+        i = argv.index('--ros-args')
         return argv[:i], argv[i:]
     return argv, []
 
 
 def run_node(name: str, ros_args, make_node, until) -> None:
-    """Init rclpy, make the node, spin it until ``until(node)`` or Ctrl-C, and shut down cleanly (the tools'
-    main loop)."""
+    """
+    Run a tool's node: init rclpy, make the node, spin it until ``until(node)`` or Ctrl-C.
+
+    Shuts down cleanly (the tools' main loop).
+    """
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
@@ -67,16 +100,24 @@ def run_node(name: str, ros_args, make_node, until) -> None:
 
 
 def tilt_from_quaternion(qx: float, qy: float, qz: float, qw: float) -> tuple[float, float]:
-    """``(psi, theta)`` of the tool axis of a quaternion (radians). Normalises a slightly non-unit one;
-    raises :class:`InvalidMessage` for a non-finite, zero or far-from-unit quaternion, or a tool axis
-    pointing at or below the base plane (|tilt| >= 90 degrees)."""
+    """
+    ``(psi, theta)`` of the tool axis of a quaternion (radians).
+
+    Normalises a slightly non-unit one; raises :class:`InvalidMessage` for a non-finite, zero
+    or far-from-unit quaternion, or a tool axis pointing at or below the base plane (|tilt| >=
+    90 degrees).
+    """
     if not all(math.isfinite(v) for v in (qx, qy, qz, qw)):
-        raise InvalidMessage(f"non-finite quaternion ({qx:.6g}, {qy:.6g}, {qz:.6g}, {qw:.6g})",
-                             limit="non_finite")
+        raise InvalidMessage(
+            f'non-finite quaternion ({qx:.6g}, {qy:.6g}, {qz:.6g}, {qw:.6g})', limit='non_finite'
+        )
     norm = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
     if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
-        raise InvalidMessage(f"quaternion norm {norm:.6g} is not close to 1 (tolerance "
-                             f"{QUATERNION_NORM_TOLERANCE:g})", limit="quaternion")
+        raise InvalidMessage(
+            f'quaternion norm {norm:.6g} is not close to 1 (tolerance '
+            f'{QUATERNION_NORM_TOLERANCE:g})',
+            limit='quaternion',
+        )
     qx, qy, qz, qw = qx / norm, qy / norm, qz / norm, qw / norm
     # third column of the rotation matrix
     axis = (2.0 * (qx * qz + qw * qy), 2.0 * (qy * qz - qw * qx), 1.0 - 2.0 * (qx * qx + qy * qy))
@@ -87,28 +128,39 @@ def tilt_from_quaternion(qx: float, qy: float, qz: float, qw: float) -> tuple[fl
 
 
 def _checked_pose(msg: PoseStamped, frame: str, frame_kind: str, what: str):
-    """``((x, y, z), psi, theta)`` of a goal in ``frame``, or :class:`InvalidMessage` saying why not."""
+    """Return ``((x, y, z), psi, theta)`` of a goal in ``frame``, or raise InvalidMessage."""
     if msg.header.frame_id != frame:
-        raise InvalidMessage(f"{what} frame '{msg.header.frame_id}' is not the {frame_kind} frame '{frame}'",
-                             limit="frame")
+        raise InvalidMessage(
+            f"{what} frame '{msg.header.frame_id}' is not the {frame_kind} frame '{frame}'",
+            limit='frame',
+        )
     p = msg.pose.position
     if not all(math.isfinite(v) for v in (p.x, p.y, p.z)):
-        raise InvalidMessage(f"non-finite {'tool tip' if what == 'tool goal' else 'goal position'} "
-                             f"({p.x:.6g}, {p.y:.6g}, {p.z:.6g})", limit="non_finite")
+        raise InvalidMessage(
+            f'non-finite {"tool tip" if what == "tool goal" else "goal position"} '
+            f'({p.x:.6g}, {p.y:.6g}, {p.z:.6g})',
+            limit='non_finite',
+        )
     q = msg.pose.orientation
     psi, theta = tilt_from_quaternion(q.x, q.y, q.z, q.w)
     return (p.x, p.y, p.z), psi, theta
 
 
 def goal_from_pose(msg: PoseStamped, *, base_frame: str) -> tuple[float, float, float]:
-    """``(psi, theta, z)`` of a pose goal; raises :class:`InvalidMessage` for a wrong frame, non-finite
-    numbers or an unusable quaternion. An empty ``frame_id`` is refused too: a goal must say its frame."""
-    position, psi, theta = _checked_pose(msg, base_frame, "base", "goal")
+    """
+    Return ``(psi, theta, z)`` of a pose goal.
+
+    Raises :class:`InvalidMessage` for a wrong frame, non-finite numbers or an unusable
+    quaternion.
+
+    An empty ``frame_id`` is refused too: a goal must say its frame.
+    """
+    position, psi, theta = _checked_pose(msg, base_frame, 'base', 'goal')
     return psi, theta, position[2]
 
 
 def quaternion_from_matrix(m) -> tuple[float, float, float, float]:
-    """Unit quaternion ``(x, y, z, w)`` of a rotation matrix (Shepperd's method, numerically stable)."""
+    """Return the unit quaternion ``(x, y, z, w)`` of a rotation matrix (Shepperd's method)."""
     m00, m01, m02 = float(m[0][0]), float(m[0][1]), float(m[0][2])
     m10, m11, m12 = float(m[1][0]), float(m[1][1]), float(m[1][2])
     m20, m21, m22 = float(m[2][0]), float(m[2][1]), float(m[2][2])
@@ -126,8 +178,10 @@ def quaternion_from_matrix(m) -> tuple[float, float, float, float]:
     return ((m02 + m20) / s, (m12 + m21) / s, 0.25 * s, (m10 - m01) / s)
 
 
-def quaternion_from_angles(psi: float, theta: float, phi: float) -> tuple[float, float, float, float]:
-    """Quaternion ``(x, y, z, w)`` of ``Ry(theta) Rx(psi) Rz(phi)`` in plain math (control-rate path)."""
+def quaternion_from_angles(
+    psi: float, theta: float, phi: float
+) -> tuple[float, float, float, float]:
+    """Return the quaternion ``(x, y, z, w)`` of ``Ry(theta) Rx(psi) Rz(phi)`` (plain math)."""
     cy, sy = math.cos(0.5 * theta), math.sin(0.5 * theta)
     cx, sx = math.cos(0.5 * psi), math.sin(0.5 * psi)
     cz, sz = math.cos(0.5 * phi), math.sin(0.5 * phi)
@@ -136,45 +190,78 @@ def quaternion_from_angles(psi: float, theta: float, phi: float) -> tuple[float,
     return (x1 * cz + y1 * sz, y1 * cz - x1 * sz, w1 * sz + z1 * cz, w1 * cz - z1 * sz)
 
 
-def pose_msg(position: Sequence[float], quaternion: Sequence[float], *, frame_id: str,
-             stamp=None, out: PoseStamped | None = None) -> PoseStamped:
-    """A ``PoseStamped`` from a position (m) and a quaternion ``(x, y, z, w)``; fills ``out`` when given
-    (the control loop reuses its messages)."""
+def pose_msg(
+    position: Sequence[float],
+    quaternion: Sequence[float],
+    *,
+    frame_id: str,
+    stamp=None,
+    out: PoseStamped | None = None,
+) -> PoseStamped:
+    """
+    Build a ``PoseStamped`` from a position (m) and a quaternion ``(x, y, z, w)``.
+
+    Fills ``out`` when given (the control loop reuses its messages).
+    """
     msg = PoseStamped() if out is None else out
     msg.header.frame_id = frame_id
     if stamp is not None:
         msg.header.stamp = stamp
     msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = (float(v) for v in position)
-    (msg.pose.orientation.x, msg.pose.orientation.y, msg.pose.orientation.z,
-     msg.pose.orientation.w) = (float(v) for v in quaternion)
+    (
+        msg.pose.orientation.x,
+        msg.pose.orientation.y,
+        msg.pose.orientation.z,
+        msg.pose.orientation.w,
+    ) = (float(v) for v in quaternion)
     return msg
 
 
-def pose_goal_msg(psi: float, theta: float, z: float, *, frame_id: str = "prs3_base", stamp=None,
-                  mechanism: Mechanism | None = None) -> PoseStamped:
-    """A pose goal for the node from ``(psi, theta, z)`` (radians, metres).
+def pose_goal_msg(
+    psi: float,
+    theta: float,
+    z: float,
+    *,
+    frame_id: str = 'prs3_base',
+    stamp=None,
+    mechanism: Mechanism | None = None,
+) -> PoseStamped:
+    """
+    Build a pose goal for the node from ``(psi, theta, z)`` (radians, metres).
 
-    Without ``mechanism`` the orientation is ``Ry(theta) Rx(psi)`` and x = y = 0; with it, the message is
-    the platform's true pose: the parasitic ``x, y, phi`` filled in (the node reads only the tilt and z).
+    Without ``mechanism`` the orientation is ``Ry(theta) Rx(psi)`` and x = y = 0; with it, the
+    message is the platform's true pose: the parasitic ``x, y, phi`` filled in (the node reads only
+    the tilt and z).
     """
     x = y = phi = 0.0
     if mechanism is not None:
         x, y, phi = mechanism.parasitic(float(psi), float(theta), float(z))
-    return pose_msg((x, y, z), quaternion_from_matrix(rotation(psi, theta, phi)), frame_id=frame_id,
-                    stamp=stamp)
+    return pose_msg(
+        (x, y, z),
+        quaternion_from_matrix(rotation(psi, theta, phi)),
+        frame_id=frame_id,
+        stamp=stamp,
+    )
 
 
-def offset_msg(x: float, y: float, phi: float, *, frame_id: str, stamp,
-               out: PoseStamped | None = None) -> PoseStamped:
-    """The parasitic offset as a pose: position ``(x, y, 0)``, orientation the rotation phi about Z."""
+def offset_msg(
+    x: float, y: float, phi: float, *, frame_id: str, stamp, out: PoseStamped | None = None
+) -> PoseStamped:
+    """Build the parasitic offset as a pose: position ``(x, y, 0)``, rotation phi about Z."""
     half = 0.5 * phi
-    return pose_msg((x, y, 0.0), (0.0, 0.0, math.sin(half), math.cos(half)), frame_id=frame_id, stamp=stamp,
-                    out=out)
+    return pose_msg(
+        (x, y, 0.0),
+        (0.0, 0.0, math.sin(half), math.cos(half)),
+        frame_id=frame_id,
+        stamp=stamp,
+        out=out,
+    )
 
 
-def joint_state_msg(names: Sequence[str], state: SliderState, *, stamp,
-                    out: JointState | None = None) -> JointState:
-    """Commanded slider positions (m) and velocities (m/s) in ``names`` order; fills ``out`` if given."""
+def joint_state_msg(
+    names: Sequence[str], state: SliderState, *, stamp, out: JointState | None = None
+) -> JointState:
+    """Fill a JointState with commanded positions (m) and velocities (m/s) in ``names`` order."""
     msg = JointState() if out is None else out
     msg.header.stamp = stamp
     if list(msg.name) != list(names):
@@ -184,19 +271,21 @@ def joint_state_msg(names: Sequence[str], state: SliderState, *, stamp,
     return msg
 
 
-def float64_array_msg(names: Sequence[str], values: Sequence[float],
-                      out: Float64MultiArray | None = None) -> Float64MultiArray:
+def float64_array_msg(
+    names: Sequence[str], values: Sequence[float], out: Float64MultiArray | None = None
+) -> Float64MultiArray:
     """Positions for a ``JointGroupPositionController`` (``joints`` order = ``names``)."""
     msg = Float64MultiArray() if out is None else out
     if not msg.layout.dim:
-        msg.layout.dim = [MultiArrayDimension(label="joints", size=len(names), stride=len(names))]
+        msg.layout.dim = [MultiArrayDimension(label='joints', size=len(names), stride=len(names))]
     msg.data = [float(v) for v in values]
     return msg
 
 
-def joint_trajectory_msg(names: Sequence[str], samples: Sequence[tuple[float, SliderState]], *,
-                         stamp) -> JointTrajectory:
-    """A ``JointTrajectory`` from ``[(time_from_start_s, state), ...]`` (strictly increasing times)."""
+def joint_trajectory_msg(
+    names: Sequence[str], samples: Sequence[tuple[float, SliderState]], *, stamp
+) -> JointTrajectory:
+    """Build a ``JointTrajectory`` from ``[(time_from_start_s, state), ...]`` (times increase)."""
     msg = JointTrajectory()
     msg.header.stamp = stamp
     msg.joint_names = list(names)
@@ -206,20 +295,33 @@ def joint_trajectory_msg(names: Sequence[str], samples: Sequence[tuple[float, Sl
         point.velocities = [float(v) for v in state.velocity]
         point.accelerations = [float(v) for v in state.acceleration]
         sec = int(math.floor(t))
-        point.time_from_start = DurationMsg(sec=sec, nanosec=min(999_999_999, int(round((t - sec) * 1e9))))
+        point.time_from_start = DurationMsg(
+            sec=sec, nanosec=min(999_999_999, int(round((t - sec) * 1e9)))
+        )
         msg.points.append(point)
     return msg
 
 
-def tool_goal_from_pose(msg: PoseStamped, *, machine_frame: str) -> tuple[tuple[float, float, float], float, float]:
-    """``(tip, psi, theta)`` of a tool goal: tip position in the machine frame (m), tilt of the tool axis
-    (the orientation's third column). Raises :class:`InvalidMessage` like :func:`goal_from_pose`."""
-    return _checked_pose(msg, machine_frame, "machine", "tool goal")
+def tool_goal_from_pose(
+    msg: PoseStamped, *, machine_frame: str
+) -> tuple[tuple[float, float, float], float, float]:
+    """
+    Return ``(tip, psi, theta)`` of a tool goal.
+
+    Tip position in the machine frame (m), tilt of the tool axis (the orientation's third column).
+
+    Raises :class:`InvalidMessage` like :func:`goal_from_pose`.
+    """
+    return _checked_pose(msg, machine_frame, 'machine', 'tool goal')
 
 
 def positions_from_joint_state(msg: JointState, names: Sequence[str]) -> tuple[float, ...] | None:
-    """Slider positions in ``names`` order from a ``JointState`` that may list joints in any order;
-    None when a name is missing or a value is non-finite."""
+    """
+    Return the slider positions in ``names`` order from a ``JointState``.
+
+    The message may list joints in any order; None when a name is missing or a value is
+    non-finite.
+    """
     index = {name: i for i, name in enumerate(msg.name)}
     out = []
     for name in names:

@@ -1,18 +1,33 @@
-"""The five-axis control step without ROS: tool-tip goals -> X, Y and the three sliders, compensated.
+# Copyright 2026 prs3_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
 
-``interpolation="joint"``: ruckig plans the five joints; the tip then leaves the straight line between
-goals (the mapping is non-linear), and each move's largest deviation from that line is measured.
-``interpolation="tool"``: ruckig plans the tip and the tilt ``(x, y, z, psi, theta)`` phase-synchronised
-(a straight line from rest to rest) and every cycle solves the inverse for all five joints, so the tip
-follows the planned path exactly. Before such a plan starts, the joints' velocities and accelerations along
-it are checked at the control period; where a joint would exceed its limits, the tool-space limits are
-scaled down (a slower copy of the same path) until none does.
+"""
+The five-axis control step without ROS: tool-tip goals -> X, Y and the three sliders, compensated.
+
+``interpolation="joint"``: ruckig plans the five joints; the tip then leaves the straight line
+between goals (the mapping is non-linear), and each move's largest deviation from that line is
+measured. ``interpolation="tool"``: ruckig plans the tip and the tilt ``(x, y, z, psi, theta)``
+phase-synchronised (a straight line from rest to rest) and every cycle solves the inverse for all
+five joints, so the tip follows the planned path exactly. Before such a plan starts, the joints'
+velocities and accelerations along it are checked at the control period; where a joint would exceed
+its limits, the tool-space limits are scaled down (a slower copy of the same path) until none does.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 from typing import Sequence
 
 from .config import MotionLimits
@@ -21,10 +36,10 @@ from .kinematics import ConvergenceError, WorkspaceError
 from .tcp import Machine
 from .trajectory import PlanError, SliderState, SliderTrajectory
 
-__all__ = ["FiveAxisController", "FiveAxisOutput", "JOINTS", "TOOL_COORDINATES"]
+__all__ = ['FiveAxisController', 'FiveAxisOutput', 'JOINTS', 'TOOL_COORDINATES']
 
-JOINTS = ("axis X", "axis Y", "leg 1", "leg 2", "leg 3")
-TOOL_COORDINATES = ("tip x", "tip y", "tip z", "psi", "theta")
+JOINTS = ('axis X', 'axis Y', 'leg 1', 'leg 2', 'leg 3')
+TOOL_COORDINATES = ('tip x', 'tip y', 'tip z', 'psi', 'theta')
 #: Time step of the directional derivative that gives joint velocities in tool mode (s).
 _DERIVATIVE_STEP_S = 1e-4
 #: Most points at which a tool-space plan's joint velocities and accelerations are checked.
@@ -35,8 +50,12 @@ LIMIT_CHECK_MARGIN = 0.98
 
 @dataclass(frozen=True)
 class FiveAxisOutput:
-    """One cycle: commanded joints ``(X, Y, d1, d2, d3)``, the tip in {M} and the head pose behind it,
-    and the largest distance of the tip from the current move's straight line so far (m)."""
+    """
+    One five-axis cycle's output.
+
+    Commanded joints ``(X, Y, d1, d2, d3)``, the tip in {M} and the head pose behind it, and the
+    largest distance of the tip from the current move's straight line so far (m).
+    """
 
     state: SliderState
     tip: tuple[float, float, float]
@@ -56,48 +75,84 @@ def _segment_distance(p, a, b) -> float:
     ab = [b[i] - a[i] for i in range(3)]
     ap = [p[i] - a[i] for i in range(3)]
     den = ab[0] ** 2 + ab[1] ** 2 + ab[2] ** 2
-    t = 0.0 if den == 0.0 else max(0.0, min(1.0, (ap[0] * ab[0] + ap[1] * ab[1] + ap[2] * ab[2]) / den))
+    t = (
+        0.0
+        if den == 0.0
+        else max(0.0, min(1.0, (ap[0] * ab[0] + ap[1] * ab[1] + ap[2] * ab[2]) / den))
+    )
     return math.sqrt(sum((ap[i] - t * ab[i]) ** 2 for i in range(3)))
 
 
 class FiveAxisController(GoalLog):
-    """Tool-tip goals for a 3-PRS head on X/Y axes.
+    """
+    Tool-tip goals for a 3-PRS head on X/Y axes.
 
-    Args:
-        machine: head, tool and axes.
-        joint_limits: limits of the five joints ``(X, Y, d1, d2, d3)``.
-        tool_limits: limits of ``(tip x, tip y, tip z, psi, theta)`` (m, rad and their rates), used in
-            tool interpolation.
-        cycle_time_s: control period (s).
-        interpolation: ``"joint"`` or ``"tool"``.
-        start: initial joints; default X = Y = 0 (or mid-travel) and the head at home.
+    :param machine: head, tool and axes.
+    :param joint_limits: limits of the five joints ``(X, Y, d1, d2, d3)``.
+    :param tool_limits: limits of ``(tip x, tip y, tip z, psi, theta)`` (m, rad and their rates),
+        used in tool interpolation.
+    :param cycle_time_s: control period (s).
+    :param interpolation: ``"joint"`` or ``"tool"``.
+    :param start: initial joints; default X = Y = 0 (or mid-travel) and the head at home.
     """
 
-    def __init__(self, machine: Machine, joint_limits: MotionLimits, tool_limits: MotionLimits, *,
-                 cycle_time_s: float, interpolation: str = "joint",
-                 start: Sequence[float] | None = None) -> None:
+    def __init__(
+        self,
+        machine: Machine,
+        joint_limits: MotionLimits,
+        tool_limits: MotionLimits,
+        *,
+        cycle_time_s: float,
+        interpolation: str = 'joint',
+        start: Sequence[float] | None = None,
+    ) -> None:
         if joint_limits.dofs != 5 or tool_limits.dofs != 5:
-            raise ValueError("five-axis limits need five values each")
+            raise ValueError('five-axis limits need five values each')
         super().__init__()
         self.machine = machine
         self.joint_limits = joint_limits
         self.tool_limits = tool_limits
         self.interpolation = self._check_interpolation(interpolation)
         if start is None:
-            xy = [0.0 if lo <= 0.0 <= hi else 0.5 * (lo + hi) for lo, hi in (machine.x_travel, machine.y_travel)]
+            xy = [
+                0.0 if lo <= 0.0 <= hi else 0.5 * (lo + hi)
+                for lo, hi in (machine.x_travel, machine.y_travel)
+            ]
             start = tuple(xy) + machine.head.inverse_tuple(*machine.head.home)
-        self.joints = SliderTrajectory(joint_limits, machine.bounds, cycle_time_s=cycle_time_s, start=start,
-                                       names=JOINTS, bound_labels=("travel", "travel", "stroke", "stroke",
-                                                                   "stroke"))
-        self.tool = SliderTrajectory(tool_limits, self._tool_bounds(), cycle_time_s=cycle_time_s,
-                                     start=(0.0,) * 5, names=TOOL_COORDINATES,
-                                     bound_labels=("", "", "", "tilt", "tilt"), phase_sync=True)
+        self.joints = SliderTrajectory(
+            joint_limits,
+            machine.bounds,
+            cycle_time_s=cycle_time_s,
+            start=start,
+            names=JOINTS,
+            bound_labels=('travel', 'travel', 'stroke', 'stroke', 'stroke'),
+        )
+        self.tool = SliderTrajectory(
+            tool_limits,
+            self._tool_bounds(),
+            cycle_time_s=cycle_time_s,
+            start=(0.0,) * 5,
+            names=TOOL_COORDINATES,
+            bound_labels=('', '', '', 'tilt', 'tilt'),
+            phase_sync=True,
+        )
         self.moves_completed = 0
         self.last_move_deviation_m: float | None = None
         self.last_limit_scale = 1.0
         pose = machine.forward(start)
-        self._out = FiveAxisOutput(self.joints.state, pose.tip, pose.psi, pose.theta, pose.z, pose.x,
-                                   pose.y, pose.phi, pose.iterations, False, 0.0)
+        self._out = FiveAxisOutput(
+            self.joints.state,
+            pose.tip,
+            pose.psi,
+            pose.theta,
+            pose.z,
+            pose.x,
+            pose.y,
+            pose.phi,
+            pose.iterations,
+            False,
+            0.0,
+        )
         self._previous = self._out
         self._sync_tool()
         self._move: tuple | None = None  # (start tip, goal tip)
@@ -111,7 +166,7 @@ class FiveAxisController(GoalLog):
 
     @staticmethod
     def _check_interpolation(value: str) -> str:
-        if value not in ("joint", "tool"):
+        if value not in ('joint', 'tool'):
             raise ValueError(f"interpolation must be 'joint' or 'tool', got {value!r}")
         return value
 
@@ -125,31 +180,35 @@ class FiveAxisController(GoalLog):
 
     @property
     def trajectory(self) -> SliderTrajectory:
-        """The planner that drives the joints now."""
-        return self.tool if self.interpolation == "tool" else self.joints
+        """Return the planner that drives the joints now."""
+        return self.tool if self.interpolation == 'tool' else self.joints
 
     # ------------------------------------------------------------------ goals
     def submit(self, tip: Sequence[float], psi: float, theta: float) -> tuple[float, ...]:
-        """Check a tool-tip goal (tip in {M}, tool axis at tilt ``(psi, theta)``) and move towards it.
+        """
+        Check a tool-tip goal (tip in {M}, tool axis at tilt ``(psi, theta)``) and move towards it.
 
-        Returns the joint targets ``(X, Y, d1, d2, d3)``; raises :class:`GoalRejected` with the reason
-        (the running motion continues unchanged)."""
+        Returns the joint targets ``(X, Y, d1, d2, d3)``; raises :class:`GoalRejected` with the
+        reason (the running motion continues unchanged).
+        """
         tip = tuple(float(v) for v in tip)
         try:
             target = self.machine.inverse(tip, psi, theta)
         except WorkspaceError as exc:
             raise self._rejected_limit(exc) from None
         except ConvergenceError as exc:
-            raise self._reject(str(exc), limit="reach") from None
+            raise self._reject(str(exc), limit='reach') from None
         try:
-            if self.interpolation == "joint":
+            if self.interpolation == 'joint':
                 self.joints.plan(target)
             else:
                 self._plan_tool(tip, float(psi), float(theta))
         except PlanError as exc:
             raise self._rejected_plan(exc, self.trajectory) from None
         except WorkspaceError as exc:
-            raise self._rejected_limit(exc, prefix="the straight tool path leaves the workspace: ") from None
+            raise self._rejected_limit(
+                exc, prefix='the straight tool path leaves the workspace: '
+            ) from None
         self._start_move(tip)
         self._accepted()
         return target
@@ -182,18 +241,24 @@ class FiveAxisController(GoalLog):
             k = 0.99 / ratio
             scale *= k
             limits = limits.scaled(k)
-        raise PlanError(f"no tool-space speed keeps the joints within their limits (last scale {scale:.3g})",
-                        reason="joint_limits")
+        raise PlanError(
+            f'no tool-space speed keeps the joints within their limits (last scale {scale:.3g})',
+            reason='joint_limits',
+        )
 
     def _joint_limit_ratio(self, trajectory) -> float:
-        """Largest ratio of a joint's velocity or acceleration to its limit along ``trajectory``
-        (accelerations as a square root: the time scale that would fix them). Raises ``WorkspaceError``
-        where the path leaves the workspace.
+        """
+        Return the largest ratio of a joint's velocity or acceleration to its limit.
 
-        Sampled at no more than :data:`LIMIT_CHECK_SAMPLES` points (a goal stream re-plans hundreds of
-        times a second), each with central differences over one control period around it, so the
-        figures are the ones the cycle will command; :data:`LIMIT_CHECK_MARGIN` covers the peaks between
-        samples."""
+        Along ``trajectory``; accelerations as a square root: the time scale that would fix them.
+
+        Raises ``WorkspaceError`` where the path leaves the workspace.
+
+        Sampled at no more than :data:`LIMIT_CHECK_SAMPLES` points (a goal stream re-plans hundreds
+        of times a second), each with central differences over one control period around it, so the
+        figures are the ones the cycle will command; :data:`LIMIT_CHECK_MARGIN` covers the peaks
+        between samples.
+        """
         dt = self.tool.cycle_time_s
         duration = trajectory.duration
         count = max(1, min(LIMIT_CHECK_SAMPLES, int(math.ceil(duration / dt))))
@@ -217,9 +282,12 @@ class FiveAxisController(GoalLog):
         return worst / LIMIT_CHECK_MARGIN
 
     def _joints_at(self, pos, vel):
-        """Joints, joint velocities and the head pose ``(X, Y, z, x, y, phi)`` at a tool-space state: the
-        inverse and its directional derivative along the tool velocity (central difference, exact to
-        ~1e-12 of the velocity)."""
+        """
+        Return joints, joint velocities and the head pose ``(X, Y, z, x, y, phi)``.
+
+        At a tool-space state: the inverse and its directional derivative along the tool velocity
+        (central difference, exact to ~1e-12 of the velocity).
+        """
         q, pose = self.machine.inverse_with_pose(pos[:3], pos[3], pos[4])
         h = _DERIVATIVE_STEP_S
         ahead = [p + h * v for p, v in zip(pos, vel)]
@@ -229,8 +297,13 @@ class FiveAxisController(GoalLog):
         return q, tuple((a - b) / (2.0 * h) for a, b in zip(qa, qb)), pose
 
     # ------------------------------------------------------------------ configuration
-    def configure(self, machine: Machine, joint_limits: MotionLimits, tool_limits: MotionLimits,
-                  interpolation: str) -> bool:
+    def configure(
+        self,
+        machine: Machine,
+        joint_limits: MotionLimits,
+        tool_limits: MotionLimits,
+        interpolation: str,
+    ) -> bool:
         """Stage new settings; applied at the start of a cycle once the head is at rest."""
         self._check_interpolation(interpolation)
         self._pending = (machine, joint_limits, tool_limits, interpolation)
@@ -254,12 +327,12 @@ class FiveAxisController(GoalLog):
         return True
 
     def set_cycle_time(self, cycle_time_s: float) -> None:
-        """New control period from the next cycle on."""
+        """Use a new control period from the next cycle on."""
         self.joints.set_cycle_time(cycle_time_s)
         self.tool.set_cycle_time(cycle_time_s)
 
     def set_measured(self, position: Sequence[float]) -> bool:
-        """Start from measured joints ``(X, Y, d1, d2, d3)`` before the first goal; returns whether taken."""
+        """Start from measured joints ``(X, Y, d1, d2, d3)`` before any goal; True if taken."""
         if self.goals_accepted or self.trajectory.moving:
             return False
         pos = tuple(float(v) for v in position)
@@ -270,26 +343,59 @@ class FiveAxisController(GoalLog):
         except (ConvergenceError, WorkspaceError):
             return False
         self.joints.reset(pos)
-        self._out = self._previous = FiveAxisOutput(self.joints.state, pose.tip, pose.psi, pose.theta, pose.z,
-                                                    pose.x, pose.y, pose.phi, pose.iterations, False, 0.0)
+        self._out = self._previous = FiveAxisOutput(
+            self.joints.state,
+            pose.tip,
+            pose.psi,
+            pose.theta,
+            pose.z,
+            pose.x,
+            pose.y,
+            pose.phi,
+            pose.iterations,
+            False,
+            0.0,
+        )
         self._sync_tool()
         return True
 
     # ------------------------------------------------------------------ the cycle
     def step(self) -> FiveAxisOutput:
-        """One control cycle; never returns a non-finite value (a failed solve keeps the last pose)."""
+        """Run one control cycle; never non-finite (a failed solve keeps the last pose)."""
         self._apply_pending()
         last = self._out
         try:
-            out = self._step_tool() if self.interpolation == "tool" else self._step_joint()
+            out = self._step_tool() if self.interpolation == 'tool' else self._step_joint()
         except (ConvergenceError, WorkspaceError):
             self.fk_failures += 1
-            out = FiveAxisOutput(last.state, last.tip, last.psi, last.theta, last.z, last.x, last.y, last.phi,
-                                 -1, self.trajectory.moving, self._deviation)
+            out = FiveAxisOutput(
+                last.state,
+                last.tip,
+                last.psi,
+                last.theta,
+                last.z,
+                last.x,
+                last.y,
+                last.phi,
+                -1,
+                self.trajectory.moving,
+                self._deviation,
+            )
         if self._move is not None:
             self._deviation = max(self._deviation, _segment_distance(out.tip, *self._move))
-            out = FiveAxisOutput(out.state, out.tip, out.psi, out.theta, out.z, out.x, out.y, out.phi,
-                                 out.fk_iterations, out.moving, self._deviation)
+            out = FiveAxisOutput(
+                out.state,
+                out.tip,
+                out.psi,
+                out.theta,
+                out.z,
+                out.x,
+                out.y,
+                out.phi,
+                out.fk_iterations,
+                out.moving,
+                self._deviation,
+            )
             if not out.moving:
                 self._finish_move()
         self._previous, self._out = last, out
@@ -298,13 +404,28 @@ class FiveAxisController(GoalLog):
     def _step_joint(self) -> FiveAxisOutput:
         state = self.joints.step()
         last, before = self._out, self._previous
-        guess = (2.0 * last.psi - before.psi, 2.0 * last.theta - before.theta, 2.0 * last.z - before.z)
+        guess = (
+            2.0 * last.psi - before.psi,
+            2.0 * last.theta - before.theta,
+            2.0 * last.z - before.z,
+        )
         try:
             pose = self.machine.forward(state.position, guess)
         except ConvergenceError:
             pose = self.machine.forward(state.position, (last.psi, last.theta, last.z))
-        return FiveAxisOutput(state, pose.tip, pose.psi, pose.theta, pose.z, pose.x, pose.y, pose.phi,
-                              pose.iterations, self.joints.moving, 0.0)
+        return FiveAxisOutput(
+            state,
+            pose.tip,
+            pose.psi,
+            pose.theta,
+            pose.z,
+            pose.x,
+            pose.y,
+            pose.phi,
+            pose.iterations,
+            self.joints.moving,
+            0.0,
+        )
 
     def _step_tool(self) -> FiveAxisOutput:
         s = self.tool.step()
@@ -314,21 +435,27 @@ class FiveAxisController(GoalLog):
         acc = tuple((v - w) / dt for v, w in zip(vel, self._out.state.velocity))
         state = SliderState(q, vel, acc)
         self.joints.reset(q, vel, acc)  # the joint planner follows, to take over in joint mode
-        return FiveAxisOutput(state, tuple(tip), psi, theta, z, x, y, phi, 0, self.tool.moving, 0.0)
+        return FiveAxisOutput(
+            state, tuple(tip), psi, theta, z, x, y, phi, 0, self.tool.moving, 0.0
+        )
 
     # ------------------------------------------------------------------ output helpers
     def sample(self, period_s: float) -> list[tuple[float, SliderState]]:
-        """The rest of the running plan as joint states every ``period_s`` (for JointTrajectory output)."""
-        if self.interpolation == "joint":
+        """Sample the rest of the running plan as joint states every ``period_s``."""
+        if self.interpolation == 'joint':
             return self.joints.sample(period_s)
         out = []
         prev_t, prev_v = 0.0, self._out.state.velocity
         for t, s in self.tool.sample(period_s):
             q, v, _ = self._joints_at(s.position, s.velocity)
-            out.append((t, SliderState(q, v, tuple((a - b) / (t - prev_t) for a, b in zip(v, prev_v)))))
+            out.append(
+                (t, SliderState(q, v, tuple((a - b) / (t - prev_t) for a, b in zip(v, prev_v))))
+            )
             prev_t, prev_v = t, v
         return out
 
     def near_limits(self, out: FiveAxisOutput) -> list[str]:
-        """Limits the commanded joints are close to (as the three-slider controller reports them)."""
-        return near_limit_notes(self.joints, out.state.position, self.machine.head, out.psi, out.theta)
+        """List the limits the commanded joints are close to (as the head controller does)."""
+        return near_limit_notes(
+            self.joints, out.state.position, self.machine.head, out.psi, out.theta
+        )

@@ -1,12 +1,27 @@
-"""``prs3_mock_cnc``: the pose-goal streams a CNC controller would send, for demos and tests.
+# Copyright 2026 prs3_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
 
-Patterns (all SI units):
-  step     one goal (``--psi``, ``--theta``, ``--z``), repeated every ``--hold-s`` with alternating sign
-  circle   psi = A sin(w t), theta = A cos(w t) at ``--rate-hz`` goals per second (period ``--period-s``)
-  random   a random walk inside the reachable workspace (checked with the kinematics), seeded
-With a head_xy configuration (``axes: head_xy``) the goals are tool-tip goals on ``tool_goal`` in the
-machine frame: the tip held at ``--tip`` (default: under the head at home) while the tool axis follows the
-pattern, the classic RTCP check. With ``--malformed-every N`` every N-th message is broken (NaN, inf, zero quaternion, wrong frame,
+"""
+``prs3_mock_cnc``: the pose-goal streams a CNC controller would send, for demos and tests.
+
+Patterns (all SI units): step     one goal (``--psi``, ``--theta``, ``--z``), repeated every
+``--hold-s`` with alternating sign circle   psi = A sin(w t), theta = A cos(w t) at ``--rate-hz``
+goals per second (period ``--period-s``) random   a random walk inside the reachable workspace
+(checked with the kinematics), seeded With a head_xy configuration (``axes: head_xy``) the goals
+are tool-tip goals on ``tool_goal`` in the machine frame: the tip held at ``--tip`` (default: under
+the head at home) while the tool axis follows the pattern, the classic RTCP check. With
+``--malformed-every N`` every N-th message is broken (NaN, inf, zero quaternion, wrong frame,
 out-of-range tilt, unreachable z, in turn), for tests of the node's input checks.
 """
 
@@ -24,24 +39,29 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from .config import load_parameters, machine_from_params, mechanism_from_params
 from .conversions import pose_goal_msg, pose_msg, quaternion_from_angles, run_node, split_ros_args
-from .kinematics import Mechanism, WorkspaceError, pm1
+from .kinematics import Mechanism, pm1, WorkspaceError
 
-MALFORMED_KINDS = ("nan", "inf", "zero_quaternion", "wrong_frame", "tilt", "unreachable_z")
+MALFORMED_KINDS = ('nan', 'inf', 'zero_quaternion', 'wrong_frame', 'tilt', 'unreachable_z')
 
 
 def circle(t: float, amplitude: float, period: float) -> tuple[float, float]:
-    """The circular tilt sweep: ``(A sin(w t), A cos(w t))``."""
+    """Return the circular tilt sweep at time t: ``(A sin(w t), A cos(w t))``."""
     w = 2.0 * math.pi / period
     return amplitude * math.sin(w * t), amplitude * math.cos(w * t)
 
 
-def random_walk(mech: Mechanism, *, seed: int, step_rad: float, z: float) -> Iterator[tuple[float, float]]:
+def random_walk(
+    mech: Mechanism, *, seed: int, step_rad: float, z: float
+) -> Iterator[tuple[float, float]]:
     """Tilts that wander by at most ``step_rad`` per goal and stay reachable at height ``z``."""
     rng = random.Random(seed)
     psi = theta = 0.0
     while True:
         for _ in range(50):
-            cand = (psi + rng.uniform(-step_rad, step_rad), theta + rng.uniform(-step_rad, step_rad))
+            cand = (
+                psi + rng.uniform(-step_rad, step_rad),
+                theta + rng.uniform(-step_rad, step_rad),
+            )
             try:
                 mech.inverse_tuple(cand[0], cand[1], z)
             except WorkspaceError:
@@ -52,48 +72,62 @@ def random_walk(mech: Mechanism, *, seed: int, step_rad: float, z: float) -> Ite
 
 
 def malformed(kind: str, good: PoseStamped, mech: Mechanism) -> PoseStamped:
-    """A broken copy of ``good`` of the named kind."""
+    """Return a broken copy of ``good`` of the named kind."""
     msg = PoseStamped()
     msg.header.frame_id = good.header.frame_id
     msg.header.stamp = good.header.stamp
     msg.pose = good.pose
-    if kind == "nan":
+    if kind == 'nan':
         msg.pose.position.z = math.nan
-    elif kind == "inf":
+    elif kind == 'inf':
         msg.pose.orientation.x = math.inf
-    elif kind == "zero_quaternion":
+    elif kind == 'zero_quaternion':
         msg.pose.orientation.x = msg.pose.orientation.y = msg.pose.orientation.z = 0.0
         msg.pose.orientation.w = 0.0
-    elif kind == "wrong_frame":
-        msg.header.frame_id = "not_" + good.header.frame_id
-    elif kind == "tilt":
-        return pose_goal_msg(mech.tilt_max[0] + 0.2, 0.0, good.pose.position.z, frame_id=good.header.frame_id,
-                             stamp=good.header.stamp)
-    elif kind == "unreachable_z":
+    elif kind == 'wrong_frame':
+        msg.header.frame_id = 'not_' + good.header.frame_id
+    elif kind == 'tilt':
+        return pose_goal_msg(
+            mech.tilt_max[0] + 0.2,
+            0.0,
+            good.pose.position.z,
+            frame_id=good.header.frame_id,
+            stamp=good.header.stamp,
+        )
+    elif kind == 'unreachable_z':
         msg.pose.position.z = good.pose.position.z + 10.0 * (mech.stroke[1] - mech.stroke[0])
     else:
-        raise ValueError(f"unknown malformed kind {kind!r}")
+        raise ValueError(f'unknown malformed kind {kind!r}')
     return msg
 
 
 class MockCnc(Node):
     """Publishes one pattern of pose goals on ``pose_goal``."""
 
-    def __init__(self, args: argparse.Namespace, mech: Mechanism, machine=None, machine_frame: str = "") -> None:
-        super().__init__("prs3_mock_cnc")
+    def __init__(
+        self, args: argparse.Namespace, mech: Mechanism, machine=None, machine_frame: str = ''
+    ) -> None:
+        super().__init__('prs3_mock_cnc')
         self.args = args
         self.mech = mech
         self.machine = machine
         self.machine_frame = machine_frame
         self.z = mech.home_z if args.z is None else args.z
         if machine is not None:
-            self.tip = tuple(args.tip) if args.tip else machine.tip_of(0.0, 0.0, 0.0, 0.0, self.z, 0.0, 0.0, 0.0)
-        self.pub = self.create_publisher(PoseStamped, "tool_goal" if machine is not None else "pose_goal",
-                                         QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+            self.tip = (
+                tuple(args.tip)
+                if args.tip
+                else machine.tip_of(0.0, 0.0, 0.0, 0.0, self.z, 0.0, 0.0, 0.0)
+            )
+        self.pub = self.create_publisher(
+            PoseStamped,
+            'tool_goal' if machine is not None else 'pose_goal',
+            QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE),
+        )
         self.sent = 0
         self.t0 = None
         self.walk = random_walk(mech, seed=args.seed, step_rad=args.step_rad, z=self.z)
-        period = args.hold_s if args.pattern == "step" else 1.0 / args.rate_hz
+        period = args.hold_s if args.pattern == 'step' else 1.0 / args.rate_hz
         self.timer = self.create_timer(period, self.tick)
         self.done = False
 
@@ -108,21 +142,27 @@ class MockCnc(Node):
             self.done = True
             return
         a = self.args
-        if a.pattern == "step":
+        if a.pattern == 'step':
             sign = -1.0 if self.sent % 2 else 1.0
             psi, theta = sign * a.psi, sign * a.theta
             if a.once and self.sent:
                 self.done = True
                 return
-        elif a.pattern == "circle":
+        elif a.pattern == 'circle':
             psi, theta = circle(t, a.amplitude_rad, a.period_s)
         else:
             psi, theta = next(self.walk)
         if self.machine is not None:
-            msg = pose_msg(self.tip, quaternion_from_angles(psi, theta, 0.0), frame_id=self.machine_frame,
-                           stamp=now.to_msg())
+            msg = pose_msg(
+                self.tip,
+                quaternion_from_angles(psi, theta, 0.0),
+                frame_id=self.machine_frame,
+                stamp=now.to_msg(),
+            )
         else:
-            msg = pose_goal_msg(psi, theta, self.z, frame_id=a.frame, stamp=now.to_msg(), mechanism=self.mech)
+            msg = pose_goal_msg(
+                psi, theta, self.z, frame_id=a.frame, stamp=now.to_msg(), mechanism=self.mech
+            )
         self.sent += 1
         if a.malformed_every and self.sent % a.malformed_every == 0:
             kind = MALFORMED_KINDS[(self.sent // a.malformed_every - 1) % len(MALFORMED_KINDS)]
@@ -131,26 +171,50 @@ class MockCnc(Node):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="prs3_mock_cnc", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--pattern", choices=("step", "circle", "random"), default="circle")
-    p.add_argument("--config", default=None, help="parameter YAML of the head (default: PM I defaults)")
-    p.add_argument("--frame", default="prs3_base")
-    p.add_argument("--rate-hz", type=float, default=200.0, help="goals per second (circle, random)")
-    p.add_argument("--amplitude-rad", type=float, default=0.2)
-    p.add_argument("--period-s", type=float, default=4.0)
-    p.add_argument("--psi", type=float, default=0.15, help="step goal psi [rad]")
-    p.add_argument("--theta", type=float, default=-0.1, help="step goal theta [rad]")
-    p.add_argument("--z", type=float, default=None, help="platform height [m] (default: home)")
-    p.add_argument("--tip", type=float, nargs=3, default=None, metavar=("X", "Y", "Z"),
-                   help="head_xy: tool tip to hold in the machine frame [m]")
-    p.add_argument("--hold-s", type=float, default=2.0, help="time between step goals [s]")
-    p.add_argument("--once", action="store_true", help="step: send one goal only")
-    p.add_argument("--step-rad", type=float, default=0.004, help="random walk: largest change per goal")
-    p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--duration-s", type=float, default=0.0, help="stop after this long (0 = run until stopped)")
-    p.add_argument("--malformed-every", type=int, default=0, help="break every N-th message (0 = never)")
-    p.add_argument("--wait-for-subscriber", action="store_true", help="start the clock when the node listens")
+    p = argparse.ArgumentParser(
+        prog='prs3_mock_cnc',
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument('--pattern', choices=('step', 'circle', 'random'), default='circle')
+    p.add_argument(
+        '--config', default=None, help='parameter YAML of the head (default: PM I defaults)'
+    )
+    p.add_argument('--frame', default='prs3_base')
+    p.add_argument(
+        '--rate-hz', type=float, default=200.0, help='goals per second (circle, random)'
+    )
+    p.add_argument('--amplitude-rad', type=float, default=0.2)
+    p.add_argument('--period-s', type=float, default=4.0)
+    p.add_argument('--psi', type=float, default=0.15, help='step goal psi [rad]')
+    p.add_argument('--theta', type=float, default=-0.1, help='step goal theta [rad]')
+    p.add_argument('--z', type=float, default=None, help='platform height [m] (default: home)')
+    p.add_argument(
+        '--tip',
+        type=float,
+        nargs=3,
+        default=None,
+        metavar=('X', 'Y', 'Z'),
+        help='head_xy: tool tip to hold in the machine frame [m]',
+    )
+    p.add_argument('--hold-s', type=float, default=2.0, help='time between step goals [s]')
+    p.add_argument('--once', action='store_true', help='step: send one goal only')
+    p.add_argument(
+        '--step-rad', type=float, default=0.004, help='random walk: largest change per goal'
+    )
+    p.add_argument('--seed', type=int, default=1)
+    p.add_argument(
+        '--duration-s',
+        type=float,
+        default=0.0,
+        help='stop after this long (0 = run until stopped)',
+    )
+    p.add_argument(
+        '--malformed-every', type=int, default=0, help='break every N-th message (0 = never)'
+    )
+    p.add_argument(
+        '--wait-for-subscriber', action='store_true', help='start the clock when the node listens'
+    )
     return p
 
 
@@ -159,12 +223,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     params = load_parameters(args.config) if args.config else {}
     mech = mechanism_from_params(params) if args.config else pm1()
-    machine = machine_from_params(params, mech) if params.get("axes") == "head_xy" else None
-    run_node("prs3_mock_cnc", ros_args,
-             lambda: MockCnc(args, mech, machine, str(params.get("machine_frame", "prs3_machine"))),
-             lambda node: node.done)
+    machine = machine_from_params(params, mech) if params.get('axes') == 'head_xy' else None
+    run_node(
+        'prs3_mock_cnc',
+        ros_args,
+        lambda: MockCnc(args, mech, machine, str(params.get('machine_frame', 'prs3_machine'))),
+        lambda node: node.done,
+    )
     return 0
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())

@@ -1,4 +1,19 @@
-"""``prs3_echo``: a compact live view of the head's compensated joint commands and parasitic offsets.
+# Copyright 2026 prs3_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+``prs3_echo``: a compact live view of the head's compensated joint commands and parasitic offsets.
 
 One line every ``--every`` control cycles: the commanded sliders (mm), their velocities (mm/s), the
 predicted parasitic x, y (um) and phi (mrad), and the /diagnostics level. A stand-in for
@@ -21,59 +36,77 @@ from sensor_msgs.msg import JointState
 
 from .conversions import run_node, split_ros_args
 
-LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
+LEVELS = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}
 
 
 class Monitor(Node):
+    """Subscribes the head's outputs and prints one line every ``every`` joint commands."""
+
     def __init__(self, every: int) -> None:
-        super().__init__("prs3_echo")
+        super().__init__('prs3_echo')
         self.every = every
         self.count = 0
         self.offset = None
-        self.level = "-"
-        self.reason = ""
+        self.level = '-'
+        self.reason = ''
         qos = QoSProfile(depth=10)
-        self.create_subscription(JointState, "joint_commands", self.on_joints, qos)
-        self.create_subscription(PoseStamped, "parasitic_offset", self.on_offset, qos)
-        self.create_subscription(DiagnosticArray, "/diagnostics", self.on_diag, qos)
+        self.create_subscription(JointState, 'joint_commands', self.on_joints, qos)
+        self.create_subscription(PoseStamped, 'parasitic_offset', self.on_offset, qos)
+        self.create_subscription(DiagnosticArray, '/diagnostics', self.on_diag, qos)
 
     def on_offset(self, msg: PoseStamped) -> None:
         self.offset = msg
 
     def on_diag(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
-            level = status.level if isinstance(status.level, int) else int.from_bytes(status.level, "little")
+            level = (
+                status.level
+                if isinstance(status.level, int)
+                else int.from_bytes(status.level, 'little')
+            )
             self.level = LEVELS.get(level, str(level))
-            self.reason = status.message if level else ""
+            self.reason = status.message if level else ''
 
     def on_joints(self, msg: JointState) -> None:
         self.count += 1
         if self.count % self.every:
             return
-        pos = " ".join(f"{v * 1e3:8.3f}" for v in msg.position)
-        vel = " ".join(f"{v * 1e3:7.2f}" for v in msg.velocity)
-        label = "d[mm]" if len(msg.position) == 3 else "X Y d[mm]"  # five-axis: the axes first
-        line = f"#{self.count:6d} {label} {pos} | v[mm/s] {vel}"
+        pos = ' '.join(f'{v * 1e3:8.3f}' for v in msg.position)
+        vel = ' '.join(f'{v * 1e3:7.2f}' for v in msg.velocity)
+        label = 'd[mm]' if len(msg.position) == 3 else 'X Y d[mm]'  # five-axis: the axes first
+        line = f'#{self.count:6d} {label} {pos} | v[mm/s] {vel}'
         if self.offset is not None:
             p, q = self.offset.pose.position, self.offset.pose.orientation
             phi = 2.0 * math.atan2(q.z, q.w)
-            line += f" | parasitic x {p.x * 1e6:8.1f} um y {p.y * 1e6:8.1f} um phi {phi * 1e3:7.3f} mrad"
-        line += f" | {self.level}"
+            line += (
+                f' | parasitic x {p.x * 1e6:8.1f} um y {p.y * 1e6:8.1f} um '
+                f'phi {phi * 1e3:7.3f} mrad'
+            )
+        line += f' | {self.level}'
         if self.reason:
-            line += f": {self.reason[:70]}"
+            line += f': {self.reason[:70]}'
         print(line, flush=True)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
-    parser = argparse.ArgumentParser(prog="prs3_echo", description=__doc__)
-    parser.add_argument("--every", type=int, default=50, help="print one line every N joint commands")
-    parser.add_argument("--duration-s", type=float, default=0.0, help="stop after this long (0 = never)")
+    parser = argparse.ArgumentParser(prog='prs3_echo', description=__doc__)
+    parser.add_argument(
+        '--every', type=int, default=50, help='print one line every N joint commands'
+    )
+    parser.add_argument(
+        '--duration-s', type=float, default=0.0, help='stop after this long (0 = never)'
+    )
     args = parser.parse_args(argv)
     end = time.monotonic() + args.duration_s if args.duration_s > 0 else math.inf
-    run_node("prs3_echo", ros_args, lambda: Monitor(max(1, args.every)), lambda node: time.monotonic() >= end)
+    run_node(
+        'prs3_echo',
+        ros_args,
+        lambda: Monitor(max(1, args.every)),
+        lambda node: time.monotonic() >= end,
+    )
     return 0
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())

@@ -1,32 +1,57 @@
-"""Jerk-limited joint motion with ruckig (no ROS): the three sliders, or any set of joints.
+# Copyright 2026 prs3_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
 
-Each accepted goal is planned once, state to state, from the current commanded state (position, velocity,
-acceleration) with ``Ruckig.calculate``; every control cycle samples the plan at the elapsed time. That
-gives the whole plan before it starts, so its position extrema can be checked against the stroke
-(community ruckig does not enforce position limits), and a rejected plan leaves the running one untouched.
+"""
+Jerk-limited joint motion with ruckig (no ROS): the three sliders, or any set of joints.
+
+Each accepted goal is planned once, state to state, from the current commanded state (position,
+velocity, acceleration) with ``Ruckig.calculate``; every control cycle samples the plan at the
+elapsed time. That gives the whole plan before it starts, so its position extrema can be checked
+against the stroke (community ruckig does not enforce position limits), and a rejected plan leaves
+the running one untouched.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 from typing import Sequence
 
-from ruckig import ControlInterface, InputParameter, Result, Ruckig, RuckigError, Synchronization, Trajectory
-
 import numpy as np
+from ruckig import (
+    ControlInterface,
+    InputParameter,
+    Result,
+    Ruckig,
+    RuckigError,
+    Synchronization,
+    Trajectory,
+)
 
 from .config import MotionLimits
 from .kinematics import LimitError
 
-__all__ = ["PlanError", "SliderState", "SliderTrajectory"]
+__all__ = ['PlanError', 'SliderState', 'SliderTrajectory']
 
-#: Displacement, velocity and acceleration below which a joint counts as already at its target (SI).
+#: Displacement, velocity and acceleration below which a joint counts as already at its target
+#: (SI).
 _SNAP = 1e-12
 
 
 class PlanError(LimitError):
-    """A plan that was refused: ruckig failed, or the motion would leave the bounds.
+    """
+    A plan that was refused: ruckig failed, or the motion would leave the bounds.
 
     ``reason`` (the same as ``limit``): ``"ruckig"``, ``"stroke"``, ``"non_finite"`` or
     ``"joint_limits"``; ``leg`` (1-based joint), ``value`` and ``bound`` for a bound violation.
@@ -50,28 +75,41 @@ class SliderState:
 
 
 class SliderTrajectory:
-    """Plans and samples jerk-limited motion of ``limits.dofs`` joints (the three sliders by default).
+    """
+    Plans and samples jerk-limited motion of ``limits.dofs`` joints (the three sliders by default).
 
-    Args:
-        limits: per-joint velocity, acceleration and jerk limits.
-        bounds: ``(min, max)`` every planned position must stay inside: one pair for all joints (the
-            stroke) or one pair per joint.
-        cycle_time_s: control period; :meth:`step` advances by it.
-        start: initial positions at rest.
-        names: joint names for messages (default ``leg 1``, ``leg 2``, ...).
-        bound_labels: what each joint's bounds are called in messages (default ``stroke``).
-        phase_sync: plan phase-synchronised motion (every joint's profile a scaled copy of the others',
-            so from rest to rest the motion is a straight line in joint space), where ruckig can.
+    :param limits: per-joint velocity, acceleration and jerk limits.
+    :param bounds: ``(min, max)`` every planned position must stay inside: one pair for all joints
+        (the stroke) or one pair per joint.
+    :param cycle_time_s: control period; :meth:`step` advances by it.
+    :param start: initial positions at rest.
+    :param names: joint names for messages (default ``leg 1``, ``leg 2``, ...).
+    :param bound_labels: what each joint's bounds are called in messages (default ``stroke``).
+    :param phase_sync: plan phase-synchronised motion (every joint's profile a scaled copy of the
+        others', so from rest to rest the motion is a straight line in joint space), where ruckig
+        can.
     """
 
-    def __init__(self, limits: MotionLimits, bounds, *, cycle_time_s: float, start: Sequence[float],
-                 names: Sequence[str] | None = None, bound_labels: Sequence[str] | None = None,
-                 phase_sync: bool = False) -> None:
+    def __init__(
+        self,
+        limits: MotionLimits,
+        bounds,
+        *,
+        cycle_time_s: float,
+        start: Sequence[float],
+        names: Sequence[str] | None = None,
+        bound_labels: Sequence[str] | None = None,
+        phase_sync: bool = False,
+    ) -> None:
         self.set_cycle_time(cycle_time_s)
         self.dofs = limits.dofs
         self._otg = Ruckig(dofs=self.dofs)  # offline: calculate() whole plans, no delta_time
-        self.names = tuple(names) if names is not None else tuple(f"leg {i + 1}" for i in range(self.dofs))
-        self.bound_labels = tuple(bound_labels) if bound_labels is not None else ("stroke",) * self.dofs
+        self.names = (
+            tuple(names) if names is not None else tuple(f'leg {i + 1}' for i in range(self.dofs))
+        )
+        self.bound_labels = (
+            tuple(bound_labels) if bound_labels is not None else ('stroke',) * self.dofs
+        )
         self.phase_sync = phase_sync
         self._trajectory: Trajectory | None = None
         self._elapsed = 0.0
@@ -79,22 +117,28 @@ class SliderTrajectory:
         self.reset(start)
 
     # ------------------------------------------------------------------ state
-    def reset(self, position: Sequence[float], velocity: Sequence[float] | None = None,
-              acceleration: Sequence[float] | None = None) -> None:
+    def reset(
+        self,
+        position: Sequence[float],
+        velocity: Sequence[float] | None = None,
+        acceleration: Sequence[float] | None = None,
+    ) -> None:
         """Drop any plan and take the given state (m, m/s, m/s^2); at rest by default."""
         n = self.dofs
         velocity = (0.0,) * n if velocity is None else velocity
         acceleration = (0.0,) * n if acceleration is None else acceleration
         values = [tuple(float(v) for v in vec) for vec in (position, velocity, acceleration)]
         if any(len(vec) != n or not all(math.isfinite(v) for v in vec) for vec in values):
-            raise PlanError(f"state must be {n} finite numbers each, got {values!r}", reason="non_finite")
+            raise PlanError(
+                f'state must be {n} finite numbers each, got {values!r}', reason='non_finite'
+            )
         self._state = SliderState(*values)
         self._trajectory = None
         self._elapsed = 0.0
 
     @property
     def state(self) -> SliderState:
-        """The commanded state of the last cycle."""
+        """Return the commanded state of the last cycle."""
         return self._state
 
     @property
@@ -104,7 +148,7 @@ class SliderTrajectory:
 
     @property
     def moving(self) -> bool:
-        """True while a plan is running (not yet at its end)."""
+        """Tell whether a plan is running (not yet at its end)."""
         return self._trajectory is not None
 
     # ------------------------------------------------------------------ planning
@@ -126,9 +170,9 @@ class SliderTrajectory:
         try:
             result = self._otg.calculate(inp, trajectory)
         except RuckigError as exc:  # the Python binding throws on invalid input
-            raise PlanError(f"ruckig refused the plan: {exc}".strip(), reason="ruckig") from None
+            raise PlanError(f'ruckig refused the plan: {exc}'.strip(), reason='ruckig') from None
         if result not in (Result.Working, Result.Finished):
-            raise PlanError(f"ruckig could not plan: {result.name}", reason="ruckig")
+            raise PlanError(f'ruckig could not plan: {result.name}', reason='ruckig')
         return trajectory
 
     def _check_stroke(self, trajectory: Trajectory) -> None:
@@ -136,24 +180,47 @@ class SliderTrajectory:
             lo, hi = self.bounds[i]
             label = self.bound_labels[i]
             if ext.min < lo - 1e-12:
-                raise PlanError(f"{self.names[i]} trajectory reaches {ext.min:.6g} m below {label} min {lo:.6g} m "
-                                f"(overshoot at t = {ext.t_min:.3f} s)", reason="stroke", leg=i + 1,
-                                value=ext.min, bound=lo)
+                raise PlanError(
+                    f'{self.names[i]} trajectory reaches {ext.min:.6g} m below {label} min '
+                    f'{lo:.6g} m '
+                    f'(overshoot at t = {ext.t_min:.3f} s)',
+                    reason='stroke',
+                    leg=i + 1,
+                    value=ext.min,
+                    bound=lo,
+                )
             if ext.max > hi + 1e-12:
-                raise PlanError(f"{self.names[i]} trajectory reaches {ext.max:.6g} m above {label} max {hi:.6g} m "
-                                f"(overshoot at t = {ext.t_max:.3f} s)", reason="stroke", leg=i + 1,
-                                value=ext.max, bound=hi)
+                raise PlanError(
+                    f'{self.names[i]} trajectory reaches {ext.max:.6g} m above {label} max '
+                    f'{hi:.6g} m '
+                    f'(overshoot at t = {ext.t_max:.3f} s)',
+                    reason='stroke',
+                    leg=i + 1,
+                    value=ext.max,
+                    bound=hi,
+                )
 
     def preview(self, target: Sequence[float], limits: MotionLimits | None = None) -> Trajectory:
-        """The plan :meth:`plan` would start (from the current state to ``target`` at rest, inside the
-        bounds), without starting it; ``limits`` overrides the limits for this plan only."""
+        """
+        Return the plan :meth:`plan` would start, without starting it.
+
+        From the current state to ``target`` at rest, inside the bounds; ``limits`` overrides the
+        limits for this plan only.
+        """
         tgt = tuple(float(v) for v in target)
         if len(tgt) != self.dofs or not all(math.isfinite(v) for v in tgt):
-            raise PlanError(f"target must be {self.dofs} finite numbers, got {tgt!r}", reason="non_finite")
+            raise PlanError(
+                f'target must be {self.dofs} finite numbers, got {tgt!r}', reason='non_finite'
+            )
         inp = self._input(limits)
-        # A joint already at its target (to 1e-12) and at rest (to 1e-12) is put there exactly: ruckig's
-        # profile for a displacement of a few ulps can swing by micrometres (seen with phase sync).
-        pos, vel, acc = list(inp.current_position), list(inp.current_velocity), list(inp.current_acceleration)
+        # A joint already at its target (to 1e-12) and at rest (to 1e-12) is put there exactly:
+        # ruckig's profile for a displacement of a few ulps can swing by micrometres (seen with
+        # phase sync).
+        pos, vel, acc = (
+            list(inp.current_position),
+            list(inp.current_velocity),
+            list(inp.current_acceleration),
+        )
         for i in range(self.dofs):
             if abs(tgt[i] - pos[i]) <= _SNAP and abs(vel[i]) <= _SNAP and abs(acc[i]) <= _SNAP:
                 pos[i], vel[i], acc[i] = tgt[i], 0.0, 0.0
@@ -173,17 +240,24 @@ class SliderTrajectory:
         return trajectory.duration
 
     def plan(self, target: Sequence[float]) -> float:
-        """Re-plan from the current commanded state to ``target`` (m) at rest; returns the duration (s).
+        """
+        Re-plan from the current commanded state to ``target`` (m) at rest.
 
-        Raises :class:`PlanError` (and keeps the running plan) when ruckig fails or the motion would leave
-        the bounds.
+        Returns the duration (s).
+
+        Raises :class:`PlanError` (and keeps the running plan) when ruckig fails or the motion
+        would leave the bounds.
         """
         return self.start(self.preview(target), target)
 
     def hold(self) -> float:
-        """Decelerate to rest within the limits (velocity control to zero); returns the time to stop (s).
+        """
+        Decelerate to rest within the limits (velocity control to zero).
 
-        Used when a plan cannot be made: the head stops where it can, smoothly, rather than jumping.
+        Returns the time to stop (s).
+
+        Used when a plan cannot be made: the head stops where it can, smoothly, rather than
+        jumping.
         """
         inp = self._input()
         inp.control_interface = ControlInterface.Velocity
@@ -198,20 +272,25 @@ class SliderTrajectory:
         return self.start(trajectory, trajectory.at_time(trajectory.duration)[0])
 
     def set_limits(self, limits: MotionLimits, bounds) -> None:
-        """New limits and position bounds for the next plan (the running plan keeps its own)."""
+        """Set limits and position bounds for the next plan (the running plan keeps its own)."""
         if limits.dofs != self.dofs:
-            raise ValueError(f"limits for {limits.dofs} joints given to a {self.dofs}-joint trajectory")
-        pairs = [tuple(float(v) for v in b) for b in bounds] if np.ndim(bounds) == 2 else \
-            [(float(bounds[0]), float(bounds[1]))] * self.dofs
+            raise ValueError(
+                f'limits for {limits.dofs} joints given to a {self.dofs}-joint trajectory'
+            )
+        pairs = (
+            [tuple(float(v) for v in b) for b in bounds]
+            if np.ndim(bounds) == 2
+            else [(float(bounds[0]), float(bounds[1]))] * self.dofs
+        )
         if len(pairs) != self.dofs:
-            raise ValueError(f"bounds must be one (min, max) pair or {self.dofs} of them")
+            raise ValueError(f'bounds must be one (min, max) pair or {self.dofs} of them')
         self.limits = limits
         self.bounds = pairs
 
     def set_cycle_time(self, cycle_time_s: float) -> None:
-        """New control period for the next :meth:`step`."""
+        """Set the control period for the next :meth:`step`."""
         if not (math.isfinite(cycle_time_s) and cycle_time_s > 0.0):
-            raise ValueError(f"cycle_time_s must be positive, got {cycle_time_s!r}")
+            raise ValueError(f'cycle_time_s must be positive, got {cycle_time_s!r}')
         self.cycle_time_s = float(cycle_time_s)
 
     # ------------------------------------------------------------------ sampling
@@ -230,9 +309,17 @@ class SliderTrajectory:
         self._state = SliderState(tuple(pos), tuple(vel), tuple(acc))
         return self._state
 
-    def sample(self, period_s: float, horizon_s: float | None = None) -> list[tuple[float, SliderState]]:
-        """The rest of the running plan sampled every ``period_s`` (s): ``[(time_from_now, state), ...]``,
-        strictly increasing times, ending exactly at the plan's end (at rest). Empty when idle."""
+    def sample(
+        self, period_s: float, horizon_s: float | None = None
+    ) -> list[tuple[float, SliderState]]:
+        """
+        Sample the rest of the running plan every ``period_s`` (s).
+
+        Returns ``[(time_from_now, state), ...]``: strictly increasing times, ending exactly at
+        the plan's end (at rest).
+
+        Empty when idle.
+        """
         if self._trajectory is None:
             return []
         remaining = self._trajectory.duration - self._elapsed

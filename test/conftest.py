@@ -1,3 +1,17 @@
+# Copyright 2026 prs3_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """Shared test helpers: the paper's tables and a few mechanisms."""
 
 import json
@@ -5,30 +19,29 @@ import math
 from pathlib import Path
 
 import numpy as np
+from prs3_ros.kinematics import Leg, Mechanism
 import pytest
 
-from prs3_ros.kinematics import Leg, Mechanism
-
 HERE = Path(__file__).resolve().parent
-SHARED_TABLES = HERE.parents[1] / "shared" / "reference" / "paper_tables.json"
-VENDORED_TABLES = HERE / "data" / "paper_tables.json"
+SHARED_TABLES = HERE.parents[1] / 'shared' / 'reference' / 'paper_tables.json'
+VENDORED_TABLES = HERE / 'data' / 'paper_tables.json'
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope='session')
 def paper_tables():
-    """The paper's Tables 3 and 5 (the shared reference when it is beside the repo, else our copy)."""
+    """Return the paper's Tables 3 and 5 (shared/ when it is beside the repo, else our copy)."""
     path = SHARED_TABLES if SHARED_TABLES.exists() else VENDORED_TABLES
     return json.loads(path.read_text())
 
 
 def skewed_mechanism() -> Mechanism:
-    """A general 3-PRS: tilted rails, leg planes not through the Z axis, attach points off the plane."""
+    """Build a general 3-PRS: tilted rails, off-axis leg planes, attach points off the plane."""
     legs = []
     for k, deg in enumerate((200.0, 335.0, 95.0)):
         a = math.radians(deg)
         radial = np.array([math.cos(a), math.sin(a), 0.0])
         tangent = np.array([-math.sin(a), math.cos(a), 0.0])
-        rail = np.array([0.0, 0.0, 1.0]) - 0.15 * radial          # leaning inwards
+        rail = np.array([0.0, 0.0, 1.0]) - 0.15 * radial  # leaning inwards
         rail /= np.linalg.norm(rail)
         # normal: perpendicular to the rail, rotated a little out of the radial plane
         normal = tangent + 0.1 * np.cross(rail, tangent)
@@ -36,5 +49,7 @@ def skewed_mechanism() -> Mechanism:
         normal /= np.linalg.norm(normal)
         base = 0.13 * radial + 0.01 * tangent + np.array([0.0, 0.0, 0.002 * k])
         attach = 0.075 * np.array([math.cos(a + 0.05), math.sin(a + 0.05), 0.0]) + [0, 0, -0.005]
-        legs.append(Leg(base=base, rail=rail, normal=normal, attach=attach, length=0.21 + 0.005 * k))
+        legs.append(
+            Leg(base=base, rail=rail, normal=normal, attach=attach, length=0.21 + 0.005 * k)
+        )
     return Mechanism(legs=tuple(legs), stroke=(0.08, 0.25), tilt_max=(0.6, 0.6))

@@ -1,22 +1,37 @@
-"""Helpers for tests that run the node and the mock CNC as real processes over real DDS.
+# Copyright 2026 prs3_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
 
-Every test module gets a ROS_DOMAIN_ID of its own and ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, so the
-traffic stays on this machine and parallel runs do not hear each other.
+"""
+Helpers for tests that run the node and the mock CNC as real processes over real DDS.
+
+Every test module gets a ROS_DOMAIN_ID of its own and ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, so
+the traffic stays on this machine and parallel runs do not hear each other.
 """
 
 from __future__ import annotations
 
 import math
 import os
+from pathlib import Path
 import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
+import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile
@@ -26,24 +41,31 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def domain_id(offset: int) -> int:
-    """A domain id of the test's own: 100..199, from the process id and a per-module offset."""
+    """Return a domain id of the test's own: 100..199, from the pid and a per-module offset."""
     return 100 + (os.getpid() * 7 + offset) % 100
 
 
 def ros_env(domain: int) -> dict[str, str]:
     env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(domain)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env["PYTHONPATH"] = str(REPO) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    env["PYTHONUNBUFFERED"] = "1"
+    env['ROS_DOMAIN_ID'] = str(domain)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env['PYTHONPATH'] = str(REPO) + (
+        os.pathsep + env['PYTHONPATH'] if env.get('PYTHONPATH') else ''
+    )
+    env['PYTHONUNBUFFERED'] = '1'
     return env
 
 
 def start(module: str, args: list[str], domain: int, log: Path) -> subprocess.Popen:
     """Start ``python -m module args`` with the test's DDS environment, output to ``log``."""
-    handle = open(log, "w")
-    return subprocess.Popen([sys.executable, "-m", module, *args], env=ros_env(domain), stdout=handle,
-                            stderr=subprocess.STDOUT, cwd=REPO)
+    handle = open(log, 'w')
+    return subprocess.Popen(
+        [sys.executable, '-m', module, *args],
+        env=ros_env(domain),
+        stdout=handle,
+        stderr=subprocess.STDOUT,
+        cwd=REPO,
+    )
 
 
 def stop(proc: subprocess.Popen, timeout: float = 10.0) -> int:
@@ -63,12 +85,14 @@ def stamp_ns(stamp) -> int:
 
 
 class Probe:
-    """An in-test rclpy node (private Context) that publishes goals and records the node's outputs."""
+    """An in-test rclpy node (private Context): publishes goals, records the node's outputs."""
 
-    def __init__(self, domain: int, namespace: str = "", *, poses: bool = True) -> None:
+    def __init__(self, domain: int, namespace: str = '', *, poses: bool = True) -> None:
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain)
-        self.node = rclpy.create_node("prs3_test_probe", namespace=namespace or None, context=self.context)
+        self.node = rclpy.create_node(
+            'prs3_test_probe', namespace=namespace or None, context=self.context
+        )
         self.lock = threading.Lock()
         self.error: Exception | None = None
         self.joints: list[tuple[int, tuple, tuple]] = []
@@ -77,13 +101,17 @@ class Probe:
         self.poses: dict[int, PoseStamped] = {}
         self.diagnostics: list = []
         qos = QoSProfile(depth=1000)
-        self.node.create_subscription(JointState, "joint_commands", self._on_joints, qos)
+        self.node.create_subscription(JointState, 'joint_commands', self._on_joints, qos)
         if poses:  # 500 Hz topics cost the probe CPU: leave them out where a test needs none
-            self.node.create_subscription(PoseStamped, "parasitic_offset", self._on_offset, qos)
-            self.node.create_subscription(PoseStamped, "platform_pose", self._on_pose, qos)
-        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, qos)
-        self.goal_pub = self.node.create_publisher(PoseStamped, "pose_goal", QoSProfile(depth=1000))
-        self.joint_state_pub = self.node.create_publisher(JointState, "joint_states", QoSProfile(depth=10))
+            self.node.create_subscription(PoseStamped, 'parasitic_offset', self._on_offset, qos)
+            self.node.create_subscription(PoseStamped, 'platform_pose', self._on_pose, qos)
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, qos)
+        self.goal_pub = self.node.create_publisher(
+            PoseStamped, 'pose_goal', QoSProfile(depth=1000)
+        )
+        self.joint_state_pub = self.node.create_publisher(
+            JointState, 'joint_states', QoSProfile(depth=10)
+        )
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._thread = threading.Thread(target=self._spin, daemon=True)
@@ -93,21 +121,28 @@ class Probe:
         try:
             while self.context.ok():
                 self.executor.spin_once(timeout_sec=0.05)
-        except Exception as exc:  # a callback failed: keep it for wait_for; at shutdown, nothing to say
+        except (
+            Exception
+        ) as exc:  # a callback failed: keep it for wait_for; at shutdown, nothing to say
             if self.context.ok():
                 self.error = exc
 
     def _on_joints(self, msg: JointState) -> None:
         now = time.monotonic()
         with self.lock:
-            self.joints.append((stamp_ns(msg.header.stamp), tuple(msg.position), tuple(msg.velocity)))
+            self.joints.append(
+                (stamp_ns(msg.header.stamp), tuple(msg.position), tuple(msg.velocity))
+            )
             self.recv_times.append(now)
 
     def _on_offset(self, msg: PoseStamped) -> None:
         q = msg.pose.orientation
         with self.lock:
-            self.offsets[stamp_ns(msg.header.stamp)] = (msg.pose.position.x, msg.pose.position.y,
-                                                        2.0 * math.atan2(q.z, q.w))
+            self.offsets[stamp_ns(msg.header.stamp)] = (
+                msg.pose.position.x,
+                msg.pose.position.y,
+                2.0 * math.atan2(q.z, q.w),
+            )
 
     def _on_pose(self, msg: PoseStamped) -> None:
         with self.lock:
@@ -116,7 +151,11 @@ class Probe:
     def _on_diag(self, msg: DiagnosticArray) -> None:
         with self.lock:
             for status in msg.status:
-                level = status.level if isinstance(status.level, int) else int.from_bytes(status.level, "little")
+                level = (
+                    status.level
+                    if isinstance(status.level, int)
+                    else int.from_bytes(status.level, 'little')
+                )
                 values = {kv.key: kv.value for kv in status.values}
                 self.diagnostics.append((time.monotonic(), level, status.message, values))
 
@@ -130,12 +169,15 @@ class Probe:
                 if predicate():
                     return
             time.sleep(0.02)
-        raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        raise AssertionError(f'timed out after {timeout} s waiting for {what}')
 
     def wait_connected(self, timeout: float = 20.0) -> None:
         """Until the node listens to our goals and we hear its joint commands."""
-        self.wait_for(lambda: self.goal_pub.get_subscription_count() > 0 and len(self.joints) > 5, timeout,
-                      "the node to connect")
+        self.wait_for(
+            lambda: self.goal_pub.get_subscription_count() > 0 and len(self.joints) > 5,
+            timeout,
+            'the node to connect',
+        )
 
     def clear(self) -> None:
         with self.lock:
@@ -150,11 +192,12 @@ class Probe:
             return list(self.joints), dict(self.offsets), dict(self.poses), list(self.diagnostics)
 
     def settled(self, target, tol: float = 1e-6, cycles: int = 20) -> bool:
-        """True once the last ``cycles`` joint commands sit on ``target`` at rest."""
+        """Tell whether the last ``cycles`` joint commands sit on ``target`` at rest."""
         tail = self.joints[-cycles:]
         return len(tail) == cycles and all(
             max(abs(a - b) for a, b in zip(pos, target)) <= tol and max(map(abs, vel)) == 0.0
-            for _, pos, vel in tail)
+            for _, pos, vel in tail
+        )
 
     def close(self) -> None:
         self.node.destroy_node()

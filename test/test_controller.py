@@ -1,18 +1,32 @@
+# Copyright 2026 prs3_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """Trajectory and controller layers without ROS: limits respected, targets reached, never NaN."""
 
 import math
 
 import numpy as np
-import pytest
-from ruckig import RuckigError
-
 from prs3_ros.config import MotionLimits
 from prs3_ros.controller import GoalRejected, SpindleHeadController
 from prs3_ros.kinematics import pm1, pm2
 from prs3_ros.trajectory import PlanError, SliderTrajectory
+import pytest
+from ruckig import RuckigError
 
-LIMITS = MotionLimits(max_velocity=(0.1, 0.08, 0.12), max_acceleration=(1.0, 0.8, 1.2),
-                      max_jerk=(20.0, 15.0, 25.0))
+LIMITS = MotionLimits(
+    max_velocity=(0.1, 0.08, 0.12), max_acceleration=(1.0, 0.8, 1.2), max_jerk=(20.0, 15.0, 25.0)
+)
 DT = 0.002
 
 
@@ -34,7 +48,7 @@ def assert_within_limits(outs, limits, dt):
     assert (np.abs(fd_vel) <= np.array(limits.max_velocity) + 1e-6).all()
 
 
-@pytest.mark.parametrize("mech", [pm1(), pm2()], ids=["pm1", "pm2"])
+@pytest.mark.parametrize('mech', [pm1(), pm2()], ids=['pm1', 'pm2'])
 def test_step_goal_settles_on_inverse(mech):
     ctl = SpindleHeadController(mech, LIMITS, cycle_time_s=DT)
     goal = (0.2, -0.15, mech.home_z + 0.005)
@@ -45,12 +59,18 @@ def test_step_goal_settles_on_inverse(mech):
     np.testing.assert_allclose(target, mech.inverse(*goal), atol=1e-15)
     assert_within_limits(outs, LIMITS, DT)
     # parasitic offset once settled equals the closed form at the goal
-    np.testing.assert_allclose((outs[-1].x, outs[-1].y, outs[-1].phi), mech.parasitic(*goal[:2]), atol=1e-10)
+    np.testing.assert_allclose(
+        (outs[-1].x, outs[-1].y, outs[-1].phi), mech.parasitic(*goal[:2]), atol=1e-10
+    )
     np.testing.assert_allclose((outs[-1].psi, outs[-1].theta, outs[-1].z), goal, atol=1e-10)
     # during motion it is the forward kinematics of the commanded sliders
     for out in outs[::37]:
-        np.testing.assert_allclose(mech.inverse(out.psi, out.theta, out.z), out.state.position, atol=1e-10)
-        np.testing.assert_allclose((out.x, out.y, out.phi), mech.parasitic(out.psi, out.theta), atol=1e-12)
+        np.testing.assert_allclose(
+            mech.inverse(out.psi, out.theta, out.z), out.state.position, atol=1e-10
+        )
+        np.testing.assert_allclose(
+            (out.x, out.y, out.phi), mech.parasitic(out.psi, out.theta), atol=1e-12
+        )
         assert 0 <= out.fk_iterations <= 3
 
 
@@ -62,12 +82,15 @@ def test_circle_stream_is_followed_without_stopping():
     for k in range(2500):
         t = k * DT
         if k % 5 in (0, 2):
-            psi, theta = 0.15 * math.sin(2 * math.pi * t / 4.0), 0.15 * math.cos(2 * math.pi * t / 4.0)
+            psi, theta = (
+                0.15 * math.sin(2 * math.pi * t / 4.0),
+                0.15 * math.cos(2 * math.pi * t / 4.0),
+            )
             ctl.submit(psi, theta, mech.home_z)
         outs.append(ctl.step())
     assert_within_limits(outs, LIMITS, DT)
     speed = np.linalg.norm([o.state.velocity for o in outs[500:]], axis=1)
-    assert speed.min() > 1e-3, "the head stopped between goals"
+    assert speed.min() > 1e-3, 'the head stopped between goals'
     # it tracks: after the start the commanded tilt stays near the goal circle
     radius = np.hypot([o.psi for o in outs[1000:]], [o.theta for o in outs[1000:]])
     assert np.abs(radius - 0.15).max() < 0.02
@@ -79,29 +102,38 @@ def test_rejected_goal_leaves_motion_untouched():
     ctl.submit(0.1, 0.1, mech.home_z)
     run(ctl, 20)
     before = ctl.trajectory.target
-    for bad, limit in [((math.nan, 0.0, mech.home_z), "non_finite"), ((1.2, 0.0, mech.home_z), "tilt"),
-                       ((0.0, 0.0, mech.home_z + 1.0), "stroke")]:
+    for bad, limit in [
+        ((math.nan, 0.0, mech.home_z), 'non_finite'),
+        ((1.2, 0.0, mech.home_z), 'tilt'),
+        ((0.0, 0.0, mech.home_z + 1.0), 'stroke'),
+    ]:
         with pytest.raises(GoalRejected) as err:
             ctl.submit(*bad)
         assert err.value.limit == limit
         assert ctl.trajectory.target == before
     assert ctl.goals_rejected == 3 and ctl.goals_accepted == 1
     outs = run(ctl, 1000)
-    np.testing.assert_allclose(outs[-1].state.position, mech.inverse(0.1, 0.1, mech.home_z), atol=1e-9)
+    np.testing.assert_allclose(
+        outs[-1].state.position, mech.inverse(0.1, 0.1, mech.home_z), atol=1e-9
+    )
 
 
 def test_overshoot_beyond_stroke_is_refused_before_it_starts():
     mech = pm1()
     ctl = SpindleHeadController(mech, LIMITS, cycle_time_s=DT)
     lo, hi = mech.stroke
-    # sliders near the top of the stroke, still moving up fast (e.g. a hand-over from another planner)
+    # sliders near the top of the stroke, still moving up fast (e.g. a hand-over from another
+    # planner)
     ctl.trajectory.reset((0.19, 0.19, 0.19), velocity=(0.1, 0.08, 0.1))
     with pytest.raises(GoalRejected) as err:
-        ctl.submit(0.0, 0.0, mech.home_z + 0.04)  # its sliders at 0.19 m are inside the stroke; braking is not
-    assert err.value.limit == "trajectory_stroke" and err.value.value > hi and err.value.leg == 1
-    assert "above stroke max" in str(err.value)
+        ctl.submit(
+            0.0, 0.0, mech.home_z + 0.04
+        )  # its sliders at 0.19 m are inside the stroke; braking is not
+    assert err.value.limit == 'trajectory_stroke' and err.value.value > hi and err.value.leg == 1
+    assert 'above stroke max' in str(err.value)
     assert not ctl.trajectory.moving and ctl.trajectory.state.velocity == (0.1, 0.08, 0.1)
-    # from a state that can still brake inside the stroke, a goal is accepted and the motion stays inside
+    # from a state that can still brake inside the stroke, a goal is accepted and the motion stays
+    # inside
     ctl.trajectory.reset((0.185, 0.185, 0.185), velocity=(0.05, 0.05, 0.05))
     ctl.submit(0.0, 0.0, mech.home_z)
     outs = run(ctl, 1500)
@@ -122,14 +154,14 @@ def test_ruckig_error_makes_the_head_hold():
         def calculate(self, inp, trajectory):
             Failing.calls += 1
             if Failing.calls == 1:
-                raise RuckigError("[ruckig] injected failure")
+                raise RuckigError('[ruckig] injected failure')
             return real.calculate(inp, trajectory)
 
     ctl.trajectory._otg = Failing()
     with pytest.raises(GoalRejected) as err:
         ctl.submit(-0.2, 0.0, mech.home_z)
-    assert err.value.limit == "ruckig" and "injected" in str(err.value)
-    assert ctl.holds == 1 and "injected" in ctl.last_hold_reason
+    assert err.value.limit == 'ruckig' and 'injected' in str(err.value)
+    assert ctl.holds == 1 and 'injected' in ctl.last_hold_reason
     outs = run(ctl, 500)
     assert_within_limits(moving + outs, LIMITS, DT)
     assert not outs[-1].moving and np.abs(outs[-1].state.velocity).max() == 0
@@ -157,7 +189,9 @@ def test_configuration_waits_for_rest():
     ctl = SpindleHeadController(mech, LIMITS, cycle_time_s=DT)
     ctl.submit(0.1, 0.0, mech.home_z)
     ctl.step()
-    slow = MotionLimits(max_velocity=(0.01,) * 3, max_acceleration=(0.5,) * 3, max_jerk=(10.0,) * 3)
+    slow = MotionLimits(
+        max_velocity=(0.01,) * 3, max_acceleration=(0.5,) * 3, max_jerk=(10.0,) * 3
+    )
     assert not ctl.configure(mech, slow)
     assert ctl.pending_configuration and ctl.limits is LIMITS
     run(ctl, 1000)
@@ -174,7 +208,10 @@ def test_trajectory_samples_for_joint_trajectory_output():
     times = [t for t, _ in samples]
     assert all(b > a for a, b in zip(times, times[1:]))
     assert times[-1] == pytest.approx(duration)
-    assert samples[-1][1].velocity == (0.0, 0.0, 0.0) or max(map(abs, samples[-1][1].velocity)) < 1e-12
+    assert (
+        samples[-1][1].velocity == (0.0, 0.0, 0.0)
+        or max(map(abs, samples[-1][1].velocity)) < 1e-12
+    )
     np.testing.assert_allclose(samples[-1][1].position, (0.16, 0.14, 0.155), atol=1e-9)
     with pytest.raises(PlanError):
         traj.plan((math.nan, 0.15, 0.15))
@@ -182,19 +219,40 @@ def test_trajectory_samples_for_joint_trajectory_output():
 
 
 def test_a_few_ulps_from_target_do_not_make_ruckig_swing():
-    """Regression: with phase sync, ruckig planned a micrometre excursion for a 5e-17 m displacement."""
-    tool = MotionLimits(max_velocity=(0.05, 0.05, 0.05, 0.5, 0.5), max_acceleration=(0.5, 0.5, 0.5, 5.0, 5.0),
-                        max_jerk=(10.0, 10.0, 10.0, 100.0, 100.0))
+    """Regression: with phase sync, ruckig swung by micrometres for a 5e-17 m displacement."""
+    tool = MotionLimits(
+        max_velocity=(0.05, 0.05, 0.05, 0.5, 0.5),
+        max_acceleration=(0.5, 0.5, 0.5, 5.0, 5.0),
+        max_jerk=(10.0, 10.0, 10.0, 100.0, 100.0),
+    )
     z0 = 0.2248717526990508
-    traj = SliderTrajectory(tool, [(-1.0, 1.0)] * 5, cycle_time_s=DT, start=(0.0, 0.0, z0, 0.0, 0.12),
-                            phase_sync=True)
+    traj = SliderTrajectory(
+        tool, [(-1.0, 1.0)] * 5, cycle_time_s=DT, start=(0.0, 0.0, z0, 0.0, 0.12), phase_sync=True
+    )
     # the state and goal the node logged when it happened (a tool-mode RTCP stream)
-    traj.reset((2.6251768650127324e-46, 9.275624923044988e-45, 0.22487175269905077, 1.0666666666666667e-06,
-                0.11999999448287511),
-               velocity=(-1.6933166972247356e-46, -5.983052330194067e-45, 1.7887782730111827e-17, 0.0008,
-                         -4.137843662635708e-06),
-               acceleration=(-8.466583486123678e-44, -2.991526165097033e-42, 8.943891365055913e-15, 0.4,
-                             -0.002068921831317854))
+    traj.reset(
+        (
+            2.6251768650127324e-46,
+            9.275624923044988e-45,
+            0.22487175269905077,
+            1.0666666666666667e-06,
+            0.11999999448287511,
+        ),
+        velocity=(
+            -1.6933166972247356e-46,
+            -5.983052330194067e-45,
+            1.7887782730111827e-17,
+            0.0008,
+            -4.137843662635708e-06,
+        ),
+        acceleration=(
+            -8.466583486123678e-44,
+            -2.991526165097033e-42,
+            8.943891365055913e-15,
+            0.4,
+            -0.002068921831317854,
+        ),
+    )
     traj.plan((0.0, 0.0, z0, 0.0024727301351972998, 0.11997452065200546))
     zs = [traj.step().position[2] for _ in range(200)]
     assert max(abs(z - z0) for z in zs) < 1e-15
@@ -206,8 +264,8 @@ def test_near_limit_notes_name_the_joint_and_the_limit():
     ctl.trajectory.reset((0.1055, 0.15, 0.194))
     out = ctl.step()
     notes = ctl.near_limits(out)
-    assert any("leg 1 at 0.1055 m" in n and "stroke min 0.105 m" in n for n in notes), notes
-    assert any("leg 3 at 0.194 m" in n and "stroke max 0.195 m" in n for n in notes), notes
-    assert not any("leg 2" in n for n in notes)
+    assert any('leg 1 at 0.1055 m' in n and 'stroke min 0.105 m' in n for n in notes), notes
+    assert any('leg 3 at 0.194 m' in n and 'stroke max 0.195 m' in n for n in notes), notes
+    assert not any('leg 2' in n for n in notes)
     ctl.trajectory.reset(mech.inverse(0.297, 0.0, mech.home_z))
-    assert any("tilt psi" in n for n in ctl.near_limits(ctl.step()))
+    assert any('tilt psi' in n for n in ctl.near_limits(ctl.step()))

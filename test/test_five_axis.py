@@ -1,22 +1,45 @@
-"""Five-axis controller without ROS: tool interpolation keeps the tip on the line, joint interpolation
-reports its deviation, both keep every joint inside its limits."""
+# Copyright 2026 prs3_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Five-axis controller without ROS.
+
+Tool interpolation keeps the tip on the line, joint interpolation reports its deviation, both keep
+every joint inside its limits.
+"""
 
 import math
 
 import numpy as np
-import pytest
-
 from prs3_ros.config import MotionLimits
 from prs3_ros.controller import GoalRejected
-from prs3_ros.five_axis import FiveAxisController, _segment_distance
+from prs3_ros.five_axis import _segment_distance, FiveAxisController
 from prs3_ros.kinematics import pm1, pm2
 from prs3_ros.tcp import Machine
+import pytest
 
 DT = 0.002
-JOINT = MotionLimits(max_velocity=(0.2, 0.2, 0.1, 0.1, 0.1), max_acceleration=(2.0, 2.0, 1.0, 1.0, 1.0),
-                     max_jerk=(40.0, 40.0, 20.0, 20.0, 20.0))
-TOOL = MotionLimits(max_velocity=(0.1, 0.1, 0.05, 0.5, 0.5), max_acceleration=(1.0, 1.0, 0.5, 5.0, 5.0),
-                    max_jerk=(20.0, 20.0, 10.0, 100.0, 100.0))
+JOINT = MotionLimits(
+    max_velocity=(0.2, 0.2, 0.1, 0.1, 0.1),
+    max_acceleration=(2.0, 2.0, 1.0, 1.0, 1.0),
+    max_jerk=(40.0, 40.0, 20.0, 20.0, 20.0),
+)
+TOOL = MotionLimits(
+    max_velocity=(0.1, 0.1, 0.05, 0.5, 0.5),
+    max_acceleration=(1.0, 1.0, 0.5, 5.0, 5.0),
+    max_jerk=(20.0, 20.0, 10.0, 100.0, 100.0),
+)
 
 
 def machine(head=None):
@@ -36,16 +59,21 @@ def check_joint_limits(outs, limits=JOINT, dt=DT):
     pos = np.array([o.state.position for o in outs])
     vel = np.array([o.state.velocity for o in outs])
     assert np.isfinite(pos).all() and np.isfinite(vel).all()
-    assert (np.abs(vel) <= np.array(limits.max_velocity) * (1 + 1e-9)).all(), np.abs(vel).max(axis=0)
+    assert (np.abs(vel) <= np.array(limits.max_velocity) * (1 + 1e-9)).all(), np.abs(vel).max(
+        axis=0
+    )
     acc = np.diff(vel, axis=0) / dt
-    assert (np.abs(acc) <= np.array(limits.max_acceleration) * (1 + 1e-6)).all(), np.abs(acc).max(axis=0)
+    assert (np.abs(acc) <= np.array(limits.max_acceleration) * (1 + 1e-6)).all(), np.abs(acc).max(
+        axis=0
+    )
 
 
-@pytest.mark.parametrize("head", [pm1(tilt_max=(0.5236, 0.5236)), pm2(tilt_max=(0.5236, 0.5236))],
-                         ids=["pm1", "pm2"])
+@pytest.mark.parametrize(
+    'head', [pm1(tilt_max=(0.5236, 0.5236)), pm2(tilt_max=(0.5236, 0.5236))], ids=['pm1', 'pm2']
+)
 def test_tool_interpolation_keeps_the_tip_on_the_line(head):
     m = machine(head)
-    ctl = FiveAxisController(m, JOINT, TOOL, cycle_time_s=DT, interpolation="tool")
+    ctl = FiveAxisController(m, JOINT, TOOL, cycle_time_s=DT, interpolation='tool')
     a = tip_at_home(m)
     b = (a[0] + 0.03, a[1] - 0.02, a[2] + 0.005)
     ctl.submit(a, 0.0, 0.0)
@@ -65,20 +93,25 @@ def test_tool_interpolation_keeps_the_tip_on_the_line(head):
 
 def test_tool_limits_are_scaled_when_a_joint_would_exceed_its_own():
     m = machine()
-    slow_joints = MotionLimits(max_velocity=(0.2, 0.2, 0.02, 0.02, 0.02),
-                               max_acceleration=(2.0, 2.0, 0.2, 0.2, 0.2), max_jerk=(40.0,) * 2 + (20.0,) * 3)
-    ctl = FiveAxisController(m, slow_joints, TOOL, cycle_time_s=DT, interpolation="tool")
+    slow_joints = MotionLimits(
+        max_velocity=(0.2, 0.2, 0.02, 0.02, 0.02),
+        max_acceleration=(2.0, 2.0, 0.2, 0.2, 0.2),
+        max_jerk=(40.0,) * 2 + (20.0,) * 3,
+    )
+    ctl = FiveAxisController(m, slow_joints, TOOL, cycle_time_s=DT, interpolation='tool')
     a = tip_at_home(m)
     ctl.submit(a, 0.3, 0.0)
     outs = run(ctl, 4000)
     assert ctl.last_limit_scale < 0.9  # it had to slow down
     check_joint_limits(outs, slow_joints)
-    assert max(np.abs([o.state.velocity for o in outs]).max(axis=0)[2:]) > 0.5 * 0.02  # but not crawl
+    assert (
+        max(np.abs([o.state.velocity for o in outs]).max(axis=0)[2:]) > 0.5 * 0.02
+    )  # but not crawl
 
 
 def test_joint_interpolation_reports_the_deviation_from_the_line():
     m = machine()
-    ctl = FiveAxisController(m, JOINT, TOOL, cycle_time_s=DT, interpolation="joint")
+    ctl = FiveAxisController(m, JOINT, TOOL, cycle_time_s=DT, interpolation='joint')
     a = tip_at_home(m)
     ctl.submit(a, 0.0, 0.0)
     run(ctl, 10)
@@ -95,13 +128,17 @@ def test_joint_interpolation_reports_the_deviation_from_the_line():
 
 def test_bad_tip_goals_refused_motion_untouched():
     m = machine()
-    ctl = FiveAxisController(m, JOINT, TOOL, cycle_time_s=DT, interpolation="tool")
+    ctl = FiveAxisController(m, JOINT, TOOL, cycle_time_s=DT, interpolation='tool')
     a = tip_at_home(m)
     ctl.submit((a[0] + 0.01, a[1], a[2]), 0.1, 0.0)
     run(ctl, 10)
     before = ctl.trajectory.target
-    for goal, limit in [(((0.5, 0.0, a[2]), 0.0, 0.0), "xy_travel"), (((0.0, 0.0, a[2] + 0.2), 0.0, 0.0), "stroke"),
-                        (((math.nan, 0.0, a[2]), 0.0, 0.0), "non_finite"), (((0.0, 0.0, a[2]), 0.9, 0.0), "tilt")]:
+    for goal, limit in [
+        (((0.5, 0.0, a[2]), 0.0, 0.0), 'xy_travel'),
+        (((0.0, 0.0, a[2] + 0.2), 0.0, 0.0), 'stroke'),
+        (((math.nan, 0.0, a[2]), 0.0, 0.0), 'non_finite'),
+        (((0.0, 0.0, a[2]), 0.9, 0.0), 'tilt'),
+    ]:
         with pytest.raises(GoalRejected) as err:
             ctl.submit(*goal)
         assert err.value.limit == limit
@@ -110,7 +147,7 @@ def test_bad_tip_goals_refused_motion_untouched():
     np.testing.assert_allclose(outs[-1].tip, (a[0] + 0.01, a[1], a[2]), atol=1e-9)
 
 
-@pytest.mark.parametrize("mode", ["joint", "tool"])
+@pytest.mark.parametrize('mode', ['joint', 'tool'])
 def test_idle_start_holds_the_start_joints_and_mode_switch_keeps_them(mode):
     m = machine()
     ctl = FiveAxisController(m, JOINT, TOOL, cycle_time_s=DT, interpolation=mode)
@@ -121,7 +158,7 @@ def test_idle_start_holds_the_start_joints_and_mode_switch_keeps_them(mode):
     a = tip_at_home(m)
     ctl.submit((a[0] + 0.01, a[1], a[2]), 0.1, 0.05)
     end = run(ctl, 1500)[-1]
-    other = "tool" if mode == "joint" else "joint"
+    other = 'tool' if mode == 'joint' else 'joint'
     assert ctl.configure(m, JOINT, TOOL, other)
     for out in run(ctl, 5):
         np.testing.assert_allclose(out.state.position, end.state.position, atol=1e-12)
@@ -131,7 +168,7 @@ def test_idle_start_holds_the_start_joints_and_mode_switch_keeps_them(mode):
 
 def test_tool_mode_samples_for_joint_trajectory_output():
     m = machine()
-    ctl = FiveAxisController(m, JOINT, TOOL, cycle_time_s=DT, interpolation="tool")
+    ctl = FiveAxisController(m, JOINT, TOOL, cycle_time_s=DT, interpolation='tool')
     a = tip_at_home(m)
     target = ctl.submit((a[0] + 0.02, a[1] + 0.01, a[2]), 0.2, -0.1)
     samples = ctl.sample(0.01)
@@ -148,7 +185,7 @@ def test_tool_mode_samples_for_joint_trajectory_output():
 
 def test_five_axis_measured_start():
     m = machine()
-    ctl = FiveAxisController(m, JOINT, TOOL, cycle_time_s=DT, interpolation="tool")
+    ctl = FiveAxisController(m, JOINT, TOOL, cycle_time_s=DT, interpolation='tool')
     measured = (0.01, -0.02) + m.head.inverse_tuple(0.05, -0.04, m.head.home_z)
     assert ctl.set_measured(measured)
     out = ctl.step()

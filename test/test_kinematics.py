@@ -1,24 +1,37 @@
-"""Kinematics layer: closed forms, general solver, inverse/forward round trips, Jacobian, limits."""
+# Copyright 2026 prs3_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""Kinematics layer: closed forms, general solver, round trips, Jacobian, limits."""
 
 import dataclasses
 import json
 import math
+from pathlib import Path
 import subprocess
 import sys
-from pathlib import Path
 
+from conftest import SHARED_TABLES, skewed_mechanism, VENDORED_TABLES
 import numpy as np
+from prs3_ros import kinematics as kin
+from prs3_ros.kinematics import ConvergenceError, pm1, pm2, rotation, Status, WorkspaceError
 import pytest
 
-from conftest import SHARED_TABLES, VENDORED_TABLES, skewed_mechanism
-from prs3_ros import kinematics as kin
-from prs3_ros.kinematics import ConvergenceError, Status, WorkspaceError, pm1, pm2, rotation
-
-MECHANISMS = {"pm1": pm1(), "pm2": pm2(), "skewed": skewed_mechanism()}
+MECHANISMS = {'pm1': pm1(), 'pm2': pm2(), 'skewed': skewed_mechanism()}
 
 
 def constraint_residuals(mech, psi, theta, z):
-    """Leg-plane and link-length residuals from the full pose, computed with plain numpy matrices."""
+    """Return leg-plane and link-length residuals from the full pose, with plain numpy matrices."""
     pos, rot = mech.pose(psi, theta, z)
     d = mech.inverse(psi, theta, z)
     plane, length = [], []
@@ -31,11 +44,13 @@ def constraint_residuals(mech, psi, theta, z):
 
 
 def test_import_does_not_pull_rclpy():
-    code = "import sys, prs3_ros.kinematics, prs3_ros.config, prs3_ros.analysis, prs3_ros.trajectory, " \
-           "prs3_ros.controller, prs3_ros.tcp, prs3_ros.five_axis; " \
-           "assert 'rclpy' not in sys.modules, 'rclpy imported'; print('clean')"
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "clean"
+    code = (
+        'import sys, prs3_ros.kinematics, prs3_ros.config, prs3_ros.analysis, '
+        'prs3_ros.trajectory, prs3_ros.controller, prs3_ros.tcp, prs3_ros.five_axis; '
+        "assert 'rclpy' not in sys.modules, 'rclpy imported'; print('clean')"
+    )
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == 'clean'
 
 
 def test_rotation_order_is_ry_rx_rz():
@@ -68,7 +83,7 @@ def test_pm2_closed_form_and_frames():
         assert y == 0 and phi == 0
 
 
-@pytest.mark.parametrize("name", ["pm1", "pm2", "skewed"])
+@pytest.mark.parametrize('name', ['pm1', 'pm2', 'skewed'])
 def test_pose_satisfies_every_constraint(name):
     m = MECHANISMS[name]
     rng = np.random.default_rng(1)
@@ -85,32 +100,37 @@ def test_pose_satisfies_every_constraint(name):
         assert np.abs(plane).max() < 1e-13
         assert np.abs(length).max() < 1e-13
         # the tool axis (third column) depends on psi and theta only
-        np.testing.assert_allclose(rot[:, 2], [math.sin(theta) * math.cos(psi), -math.sin(psi),
-                                               math.cos(theta) * math.cos(psi)], atol=1e-15)
+        np.testing.assert_allclose(
+            rot[:, 2],
+            [math.sin(theta) * math.cos(psi), -math.sin(psi), math.cos(theta) * math.cos(psi)],
+            atol=1e-15,
+        )
     assert checked > 100
 
 
-@pytest.mark.parametrize("name", ["pm1", "pm2"])
+@pytest.mark.parametrize('name', ['pm1', 'pm2'])
 def test_closed_form_matches_general_solver(name):
     m = MECHANISMS[name]
-    general = dataclasses.replace(m, closed_form="none")
+    general = dataclasses.replace(m, closed_form='none')
     rng = np.random.default_rng(2)
     psi = rng.uniform(-1.0, 1.0, 500)
     theta = rng.uniform(-1.0, 1.0, 500)
-    np.testing.assert_allclose(np.array(general.parasitic(psi, theta)), np.array(m.parasitic(psi, theta)),
-                               atol=1e-13)
+    np.testing.assert_allclose(
+        np.array(general.parasitic(psi, theta)), np.array(m.parasitic(psi, theta)), atol=1e-13
+    )
     for p, t in zip(psi[:50], theta[:50]):
-        np.testing.assert_allclose(general.parasitic(float(p), float(t)), m.parasitic(float(p), float(t)),
-                                   atol=1e-13)
+        np.testing.assert_allclose(
+            general.parasitic(float(p), float(t)), m.parasitic(float(p), float(t)), atol=1e-13
+        )
 
 
 def test_closed_form_is_refused_for_other_legs():
     m = skewed_mechanism()
-    with pytest.raises(ValueError, match="closed_form"):
-        dataclasses.replace(m, closed_form="pm1", closed_form_size=0.075)
+    with pytest.raises(ValueError, match='closed_form'):
+        dataclasses.replace(m, closed_form='pm1', closed_form_size=0.075)
 
 
-@pytest.mark.parametrize("name", ["pm1", "pm2", "skewed"])
+@pytest.mark.parametrize('name', ['pm1', 'pm2', 'skewed'])
 def test_scalar_and_array_paths_agree(name):
     m = MECHANISMS[name]
     g = np.linspace(-0.5, 0.5, 9)
@@ -150,58 +170,62 @@ def test_paper_tables_reproduced(paper_tables):
 
     def agree(ours, printed):
         # the paper prints 4 decimals, sometimes fewer (16.75, 62.5): compare at its precision
-        decimals = len(repr(float(printed)).split(".")[1])
-        return abs(ours - printed) <= 0.5 * 10 ** -decimals + 1e-12
+        decimals = len(repr(float(printed)).split('.')[1])
+        return abs(ours - printed) <= 0.5 * 10**-decimals + 1e-12
 
-    t3 = paper_tables["pm1_table3"]
-    ours = {size: paper_table("pm1", size, 5.0)["rows"] for size in (250, 100)}
-    for row in t3["rows"]:
+    t3 = paper_tables['pm1_table3']
+    ours = {size: paper_table('pm1', size, 5.0)['rows'] for size in (250, 100)}
+    for row in t3['rows']:
         range_deg, x250, x100, y250, y100 = row
         for size, xs, ys in ((250, x250, y250), (100, x100, y100)):
-            ours_row = next(r for r in ours[size] if r["range_deg"] == range_deg)
-            assert agree(ours_row["grid"]["x_max_mm"], xs), (range_deg, size, ours_row)
-            assert agree(ours_row["grid"]["y_max_mm"], ys), (range_deg, size, ours_row)
-    t5 = paper_tables["pm2_table5"]
-    ours = {size: paper_table("pm2", size, 5.0)["rows"] for size in (250, 100)}
-    for range_deg, x250, x100 in t5["rows"]:
+            ours_row = next(r for r in ours[size] if r['range_deg'] == range_deg)
+            assert agree(ours_row['grid']['x_max_mm'], xs), (range_deg, size, ours_row)
+            assert agree(ours_row['grid']['y_max_mm'], ys), (range_deg, size, ours_row)
+    t5 = paper_tables['pm2_table5']
+    ours = {size: paper_table('pm2', size, 5.0)['rows'] for size in (250, 100)}
+    for range_deg, x250, x100 in t5['rows']:
         for size, xs in ((250, x250), (100, x100)):
-            ours_row = next(r for r in ours[size] if r["range_deg"] == range_deg)
-            assert agree(ours_row["grid"]["x_max_mm"], xs), (range_deg, size, ours_row)
-            assert ours_row["grid"]["y_max_mm"] == 0 and ours_row["grid"]["phi_max_deg"] == 0
+            ours_row = next(r for r in ours[size] if r['range_deg'] == range_deg)
+            assert agree(ours_row['grid']['x_max_mm'], xs), (range_deg, size, ours_row)
+            assert ours_row['grid']['y_max_mm'] == 0 and ours_row['grid']['phi_max_deg'] == 0
 
 
 def test_exact_maximum_beats_the_paper_grid_at_60_deg():
     from prs3_ros.analysis import paper_table
 
-    row = paper_table("pm1", 250, 5.0)["rows"][0]
-    assert row["range_deg"] == 60
-    assert row["grid"]["x_max_mm"] == pytest.approx(80.6789, abs=5e-5)
-    assert row["exact"]["x_max_mm"] > row["grid"]["x_max_mm"] + 0.04
+    row = paper_table('pm1', 250, 5.0)['rows'][0]
+    assert row['range_deg'] == 60
+    assert row['grid']['x_max_mm'] == pytest.approx(80.6789, abs=5e-5)
+    assert row['exact']['x_max_mm'] > row['grid']['x_max_mm'] + 0.04
     # the true maximum lies between grid points, on the theta = +-60 deg edge
-    psi, theta = row["exact"]["x_argmax_deg"]
+    psi, theta = row['exact']['x_argmax_deg']
     assert abs(abs(theta) - 60) < 1e-6 and 45 < abs(psi) < 50
     # and it is a maximum: the closed form there matches, and a fine grid never exceeds it
     m = pm1(r=0.25)
     g = np.radians(np.linspace(-60, 60, 2401))
     fine = np.abs(m.parasitic(g[:, None], g[None, :])[0]).max() * 1e3
-    assert fine <= row["exact"]["x_max_mm"] + 1e-9
-    assert fine > row["exact"]["x_max_mm"] - 1e-3
+    assert fine <= row['exact']['x_max_mm'] + 1e-9
+    assert fine > row['exact']['x_max_mm'] - 1e-3
 
 
 def test_vendored_tables_match_shared():
     if not SHARED_TABLES.exists():
-        pytest.skip("shared/ reference not beside the repository")
+        pytest.skip('shared/ reference not beside the repository')
     assert json.loads(SHARED_TABLES.read_text()) == json.loads(VENDORED_TABLES.read_text())
 
 
-@pytest.mark.parametrize("name", ["pm1", "pm2", "skewed"])
+@pytest.mark.parametrize('name', ['pm1', 'pm2', 'skewed'])
 def test_forward_inverse_round_trip(name):
     m = MECHANISMS[name]
     rng = np.random.default_rng(3)
     done = 0
     worst = 0.0
     while done < 300:
-        q = (rng.uniform(-0.45, 0.45), rng.uniform(-0.45, 0.45), m.home_z + rng.uniform(-0.03, 0.03))
+        q = (
+            rng.uniform(-0.45, 0.45),
+            rng.uniform(-0.45, 0.45),
+            m.home_z + rng.uniform(-0.03, 0.03),
+        )
         try:
             d = m.inverse(*q)
         except WorkspaceError:
@@ -214,9 +238,9 @@ def test_forward_inverse_round_trip(name):
     assert worst < 1e-9
 
 
-@pytest.mark.parametrize("name", ["pm1", "pm2", "skewed"])
+@pytest.mark.parametrize('name', ['pm1', 'pm2', 'skewed'])
 def test_seeded_forward_converges_in_few_iterations(name):
-    """A 1 kHz control loop: each cycle seeded from the previous solution converges in <= 3 steps."""
+    """Check a 1 kHz control loop: each cycle seeded from the previous one converges in <= 3."""
     m = MECHANISMS[name]
     t = np.arange(0.0, 1.0, 1e-3)
     psi = 0.3 * np.sin(2 * math.pi * t)
@@ -233,20 +257,24 @@ def test_seeded_forward_converges_in_few_iterations(name):
     assert 1 <= most <= 3
 
 
-@pytest.mark.parametrize("name", ["pm1", "pm2", "skewed"])
+@pytest.mark.parametrize('name', ['pm1', 'pm2', 'skewed'])
 def test_jacobian_matches_finite_differences(name):
     m = MECHANISMS[name]
     rng = np.random.default_rng(4)
     h = 1e-6
     for _ in range(40):
-        q = np.array([rng.uniform(-0.4, 0.4), rng.uniform(-0.4, 0.4), m.home_z + rng.uniform(-0.02, 0.02)])
+        q = np.array(
+            [rng.uniform(-0.4, 0.4), rng.uniform(-0.4, 0.4), m.home_z + rng.uniform(-0.02, 0.02)]
+        )
         jac = m.jacobian(*q)
         fd = np.empty((3, 3))
         for k in range(3):
             e = np.zeros(3)
             e[k] = h
-            fd[:, k] = (np.array(m._kinematics(*(q + e), jacobian=False, check=False)[0])
-                        - np.array(m._kinematics(*(q - e), jacobian=False, check=False)[0])) / (2 * h)
+            fd[:, k] = (
+                np.array(m._kinematics(*(q + e), jacobian=False, check=False)[0])
+                - np.array(m._kinematics(*(q - e), jacobian=False, check=False)[0])
+            ) / (2 * h)
         np.testing.assert_allclose(jac, fd, atol=1e-8)
 
 
@@ -257,7 +285,10 @@ def test_condition_number_and_threshold():
     # as a link approaches perpendicular to its rail (rho . u -> 0) the Jacobian blows up
     psi, theta = 0.25, 0.1
     pos, rot = m.pose(psi, theta, m.home_z)
-    offsets = [math.hypot(*(pos + rot @ np.asarray(leg.attach) - np.asarray(leg.base))[:2]) for leg in m.legs]
+    offsets = [
+        math.hypot(*(pos + rot @ np.asarray(leg.attach) - np.asarray(leg.base))[:2])
+        for leg in m.legs
+    ]
     values = []
     for lean in (1e-2, 1e-3, 1e-4):
         nearly_flat = pm1(leg_length=math.hypot(max(offsets), lean))
@@ -266,39 +297,40 @@ def test_condition_number_and_threshold():
     assert values[2] > kin.SINGULARITY_CONDITION_THRESHOLD
 
 
-# ---------------------------------------------------------------------- every WorkspaceError branch
+# ---------------------------------------------------------------------- every WorkspaceError
+# branch
 def test_error_non_finite():
     m = pm1()
     for bad in [(math.nan, 0, m.home_z), (0, math.inf, m.home_z), (0, 0, -math.inf)]:
         with pytest.raises(WorkspaceError) as err:
             m.inverse(*bad)
-        assert err.value.limit == "non_finite"
+        assert err.value.limit == 'non_finite'
     with pytest.raises(WorkspaceError):
         m.forward([0.15, math.nan, 0.15])
 
 
 def test_error_tilt():
     m = pm1(tilt_max=(0.5, 0.4))
-    with pytest.raises(WorkspaceError, match="psi") as err:
+    with pytest.raises(WorkspaceError, match='psi') as err:
         m.inverse(0.51, 0.0, m.home_z)
-    assert err.value.limit == "tilt" and err.value.bound == 0.5
-    with pytest.raises(WorkspaceError, match="theta"):
+    assert err.value.limit == 'tilt' and err.value.bound == 0.5
+    with pytest.raises(WorkspaceError, match='theta'):
         m.inverse(0.0, -0.41, m.home_z)
 
 
 def test_error_reach():
     m = pm1(leg_length=0.03)  # shorter than the 45 mm between rail and spherical joint
-    with pytest.raises(WorkspaceError, match="leg 1 link cannot reach") as err:
+    with pytest.raises(WorkspaceError, match='leg 1 link cannot reach') as err:
         m.inverse(0.0, 0.0, 0.3)
-    assert err.value.limit == "reach" and err.value.leg == 1
+    assert err.value.limit == 'reach' and err.value.leg == 1
 
 
 def test_error_stroke_names_leg_and_limit():
     m = pm1()
-    with pytest.raises(WorkspaceError, match=r"above stroke max 0\.195 m") as err:
+    with pytest.raises(WorkspaceError, match=r'above stroke max 0\.195 m') as err:
         m.inverse(0.0, 0.0, m.home_z + 0.05)
-    assert err.value.limit == "stroke" and err.value.value > 0.195
-    with pytest.raises(WorkspaceError, match=r"leg 3 slider .* below stroke min 0\.105 m") as err:
+    assert err.value.limit == 'stroke' and err.value.value > 0.195
+    with pytest.raises(WorkspaceError, match=r'leg 3 slider .* below stroke min 0\.105 m') as err:
         m.inverse(-0.8, 0.0, m.home_z)
     assert err.value.leg == 3
 
@@ -306,16 +338,22 @@ def test_error_stroke_names_leg_and_limit():
 def test_error_cone():
     m = pm1(cone_max=math.radians(15))
     m.inverse(*m.home)  # the link leans 13 degrees at home
-    with pytest.raises(WorkspaceError, match="cone") as err:
+    with pytest.raises(WorkspaceError, match='cone') as err:
         m.inverse(0.2, 0.0, m.home_z)
-    assert err.value.limit == "cone"
+    assert err.value.limit == 'cone'
 
 
 def test_batch_marks_each_status():
     m = pm1(tilt_max=(0.5, 0.5), cone_max=math.radians(15))
     z = m.home_z
     batch = m.inverse_batch([math.nan, 0.6, 0.0, 0.2, 0.0], 0.0, [z, z, z + 0.05, z, z])
-    assert list(batch.status) == [Status.NON_FINITE, Status.TILT, Status.STROKE, Status.CONE, Status.OK]
+    assert list(batch.status) == [
+        Status.NON_FINITE,
+        Status.TILT,
+        Status.STROKE,
+        Status.CONE,
+        Status.OK,
+    ]
     assert np.isfinite(batch.d[4]).all()
     short = pm1(leg_length=0.03)
     batch = short.inverse_batch(0.0, 0.0, [0.2, 0.3])
@@ -327,39 +365,54 @@ def test_convergence_errors_are_typed():
     d = m.inverse(0.3, -0.3, m.home_z)
     with pytest.raises(ConvergenceError) as err:
         m.forward(d, max_iterations=1)
-    assert err.value.reason == "max_iterations" and err.value.iterations == 1
+    assert err.value.reason == 'max_iterations' and err.value.iterations == 1
     with pytest.raises(ConvergenceError) as err:
         m.forward([0.0, 0.4, -0.5])  # no pose gives these sliders
-    assert err.value.reason in ("diverged", "max_iterations", "singular")
+    assert err.value.reason in ('diverged', 'max_iterations', 'singular')
 
 
 def test_leg_validation():
-    with pytest.raises(ValueError, match="perpendicular"):
+    with pytest.raises(ValueError, match='perpendicular'):
         kin.Leg(base=(0, 0, 0), rail=(0, 0, 1), normal=(0, 0.6, 0.8), attach=(0, 0, 0), length=0.2)
-    with pytest.raises(ValueError, match="unit"):
+    with pytest.raises(ValueError, match='unit'):
         kin.Leg(base=(0, 0, 0), rail=(0, 0, 2), normal=(1, 0, 0), attach=(0, 0, 0), length=0.2)
-    with pytest.raises(ValueError, match="length"):
+    with pytest.raises(ValueError, match='length'):
         kin.Leg(base=(0, 0, 0), rail=(0, 0, 1), normal=(1, 0, 0), attach=(0, 0, 0), length=-1)
-    with pytest.raises(ValueError, match="stroke"):
+    with pytest.raises(ValueError, match='stroke'):
         pm1(stroke=(0.2, 0.1))
 
 
 def test_analysis_cli_json_contract(capsys, tmp_path):
     from prs3_ros.analysis import main
 
-    assert main(["table", "--mechanism", "pm1", "--size-mm", "250", "--step-deg", "5", "--json"]) == 0
+    assert (
+        main(['table', '--mechanism', 'pm1', '--size-mm', '250', '--step-deg', '5', '--json']) == 0
+    )
     table = json.loads(capsys.readouterr().out)
-    assert (table["mechanism"], table["size_mm"], table["step_deg"]) == ("pm1", 250, 5)
-    assert [r["range_deg"] for r in table["rows"]] == [60, 45, 30, 15, 10, 5]
-    for row in table["rows"]:
-        assert set(row["grid"]) == {"x_max_mm", "y_max_mm", "phi_max_deg"}
-        assert {"x_max_mm", "y_max_mm", "phi_max_deg", "x_argmax_deg"} <= set(row["exact"])
-        assert row["exact"]["x_max_mm"] >= row["grid"]["x_max_mm"] - 1e-9
-    assert main(["table", "--mechanism", "pm1", "--size-mm", "250", "--step-deg", "7"]) == 2  # 7 does not divide
-    assert "does not divide" in capsys.readouterr().err
-    png = tmp_path / "ws.png"
-    assert main(["workspace", "--config", str(Path(__file__).parents[1] / "config" / "pm1.yaml"), "--json",
-                 "--png", str(png)]) == 0
+    assert (table['mechanism'], table['size_mm'], table['step_deg']) == ('pm1', 250, 5)
+    assert [r['range_deg'] for r in table['rows']] == [60, 45, 30, 15, 10, 5]
+    for row in table['rows']:
+        assert set(row['grid']) == {'x_max_mm', 'y_max_mm', 'phi_max_deg'}
+        assert {'x_max_mm', 'y_max_mm', 'phi_max_deg', 'x_argmax_deg'} <= set(row['exact'])
+        assert row['exact']['x_max_mm'] >= row['grid']['x_max_mm'] - 1e-9
+    assert (
+        main(['table', '--mechanism', 'pm1', '--size-mm', '250', '--step-deg', '7']) == 2
+    )  # 7 does not divide
+    assert 'does not divide' in capsys.readouterr().err
+    png = tmp_path / 'ws.png'
+    assert (
+        main(
+            [
+                'workspace',
+                '--config',
+                str(Path(__file__).parents[1] / 'config' / 'pm1.yaml'),
+                '--json',
+                '--png',
+                str(png),
+            ]
+        )
+        == 0
+    )
     report = json.loads(capsys.readouterr().out)
-    assert png.stat().st_size > 10_000 and 0.5 < report["reachable_fraction"] <= 1.0
-    assert report["square_tilt_deg"] == pytest.approx(23.0)
+    assert png.stat().st_size > 10_000 and 0.5 < report['reachable_fraction'] <= 1.0
+    assert report['square_tilt_deg'] == pytest.approx(23.0)

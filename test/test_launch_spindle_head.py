@@ -1,7 +1,22 @@
-"""launch_testing test of launch/spindle_head.launch.py with the mock CNC stream.
+# Copyright 2026 prs3_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
 
-Runs under `colcon test` on a real ROS 2 Jazzy install; skipped where launch_testing is missing (the
-pip-only path), where test_processes.py checks the same behaviour with plain processes.
+"""
+launch_testing test of launch/spindle_head.launch.py with the mock CNC stream.
+
+Runs under `colcon test` on a real ROS 2 Jazzy install; skipped where launch_testing is missing
+(the pip-only path), where test_processes.py checks the same behaviour with plain processes.
 """
 
 import math
@@ -9,47 +24,56 @@ import os
 import time
 import unittest
 
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from prs3_ros.config import load_parameters, mechanism_from_params
 import pytest
+import rclpy
+from sensor_msgs.msg import JointState
 
-launch_testing = pytest.importorskip("launch_testing")
-launch_ros = pytest.importorskip("launch_ros")
+try:
+    from ament_index_python.packages import get_package_share_directory
+    import launch
+    from launch.launch_description_sources import PythonLaunchDescriptionSource
+    import launch_ros  # noqa: F401  (the launch file needs it)
+    import launch_testing.actions
+    import launch_testing.asserts
+except ImportError as exc:
+    pytest.skip(f'the launch stack is not installed ({exc})', allow_module_level=True)
 
-import launch  # noqa: E402
-import launch_testing.actions  # noqa: E402
-import launch_testing.asserts  # noqa: E402
-import rclpy  # noqa: E402
-from ament_index_python.packages import get_package_share_directory  # noqa: E402
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from geometry_msgs.msg import PoseStamped  # noqa: E402
-from launch.launch_description_sources import PythonLaunchDescriptionSource  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
-
-from prs3_ros.config import load_parameters, mechanism_from_params  # noqa: E402
-
-SHARE = get_package_share_directory("prs3_ros")
-CONFIG = os.path.join(SHARE, "config", "pm1.yaml")
+SHARE = get_package_share_directory('prs3_ros')
+CONFIG = os.path.join(SHARE, 'config', 'pm1.yaml')
 
 
 @pytest.mark.launch_test
 def generate_test_description():
-    # the test's own DDS domain, localhost only: for this process (the probe) and, through the launch
-    # context, for the launched ones
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    os.environ.setdefault("ROS_DOMAIN_ID", str(150 + os.getpid() % 50))
-    env = [launch.actions.SetEnvironmentVariable(name, os.environ[name])
-           for name in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")]
+    # the test's own DDS domain, localhost only: for this process (the probe) and, through the
+    # launch context, for the launched ones
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    os.environ.setdefault('ROS_DOMAIN_ID', str(150 + os.getpid() % 50))
+    env = [
+        launch.actions.SetEnvironmentVariable(name, os.environ[name])
+        for name in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID')
+    ]
     head = launch.actions.IncludeLaunchDescription(
-        PythonLaunchDescriptionSource(os.path.join(SHARE, "launch", "spindle_head.launch.py")),
-        launch_arguments={"config": CONFIG, "mock": "true", "mock_pattern": "circle",
-                          "mock_malformed_every": "25"}.items())
+        PythonLaunchDescriptionSource(os.path.join(SHARE, 'launch', 'spindle_head.launch.py')),
+        launch_arguments={
+            'config': CONFIG,
+            'mock': 'true',
+            'mock_pattern': 'circle',
+            'mock_malformed_every': '25',
+        }.items(),
+    )
     return launch.LaunchDescription(env + [head, launch_testing.actions.ReadyToTest()])
 
 
 class TestSpindleHead(unittest.TestCase):
+    """While the launch runs: what the node publishes."""
+
     @classmethod
     def setUpClass(cls):
         rclpy.init()
-        cls.node = rclpy.create_node("prs3_launch_test_probe")
+        cls.node = rclpy.create_node('prs3_launch_test_probe')
 
     @classmethod
     def tearDownClass(cls):
@@ -58,18 +82,21 @@ class TestSpindleHead(unittest.TestCase):
 
     def test_commands_offsets_and_diagnostics(self, proc_output):
         joints, offsets, diags = [], {}, []
-        self.node.create_subscription(JointState, "joint_commands", joints.append, 1000)
+        self.node.create_subscription(JointState, 'joint_commands', joints.append, 1000)
         self.node.create_subscription(
-            PoseStamped, "parasitic_offset",
-            lambda m: offsets.__setitem__((m.header.stamp.sec, m.header.stamp.nanosec), m), 1000)
-        self.node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 100)
+            PoseStamped,
+            'parasitic_offset',
+            lambda m: offsets.__setitem__((m.header.stamp.sec, m.header.stamp.nanosec), m),
+            1000,
+        )
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', diags.append, 100)
         end = time.monotonic() + 8.0
         while time.monotonic() < end:
             rclpy.spin_once(self.node, timeout_sec=0.05)
         self.assertGreater(len(joints), 500)
         mech = mechanism_from_params(load_parameters(CONFIG))
         moving = [j for j in joints if max(map(abs, j.velocity)) > 1e-4]
-        self.assertGreater(len(moving), 100, "the mock stream did not move the head")
+        self.assertGreater(len(moving), 100, 'the mock stream did not move the head')
         for j in joints:
             self.assertTrue(all(math.isfinite(v) for v in list(j.position) + list(j.velocity)))
             self.assertTrue(all(mech.stroke[0] <= v <= mech.stroke[1] for v in j.position))
@@ -81,10 +108,14 @@ class TestSpindleHead(unittest.TestCase):
                 self.assertAlmostEqual(p.x, res.x, delta=1e-9)
                 self.assertAlmostEqual(p.y, res.y, delta=1e-9)
         messages = [s.message for d in diags for s in d.status]
-        self.assertTrue(any("goal rejected" in m for m in messages), "malformed goals left no ERROR")
+        self.assertTrue(
+            any('goal rejected' in m for m in messages), 'malformed goals left no ERROR'
+        )
 
 
 @launch_testing.post_shutdown_test()
 class TestShutdown(unittest.TestCase):
+    """After the launch: every process exited cleanly."""
+
     def test_exit_codes(self, proc_info):
         launch_testing.asserts.assertExitCodes(proc_info)

@@ -1,15 +1,28 @@
-"""The node in process, with a private rclpy Context per test: no DDS traffic needed to check it."""
+# Copyright 2026 prs3_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""The node in process, with a private rclpy Context per test: no DDS traffic needed."""
 
 import dataclasses
 import math
 
+from prs3_ros.conversions import pose_goal_msg, pose_msg, quaternion_from_angles
+from prs3_ros.node import Prs3Node
 import pytest
 import rclpy
 from rclpy.context import Context
 from rclpy.parameter import Parameter
-
-from prs3_ros.conversions import pose_goal_msg, pose_msg, quaternion_from_angles
-from prs3_ros.node import Prs3Node
 from ros_probe import domain_id
 
 
@@ -17,7 +30,7 @@ from ros_probe import domain_id
 def node():
     context = Context()
     rclpy.init(context=context, domain_id=domain_id(60))
-    n = Prs3Node(context=context, parameter_overrides=[Parameter("control_rate_hz", value=500.0)])
+    n = Prs3Node(context=context, parameter_overrides=[Parameter('control_rate_hz', value=500.0)])
     n.destroy_timer(n._timer)  # the test drives the cycles
     yield n
     n.destroy_node()
@@ -26,7 +39,7 @@ def node():
 
 def test_a_non_finite_cycle_is_never_published(node):
     node._on_cycle()
-    good = list(node._msgs["joints"].position)
+    good = list(node._msgs['joints'].position)
     real_step = node.controller.step
 
     def broken():
@@ -36,31 +49,41 @@ def test_a_non_finite_cycle_is_never_published(node):
     node.controller.step = broken
     node._on_cycle()
     assert node.non_finite_cycles == 1
-    assert list(node._msgs["joints"].position) == good
-    assert all(math.isfinite(v) for v in (node._msgs["offset"].pose.position.x, node._msgs["pose"].pose.position.x))
+    assert list(node._msgs['joints'].position) == good
+    assert all(
+        math.isfinite(v)
+        for v in (node._msgs['offset'].pose.position.x, node._msgs['pose'].pose.position.x)
+    )
 
 
 def test_goals_are_converted_and_delegated(node):
-    node._on_goal(pose_goal_msg(0.1, -0.05, node.controller.mechanism.home_z, frame_id="prs3_base"))
+    node._on_goal(
+        pose_goal_msg(0.1, -0.05, node.controller.mechanism.home_z, frame_id='prs3_base')
+    )
     assert node.controller.goals_accepted == 1
-    node._on_goal(pose_goal_msg(0.1, -0.05, 5.0, frame_id="prs3_base"))
-    node._on_tool_goal(pose_msg((0, 0, 0.2), quaternion_from_angles(0, 0, 0), frame_id="prs3_machine"))
+    node._on_goal(pose_goal_msg(0.1, -0.05, 5.0, frame_id='prs3_base'))
+    node._on_tool_goal(
+        pose_msg((0, 0, 0.2), quaternion_from_angles(0, 0, 0), frame_id='prs3_machine')
+    )
     assert node.controller.goals_rejected == 2
-    assert node.controller.last_rejection.limit == "axes"
+    assert node.controller.last_rejection.limit == 'axes'
     for _ in range(400):
         node._on_cycle()
     target = node.controller.mechanism.inverse(0.1, -0.05, node.controller.mechanism.home_z)
-    assert max(abs(a - b) for a, b in zip(node._msgs["joints"].position, target)) < 1e-9
+    assert max(abs(a - b) for a, b in zip(node._msgs['joints'].position, target)) < 1e-9
 
 
 def test_parameter_changes_validated_and_staged(node):
-    bad = node.set_parameters([Parameter("joint_names", value=["a", "a", "b"])])[0]
-    assert not bad.successful and "distinct" in bad.reason
-    bad = node.set_parameters([Parameter("axes", value="head_xy")])[0]
+    bad = node.set_parameters([Parameter('joint_names', value=['a', 'a', 'b'])])[0]
+    assert not bad.successful and 'distinct' in bad.reason
+    bad = node.set_parameters([Parameter('axes', value='head_xy')])[0]
     assert not bad.successful
-    ok = node.set_parameters([Parameter("limits.stroke_m", value=[0.1, 0.2])])[0]
+    ok = node.set_parameters([Parameter('limits.stroke_m', value=[0.1, 0.2])])[0]
     assert ok.successful
-    assert node.controller.mechanism.stroke == (0.105, 0.195)  # not mid-computation: at the next cycle
+    assert node.controller.mechanism.stroke == (
+        0.105,
+        0.195,
+    )  # not mid-computation: at the next cycle
     node._on_cycle()
     assert node.controller.mechanism.stroke == (0.1, 0.2)
 
@@ -69,7 +92,7 @@ def test_ruckig_failure_holds_and_diagnostics_say_why(node):
     from ruckig import RuckigError
 
     home_z = node.controller.mechanism.home_z
-    node._on_goal(pose_goal_msg(0.2, 0.0, home_z, frame_id="prs3_base"))
+    node._on_goal(pose_goal_msg(0.2, 0.0, home_z, frame_id='prs3_base'))
     for _ in range(50):
         node._on_cycle()
     planner = node.controller.trajectory
@@ -81,16 +104,18 @@ def test_ruckig_failure_holds_and_diagnostics_say_why(node):
         def calculate(self, inp, traj):
             if not FailOnce.failed:
                 FailOnce.failed = True
-                raise RuckigError("[ruckig] injected")
+                raise RuckigError('[ruckig] injected')
             return real.calculate(inp, traj)
 
     planner._otg = FailOnce()
-    node._on_goal(pose_goal_msg(-0.2, 0.0, home_z, frame_id="prs3_base"))
+    node._on_goal(pose_goal_msg(-0.2, 0.0, home_z, frame_id='prs3_base'))
     status = node.diagnostics_msg().status[0]
     values = {kv.key: kv.value for kv in status.values}
-    assert status.level == b"\x02" or status.level == 2
-    assert "injected" in status.message and "injected" in values["last_hold"]
-    assert values["rejected_limit"] == "ruckig" and values["holds"] == "1"
+    assert status.level == b'\x02' or status.level == 2
+    assert 'injected' in status.message and 'injected' in values['last_hold']
+    assert values['rejected_limit'] == 'ruckig' and values['holds'] == '1'
     for _ in range(500):
         node._on_cycle()
-    assert max(map(abs, node._msgs["joints"].velocity)) == 0.0  # held: at rest, not at the refused goal
+    assert (
+        max(map(abs, node._msgs['joints'].velocity)) == 0.0
+    )  # held: at rest, not at the refused goal

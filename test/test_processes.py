@@ -1,4 +1,19 @@
-"""The node and the mock CNC as separate processes talking over real DDS (runs everywhere).
+# Copyright 2026 prs3_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The node and the mock CNC as separate processes talking over real DDS (runs everywhere).
 
 The same behaviour as the launch test, without launch_testing: the node is started with the repo's
 config/pm1.yaml, a probe node in this process publishes goals and records every published topic.
@@ -7,34 +22,32 @@ config/pm1.yaml, a probe node in this process publishes goals and records every 
 import math
 import time
 
+from geometry_msgs.msg import PoseStamped
 import numpy as np
+from prs3_ros.config import load_parameters, mechanism_from_params, motion_limits_from_params
+from prs3_ros.conversions import pose_goal_msg, tilt_from_quaternion
 import pytest
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import GetParameters, SetParameters
+from ros_probe import domain_id, Probe, REPO, start, stop
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
-from prs3_ros.config import load_parameters, mechanism_from_params, motion_limits_from_params
-from geometry_msgs.msg import PoseStamped
-
-from prs3_ros.conversions import pose_goal_msg, tilt_from_quaternion
-from ros_probe import REPO, Probe, domain_id, start, stop
-
-CONFIG = REPO / "config" / "pm1.yaml"
+CONFIG = REPO / 'config' / 'pm1.yaml'
 PARAMS = load_parameters(CONFIG)
 MECH = mechanism_from_params(PARAMS)
 LIMITS = motion_limits_from_params(PARAMS)
-RATE_HZ = float(PARAMS["control_rate_hz"])
+RATE_HZ = float(PARAMS['control_rate_hz'])
 DT = 1.0 / RATE_HZ
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def head(tmp_path_factory):
     """One node process for the module and a probe connected to it."""
     domain = domain_id(1)
-    log = tmp_path_factory.mktemp("node") / "prs3_node.log"
-    proc = start("prs3_ros.node", ["--ros-args", "--params-file", str(CONFIG)], domain, log)
+    log = tmp_path_factory.mktemp('node') / 'prs3_node.log'
+    proc = start('prs3_ros.node', ['--ros-args', '--params-file', str(CONFIG)], domain, log)
     probe = Probe(domain)
     try:
         probe.wait_connected()
@@ -42,18 +55,18 @@ def head(tmp_path_factory):
     finally:
         probe.close()
         code = stop(proc)
-        assert code == 0, f"prs3_node exited with {code}:\n{log.read_text()[-3000:]}"
+        assert code == 0, f'prs3_node exited with {code}:\n{log.read_text()[-3000:]}'
 
 
 def send_goal(probe, psi, theta, z, **kw):
-    probe.goal_pub.publish(pose_goal_msg(psi, theta, z, frame_id="prs3_base", **kw))
+    probe.goal_pub.publish(pose_goal_msg(psi, theta, z, frame_id='prs3_base', **kw))
 
 
 def go_and_settle(probe, goal, timeout=15.0):
     target = MECH.inverse(*goal)
     probe.clear()
     send_goal(probe, *goal)
-    probe.wait_for(lambda: probe.settled(target), timeout, f"sliders to settle on {target}")
+    probe.wait_for(lambda: probe.settled(target), timeout, f'sliders to settle on {target}')
     return target
 
 
@@ -87,7 +100,9 @@ def test_step_goal_settles_on_inverse_within_limits(head):
     last_stamp = max(stamp for stamp, _, _ in joints if stamp in offsets)
     np.testing.assert_allclose(offsets[last_stamp], MECH.parasitic(goal[0], goal[1]), atol=1e-9)
     # during motion: the forward kinematics of that very cycle's commanded sliders
-    moving = [j for j in joints if max(map(abs, j[2])) > 1e-3 and j[0] in offsets and j[0] in poses]
+    moving = [
+        j for j in joints if max(map(abs, j[2])) > 1e-3 and j[0] in offsets and j[0] in poses
+    ]
     assert len(moving) > 50
     guess = None
     for stamp, d, _ in moving:
@@ -102,14 +117,35 @@ def test_circle_sweep_from_mock_cnc_is_followed_without_stopping(head, tmp_path)
     _, probe, domain, _ = head
     go_and_settle(probe, (0.0, 0.15, MECH.home_z))  # the circle's start point
     goal_times = []  # when each of the mock's goals reached this process
-    sub = probe.node.create_subscription(PoseStamped, "pose_goal", lambda m: goal_times.append(time.monotonic()),
-                                         1000)
-    mock = start("prs3_ros.mock_cnc", ["--config", str(CONFIG), "--pattern", "circle", "--rate-hz", "200",
-                                       "--amplitude-rad", "0.15", "--period-s", "2.0", "--duration-s", "4.0",
-                                       "--wait-for-subscriber"], domain, tmp_path / "mock.log")
+    sub = probe.node.create_subscription(
+        PoseStamped, 'pose_goal', lambda m: goal_times.append(time.monotonic()), 1000
+    )
+    mock = start(
+        'prs3_ros.mock_cnc',
+        [
+            '--config',
+            str(CONFIG),
+            '--pattern',
+            'circle',
+            '--rate-hz',
+            '200',
+            '--amplitude-rad',
+            '0.15',
+            '--period-s',
+            '2.0',
+            '--duration-s',
+            '4.0',
+            '--wait-for-subscriber',
+        ],
+        domain,
+        tmp_path / 'mock.log',
+    )
     try:
-        probe.wait_for(lambda: probe.joints and max(map(abs, probe.joints[-1][2])) > 0, 20.0,
-                       "the sweep to start")
+        probe.wait_for(
+            lambda: probe.joints and max(map(abs, probe.joints[-1][2])) > 0,
+            20.0,
+            'the sweep to start',
+        )
         time.sleep(0.3)  # past the start-up from rest
         probe.clear()
         time.sleep(2.0)
@@ -122,12 +158,13 @@ def test_circle_sweep_from_mock_cnc_is_followed_without_stopping(head, tmp_path)
     assert len(joints) > 0.5 * 2.0 * RATE_HZ
     check_limits(joints)
     speed = np.linalg.norm([j[2] for j in joints], axis=1)
-    # No stop while goals keep coming. A 2-core machine can starve the mock CNC process for a while; the
-    # head then rightly stops at the last goal, so a stop counts only if a goal arrived shortly before it.
+    # No stop while goals keep coming. A 2-core machine can starve the mock CNC process for a
+    # while; the head then rightly stops at the last goal, so a stop counts only if a goal arrived
+    # shortly before it.
     arrivals = np.array(goal_times)
     for t in received[speed < 1e-3]:
         recent = arrivals[(arrivals <= t) & (arrivals > t - 0.1)]
-        assert recent.size == 0, f"the head stopped at t={t:.3f} s though goals were arriving"
+        assert recent.size == 0, f'the head stopped at t={t:.3f} s though goals were arriving'
     assert (speed >= 1e-3).mean() > 0.9
     # and it goes round: the commanded tilt covers the circle
     tilts = []
@@ -145,36 +182,45 @@ def test_bad_input_is_rejected_with_a_reason_and_the_next_good_goal_works(head):
     start_goal = (0.05, 0.05, MECH.home_z)
     start_target = go_and_settle(probe, start_goal)
     probe.clear()
-    good = pose_goal_msg(0.1, 0.0, MECH.home_z, frame_id="prs3_base")
+    good = pose_goal_msg(0.1, 0.0, MECH.home_z, frame_id='prs3_base')
     bad = []
-    m = pose_goal_msg(0.1, 0.0, MECH.home_z, frame_id="prs3_base")
+    m = pose_goal_msg(0.1, 0.0, MECH.home_z, frame_id='prs3_base')
     m.pose.position.z = math.nan
-    bad.append((m, "non-finite goal position"))
-    m = pose_goal_msg(0.1, 0.0, MECH.home_z, frame_id="prs3_base")
+    bad.append((m, 'non-finite goal position'))
+    m = pose_goal_msg(0.1, 0.0, MECH.home_z, frame_id='prs3_base')
     m.pose.orientation.y = math.inf
-    bad.append((m, "non-finite quaternion"))
-    m = pose_goal_msg(0.1, 0.0, MECH.home_z, frame_id="prs3_base")
+    bad.append((m, 'non-finite quaternion'))
+    m = pose_goal_msg(0.1, 0.0, MECH.home_z, frame_id='prs3_base')
     m.pose.orientation.x = m.pose.orientation.y = m.pose.orientation.z = m.pose.orientation.w = 0.0
-    bad.append((m, "quaternion norm 0"))
-    m = pose_goal_msg(0.1, 0.0, MECH.home_z, frame_id="tool0")
-    bad.append((m, "is not the base frame"))
-    bad.append((pose_goal_msg(MECH.tilt_max[0] + 0.05, 0.0, MECH.home_z, frame_id="prs3_base"),
-                "tilt psi"))
-    bad.append((pose_goal_msg(0.0, 0.0, MECH.home_z + 0.2, frame_id="prs3_base"), "above stroke max"))
+    bad.append((m, 'quaternion norm 0'))
+    m = pose_goal_msg(0.1, 0.0, MECH.home_z, frame_id='tool0')
+    bad.append((m, 'is not the base frame'))
+    bad.append(
+        (
+            pose_goal_msg(MECH.tilt_max[0] + 0.05, 0.0, MECH.home_z, frame_id='prs3_base'),
+            'tilt psi',
+        )
+    )
+    bad.append(
+        (pose_goal_msg(0.0, 0.0, MECH.home_z + 0.2, frame_id='prs3_base'), 'above stroke max')
+    )
     for msg, reason in bad:
         probe.goal_pub.publish(msg)
-        probe.wait_for(lambda: any(d[1] == 2 and reason in d[2] for d in probe.diagnostics), 5.0,
-                       f"an ERROR on /diagnostics saying '{reason}'")
+        probe.wait_for(
+            lambda: any(d[1] == 2 and reason in d[2] for d in probe.diagnostics),
+            5.0,
+            f"an ERROR on /diagnostics saying '{reason}'",
+        )
     joints, _, _, diags = probe.snapshot()
     # nothing moved: every bad goal left the sliders where they were
     assert all(max(abs(a - b) for a, b in zip(j[1], start_target)) < 1e-9 for j in joints)
     errors = [d for d in diags if d[1] == 2]
-    assert all(d[3].get("rejected_limit") for d in errors)
+    assert all(d[3].get('rejected_limit') for d in errors)
     # a flood: 1500 goals in one burst, good and bad mixed
     for k in range(1500):
         probe.goal_pub.publish(bad[k % len(bad)][0] if k % 3 else good)
     time.sleep(1.0)
-    assert proc.poll() is None, "the node died"
+    assert proc.poll() is None, 'the node died'
     target = go_and_settle(probe, (-0.1, 0.08, MECH.home_z))
     joints, offsets, _, _ = probe.snapshot()
     check_limits(joints)
@@ -186,9 +232,24 @@ def test_malformed_mock_stream_does_not_hurt(head, tmp_path):
     proc, probe, domain, _ = head
     go_and_settle(probe, MECH.home)
     probe.clear()
-    mock = start("prs3_ros.mock_cnc", ["--config", str(CONFIG), "--pattern", "random", "--rate-hz", "300",
-                                       "--malformed-every", "4", "--duration-s", "2.0",
-                                       "--wait-for-subscriber"], domain, tmp_path / "mock.log")
+    mock = start(
+        'prs3_ros.mock_cnc',
+        [
+            '--config',
+            str(CONFIG),
+            '--pattern',
+            'random',
+            '--rate-hz',
+            '300',
+            '--malformed-every',
+            '4',
+            '--duration-s',
+            '2.0',
+            '--wait-for-subscriber',
+        ],
+        domain,
+        tmp_path / 'mock.log',
+    )
     try:
         mock.wait(20)
     finally:
@@ -199,19 +260,19 @@ def test_malformed_mock_stream_does_not_hurt(head, tmp_path):
     assert proc.poll() is None
     check_limits(joints)
     assert all(np.isfinite(v).all() for v in offsets.values())
-    reasons = {d[3].get("rejected_limit") for d in diags if d[1] == 2}
-    assert {"non_finite", "quaternion", "frame"} <= reasons, reasons
+    reasons = {d[3].get('rejected_limit') for d in diags if d[1] == 2}
+    assert {'non_finite', 'quaternion', 'frame'} <= reasons, reasons
     go_and_settle(probe, MECH.home)
 
 
 def _call(probe, srv_type, name, request, timeout=10.0):
     client = probe.node.create_client(srv_type, name)
-    assert client.wait_for_service(timeout_sec=timeout), f"no service {name}"
+    assert client.wait_for_service(timeout_sec=timeout), f'no service {name}'
     future = client.call_async(request)
     end = time.monotonic() + timeout
     while not future.done() and time.monotonic() < end:
         time.sleep(0.01)
-    assert future.done(), f"{name} did not answer"
+    assert future.done(), f'{name} did not answer'
     probe.node.destroy_client(client)
     return future.result()
 
@@ -220,22 +281,28 @@ def _set(probe, name, value):
     if isinstance(value, str):
         pv = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value)
     else:
-        pv = ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=list(value))
+        pv = ParameterValue(
+            type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=list(value)
+        )
     req = SetParameters.Request(parameters=[ParameterMsg(name=name, value=pv)])
-    return _call(probe, SetParameters, "/prs3_kinematics/set_parameters", req).results[0]
+    return _call(probe, SetParameters, '/prs3_kinematics/set_parameters', req).results[0]
 
 
 def test_parameters_invalid_refused_valid_applied(head):
     _, probe, _, _ = head
     go_and_settle(probe, MECH.home)
-    res = _set(probe, "limits.stroke_m", [0.2, 0.1])
-    assert not res.successful and "stroke" in res.reason
-    res = _set(probe, "limits.max_velocity_m_s", [0.02, -1.0, 0.02])
-    assert not res.successful and "max_velocity" in res.reason
-    got = _call(probe, GetParameters, "/prs3_kinematics/get_parameters",
-                GetParameters.Request(names=["limits.stroke_m"])).values[0]
+    res = _set(probe, 'limits.stroke_m', [0.2, 0.1])
+    assert not res.successful and 'stroke' in res.reason
+    res = _set(probe, 'limits.max_velocity_m_s', [0.02, -1.0, 0.02])
+    assert not res.successful and 'max_velocity' in res.reason
+    got = _call(
+        probe,
+        GetParameters,
+        '/prs3_kinematics/get_parameters',
+        GetParameters.Request(names=['limits.stroke_m']),
+    ).values[0]
     assert list(got.double_array_value) == [0.105, 0.195]
-    res = _set(probe, "limits.max_velocity_m_s", [0.02, 0.02, 0.02])
+    res = _set(probe, 'limits.max_velocity_m_s', [0.02, 0.02, 0.02])
     assert res.successful, res.reason
     try:
         go_and_settle(probe, (0.15, 0.1, MECH.home_z), timeout=20.0)
@@ -243,30 +310,35 @@ def test_parameters_invalid_refused_valid_applied(head):
         vmax = np.abs([j[2] for j in joints]).max()
         assert 0.015 < vmax <= 0.02 + 1e-9  # the new limit is in force, and reached
     finally:
-        assert _set(probe, "limits.max_velocity_m_s", list(LIMITS.max_velocity)).successful
+        assert _set(probe, 'limits.max_velocity_m_s', list(LIMITS.max_velocity)).successful
 
 
 def test_ros2_control_outputs(head):
     _, probe, _, _ = head
     go_and_settle(probe, MECH.home)
     arrays, trajectories = [], []
-    probe.node.create_subscription(Float64MultiArray, "slider_position_controller/commands",
-                                   lambda m: arrays.append(list(m.data)), 100)
-    probe.node.create_subscription(JointTrajectory, "slider_trajectory_controller/joint_trajectory",
-                                   trajectories.append, 10)
+    probe.node.create_subscription(
+        Float64MultiArray,
+        'slider_position_controller/commands',
+        lambda m: arrays.append(list(m.data)),
+        100,
+    )
+    probe.node.create_subscription(
+        JointTrajectory, 'slider_trajectory_controller/joint_trajectory', trajectories.append, 10
+    )
     try:
-        assert _set(probe, "command_out_type", "Float64MultiArray").successful
-        probe.wait_for(lambda: len(arrays) > 20, 10.0, "Float64MultiArray commands")
+        assert _set(probe, 'command_out_type', 'Float64MultiArray').successful
+        probe.wait_for(lambda: len(arrays) > 20, 10.0, 'Float64MultiArray commands')
         target = go_and_settle(probe, (0.1, 0.1, MECH.home_z))
         time.sleep(0.1)
         assert np.isfinite(arrays).all()
         np.testing.assert_allclose(arrays[-1], target, atol=1e-6)
-        assert _set(probe, "command_out_type", "JointTrajectory").successful
+        assert _set(probe, 'command_out_type', 'JointTrajectory').successful
         time.sleep(0.3)
         target = go_and_settle(probe, (-0.1, 0.05, MECH.home_z))
-        probe.wait_for(lambda: len(trajectories) > 0, 5.0, "a JointTrajectory")
+        probe.wait_for(lambda: len(trajectories) > 0, 5.0, 'a JointTrajectory')
         traj = trajectories[-1]
-        assert traj.joint_names == ["slider_1", "slider_2", "slider_3"]
+        assert traj.joint_names == ['slider_1', 'slider_2', 'slider_3']
         times = [p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in traj.points]
         assert all(b > a for a, b in zip(times, times[1:]))
         np.testing.assert_allclose(traj.points[-1].positions, target, atol=1e-9)
@@ -275,43 +347,57 @@ def test_ros2_control_outputs(head):
             assert len(p.positions) == len(p.velocities) == len(p.accelerations) == 3
             assert (np.abs(p.velocities) <= np.array(LIMITS.max_velocity) + 1e-9).all()
     finally:
-        assert _set(probe, "command_out_type", "none").successful
+        assert _set(probe, 'command_out_type', 'none').successful
 
 
 def test_measured_start_and_namespace(tmp_path):
     """A fresh node in a namespace starts from joint_states that arrive before the first goal."""
     domain = domain_id(2)
-    proc = start("prs3_ros.node", ["--ros-args", "-r", "__ns:=/head1", "-p", "control_rate_hz:=250.0"],
-                 domain, tmp_path / "node.log")
-    probe = Probe(domain, namespace="head1")
+    proc = start(
+        'prs3_ros.node',
+        ['--ros-args', '-r', '__ns:=/head1', '-p', 'control_rate_hz:=250.0'],
+        domain,
+        tmp_path / 'node.log',
+    )
+    probe = Probe(domain, namespace='head1')
     try:
         probe.wait_connected()
         from sensor_msgs.msg import JointState
 
         measured = tuple(MECH.inverse(0.04, -0.03, MECH.home_z))
-        js = JointState(name=["slider_3", "slider_1", "slider_2"],
-                        position=[measured[2], measured[0], measured[1]])
-        probe.wait_for(lambda: probe.joint_state_pub.get_subscription_count() > 0, 10.0, "joint_states sub")
+        js = JointState(
+            name=['slider_3', 'slider_1', 'slider_2'],
+            position=[measured[2], measured[0], measured[1]],
+        )
+        probe.wait_for(
+            lambda: probe.joint_state_pub.get_subscription_count() > 0, 10.0, 'joint_states sub'
+        )
         probe.joint_state_pub.publish(js)
-        probe.wait_for(lambda: probe.settled(measured, tol=1e-12), 5.0, "the commands to start at the measurement")
+        probe.wait_for(
+            lambda: probe.settled(measured, tol=1e-12),
+            5.0,
+            'the commands to start at the measurement',
+        )
         _, offsets, _, _ = probe.snapshot()
-        np.testing.assert_allclose(list(offsets.values())[-1], MECH.parasitic(0.04, -0.03), atol=1e-9)
+        np.testing.assert_allclose(
+            list(offsets.values())[-1], MECH.parasitic(0.04, -0.03), atol=1e-9
+        )
     finally:
         probe.close()
-        assert stop(proc) == 0, (tmp_path / "node.log").read_text()
+        assert stop(proc) == 0, (tmp_path / 'node.log').read_text()
 
 
 def test_diagnostics_ok_at_rest_and_warn_near_a_limit(head):
     _, probe, _, _ = head
     go_and_settle(probe, MECH.home)
-    probe.wait_for(lambda: any(d[1] == 0 for d in probe.diagnostics), 5.0, "an OK status")
+    probe.wait_for(lambda: any(d[1] == 0 for d in probe.diagnostics), 5.0, 'an OK status')
     near = (0.99 * MECH.tilt_max[0], 0.0, MECH.home_z)
     go_and_settle(probe, near)
     probe.clear()
-    probe.wait_for(lambda: len(probe.diagnostics) >= 3, 5.0, "diagnostics")
+    probe.wait_for(lambda: len(probe.diagnostics) >= 3, 5.0, 'diagnostics')
     _, _, _, diags = probe.snapshot()
-    assert all(d[1] == 1 and "tilt psi" in d[2] for d in diags), [d[2] for d in diags]
+    assert all(d[1] == 1 and 'tilt psi' in d[2] for d in diags), [d[2] for d in diags]
     values = diags[-1][3]
-    assert float(values["psi_rad"]) == pytest.approx(near[0], abs=1e-9)
-    assert float(values["compute_p99_us"]) > 0 and int(values["cycles"]) > 0
+    assert float(values['psi_rad']) == pytest.approx(near[0], abs=1e-9)
+    assert float(values['compute_p99_us']) > 0 and int(values['cycles']) > 0
     go_and_settle(probe, MECH.home)

@@ -1,36 +1,53 @@
-"""Five-axis mode (axes: head_xy) as real processes over DDS: tool-tip goals, tcp_pose, line deviation."""
+# Copyright 2026 prs3_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""Five-axis mode (axes: head_xy) over DDS: tool-tip goals, tcp_pose, line deviation."""
 
 import math
 import time
 
-import numpy as np
-import pytest
 from geometry_msgs.msg import PoseStamped
-from std_msgs.msg import Float64
-
+import numpy as np
 from prs3_ros.config import five_axis_limits_from_params, load_parameters, machine_from_params
 from prs3_ros.conversions import pose_goal_msg, pose_msg, quaternion_from_angles
 from prs3_ros.five_axis import _segment_distance
-from ros_probe import REPO, Probe, domain_id, start, stop, stamp_ns
+import pytest
+from ros_probe import domain_id, Probe, REPO, stamp_ns, start, stop
+from std_msgs.msg import Float64
 from test_processes import _set
 
-CONFIG = REPO / "config" / "pm1_xy.yaml"
+CONFIG = REPO / 'config' / 'pm1_xy.yaml'
 PARAMS = load_parameters(CONFIG)
 MACHINE = machine_from_params(PARAMS)
 JOINT_LIMITS, _ = five_axis_limits_from_params(PARAMS)
 HEAD = MACHINE.head
 HOME_TIP = MACHINE.tip_of(0.0, 0.0, 0.0, 0.0, HEAD.home_z, 0.0, 0.0, 0.0)
-DT = 1.0 / float(PARAMS["control_rate_hz"])
+DT = 1.0 / float(PARAMS['control_rate_hz'])
 
 
 class TcpProbe(Probe):
+    """A probe that also sends tool goals and records tcp_pose and the line deviation."""
+
     def __init__(self, domain):
         super().__init__(domain, poses=False)
         self.tcp: list[tuple[int, tuple]] = []
         self.deviations: list[float] = []
-        self.node.create_subscription(PoseStamped, "tcp_pose", self._on_tcp, 1000)
-        self.node.create_subscription(Float64, "tcp_line_deviation", lambda m: self.deviations.append(m.data), 10)
-        self.tool_pub = self.node.create_publisher(PoseStamped, "tool_goal", 100)
+        self.node.create_subscription(PoseStamped, 'tcp_pose', self._on_tcp, 1000)
+        self.node.create_subscription(
+            Float64, 'tcp_line_deviation', lambda m: self.deviations.append(m.data), 10
+        )
+        self.tool_pub = self.node.create_publisher(PoseStamped, 'tool_goal', 100)
 
     def _on_tcp(self, msg):
         p = msg.pose.position
@@ -44,22 +61,24 @@ class TcpProbe(Probe):
             self.deviations.clear()
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def head_xy(tmp_path_factory):
     domain = domain_id(3)
-    log = tmp_path_factory.mktemp("node") / "prs3_node.log"
-    proc = start("prs3_ros.node", ["--ros-args", "--params-file", str(CONFIG)], domain, log)
+    log = tmp_path_factory.mktemp('node') / 'prs3_node.log'
+    proc = start('prs3_ros.node', ['--ros-args', '--params-file', str(CONFIG)], domain, log)
     probe = TcpProbe(domain)
     try:
         probe.wait_connected()
-        probe.wait_for(lambda: probe.tool_pub.get_subscription_count() > 0, 10.0, "tool_goal subscriber")
+        probe.wait_for(
+            lambda: probe.tool_pub.get_subscription_count() > 0, 10.0, 'tool_goal subscriber'
+        )
         yield proc, probe, domain
     finally:
         probe.close()
         assert stop(proc) == 0, log.read_text()[-3000:]
 
 
-def tool_goal(tip, psi, theta, frame="prs3_machine"):
+def tool_goal(tip, psi, theta, frame='prs3_machine'):
     return pose_msg(tip, quaternion_from_angles(psi, theta, 0.0), frame_id=frame)
 
 
@@ -67,7 +86,7 @@ def go(probe, tip, psi, theta, timeout=20.0):
     target = MACHINE.inverse(tip, psi, theta)
     probe.clear()
     probe.tool_pub.publish(tool_goal(tip, psi, theta))
-    probe.wait_for(lambda: probe.settled(target), timeout, f"joints to settle on {target}")
+    probe.wait_for(lambda: probe.settled(target), timeout, f'joints to settle on {target}')
     return target
 
 
@@ -77,11 +96,15 @@ def check_joint_limits(joints):
     assert pos.shape[1] == 5 and np.isfinite(pos).all() and np.isfinite(vel).all()
     for i, (lo, hi) in enumerate(MACHINE.bounds):
         assert (pos[:, i] >= lo - 1e-12).all() and (pos[:, i] <= hi + 1e-12).all()
-    assert (np.abs(vel) <= np.array(JOINT_LIMITS.max_velocity) * (1 + 1e-9)).all(), np.abs(vel).max(axis=0)
+    assert (np.abs(vel) <= np.array(JOINT_LIMITS.max_velocity) * (1 + 1e-9)).all(), np.abs(
+        vel
+    ).max(axis=0)
     stamps = np.array([j[0] for j in joints]) * 1e-9
     consecutive = np.abs(np.diff(stamps) - DT) < 0.7 * DT
     acc = np.diff(vel, axis=0)[consecutive] / DT
-    assert (np.abs(acc) <= np.array(JOINT_LIMITS.max_acceleration) * (1 + 1e-6)).all(), np.abs(acc).max(axis=0)
+    assert (np.abs(acc) <= np.array(JOINT_LIMITS.max_acceleration) * (1 + 1e-6)).all(), np.abs(
+        acc
+    ).max(axis=0)
 
 
 def test_tool_mode_tip_stays_on_the_line_and_joints_in_limits(head_xy):
@@ -110,12 +133,12 @@ def test_joint_mode_reports_the_deviation_it_makes(head_xy):
     _, probe, _ = head_xy
     start_tip = (HOME_TIP[0] + 0.03, HOME_TIP[1] - 0.02, HOME_TIP[2] + 0.004)
     go(probe, start_tip, 0.25, -0.2)
-    assert _set(probe, "interpolation", "joint").successful
+    assert _set(probe, 'interpolation', 'joint').successful
     try:
         time.sleep(0.2)
         goal_tip = HOME_TIP
         go(probe, goal_tip, -0.1, 0.2)
-        probe.wait_for(lambda: probe.deviations, 5.0, "tcp_line_deviation")
+        probe.wait_for(lambda: probe.deviations, 5.0, 'tcp_line_deviation')
         with probe.lock:
             tcp = list(probe.tcp)
             reported = probe.deviations[-1]
@@ -125,7 +148,7 @@ def test_joint_mode_reports_the_deviation_it_makes(head_xy):
         joints, _, _, _ = probe.snapshot()
         check_joint_limits(joints)
     finally:
-        assert _set(probe, "interpolation", "tool").successful
+        assert _set(probe, 'interpolation', 'tool').successful
         time.sleep(0.2)
 
 
@@ -133,16 +156,25 @@ def test_bad_tip_goals_are_refused_with_the_reason(head_xy):
     proc, probe, _ = head_xy
     target = go(probe, HOME_TIP, 0.0, 0.0)
     probe.clear()
-    bad = [(tool_goal((0.5, 0.0, HOME_TIP[2]), 0.0, 0.0), "axis X"),
-           (tool_goal((0.0, 0.0, HOME_TIP[2] + 0.2), 0.0, 0.0), "above stroke max"),
-           (tool_goal((math.nan, 0.0, HOME_TIP[2]), 0.0, 0.0), "non-finite tool tip"),
-           (tool_goal(HOME_TIP, 0.0, 0.0, frame="prs3_base"), "machine frame"),
-           (tool_goal(HOME_TIP, 0.7, 0.0), "tilt psi"),
-           (pose_goal_msg(0.1, 0.0, HEAD.home_z), "send tool-tip goals on tool_goal")]
+    bad = [
+        (tool_goal((0.5, 0.0, HOME_TIP[2]), 0.0, 0.0), 'axis X'),
+        (tool_goal((0.0, 0.0, HOME_TIP[2] + 0.2), 0.0, 0.0), 'above stroke max'),
+        (tool_goal((math.nan, 0.0, HOME_TIP[2]), 0.0, 0.0), 'non-finite tool tip'),
+        (tool_goal(HOME_TIP, 0.0, 0.0, frame='prs3_base'), 'machine frame'),
+        (tool_goal(HOME_TIP, 0.7, 0.0), 'tilt psi'),
+        (pose_goal_msg(0.1, 0.0, HEAD.home_z), 'send tool-tip goals on tool_goal'),
+    ]
     for msg, reason in bad:
-        (probe.goal_pub if msg.header.frame_id == "prs3_base" and "tool-tip" in reason else probe.tool_pub).publish(msg)
-        probe.wait_for(lambda: any(d[1] == 2 and reason in d[2] for d in probe.diagnostics), 5.0,
-                       f"an ERROR saying '{reason}'")
+        (
+            probe.goal_pub
+            if msg.header.frame_id == 'prs3_base' and 'tool-tip' in reason
+            else probe.tool_pub
+        ).publish(msg)
+        probe.wait_for(
+            lambda: any(d[1] == 2 and reason in d[2] for d in probe.diagnostics),
+            5.0,
+            f"an ERROR saying '{reason}'",
+        )
     joints, _, _, _ = probe.snapshot()
     assert all(max(abs(x - y) for x, y in zip(j[1], target)) < 1e-9 for j in joints)
     assert proc.poll() is None
@@ -151,11 +183,30 @@ def test_bad_tip_goals_are_refused_with_the_reason(head_xy):
 def test_rtcp_mock_stream_holds_the_tip_while_the_head_sweeps(head_xy, tmp_path):
     _, probe, domain = head_xy
     go(probe, HOME_TIP, 0.0, 0.12)  # the sweep's start
-    mock = start("prs3_ros.mock_cnc", ["--config", str(CONFIG), "--pattern", "circle", "--rate-hz", "200",
-                                       "--amplitude-rad", "0.12", "--period-s", "3.0", "--duration-s", "3.0",
-                                       "--wait-for-subscriber"], domain, tmp_path / "mock.log")
+    mock = start(
+        'prs3_ros.mock_cnc',
+        [
+            '--config',
+            str(CONFIG),
+            '--pattern',
+            'circle',
+            '--rate-hz',
+            '200',
+            '--amplitude-rad',
+            '0.12',
+            '--period-s',
+            '3.0',
+            '--duration-s',
+            '3.0',
+            '--wait-for-subscriber',
+        ],
+        domain,
+        tmp_path / 'mock.log',
+    )
     try:
-        probe.wait_for(lambda: probe.joints and max(map(abs, probe.joints[-1][2])) > 0, 20.0, "the sweep")
+        probe.wait_for(
+            lambda: probe.joints and max(map(abs, probe.joints[-1][2])) > 0, 20.0, 'the sweep'
+        )
         probe.clear()
         time.sleep(1.5)
         joints, _, poses, _ = probe.snapshot()

@@ -1,24 +1,38 @@
+# Copyright 2026 prs3_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """Five-axis tool-centre-point kinematics: tip goal -> joints -> forward gives the tip back."""
 
 import math
 
+from conftest import skewed_mechanism
 import numpy as np
+from prs3_ros.kinematics import pm1, pm2, rotation, tilt_from_axis, WorkspaceError
+from prs3_ros.tcp import Machine
 import pytest
 
-from conftest import skewed_mechanism
-from prs3_ros.kinematics import WorkspaceError, pm1, pm2, rotation
-from prs3_ros.kinematics import tilt_from_axis
-from prs3_ros.tcp import Machine
-
 MACHINES = {
-    "pm1": Machine(pm1(tilt_max=(0.6, 0.6)), tool_offset=(0.0, 0.0, -0.12), base_offset=(0.01, -0.02, 0.05)),
-    "pm2": Machine(pm2(tilt_max=(0.6, 0.6)), tool_offset=(0.0, 0.0, -0.15)),
-    "pm1_offaxis": Machine(pm1(tilt_max=(0.6, 0.6)), tool_offset=(0.01, -0.005, -0.1)),
-    "skewed": Machine(skewed_mechanism(), tool_offset=(0.0, 0.0, -0.1)),
+    'pm1': Machine(
+        pm1(tilt_max=(0.6, 0.6)), tool_offset=(0.0, 0.0, -0.12), base_offset=(0.01, -0.02, 0.05)
+    ),
+    'pm2': Machine(pm2(tilt_max=(0.6, 0.6)), tool_offset=(0.0, 0.0, -0.15)),
+    'pm1_offaxis': Machine(pm1(tilt_max=(0.6, 0.6)), tool_offset=(0.01, -0.005, -0.1)),
+    'skewed': Machine(skewed_mechanism(), tool_offset=(0.0, 0.0, -0.1)),
 }
 
 
-@pytest.mark.parametrize("name", list(MACHINES))
+@pytest.mark.parametrize('name', list(MACHINES))
 def test_tip_goal_round_trip(name):
     mach = MACHINES[name]
     rng = np.random.default_rng(11)
@@ -40,12 +54,15 @@ def test_tip_goal_round_trip(name):
         assert max(abs(a - b) for a, b in zip(back.tip, tip)) < 1e-9
         assert abs(back.psi - psi) < 1e-9 and abs(back.theta - theta) < 1e-9
         # the tool axis is the third column, whatever phi does
-        np.testing.assert_allclose(tilt_from_axis(rotation(back.psi, back.theta, back.phi)[:, 2]),
-                                   (psi, theta), atol=1e-12)
+        np.testing.assert_allclose(
+            tilt_from_axis(rotation(back.psi, back.theta, back.phi)[:, 2]),
+            (psi, theta),
+            atol=1e-12,
+        )
         done += 1
 
 
-@pytest.mark.parametrize("name", ["pm1", "pm2"])
+@pytest.mark.parametrize('name', ['pm1', 'pm2'])
 def test_without_compensation_the_tip_misses_by_parasitic_plus_lever(name):
     mach = MACHINES[name]
     head = mach.head
@@ -54,43 +71,48 @@ def test_without_compensation_the_tip_misses_by_parasitic_plus_lever(name):
         naive = mach.uncompensated(tip, psi, theta)
         got = mach.forward(naive).tip
         x, y, phi = head.parasitic(psi, theta, head.home_z)
-        lever = rotation(psi, theta, phi) @ np.asarray(mach.tool_offset) - np.asarray(mach.tool_offset)
-        np.testing.assert_allclose(np.subtract(got, tip), np.array([x, y, 0.0]) + lever, atol=1e-12)
+        lever = rotation(psi, theta, phi) @ np.asarray(mach.tool_offset) - np.asarray(
+            mach.tool_offset
+        )
+        np.testing.assert_allclose(
+            np.subtract(got, tip), np.array([x, y, 0.0]) + lever, atol=1e-12
+        )
         assert math.hypot(got[0] - tip[0], got[1] - tip[1]) > 1e-4  # a real miss, > 0.1 mm
         exact = mach.forward(mach.inverse(tip, psi, theta)).tip
         assert max(abs(a - b) for a, b in zip(exact, tip)) < 1e-9
 
 
 def test_bad_tip_goals_are_refused_with_the_reason():
-    mach = MACHINES["pm1"]
+    mach = MACHINES['pm1']
     z_tip = mach.base_offset[2] + mach.head.home_z + mach.tool_offset[2]
-    with pytest.raises(WorkspaceError, match=r"axis X .* above travel max 0\.3 m") as err:
+    with pytest.raises(WorkspaceError, match=r'axis X .* above travel max 0\.3 m') as err:
         mach.inverse((0.4, 0.0, z_tip), 0.0, 0.0)
-    assert err.value.limit == "xy_travel"
-    with pytest.raises(WorkspaceError, match=r"axis Y .* below travel min"):
+    assert err.value.limit == 'xy_travel'
+    with pytest.raises(WorkspaceError, match=r'axis Y .* below travel min'):
         mach.inverse((0.0, -0.35, z_tip), 0.0, 0.0)
     with pytest.raises(WorkspaceError) as err:
         mach.inverse((0.0, 0.0, z_tip + 0.1), 0.0, 0.0)
-    assert err.value.limit == "stroke"
+    assert err.value.limit == 'stroke'
     with pytest.raises(WorkspaceError) as err:
         mach.inverse((math.nan, 0.0, z_tip), 0.0, 0.0)
-    assert err.value.limit == "non_finite"
+    assert err.value.limit == 'non_finite'
     with pytest.raises(WorkspaceError) as err:
         mach.inverse((0.0, 0.0, z_tip), 0.7, 0.0)
-    assert err.value.limit == "tilt"
-    with pytest.raises(ValueError, match="x_travel"):
+    assert err.value.limit == 'tilt'
+    with pytest.raises(ValueError, match='x_travel'):
         Machine(pm1(), x_travel=(0.3, -0.3))
 
 
 def test_tcp_error_table_of_the_analysis_cli():
     from prs3_ros.analysis import main, tcp_error_table
 
-    rows = tcp_error_table(MACHINES["pm1"])
+    rows = tcp_error_table(MACHINES['pm1'])
     assert len(rows) >= 5
     for r in rows:
-        assert r["error_compensated_mm"] < 1e-6
+        assert r['error_compensated_mm'] < 1e-6
         # an on-axis tool: compensating the lever alone leaves exactly the parasitic x, y
-        assert r["error_lever_only_mm"] == pytest.approx(math.hypot(r["parasitic_x_mm"], r["parasitic_y_mm"]),
-                                                         abs=1e-9)
-        assert r["error_uncompensated_mm"] > r["error_lever_only_mm"]
-    assert main(["tcp"]) == 0
+        assert r['error_lever_only_mm'] == pytest.approx(
+            math.hypot(r['parasitic_x_mm'], r['parasitic_y_mm']), abs=1e-9
+        )
+        assert r['error_uncompensated_mm'] > r['error_lever_only_mm']
+    assert main(['tcp']) == 0
