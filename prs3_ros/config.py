@@ -13,77 +13,314 @@
 # limitations under the License.
 
 """
-Mechanism and motion configuration from flat parameter dictionaries (no ROS).
+The node's parameters without ROS: one schema, typed validation, and what they build.
 
 The same dotted names serve the node's ROS parameters and the YAML files in ``config/``
-(``prs3_kinematics: ros__parameters: {mechanism: {preset: pm1, ...}}`` flattens to
+(``/**/prs3_kinematics: ros__parameters: {mechanism: {preset: pm1, ...}}`` flattens to
 ``mechanism.preset``). SI units: metres, radians, seconds.
+
+:data:`PARAMETERS` is the schema (default, description, bounds, choices, whether it is read at
+start-up only). :func:`coerce` turns what ROS hands over into the declared type (an integer where a
+double is declared is accepted, the most common ROS 2 parameter annoyance), and
+:func:`build_settings` validates a whole parameter set and builds everything the node runs on.
+Every failure is a :class:`ConfigError` that names the parameter; nothing else escapes.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+import difflib
 import math
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 from .kinematics import Leg, Mechanism, pm1, pm2
 
 __all__ = [
+    'ConfigError',
     'DEFAULTS',
     'MotionLimits',
+    'PARAMETERS',
+    'ParamSpec',
+    'Settings',
+    'build_settings',
+    'coerce',
+    'five_axis_limits_from_params',
     'flatten',
     'load_parameters',
+    'read_parameter_file',
     'machine_from_params',
     'mechanism_from_params',
     'motion_limits_from_params',
-    'five_axis_limits_from_params',
+    'unknown_parameters',
 ]
 
 NODE_NAME = 'prs3_kinematics'
+#: Parameters rclpy itself declares on every node, and prefixes of families it owns.
+ROS_OWNED = ('use_sim_time', 'start_type_description_service')
+ROS_OWNED_PREFIXES = ('qos_overrides.',)
 
-#: Every parameter with its default. Dotted names; lists are per-slider or per-leg values.
-DEFAULTS: dict[str, Any] = {
-    'mechanism.preset': 'pm1',  # pm1 | pm2 | custom
-    'mechanism.leg_length_m': 0.2,
-    'mechanism.mode': 'above',  # working mode: spherical joint above | below the slider
-    'mechanism.pm1.R_m': 0.125,
-    'mechanism.pm1.r_m': 0.080,
-    'mechanism.pm2.a_m': 0.125,
-    'mechanism.pm2.b_m': 0.150,
-    'mechanism.pm2.c_m': 0.080,
-    'mechanism.pm2.e_m': 0.060,
-    # custom legs: 9 values each (leg 1 xyz, leg 2 xyz, leg 3 xyz), lengths 3 values
-    'mechanism.custom.base_m': [0.0] * 9,
-    'mechanism.custom.rail': [0.0, 0.0, 1.0] * 3,
-    'mechanism.custom.normal': [0.0] * 9,
-    'mechanism.custom.attach_m': [0.0] * 9,
-    'mechanism.custom.length_m': [0.2] * 3,
-    'limits.stroke_m': [0.105, 0.195],
-    'limits.tilt_max_rad': [math.radians(60.0), math.radians(60.0)],
-    'limits.cone_max_rad': 0.0,  # 0 disables the spherical-joint cone check
-    'limits.max_velocity_m_s': [0.1, 0.1, 0.1],
-    'limits.max_acceleration_m_s2': [1.0, 1.0, 1.0],
-    'limits.max_jerk_m_s3': [20.0, 20.0, 20.0],
+
+class ConfigError(ValueError):
+    """
+    A parameter value the node cannot run on.
+
+    :ivar parameter: the parameter's dotted name (or a family such as ``mechanism.*``).
+    """
+
+    def __init__(self, message: str, *, parameter: str) -> None:
+        super().__init__(message)
+        self.parameter = parameter
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """
+    One parameter: default, meaning, and what values it takes.
+
+    :param default: default value; its type is the parameter's type (a list of floats is a double
+        array, of strings a string array).
+    :param description: what it is, with the unit in brackets.
+    :param bounds: ``(lo, hi)`` every number (each element of an array) must lie in.
+    :param count: the array length, where it is fixed.
+    :param choices: the allowed strings.
+    :param read_only: read at start-up only (``ros2 param set`` refuses it).
+    """
+
+    default: Any
+    description: str
+    bounds: tuple[float, float] | None = None
+    count: int | None = None
+    choices: tuple[str, ...] | None = None
+    read_only: bool = False
+
+    @property
+    def kind(self) -> str:
+        """Return the type: ``bool``, ``int``, ``float``, ``str``, ``float[]`` or ``str[]``."""
+        d = self.default
+        if isinstance(d, bool):
+            return 'bool'
+        if isinstance(d, int):
+            return 'int'
+        if isinstance(d, float):
+            return 'float'
+        if isinstance(d, str):
+            return 'str'
+        return 'str[]' if d and isinstance(d[0], str) else 'float[]'
+
+
+_LEN = (1e-3, 10.0)  # any link, radius or distance of the head [m]
+_COORD = (-10.0, 10.0)  # any coordinate of the head or machine [m]
+_V, _A, _J = (1e-5, 10.0), (1e-4, 1e3), (1e-3, 1e5)  # m/s, m/s^2, m/s^3 (rad for tool tilts)
+
+#: The schema of every node parameter.
+PARAMETERS: dict[str, ParamSpec] = {
+    'mechanism.preset': ParamSpec(
+        'pm1',
+        'pm1 | pm2 | custom (legs from mechanism.custom.*)',
+        choices=('pm1', 'pm2', 'custom'),
+    ),
+    'mechanism.leg_length_m': ParamSpec(0.2, 'link length of pm1/pm2 legs [m]', _LEN),
+    'mechanism.mode': ParamSpec(
+        'above',
+        "working mode: 'above' (spherical joint above the slider) or 'below'",
+        choices=('above', 'below'),
+    ),
+    'mechanism.pm1.R_m': ParamSpec(0.125, 'PM I base circumradius R [m]', _LEN),
+    'mechanism.pm1.r_m': ParamSpec(0.080, 'PM I platform circumradius r [m]', _LEN),
+    'mechanism.pm2.a_m': ParamSpec(0.125, 'PM II half distance B1B2 a [m]', _LEN),
+    'mechanism.pm2.b_m': ParamSpec(0.150, 'PM II distance O_B B3 b [m]', _LEN),
+    'mechanism.pm2.c_m': ParamSpec(0.080, 'PM II half distance S1S2 c [m]', _LEN),
+    'mechanism.pm2.e_m': ParamSpec(0.060, 'PM II distance O_m S3 e [m]', _LEN),
+    'mechanism.custom.base_m': ParamSpec(
+        [0.0] * 9, 'custom legs: rail origins in the base frame, 3 x xyz [m]', _COORD, 9
+    ),
+    'mechanism.custom.rail': ParamSpec(
+        [0.0, 0.0, 1.0] * 3, 'custom legs: unit rail directions, 3 x xyz', (-1.0, 1.0), 9
+    ),
+    'mechanism.custom.normal': ParamSpec(
+        [0.0] * 9, 'custom legs: unit leg-plane normals (revolute axes), 3 x xyz', (-1.0, 1.0), 9
+    ),
+    'mechanism.custom.attach_m': ParamSpec(
+        [0.0] * 9, 'custom legs: spherical joints in the platform frame, 3 x xyz [m]', _COORD, 9
+    ),
+    'mechanism.custom.length_m': ParamSpec([0.2] * 3, 'custom legs: link lengths [m]', _LEN, 3),
+    'limits.stroke_m': ParamSpec([0.105, 0.195], 'slider stroke [min, max] [m]', _COORD, 2),
+    'limits.tilt_max_rad': ParamSpec(
+        [math.radians(60.0)] * 2, 'tilt limits [|psi| max, |theta| max] [rad]', (1e-3, 1.4), 2
+    ),
+    'limits.cone_max_rad': ParamSpec(
+        0.0, 'spherical-joint cone half-angle [rad]; 0 disables the check', (0.0, math.pi)
+    ),
+    'limits.max_velocity_m_s': ParamSpec([0.1] * 3, 'per-slider velocity limit [m/s]', _V, 3),
+    'limits.max_acceleration_m_s2': ParamSpec(
+        [1.0] * 3, 'per-slider acceleration limit [m/s^2]', _A, 3
+    ),
+    'limits.max_jerk_m_s3': ParamSpec([20.0] * 3, 'per-slider jerk limit [m/s^3]', _J, 3),
     # five-axis (axes: head_xy): the head on the machine's X/Y axes, tool tip in the platform frame
-    # tool tip at (tool_offset_xy_m, -tool_length_m) in the platform frame
-    'machine.tool_length_m': 0.1,
-    'machine.tool_offset_xy_m': [0.0, 0.0],
-    # origin of the head's base frame in {M} at X = Y = 0
-    'machine.base_offset_m': [0.0, 0.0, 0.0],
-    'machine.xy_travel_m': [-0.3, 0.3, -0.3, 0.3],  # [x min, x max, y min, y max]
-    'limits.xy_max_velocity_m_s': [0.2, 0.2],
-    'limits.xy_max_acceleration_m_s2': [2.0, 2.0],
-    'limits.xy_max_jerk_m_s3': [40.0, 40.0],
-    # tool space (interpolation: tool): [tip x, tip y, tip z in m/s...; psi, theta in rad/s...]
-    'limits.tool_max_velocity': [0.05, 0.05, 0.05, 0.5, 0.5],
-    'limits.tool_max_acceleration': [0.5, 0.5, 0.5, 5.0, 5.0],
-    'limits.tool_max_jerk': [10.0, 10.0, 10.0, 100.0, 100.0],
+    'machine.tool_length_m': ParamSpec(
+        0.1,
+        'head_xy: tool tip at (tool_offset_xy_m, -tool_length_m) in the platform frame [m]',
+        (-1.0, 1.0),
+    ),
+    'machine.tool_offset_xy_m': ParamSpec(
+        [0.0, 0.0], 'head_xy: lateral tool tip offset in the platform frame [m]', (-1.0, 1.0), 2
+    ),
+    'machine.base_offset_m': ParamSpec(
+        [0.0, 0.0, 0.0],
+        "head_xy: origin of the head's base frame in the machine frame at X = Y = 0 [m]",
+        _COORD,
+        3,
+    ),
+    'machine.xy_travel_m': ParamSpec(
+        [-0.3, 0.3, -0.3, 0.3],
+        'head_xy: [x min, x max, y min, y max] travel of the X/Y axes [m]',
+        (-100.0, 100.0),
+        4,
+    ),
+    'limits.xy_max_velocity_m_s': ParamSpec(
+        [0.2, 0.2], 'head_xy: X, Y velocity limits [m/s]', _V, 2
+    ),
+    'limits.xy_max_acceleration_m_s2': ParamSpec(
+        [2.0, 2.0], 'head_xy: X, Y acceleration limits [m/s^2]', _A, 2
+    ),
+    'limits.xy_max_jerk_m_s3': ParamSpec([40.0, 40.0], 'head_xy: X, Y jerk limits [m/s^3]', _J, 2),
+    'limits.tool_max_velocity': ParamSpec(
+        [0.05, 0.05, 0.05, 0.5, 0.5], 'interpolation tool: [x, y, z m/s; psi, theta rad/s]', _V, 5
+    ),
+    'limits.tool_max_acceleration': ParamSpec(
+        [0.5, 0.5, 0.5, 5.0, 5.0], 'interpolation tool: [x, y, z m/s^2; psi, theta rad/s^2]', _A, 5
+    ),
+    'limits.tool_max_jerk': ParamSpec(
+        [10.0, 10.0, 10.0, 100.0, 100.0],
+        'interpolation tool: [x, y, z m/s^3; psi, theta rad/s^3]',
+        _J,
+        5,
+    ),
+    # the node
+    'control_rate_hz': ParamSpec(500.0, 'control loop rate [Hz]', (1.0, 2000.0)),
+    'joint_names': ParamSpec(
+        ['slider_1', 'slider_2', 'slider_3'],
+        'joint names: the sliders (head), or X, Y then the sliders (head_xy)',
+    ),
+    'base_frame': ParamSpec('prs3_base', 'frame of pose goals and of every published pose'),
+    'command_out_type': ParamSpec(
+        'none',
+        'extra ros2_control output: none | Float64MultiArray | JointTrajectory',
+        choices=('none', 'Float64MultiArray', 'JointTrajectory'),
+    ),
+    'command_out_topic': ParamSpec(
+        '',
+        "topic of that output ('' = slider_position_controller/commands or "
+        'slider_trajectory_controller/joint_trajectory)',
+    ),
+    'trajectory_sample_period_s': ParamSpec(
+        0.01, 'point spacing of JointTrajectory output [s]', (0.001, 1.0)
+    ),
+    'diagnostics_rate_hz': ParamSpec(10.0, 'rate of /diagnostics [Hz]', (0.1, 100.0)),
+    'axes': ParamSpec(
+        'head',
+        "joints driven: 'head' (three sliders, pose_goal) or 'head_xy' (X, Y and the "
+        'sliders, tool_goal with tool-centre-point compensation); start-up only',
+        choices=('head', 'head_xy'),
+        read_only=True,
+    ),
+    'interpolation': ParamSpec(
+        'joint',
+        "head_xy: 'joint' (ruckig in joint space) or 'tool' (ruckig in tool space, the "
+        'tip on the straight line)',
+        choices=('joint', 'tool'),
+    ),
+    'machine_frame': ParamSpec('prs3_machine', 'head_xy: frame of tool_goal and tcp_pose'),
+    'start_from': ParamSpec(
+        'joint_states',
+        "what is commanded first: 'joint_states' (nothing until a valid measured "
+        "state arrives, then that state) or 'home' (home at once); start-up only",
+        choices=('joint_states', 'home'),
+        read_only=True,
+    ),
+    'in_position_tolerance_m': ParamSpec(
+        1e-6,
+        'in_position is true at rest within this distance of the last goal, commanded and '
+        'measured joints [m]',
+        (1e-9, 1e-2),
+    ),
+}
+
+#: Every parameter with its default.
+DEFAULTS: dict[str, Any] = {name: spec.default for name, spec in PARAMETERS.items()}
+
+DEFAULT_COMMAND_TOPICS = {
+    'Float64MultiArray': 'slider_position_controller/commands',
+    'JointTrajectory': 'slider_trajectory_controller/joint_trajectory',
 }
 
 
+# ---------------------------------------------------------------------- types and names
+def coerce(name: str, value: Any) -> Any:
+    """
+    Return ``value`` as the type :data:`PARAMETERS` declares for ``name``.
+
+    Integers are accepted where a double is declared (and integral doubles where an integer is);
+    anything else of the wrong type is a :class:`ConfigError`. Bounds are not checked here.
+    """
+    spec = PARAMETERS.get(name)
+    if spec is None:
+        raise ConfigError(unknown_message([name]), parameter=name)
+    kind = spec.kind
+
+    def number(v: Any, integer: bool) -> float | int:
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise ConfigError(f'{name} takes numbers, got {v!r}', parameter=name)
+        if integer:
+            if isinstance(v, float) and not v.is_integer():
+                raise ConfigError(f'{name} takes an integer, got {v!r}', parameter=name)
+            return int(v)
+        return float(v)
+
+    if kind == 'bool':
+        if not isinstance(value, bool):
+            raise ConfigError(f'{name} takes true or false, got {value!r}', parameter=name)
+        return value
+    if kind in ('int', 'float'):
+        return number(value, kind == 'int')
+    if kind == 'str':
+        if not isinstance(value, str):
+            raise ConfigError(f'{name} takes a string, got {value!r}', parameter=name)
+        return value
+    if isinstance(value, (str, bytes)) or not isinstance(value, Sequence):
+        raise ConfigError(f'{name} takes a list, got {value!r}', parameter=name)
+    if kind == 'str[]':
+        if not all(isinstance(v, str) for v in value):
+            raise ConfigError(f'{name} takes a list of strings, got {value!r}', parameter=name)
+        return list(value)
+    return [number(v, False) for v in value]
+
+
+def _known(name: str) -> bool:
+    return name in PARAMETERS or name in ROS_OWNED or name.startswith(ROS_OWNED_PREFIXES)
+
+
+def unknown_parameters(names: Sequence[str]) -> list[str]:
+    """Return the names in ``names`` that are neither the node's nor rclpy's own, sorted."""
+    return sorted(n for n in names if not _known(n))
+
+
+def unknown_message(names: Sequence[str]) -> str:
+    """Say which parameter names are unknown, each with the nearest known name."""
+    parts = []
+    for name in names:
+        near = difflib.get_close_matches(name, list(PARAMETERS), n=1, cutoff=0.6)
+        parts.append(f"'{name}'" + (f" (did you mean '{near[0]}'?)" if near else ''))
+    return (
+        f'unknown parameter{"s" if len(names) > 1 else ""} {", ".join(parts)}; known: '
+        + ', '.join(PARAMETERS)
+    )
+
+
+# ---------------------------------------------------------------------- YAML files
 def flatten(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
-    """Nested mapping -> dotted keys, as ROS does with a parameter YAML file."""
+    """Flatten a nested mapping into dotted keys, as ROS does with a parameter YAML file."""
     out: dict[str, Any] = {}
     for key, value in tree.items():
         name = f'{prefix}{key}'
@@ -94,30 +331,122 @@ def flatten(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
     return out
 
 
-def load_parameters(path: str | Path, node_name: str = NODE_NAME) -> dict[str, Any]:
+def _matches(key: str, node_name: str, namespace: str) -> bool:
+    """Tell whether a YAML top-level key selects the node (rcl's forms, wildcard ``/**``)."""
+    full = f'{namespace.rstrip("/")}/{node_name}' if namespace else f'/{node_name}'
+    if key in ('/**', node_name, full):
+        return True
+    if key.startswith('/**/'):
+        return key[4:] == node_name
+    return False
+
+
+def read_parameter_file(path: str | Path) -> Mapping[str, Any]:
+    """Read a ROS 2 parameter YAML file; :class:`ConfigError` (one line) if unreadable."""
+    import yaml
+
+    try:
+        data = yaml.safe_load(Path(path).read_text())
+    except OSError as exc:
+        raise ConfigError(
+            f'cannot read parameter file {path}: {exc.strerror}', parameter='--params-file'
+        ) from None
+    except yaml.YAMLError as exc:
+        where = getattr(exc, 'problem_mark', None)
+        line = f' at line {where.line + 1}' if where is not None else ''
+        raise ConfigError(
+            f'parameter file {path} is not valid YAML{line}: {getattr(exc, "problem", exc)}',
+            parameter='--params-file',
+        ) from None
+    if not isinstance(data, Mapping):
+        raise ConfigError(
+            f'parameter file {path} holds no node sections', parameter='--params-file'
+        )
+    return data
+
+
+def load_parameters(
+    path: str | Path, node_name: str = NODE_NAME, namespace: str = ''
+) -> dict[str, Any]:
     """
     Read a ROS 2 parameter YAML file and return the node's parameters as dotted keys.
 
-    Accepts ``node_name``, ``/node_name`` or ``/**`` as the top-level key.
+    Keys select the node as rcl does: ``/**``, ``/**/node_name``, ``node_name`` or
+    ``/namespace/node_name``; where several match, the more specific one wins. Raises
+    :class:`ConfigError` (one line, with the file's name) for a missing or malformed file or one
+    with no section for the node.
     """
-    import yaml
+    data = read_parameter_file(path)
+    found: dict[str, Any] = {}
+    matched = False
 
-    data = yaml.safe_load(Path(path).read_text()) or {}
-    for key in (node_name, '/' + node_name, '/**'):
-        if key in data:
-            return flatten(data[key].get('ros__parameters', {}))
-    raise ValueError(f"{path}: no '{node_name}: ros__parameters:' section")
+    def rank(key: Any) -> int:  # applied in this order, so the most specific key wins
+        return 0 if key == '/**' else 1 if str(key).startswith('/**/') else 2
+
+    for key in sorted(data, key=rank):
+        if isinstance(key, str) and _matches(key, node_name, namespace):
+            section = data[key]
+            params = section.get('ros__parameters') if isinstance(section, Mapping) else None
+            if not isinstance(params, Mapping):
+                raise ConfigError(
+                    f"parameter file {path}: '{key}' has no 'ros__parameters:'",
+                    parameter='--params-file',
+                )
+            found.update(flatten(params))
+            matched = True
+    if not matched:
+        raise ConfigError(
+            f'parameter file {path} has no section for {node_name} (expected '
+            f"'/**/{node_name}:', '{node_name}:' or '/**:')",
+            parameter='--params-file',
+        )
+    return found
 
 
+# ---------------------------------------------------------------------- values
 def _get(params: Mapping[str, Any], name: str) -> Any:
-    return params[name] if name in params else DEFAULTS[name]
+    value = params[name] if name in params else DEFAULTS[name]
+    return coerce(name, value)
 
 
-def _floats(params: Mapping[str, Any], name: str, count: int) -> list[float]:
-    values = [float(v) for v in _get(params, name)]
-    if len(values) != count or not all(math.isfinite(v) for v in values):
-        raise ValueError(f'{name} must hold {count} finite numbers, got {values!r}')
+def _floats(params: Mapping[str, Any], name: str, count: int | None = None) -> list[float]:
+    """Return a float array parameter, checked for its length, finiteness and bounds."""
+    values = _get(params, name)
+    spec = PARAMETERS[name]
+    count = spec.count if count is None else count
+    if count is not None and len(values) != count:
+        raise ConfigError(
+            f'{name} must hold {count} numbers, got {len(values)}: {values!r}', parameter=name
+        )
+    for v in values:
+        _check_number(name, v, spec)
     return values
+
+
+def _float(params: Mapping[str, Any], name: str) -> float:
+    value = _get(params, name)
+    _check_number(name, value, PARAMETERS[name])
+    return value
+
+
+def _check_number(name: str, value: float, spec: ParamSpec) -> None:
+    if not math.isfinite(value):
+        raise ConfigError(f'{name} must be finite, got {value!r}', parameter=name)
+    if spec.bounds is not None and not (spec.bounds[0] <= value <= spec.bounds[1]):
+        raise ConfigError(
+            f'{name} value {value:.6g} outside [{spec.bounds[0]:g}, {spec.bounds[1]:g}]',
+            parameter=name,
+        )
+
+
+def _choice(params: Mapping[str, Any], name: str) -> str:
+    value = _get(params, name)
+    choices = PARAMETERS[name].choices
+    if choices is not None and value not in choices:
+        raise ConfigError(
+            f'{name} must be one of {" | ".join(choices)}, got {value!r}', parameter=name
+        )
+    return value
 
 
 def _triples(values: list[float]) -> list[tuple[float, float, float]]:
@@ -129,42 +458,77 @@ def mechanism_from_params(params: Mapping[str, Any]) -> Mechanism:
     """
     Build the :class:`~prs3_ros.kinematics.Mechanism` the parameters describe.
 
-    Raises ``ValueError`` with the parameter's name when a value is unusable.
+    Raises :class:`ConfigError` naming the parameter when a value is unusable, including a
+    geometry whose home pose the head cannot take (every failure of the kinematics is mapped).
     """
-    preset = str(_get(params, 'mechanism.preset'))
-    length = float(_get(params, 'mechanism.leg_length_m'))
-    stroke = tuple(_floats(params, 'limits.stroke_m', 2))
-    tilt = tuple(_floats(params, 'limits.tilt_max_rad', 2))
-    cone = float(_get(params, 'limits.cone_max_rad'))
+    preset = _choice(params, 'mechanism.preset')
+    stroke = tuple(_floats(params, 'limits.stroke_m'))
+    if not stroke[0] < stroke[1]:
+        raise ConfigError(
+            f'limits.stroke_m must be [min, max] with min < max, got {list(stroke)}',
+            parameter='limits.stroke_m',
+        )
+    cone = _float(params, 'limits.cone_max_rad')
     common = {
         'stroke': stroke,
-        'tilt_max': tilt,
+        'tilt_max': tuple(_floats(params, 'limits.tilt_max_rad')),
         'cone_max': cone if cone > 0.0 else None,
-        'mode': str(_get(params, 'mechanism.mode')),
+        'mode': _choice(params, 'mechanism.mode'),
     }
-    if preset == 'pm1':
-        return pm1(
-            float(_get(params, 'mechanism.pm1.R_m')),
-            float(_get(params, 'mechanism.pm1.r_m')),
-            length,
-            **common,
-        )
-    if preset == 'pm2':
-        return pm2(
-            *(float(_get(params, f'mechanism.pm2.{k}_m')) for k in 'abce'), length, **common
-        )
-    if preset == 'custom':
-        base = _triples(_floats(params, 'mechanism.custom.base_m', 9))
-        rail = _triples(_floats(params, 'mechanism.custom.rail', 9))
-        normal = _triples(_floats(params, 'mechanism.custom.normal', 9))
-        attach = _triples(_floats(params, 'mechanism.custom.attach_m', 9))
-        lengths = _floats(params, 'mechanism.custom.length_m', 3)
-        legs = tuple(
-            Leg(base=base[i], rail=rail[i], normal=normal[i], attach=attach[i], length=lengths[i])
-            for i in range(3)
-        )
-        return Mechanism(legs=legs, **common)
-    raise ValueError(f'mechanism.preset must be pm1, pm2 or custom, got {preset!r}')
+    family = f'mechanism.{preset}.*' if preset != 'custom' else 'mechanism.custom.*'
+    try:
+        if preset == 'pm1':
+            mech = pm1(
+                _float(params, 'mechanism.pm1.R_m'),
+                _float(params, 'mechanism.pm1.r_m'),
+                _float(params, 'mechanism.leg_length_m'),
+                **common,
+            )
+        elif preset == 'pm2':
+            mech = pm2(
+                *(_float(params, f'mechanism.pm2.{k}_m') for k in 'abce'),
+                _float(params, 'mechanism.leg_length_m'),
+                **common,
+            )
+        else:
+            base = _triples(_floats(params, 'mechanism.custom.base_m'))
+            rail = _triples(_floats(params, 'mechanism.custom.rail'))
+            normal = _triples(_floats(params, 'mechanism.custom.normal'))
+            attach = _triples(_floats(params, 'mechanism.custom.attach_m'))
+            lengths = _floats(params, 'mechanism.custom.length_m')
+            legs = tuple(
+                Leg(
+                    base=base[i],
+                    rail=rail[i],
+                    normal=normal[i],
+                    attach=attach[i],
+                    length=lengths[i],
+                )
+                for i in range(3)
+            )
+            mech = Mechanism(legs=legs, **common)
+        _check_home(mech)
+    except ConfigError:
+        raise
+    except Exception as exc:  # noqa: B902 - any failure of the kinematics is a refused geometry
+        raise ConfigError(f'{family}: unusable geometry: {exc}', parameter=family) from None
+    return mech
+
+
+def _check_home(mech: Mechanism) -> None:
+    """Refuse a mechanism whose home pose is unreachable or does not solve back to itself."""
+    home = mech.home
+    if not all(math.isfinite(v) for v in home):
+        raise ValueError('no finite home height')
+    try:
+        d = mech.inverse_tuple(*home)
+    except ValueError as exc:
+        raise ValueError(
+            f'the home pose (zero tilt, z = {home[2]:.6g} m) is unreachable: {exc}'
+        ) from None
+    back = mech.forward(d, home)
+    if max(abs(a - b) for a, b in zip(back, home)) > 1e-9:
+        raise ValueError('forward kinematics does not return the home pose')
 
 
 @dataclass(frozen=True)
@@ -191,6 +555,7 @@ class MotionLimits:
 
     @property
     def dofs(self) -> int:
+        """Return the number of joints."""
         return len(self.max_velocity)
 
     def scaled(self, k: float) -> 'MotionLimits':
@@ -215,11 +580,11 @@ class MotionLimits:
 
 
 def motion_limits_from_params(params: Mapping[str, Any]) -> MotionLimits:
-    """Build the :class:`MotionLimits` the parameters describe; ``ValueError`` when unusable."""
+    """Build the slider :class:`MotionLimits`; :class:`ConfigError` when unusable."""
     return MotionLimits(
-        max_velocity=tuple(_floats(params, 'limits.max_velocity_m_s', 3)),
-        max_acceleration=tuple(_floats(params, 'limits.max_acceleration_m_s2', 3)),
-        max_jerk=tuple(_floats(params, 'limits.max_jerk_m_s3', 3)),
+        max_velocity=tuple(_floats(params, 'limits.max_velocity_m_s')),
+        max_acceleration=tuple(_floats(params, 'limits.max_acceleration_m_s2')),
+        max_jerk=tuple(_floats(params, 'limits.max_jerk_m_s3')),
     )
 
 
@@ -228,30 +593,122 @@ def machine_from_params(params: Mapping[str, Any], mechanism: Mechanism | None =
     from .tcp import Machine
 
     head = mechanism_from_params(params) if mechanism is None else mechanism
-    length = float(_get(params, 'machine.tool_length_m'))
-    if not math.isfinite(length):
-        raise ValueError(f'machine.tool_length_m must be finite, got {length!r}')
-    ox, oy = _floats(params, 'machine.tool_offset_xy_m', 2)
-    travel = _floats(params, 'machine.xy_travel_m', 4)
+    ox, oy = _floats(params, 'machine.tool_offset_xy_m')
+    travel = _floats(params, 'machine.xy_travel_m')
+    if not (travel[0] < travel[1] and travel[2] < travel[3]):
+        raise ConfigError(
+            f'machine.xy_travel_m must be [x min, x max, y min, y max] with each '
+            f'min < max, got {travel}',
+            parameter='machine.xy_travel_m',
+        )
     return Machine(
         head,
-        tool_offset=(ox, oy, -length),
-        base_offset=tuple(_floats(params, 'machine.base_offset_m', 3)),
+        tool_offset=(ox, oy, -_float(params, 'machine.tool_length_m')),
+        base_offset=tuple(_floats(params, 'machine.base_offset_m')),
         x_travel=(travel[0], travel[1]),
         y_travel=(travel[2], travel[3]),
     )
 
 
 def five_axis_limits_from_params(params: Mapping[str, Any]) -> tuple[MotionLimits, MotionLimits]:
-    """``(joint limits of X, Y, d1, d2, d3; tool-space limits of x, y, z, psi, theta)``."""
+    """Return ``(joint limits of X, Y, d1, d2, d3; tool-space limits of x, y, z, psi, theta)``."""
     xy = MotionLimits(
-        max_velocity=tuple(_floats(params, 'limits.xy_max_velocity_m_s', 2)),
-        max_acceleration=tuple(_floats(params, 'limits.xy_max_acceleration_m_s2', 2)),
-        max_jerk=tuple(_floats(params, 'limits.xy_max_jerk_m_s3', 2)),
+        max_velocity=tuple(_floats(params, 'limits.xy_max_velocity_m_s')),
+        max_acceleration=tuple(_floats(params, 'limits.xy_max_acceleration_m_s2')),
+        max_jerk=tuple(_floats(params, 'limits.xy_max_jerk_m_s3')),
     )
     tool = MotionLimits(
-        max_velocity=tuple(_floats(params, 'limits.tool_max_velocity', 5)),
-        max_acceleration=tuple(_floats(params, 'limits.tool_max_acceleration', 5)),
-        max_jerk=tuple(_floats(params, 'limits.tool_max_jerk', 5)),
+        max_velocity=tuple(_floats(params, 'limits.tool_max_velocity')),
+        max_acceleration=tuple(_floats(params, 'limits.tool_max_acceleration')),
+        max_jerk=tuple(_floats(params, 'limits.tool_max_jerk')),
     )
     return xy + motion_limits_from_params(params), tool
+
+
+# ---------------------------------------------------------------------- the whole set
+@dataclass(frozen=True)
+class Settings:
+    """Everything the node runs on, validated (SI units)."""
+
+    mechanism: Mechanism
+    limits: MotionLimits
+    machine: Any  # prs3_ros.tcp.Machine in head_xy, else None
+    five_axis_limits: tuple[MotionLimits, MotionLimits] | None
+    control_rate_hz: float
+    joint_names: tuple[str, ...]
+    base_frame: str
+    command_out_type: str
+    command_out_topic: str
+    trajectory_sample_period_s: float
+    diagnostics_rate_hz: float
+    axes: str
+    interpolation: str
+    machine_frame: str
+    start_from: str
+    in_position_tolerance_m: float
+
+    @property
+    def five_axis(self) -> bool:
+        """Tell whether the node drives X, Y and the sliders (``axes: head_xy``)."""
+        return self.axes == 'head_xy'
+
+
+def build_settings(params: Mapping[str, Any]) -> Settings:
+    """
+    Validate a whole parameter set and build what it describes.
+
+    Unknown names, wrong types, out-of-bound or non-finite numbers, a mechanism that cannot take
+    its home pose and motion limits ruckig cannot plan with are all :class:`ConfigError`.
+    """
+    unknown = unknown_parameters(list(params))
+    if unknown:
+        raise ConfigError(unknown_message(unknown), parameter=unknown[0])
+    from .trajectory import check_plannable  # ruckig; imported here, config stays light
+
+    axes = _choice(params, 'axes')
+    mechanism = mechanism_from_params(params)
+    limits = motion_limits_from_params(params)
+    count = 5 if axes == 'head_xy' else 3
+    names = tuple(_get(params, 'joint_names'))
+    if len(names) != count or len(set(names)) != count or not all(names):
+        what = 'X, Y, then the sliders' if count == 5 else 'the sliders'
+        raise ConfigError(
+            f'joint_names must be {count} distinct non-empty names for axes '
+            f"'{axes}' ({what}), got {list(names)!r}",
+            parameter='joint_names',
+        )
+    machine = five_limits = None
+    if axes == 'head_xy':
+        machine = machine_from_params(params, mechanism)
+        five_limits = five_axis_limits_from_params(params)
+        checks = ((five_limits[0], machine.bounds, 'limits.xy_* / limits.max_*'),)
+    else:
+        checks = ((limits, [mechanism.stroke] * 3, 'limits.max_*'),)
+    for lim, bounds, family in checks:
+        try:
+            check_plannable(lim, bounds)
+        except ValueError as exc:
+            raise ConfigError(f'{family}: {exc}', parameter=family) from None
+    out_type = _choice(params, 'command_out_type')
+    topic = _get(params, 'command_out_topic') or DEFAULT_COMMAND_TOPICS.get(out_type, '')
+    for name in ('base_frame', 'machine_frame'):
+        if not _get(params, name):
+            raise ConfigError(f'{name} must not be empty', parameter=name)
+    return Settings(
+        mechanism=mechanism,
+        limits=limits,
+        machine=machine,
+        five_axis_limits=five_limits,
+        control_rate_hz=_float(params, 'control_rate_hz'),
+        joint_names=names,
+        base_frame=_get(params, 'base_frame'),
+        command_out_type=out_type,
+        command_out_topic=topic,
+        trajectory_sample_period_s=_float(params, 'trajectory_sample_period_s'),
+        diagnostics_rate_hz=_float(params, 'diagnostics_rate_hz'),
+        axes=axes,
+        interpolation=_choice(params, 'interpolation'),
+        machine_frame=_get(params, 'machine_frame'),
+        start_from=_choice(params, 'start_from'),
+        in_position_tolerance_m=_float(params, 'in_position_tolerance_m'),
+    )

@@ -32,7 +32,14 @@ from .config import MotionLimits
 from .kinematics import ConvergenceError, LimitError, Mechanism, WorkspaceError
 from .trajectory import PlanError, SliderState, SliderTrajectory
 
-__all__ = ['CycleOutput', 'GoalRejected', 'SpindleHeadController']
+__all__ = [
+    'ControllerBase',
+    'CycleOutput',
+    'GoalRejected',
+    'MeasurementRejected',
+    'SpindleHeadController',
+    'bounds_violation',
+]
 
 #: Fraction of the stroke (and of the tilt limits) within which a state counts as "near a limit".
 NEAR_LIMIT_FRACTION = 0.02
@@ -44,21 +51,65 @@ class GoalRejected(LimitError):
 
     ``limit``: ``"non_finite"``, ``"quaternion"``, ``"frame"``, ``"axes"``, ``"tilt"``,
     ``"reach"``, ``"stroke"``, ``"cone"``, ``"xy_travel"``, ``"trajectory_stroke"``,
-    ``"joint_limits"`` or ``"ruckig"``.
+    ``"joint_limits"``, ``"ruckig"``, ``"held"`` (the head holds until resumed) or ``"conflict"``
+    (another publisher drives the same joints).
     """
 
 
-class GoalLog:
-    """What both controllers count and remember about goals, for /diagnostics."""
+class MeasurementRejected(LimitError):
+    """
+    A measured joint state the controller refuses to start from (or reports as wrong).
+
+    ``limit``: ``"non_finite"``, ``"size"``, ``"stroke"`` / ``"travel"`` (outside a joint's
+    bounds; ``leg``, ``value`` and ``bound`` say where), ``"pose"`` (no pose of the mechanism has
+    these sliders) or ``"moving"`` (a start while a plan runs).
+    """
+
+
+def bounds_violation(names, labels, bounds, position) -> LimitError | None:
+    """Return a typed error for the first joint outside its ``(min, max)``, or None."""
+    for i, (name, label, (lo, hi), value) in enumerate(zip(names, labels, bounds, position)):
+        if value < lo:
+            text, bound = f'below {label} min', lo
+        elif value > hi:
+            text, bound = f'above {label} max', hi
+        else:
+            continue
+        return LimitError(
+            f'{name} at {value:.9g} m {text} {bound:.9g} m',
+            limit=label,
+            leg=i + 1,
+            value=value,
+            bound=bound,
+        )
+    return None
+
+
+class ControllerBase:
+    """
+    What both controllers share.
+
+    Goal bookkeeping for /diagnostics, hold and resume, measured states, in-position.
+
+    A subclass provides ``joints`` (the :class:`SliderTrajectory` whose state is the commanded
+    joints), ``trajectory`` (the planner driving now), ``_brake()`` (decelerate within the
+    limits), ``_solve_measured(position)`` (the pose of measured joints, or an exception) and
+    ``_reset_to(position, pose)``.
+    """
 
     def __init__(self) -> None:
         self.goals_accepted = 0
         self.goals_rejected = 0
         self.fk_failures = 0
         self.holds = 0
+        self.measurements_rejected = 0
         self.last_rejection: GoalRejected | None = None
         self.last_hold_reason: str | None = None
+        self.held = False
+        self.goal_target: tuple[float, ...] | None = None
+        self.pending_reason: str | None = None
 
+    # ------------------------------------------------------------------ goals
     def reject(self, message: str, *, limit: str) -> GoalRejected:
         """Record a goal refused before it reached the kinematics (bad message, wrong frame)."""
         return self._reject(message, limit=limit)
@@ -82,7 +133,7 @@ class GoalLog:
         )
 
     def _rejected_plan(self, exc: PlanError, trajectory: SliderTrajectory) -> GoalRejected:
-        """Turn a refused plan into a rejected goal; a ruckig failure also makes the head hold."""
+        """Turn a refused plan into a rejected goal; a ruckig failure also makes the head brake."""
         if exc.reason == 'ruckig':
             trajectory.hold()
             self.holds += 1
@@ -91,9 +142,107 @@ class GoalLog:
             exc, limit='trajectory_stroke' if exc.reason == 'stroke' else None
         )
 
-    def _accepted(self) -> None:
+    def _check_accepting(self) -> None:
+        if self.held:
+            raise self._reject(
+                f'the head holds ({self.last_hold_reason}): call resume first', limit='held'
+            )
+
+    def _accepted(self, target: Sequence[float]) -> None:
         self.goals_accepted += 1
         self.last_rejection = None
+        self.goal_target = tuple(target)
+
+    # ------------------------------------------------------------------ hold and resume
+    def hold(self, reason: str = 'hold requested') -> None:
+        """Decelerate to rest within the limits and refuse goals until :meth:`resume`."""
+        self._brake()
+        self.held = True
+        self.holds += 1
+        self.last_hold_reason = reason
+        self.goal_target = None
+
+    def resume(self) -> None:
+        """Accept goals again after :meth:`hold`."""
+        self.held = False
+
+    # ------------------------------------------------------------------ measured states
+    def check_measured(self, position: Sequence[float], *, solve: bool = True):
+        """
+        Return the pose of measured joint positions, or raise :class:`MeasurementRejected`.
+
+        Refused: the wrong number of values, non-finite ones, a joint outside its bounds (exactly:
+        a measurement outside the stroke is never commanded), sliders no pose has. With
+        ``solve=False`` the forward kinematics is skipped (monitoring) and None returned.
+        """
+        traj = self.joints
+        pos = tuple(float(v) for v in position)
+        if len(pos) != traj.dofs:
+            raise self._measurement(
+                f'measured {len(pos)} joints, expected {traj.dofs}', limit='size'
+            )
+        if not all(math.isfinite(v) for v in pos):
+            raise self._measurement(f'non-finite measured position {pos}', limit='non_finite')
+        bad = bounds_violation(traj.names, traj.bound_labels, traj.bounds, pos)
+        if bad is not None:
+            raise self._measurement(
+                f'measured {bad}', limit=bad.limit, leg=bad.leg, value=bad.value, bound=bad.bound
+            )
+        if not solve:
+            return None
+        try:
+            return self._solve_measured(pos)
+        except (ConvergenceError, WorkspaceError) as exc:
+            raise self._measurement(
+                f'no pose has the measured joints {pos}: {exc}', limit='pose'
+            ) from None
+
+    def _measurement(self, message: str, **info) -> MeasurementRejected:
+        self.measurements_rejected += 1
+        return MeasurementRejected(message, **info)
+
+    def start_at(self, position: Sequence[float]) -> None:
+        """
+        Take measured joint positions as the commanded state, at rest.
+
+        For the start (``start_from: joint_states``) and a resynchronisation after the commands
+        were interrupted. Raises :class:`MeasurementRejected` and keeps the state when the
+        measurement is refused (see :meth:`check_measured`) or a plan is running.
+        """
+        if self.trajectory.moving:
+            raise MeasurementRejected(
+                'cannot restart at a measurement while moving', limit='moving'
+            )
+        pose = self.check_measured(position)
+        self._reset_to(tuple(float(v) for v in position), pose)
+        self.goal_target = None
+
+    def halt(self) -> None:
+        """
+        Stop at the commanded position now, at rest, dropping any plan.
+
+        For when the commands stopped reaching the drive (another publisher took over): what the
+        drive holds is the last command, so motion must not continue from there when it resumes.
+        """
+        position = self.joints.state.position
+        self._reset_to(position, self._solve_measured(position))
+        self.goal_target = None
+
+    # ------------------------------------------------------------------ monitoring
+    def in_position(self, tolerance: float, measured: Sequence[float] | None = None) -> bool:
+        """
+        Tell whether the head is at rest on the last accepted goal, within ``tolerance`` (m).
+
+        The commanded joints must be there at rest; so must ``measured`` joints, where given.
+        """
+        target = self.goal_target
+        state = self.joints.state
+        if target is None or self.trajectory.moving or any(v != 0.0 for v in state.velocity):
+            return False
+        for values in (state.position, measured):
+            if values is not None and max(abs(a - b) for a, b in zip(values, target)) > tolerance:
+                return False
+        return True
 
 
 @dataclass(frozen=True)
@@ -117,7 +266,7 @@ class CycleOutput:
     moving: bool
 
 
-class SpindleHeadController(GoalLog):
+class SpindleHeadController(ControllerBase):
     """
     Goal -> compensated IK -> ruckig -> commanded sliders -> seeded forward kinematics.
 
@@ -138,47 +287,45 @@ class SpindleHeadController(GoalLog):
         super().__init__()
         self.mechanism = mechanism
         self.limits = limits
-        home = mechanism.inverse_tuple(*mechanism.home)
         self.trajectory = SliderTrajectory(
             limits,
             mechanism.stroke,
             cycle_time_s=cycle_time_s,
-            start=home if start is None else start,
+            start=self.home_joints() if start is None else start,
         )
         self._pending: tuple[Mechanism, MotionLimits] | None = None
         self._pose = self._solve_pose(self.trajectory.state.position, None)
         self._previous_pose = self._pose
         self._last_iterations = 0
 
-    # ------------------------------------------------------------------ inputs
-    def set_measured(self, position: Sequence[float]) -> bool:
-        """
-        Start from measured slider positions (m).
+    @property
+    def joints(self) -> SliderTrajectory:
+        """Return the planner whose state is the commanded sliders."""
+        return self.trajectory
 
-        Only before the first accepted goal, and only at positions forward kinematics can
-        resolve; returns whether they were taken.
-        """
-        if self.goals_accepted or self.trajectory.moving:
-            return False
-        pos = tuple(float(v) for v in position)
-        if len(pos) != 3 or not all(math.isfinite(v) for v in pos):
-            return False
-        try:
-            pose = self._solve_pose(pos, self._pose[:3])
-        except (ConvergenceError, WorkspaceError):
-            return False
-        self.trajectory.reset(pos)
+    def home_joints(self) -> tuple[float, float, float]:
+        """Return the sliders at the mechanism's home pose (m)."""
+        return self.mechanism.inverse_tuple(*self.mechanism.home)
+
+    # ------------------------------------------------------------------ inputs
+    def _solve_measured(self, position):
+        return self._solve_pose(position, self._pose[:3])
+
+    def _reset_to(self, position, pose) -> None:
+        self.trajectory.reset(position)
         self._pose = self._previous_pose = pose
-        return True
+
+    def _brake(self) -> None:
+        self.trajectory.hold()
 
     def submit(self, psi: float, theta: float, z: float) -> tuple[float, float, float]:
         """
         Check a goal and, if it passes, re-plan towards it from the current commanded state.
 
         Returns the slider targets (m). Raises :class:`GoalRejected` with the reason otherwise; the
-        running motion then continues unchanged. A ruckig failure makes the head hold (decelerate
-        to rest).
+        running motion then continues unchanged. A ruckig failure makes the head brake to rest.
         """
+        self._check_accepting()
         try:
             target = self.mechanism.inverse_tuple(psi, theta, z)
         except WorkspaceError as exc:
@@ -187,40 +334,73 @@ class SpindleHeadController(GoalLog):
             self.trajectory.plan(target)
         except PlanError as exc:
             raise self._rejected_plan(exc, self.trajectory) from None
-        self._accepted()
+        self._accepted(target)
         return target
+
+    def home(self) -> tuple[float, float, float]:
+        """Move to the home pose (a goal like any other; refused while held)."""
+        return self.submit(*self.mechanism.home)
+
+    # ------------------------------------------------------------------ configuration
+    def configuration_problem(self, mechanism: Mechanism, limits: MotionLimits) -> str | None:
+        """
+        Say why a new mechanism or new limits cannot apply where the sliders are, or None.
+
+        The sliders now, and at the end of the running plan, must lie inside the new stroke and
+        be a pose of the new mechanism: otherwise every later goal would be refused.
+        """
+        for label, where in (
+            ('now', self.trajectory.state.position),
+            ('at the end of the running move', self.trajectory.target),
+        ):
+            if where is None:
+                continue
+            bad = bounds_violation(
+                self.trajectory.names, ['stroke'] * 3, [mechanism.stroke] * 3, where
+            )
+            if bad is not None:
+                return f'the new stroke excludes the sliders {label}: {bad}; move inside it first'
+            try:
+                mechanism.forward_solve(where, self._pose[:3])
+            except (ConvergenceError, WorkspaceError) as exc:
+                return f'the sliders {label} are no pose of the new mechanism: {exc}'
+        return None
 
     def configure(self, mechanism: Mechanism, limits: MotionLimits) -> bool:
         """
-        Stage a new mechanism and limits.
+        Stage a new mechanism and limits; return True when applied at once.
 
         They take effect at the start of a cycle while the head is at rest (never mid-motion:
-        ruckig would otherwise brake 'as fast as possible' to the new limits).
-
-        Returns True when applied at once.
+        ruckig would otherwise brake 'as fast as possible' to the new limits) and the sliders
+        are inside the new stroke; until then :attr:`pending_reason` says what it waits for.
         """
         self._pending = (mechanism, limits)
         return self._apply_pending()
 
     def _apply_pending(self) -> bool:
-        if self._pending is None or self.trajectory.moving:
+        if self._pending is None:
+            return False
+        if self.trajectory.moving:
+            self.pending_reason = 'waiting for the head to come to rest'
             return False
         mechanism, limits = self._pending
+        problem = self.configuration_problem(mechanism, limits)
+        if problem is not None:
+            self.pending_reason = problem
+            return False
         self._pending = None
+        self.pending_reason = None
         self.mechanism = mechanism
         self.limits = limits
         self.trajectory.set_limits(limits, mechanism.stroke)
-        try:
-            self._pose = self._previous_pose = self._solve_pose(
-                self.trajectory.state.position, self._pose[:3]
-            )
-        except (ConvergenceError, WorkspaceError):
-            self.fk_failures += 1
+        self._pose = self._previous_pose = self._solve_pose(
+            self.trajectory.state.position, self._pose[:3]
+        )
         return True
 
     @property
     def pending_configuration(self) -> bool:
-        """Tell whether a staged configuration waits for the head to come to rest."""
+        """Tell whether a staged configuration waits (see :attr:`pending_reason`)."""
         return self._pending is not None
 
     # ------------------------------------------------------------------ the cycle

@@ -37,8 +37,6 @@ from .kinematics import Mechanism, rotation, tilt_from_axis, WorkspaceError
 from .trajectory import SliderState
 
 __all__ = [
-    'run_node',
-    'split_ros_args',
     'InvalidMessage',
     'goal_from_pose',
     'quaternion_from_angles',
@@ -65,38 +63,6 @@ class InvalidMessage(ValueError):
     def __init__(self, message: str, *, limit: str) -> None:
         super().__init__(message)
         self.limit = limit
-
-
-def split_ros_args(argv):
-    """``(own arguments, ROS arguments from --ros-args on)`` of a command line."""
-    argv = list(argv)
-    if '--ros-args' in argv:
-        i = argv.index('--ros-args')
-        return argv[:i], argv[i:]
-    return argv, []
-
-
-def run_node(name: str, ros_args, make_node, until) -> None:
-    """
-    Run a tool's node: init rclpy, make the node, spin it until ``until(node)`` or Ctrl-C.
-
-    Shuts down cleanly (the tools' main loop).
-    """
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
-
-    rclpy.init(args=[name] + list(ros_args))
-    node = None
-    try:
-        node = make_node()
-        while rclpy.ok() and not until(node):
-            rclpy.spin_once(node, timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
 
 
 def tilt_from_quaternion(qx: float, qy: float, qz: float, qw: float) -> tuple[float, float]:
@@ -317,16 +283,37 @@ def tool_goal_from_pose(
 
 def positions_from_joint_state(msg: JointState, names: Sequence[str]) -> tuple[float, ...] | None:
     """
-    Return the slider positions in ``names`` order from a ``JointState``.
+    Return the positions of ``names`` from a ``JointState`` that may list joints in any order.
 
-    The message may list joints in any order; None when a name is missing or a value is
-    non-finite.
+    None when the message names none of them (another joint group's state on the same topic).
+    Raises :class:`InvalidMessage` (``limit="joint_states"``) when it names only some of them,
+    names one twice with different positions, has fewer positions than names, or a position is
+    not finite: a state that cannot be trusted is refused, not guessed.
     """
-    index = {name: i for i, name in enumerate(msg.name)}
-    out = []
-    for name in names:
-        i = index.get(name)
-        if i is None or i >= len(msg.position) or not math.isfinite(msg.position[i]):
-            return None
-        out.append(float(msg.position[i]))
-    return tuple(out)
+    wanted = set(names)
+    values: dict[str, float] = {}
+    for i, name in enumerate(msg.name):
+        if name not in wanted:
+            continue
+        if i >= len(msg.position):
+            raise InvalidMessage(
+                f'joint_states names {len(msg.name)} joints but has {len(msg.position)} positions',
+                limit='joint_states',
+            )
+        value = float(msg.position[i])
+        if name in values and values[name] != value:
+            raise InvalidMessage(
+                f"joint_states lists '{name}' twice with different positions "
+                f'({values[name]:.9g} and {value:.9g} m)',
+                limit='joint_states',
+            )
+        values[name] = value
+    if not values:
+        return None
+    missing = [n for n in names if n not in values]
+    if missing:
+        raise InvalidMessage(f'joint_states lacks {", ".join(missing)}', limit='joint_states')
+    out = tuple(values[n] for n in names)
+    if not all(math.isfinite(v) for v in out):
+        raise InvalidMessage(f'non-finite measured position {out}', limit='non_finite')
+    return out

@@ -31,7 +31,7 @@ import math
 from typing import Sequence
 
 from .config import MotionLimits
-from .controller import GoalLog, near_limit_notes
+from .controller import bounds_violation, ControllerBase, near_limit_notes
 from .kinematics import ConvergenceError, WorkspaceError
 from .tcp import Machine
 from .trajectory import PlanError, SliderState, SliderTrajectory
@@ -83,7 +83,7 @@ def _segment_distance(p, a, b) -> float:
     return math.sqrt(sum((ap[i] - t * ab[i]) ** 2 for i in range(3)))
 
 
-class FiveAxisController(GoalLog):
+class FiveAxisController(ControllerBase):
     """
     Tool-tip goals for a 3-PRS head on X/Y axes.
 
@@ -114,11 +114,7 @@ class FiveAxisController(GoalLog):
         self.tool_limits = tool_limits
         self.interpolation = self._check_interpolation(interpolation)
         if start is None:
-            xy = [
-                0.0 if lo <= 0.0 <= hi else 0.5 * (lo + hi)
-                for lo, hi in (machine.x_travel, machine.y_travel)
-            ]
-            start = tuple(xy) + machine.head.inverse_tuple(*machine.head.home)
+            start = self.home_joints()
         self.joints = SliderTrajectory(
             joint_limits,
             machine.bounds,
@@ -136,6 +132,7 @@ class FiveAxisController(GoalLog):
             bound_labels=('', '', '', 'tilt', 'tilt'),
             phase_sync=True,
         )
+        self._joint_brake = False  # tool interpolation braking in joint space (see _brake)
         self.moves_completed = 0
         self.last_move_deviation_m: float | None = None
         self.last_limit_scale = 1.0
@@ -181,7 +178,7 @@ class FiveAxisController(GoalLog):
     @property
     def trajectory(self) -> SliderTrajectory:
         """Return the planner that drives the joints now."""
-        return self.tool if self.interpolation == 'tool' else self.joints
+        return self.tool if self.interpolation == 'tool' and not self._joint_brake else self.joints
 
     # ------------------------------------------------------------------ goals
     def submit(self, tip: Sequence[float], psi: float, theta: float) -> tuple[float, ...]:
@@ -191,6 +188,7 @@ class FiveAxisController(GoalLog):
         Returns the joint targets ``(X, Y, d1, d2, d3)``; raises :class:`GoalRejected` with the
         reason (the running motion continues unchanged).
         """
+        self._check_accepting()
         tip = tuple(float(v) for v in tip)
         try:
             target = self.machine.inverse(tip, psi, theta)
@@ -210,8 +208,21 @@ class FiveAxisController(GoalLog):
                 exc, prefix='the straight tool path leaves the workspace: '
             ) from None
         self._start_move(tip)
-        self._accepted()
+        self._accepted(target)
         return target
+
+    def home_joints(self) -> tuple[float, ...]:
+        """Return the home joints: X, Y at 0 (or mid-travel) and the head at its home pose."""
+        machine = self.machine
+        xy = tuple(
+            0.0 if lo <= 0.0 <= hi else 0.5 * (lo + hi)
+            for lo, hi in (machine.x_travel, machine.y_travel)
+        )
+        return xy + machine.head.inverse_tuple(*machine.head.home)
+
+    def home(self) -> tuple[float, ...]:
+        """Move to :meth:`home_joints` (a tip goal like any other; refused while held)."""
+        return self.submit(self.machine.forward(self.home_joints()).tip, 0.0, 0.0)
 
     def _start_move(self, goal_tip) -> None:
         if self._move is not None:
@@ -297,6 +308,38 @@ class FiveAxisController(GoalLog):
         return q, tuple((a - b) / (2.0 * h) for a, b in zip(qa, qb)), pose
 
     # ------------------------------------------------------------------ configuration
+    def configuration_problem(
+        self,
+        machine: Machine,
+        joint_limits: MotionLimits,
+        tool_limits: MotionLimits,
+        interpolation: str,
+    ) -> str | None:
+        """
+        Say why a new machine cannot apply where the joints are, or None.
+
+        The joints now, and at the end of the running move, must lie inside the new travel and
+        stroke and be a pose of the new head.
+        """
+        joints = self.joints
+        for label, where in (
+            ('now', joints.state.position),
+            (
+                'at the end of the running move',
+                self.goal_target if self.trajectory.moving else None,
+            ),
+        ):
+            if where is None:
+                continue
+            bad = bounds_violation(joints.names, joints.bound_labels, machine.bounds, where)
+            if bad is not None:
+                return f'the new limits exclude the joints {label}: {bad}; move inside them first'
+            try:
+                machine.forward(where, (self._out.psi, self._out.theta, self._out.z))
+            except (ConvergenceError, WorkspaceError) as exc:
+                return f'the joints {label} are no pose of the new head: {exc}'
+        return None
+
     def configure(
         self,
         machine: Machine,
@@ -304,26 +347,39 @@ class FiveAxisController(GoalLog):
         tool_limits: MotionLimits,
         interpolation: str,
     ) -> bool:
-        """Stage new settings; applied at the start of a cycle once the head is at rest."""
+        """
+        Stage new settings; return True when applied at once.
+
+        Applied at the start of a cycle once the head is at rest with its joints inside the new
+        bounds; until then :attr:`pending_reason` says what it waits for.
+        """
         self._check_interpolation(interpolation)
         self._pending = (machine, joint_limits, tool_limits, interpolation)
         return self._apply_pending()
 
     @property
     def pending_configuration(self) -> bool:
+        """Tell whether a staged configuration waits (see :attr:`pending_reason`)."""
         return self._pending is not None
 
     def _apply_pending(self) -> bool:
-        if self._pending is None or self.trajectory.moving:
+        if self._pending is None:
+            return False
+        if self.trajectory.moving:
+            self.pending_reason = 'waiting for the head to come to rest'
+            return False
+        problem = self.configuration_problem(*self._pending)
+        if problem is not None:
+            self.pending_reason = problem
             return False
         machine, joint_limits, tool_limits, interpolation = self._pending
         self._pending = None
+        self.pending_reason = None
         self.machine, self.joint_limits, self.tool_limits = machine, joint_limits, tool_limits
         self.interpolation = interpolation
         self.joints.set_limits(joint_limits, machine.bounds)
         self.tool.set_limits(tool_limits, self._tool_bounds())
-        self.joints.reset(self._out.state.position)
-        self._sync_tool()
+        self._reset_to(self._out.state.position, self._solve_measured(self._out.state.position))
         return True
 
     def set_cycle_time(self, cycle_time_s: float) -> None:
@@ -331,18 +387,12 @@ class FiveAxisController(GoalLog):
         self.joints.set_cycle_time(cycle_time_s)
         self.tool.set_cycle_time(cycle_time_s)
 
-    def set_measured(self, position: Sequence[float]) -> bool:
-        """Start from measured joints ``(X, Y, d1, d2, d3)`` before any goal; True if taken."""
-        if self.goals_accepted or self.trajectory.moving:
-            return False
-        pos = tuple(float(v) for v in position)
-        if len(pos) != 5 or not all(math.isfinite(v) for v in pos):
-            return False
-        try:
-            pose = self.machine.forward(pos, (self._out.psi, self._out.theta, self._out.z))
-        except (ConvergenceError, WorkspaceError):
-            return False
-        self.joints.reset(pos)
+    # ------------------------------------------------------------------ measured states
+    def _solve_measured(self, position):
+        return self.machine.forward(position, (self._out.psi, self._out.theta, self._out.z))
+
+    def _reset_to(self, position, pose) -> None:
+        self.joints.reset(position)
         self._out = self._previous = FiveAxisOutput(
             self.joints.state,
             pose.tip,
@@ -356,8 +406,29 @@ class FiveAxisController(GoalLog):
             False,
             0.0,
         )
+        self._move = None
+        self._joint_brake = False
         self._sync_tool()
-        return True
+
+    def _brake(self) -> None:
+        """
+        Stop as fast as the limits allow.
+
+        In tool interpolation the stop stays on the tool path (a feed hold) when that keeps every
+        joint inside its own velocity and acceleration limits; otherwise, and in joint
+        interpolation, it is a joint-space stop, which ruckig holds to the joint limits exactly.
+        """
+        if self.interpolation == 'tool' and not self._joint_brake:
+            try:
+                trajectory = self.tool.stop_plan()
+                if self._joint_limit_ratio(trajectory) <= 1.0:
+                    self.tool.start(trajectory, trajectory.at_time(trajectory.duration)[0])
+                    return
+            except (PlanError, WorkspaceError, ConvergenceError):
+                pass
+            self._joint_brake = True
+            self._move = None  # the tip leaves the line while it brakes
+        self.joints.hold()
 
     # ------------------------------------------------------------------ the cycle
     def step(self) -> FiveAxisOutput:
@@ -365,7 +436,10 @@ class FiveAxisController(GoalLog):
         self._apply_pending()
         last = self._out
         try:
-            out = self._step_tool() if self.interpolation == 'tool' else self._step_joint()
+            if self.interpolation == 'tool' and not self._joint_brake:
+                out = self._step_tool()
+            else:
+                out = self._step_joint()
         except (ConvergenceError, WorkspaceError):
             self.fk_failures += 1
             out = FiveAxisOutput(
@@ -399,6 +473,9 @@ class FiveAxisController(GoalLog):
             if not out.moving:
                 self._finish_move()
         self._previous, self._out = last, out
+        if self._joint_brake and not out.moving:  # stopped: tool interpolation takes over again
+            self._joint_brake = False
+            self._sync_tool()
         return out
 
     def _step_joint(self) -> FiveAxisOutput:

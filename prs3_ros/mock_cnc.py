@@ -37,9 +37,10 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from .config import load_parameters, machine_from_params, mechanism_from_params
-from .conversions import pose_goal_msg, pose_msg, quaternion_from_angles, run_node, split_ros_args
-from .kinematics import Mechanism, pm1, WorkspaceError
+from .config import ConfigError, load_parameters, machine_from_params, mechanism_from_params
+from .conversions import pose_goal_msg, pose_msg, quaternion_from_angles
+from .kinematics import Mechanism, WorkspaceError
+from .runtime import EXIT_CONFIG, run, split_ros_args
 
 MALFORMED_KINDS = ('nan', 'inf', 'zero_quaternion', 'wrong_frame', 'tilt', 'unreachable_z')
 
@@ -219,18 +220,23 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    argv, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
-    args = build_parser().parse_args(argv)
-    params = load_parameters(args.config) if args.config else {}
-    mech = mechanism_from_params(params) if args.config else pm1()
-    machine = machine_from_params(params, mech) if params.get('axes') == 'head_xy' else None
-    run_node(
+    """Run ``prs3_mock_cnc``; exit code 0 on SIGINT/SIGTERM or at the end, 2 for a bad config."""
+    own, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(own)
+    try:
+        params = load_parameters(args.config) if args.config else {}
+        mech = mechanism_from_params(params)
+        machine = machine_from_params(params, mech) if params.get('axes') == 'head_xy' else None
+    except ConfigError as exc:
+        print(f'prs3_mock_cnc: error: {exc}', file=sys.stderr)
+        return EXIT_CONFIG
+    frame = str(params.get('machine_frame', 'prs3_machine'))
+    return run(
         'prs3_mock_cnc',
         ros_args,
-        lambda: MockCnc(args, mech, machine, str(params.get('machine_frame', 'prs3_machine'))),
-        lambda node: node.done,
+        lambda: MockCnc(args, mech, machine, frame),
+        until=lambda node: node.done,
     )
-    return 0
 
 
 if __name__ == '__main__':

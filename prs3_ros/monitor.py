@@ -34,7 +34,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 
-from .conversions import run_node, split_ros_args
+from .runtime import run, split_ros_args
 
 LEVELS = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}
 
@@ -89,7 +89,8 @@ class Monitor(Node):
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    argv, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
+    """Run ``prs3_echo``; exit code 0 on SIGINT/SIGTERM or after ``--duration-s``."""
+    own, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
     parser = argparse.ArgumentParser(prog='prs3_echo', description=__doc__)
     parser.add_argument(
         '--every', type=int, default=50, help='print one line every N joint commands'
@@ -97,15 +98,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         '--duration-s', type=float, default=0.0, help='stop after this long (0 = never)'
     )
-    args = parser.parse_args(argv)
+    args = parser.parse_args(own)
     end = time.monotonic() + args.duration_s if args.duration_s > 0 else math.inf
-    run_node(
+    return run(
         'prs3_echo',
         ros_args,
         lambda: Monitor(max(1, args.every)),
-        lambda node: time.monotonic() >= end,
+        until=lambda node: time.monotonic() >= end,
     )
-    return 0
 
 
 if __name__ == '__main__':

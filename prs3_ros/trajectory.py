@@ -42,7 +42,7 @@ from ruckig import (
 from .config import MotionLimits
 from .kinematics import LimitError
 
-__all__ = ['PlanError', 'SliderState', 'SliderTrajectory']
+__all__ = ['PlanError', 'SliderState', 'SliderTrajectory', 'calculate', 'check_plannable']
 
 #: Displacement, velocity and acceleration below which a joint counts as already at its target
 #: (SI).
@@ -63,6 +63,57 @@ class PlanError(LimitError):
     @property
     def reason(self) -> str:
         return self.limit
+
+
+def calculate(otg: Ruckig, inp: InputParameter, dofs: int) -> Trajectory:
+    """
+    Plan with ruckig, every way it can fail mapped to :class:`PlanError` (reason ``ruckig``).
+
+    The Python binding throws ``RuckigError`` on invalid input, and ruckig 0.19's ``Result`` has
+    no member for some codes (-101, a trajectory beyond its duration limit), so converting the
+    result raises ``ValueError``; a finished plan must also have a finite duration.
+    """
+    trajectory = Trajectory(dofs)
+    try:
+        result = otg.calculate(inp, trajectory)
+    except RuckigError as exc:
+        raise PlanError(f'ruckig refused the plan: {exc}'.strip(), reason='ruckig') from None
+    except ValueError as exc:  # a result code the binding's enum lacks
+        raise PlanError(f'ruckig could not plan (result {exc})', reason='ruckig') from None
+    if result not in (Result.Working, Result.Finished):
+        raise PlanError(f'ruckig could not plan: {result.name}', reason='ruckig')
+    if not math.isfinite(trajectory.duration):
+        raise PlanError('ruckig returned a plan of non-finite duration', reason='ruckig')
+    return trajectory
+
+
+def check_plannable(limits: MotionLimits, bounds) -> None:
+    """
+    Check that ruckig can plan with ``limits`` over ``bounds`` (one ``(min, max)`` per joint).
+
+    Two plans must succeed: every joint from rest at one end of its bounds to rest at the other,
+    and a stop from full velocity and full acceleration. Limits that are positive but so small (or
+    so mismatched) that a plan exceeds ruckig's numerical range fail here, before a goal meets
+    them. Raises ``ValueError`` saying which.
+    """
+    otg = Ruckig(dofs=limits.dofs)
+    inp = InputParameter(limits.dofs)
+    inp.max_velocity = list(limits.max_velocity)
+    inp.max_acceleration = list(limits.max_acceleration)
+    inp.max_jerk = list(limits.max_jerk)
+    inp.current_position = [float(lo) for lo, _ in bounds]
+    inp.target_position = [float(hi) for _, hi in bounds]
+    try:
+        duration = calculate(otg, inp, limits.dofs).duration
+        inp.current_velocity = list(limits.max_velocity)
+        inp.current_acceleration = list(limits.max_acceleration)
+        inp.control_interface = ControlInterface.Velocity
+        inp.target_velocity = [0.0] * limits.dofs
+        calculate(otg, inp, limits.dofs)
+    except PlanError as exc:
+        raise ValueError(f'ruckig cannot plan with these limits: {exc}') from None
+    if duration > 3600.0:
+        raise ValueError(f'a full-stroke move would take {duration:.3g} s: limits too small')
 
 
 @dataclass(frozen=True)
@@ -166,14 +217,7 @@ class SliderTrajectory:
         return inp
 
     def _calculate(self, inp: InputParameter) -> Trajectory:
-        trajectory = Trajectory(self.dofs)
-        try:
-            result = self._otg.calculate(inp, trajectory)
-        except RuckigError as exc:  # the Python binding throws on invalid input
-            raise PlanError(f'ruckig refused the plan: {exc}'.strip(), reason='ruckig') from None
-        if result not in (Result.Working, Result.Finished):
-            raise PlanError(f'ruckig could not plan: {result.name}', reason='ruckig')
-        return trajectory
+        return calculate(self._otg, inp, self.dofs)
 
     def _check_stroke(self, trajectory: Trajectory) -> None:
         for i, ext in enumerate(trajectory.position_extrema):
@@ -250,6 +294,18 @@ class SliderTrajectory:
         """
         return self.start(self.preview(target), target)
 
+    def stop_plan(self) -> Trajectory:
+        """
+        Return the fastest stop within the limits from the current state, without starting it.
+
+        Velocity control to zero; raises :class:`PlanError` when ruckig cannot plan it.
+        """
+        inp = self._input()
+        inp.control_interface = ControlInterface.Velocity
+        inp.target_velocity = [0.0] * self.dofs
+        inp.target_acceleration = [0.0] * self.dofs
+        return self._calculate(inp)
+
     def hold(self) -> float:
         """
         Decelerate to rest within the limits (velocity control to zero).
@@ -259,12 +315,8 @@ class SliderTrajectory:
         Used when a plan cannot be made: the head stops where it can, smoothly, rather than
         jumping.
         """
-        inp = self._input()
-        inp.control_interface = ControlInterface.Velocity
-        inp.target_velocity = [0.0] * self.dofs
-        inp.target_acceleration = [0.0] * self.dofs
         try:
-            trajectory = self._calculate(inp)
+            trajectory = self.stop_plan()
         except PlanError:
             # Cannot even plan a stop (limits unusable): freeze the commanded position.
             self.reset(self._state.position)

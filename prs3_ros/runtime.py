@@ -1,0 +1,116 @@
+# Copyright 2026 prs3_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+How the package's executables start, spin and stop.
+
+* Start-up errors are one line and exit code 2: a ``--params-file`` that is missing or is not
+  YAML is caught before ``rclpy.init`` (rcl would log its own error and raise a traceback), and a
+  :class:`~prs3_ros.config.ConfigError` from building the node is printed, not raised.
+* SIGINT and SIGTERM only set a flag. rclpy's own handlers shut the context down under a running
+  executor, which races with callbacks still publishing (``RCLError: publisher's context is
+  invalid``, or a wait set on a dead context) and made the tools exit 1 now and then. Here the
+  loop ends, then the node is destroyed and rclpy shut down, in that order: exit code 0, always.
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Callable, Sequence
+
+from .config import ConfigError, read_parameter_file
+from .entry import catch_signals
+
+__all__ = ['EXIT_CONFIG', 'check_params_files', 'run', 'split_ros_args']
+
+#: Exit code of a start-up refused for its configuration (as argparse uses for bad arguments).
+EXIT_CONFIG = 2
+
+
+def split_ros_args(argv: Sequence[str]) -> tuple[list[str], list[str]]:
+    """Return ``(own arguments, ROS arguments from --ros-args on)`` of a command line."""
+    argv = list(argv)
+    if '--ros-args' in argv:
+        i = argv.index('--ros-args')
+        return argv[:i], argv[i:]
+    return argv, []
+
+
+def check_params_files(ros_args: Sequence[str]) -> None:
+    """Raise :class:`ConfigError` for a ``--params-file`` that cannot be read or parsed."""
+    args = list(ros_args)
+    for i, arg in enumerate(args):
+        if arg == '--params-file':
+            if i + 1 >= len(args):
+                raise ConfigError('--params-file needs a path', parameter='--params-file')
+            read_parameter_file(args[i + 1])
+
+
+def run(
+    name: str,
+    argv: Sequence[str],
+    make_node: Callable,
+    *,
+    until: Callable | None = None,
+    spin: Callable | None = None,
+) -> int:
+    """
+    Run an executable's node until SIGINT, SIGTERM or ``until(node)``; return the exit code.
+
+    :param name: the executable's name, for messages.
+    :param argv: the command line after the program name (own arguments already removed).
+    :param make_node: builds the node once rclpy is initialised; a :class:`ConfigError` it raises
+        ends the program with one line and :data:`EXIT_CONFIG`.
+    :param until: polled between callbacks; True ends the loop.
+    :param spin: ``spin(node, stop)`` replaces the default loop (``stop`` is the
+        ``threading.Event`` the signals set); it must return soon after ``stop`` is set.
+    """
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    _, ros_args = split_ros_args(argv)
+    try:
+        check_params_files(ros_args)
+    except ConfigError as exc:
+        print(f'{name}: error: {exc}', file=sys.stderr)
+        return EXIT_CONFIG
+    stop = catch_signals()
+    try:
+        rclpy.init(args=[name] + list(ros_args), signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as exc:  # noqa: B902 - rcl's errors (bad --ros-args) as one line
+        print(f'{name}: error: {str(exc).splitlines()[0]}', file=sys.stderr)
+        return EXIT_CONFIG
+    node = None
+    try:
+        try:
+            node = make_node()
+        except ConfigError as exc:
+            print(f'{name}: error: {exc}', file=sys.stderr)
+            return EXIT_CONFIG
+        if spin is not None:
+            spin(node, stop)
+        else:
+            executor = SingleThreadedExecutor()
+            executor.add_node(node)
+            while not stop.is_set() and rclpy.ok() and not (until is not None and until(node)):
+                executor.spin_once(timeout_sec=0.05)
+            executor.remove_node(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
