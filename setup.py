@@ -43,9 +43,10 @@ setup(
     entry_points={
         'console_scripts': [
             'prs3-analyze = prs3_ros.analysis:main',
-            'prs3_node = prs3_ros.node:main',
-            'prs3_mock_cnc = prs3_ros.mock_cnc:main',
-            'prs3_echo = prs3_ros.monitor:main',
+            'prs3_node = prs3_ros.entry:prs3_node',
+            'prs3_mock_cnc = prs3_ros.entry:prs3_mock_cnc',
+            'prs3_echo = prs3_ros.entry:prs3_echo',
+            'prs3_mock_drive = prs3_ros.entry:prs3_mock_drive',
         ],
     },
 )

@@ -2,7 +2,8 @@
 # compensation: tool-tip goals on tool_goal, five joints (X, Y, three sliders) in one ruckig trajectory.
 # SI units throughout: metres, radians, seconds. Load with
 #   ros2 run prs3_ros prs3_node --ros-args --params-file config/pm1_xy.yaml
-prs3_kinematics:
+# The node waits for joint_states (start_from: joint_states) before it commands anything.
+/**/prs3_kinematics:            # any namespace: /head1/prs3_kinematics gets these values too
   ros__parameters:
     mechanism:
       preset: pm1

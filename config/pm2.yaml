@@ -1,7 +1,8 @@
 # 3-PRS PM II (the paper's Table 4): a = 125, b = 150, c = 80, e = 60 mm, stroke [105, 195] mm.
 # SI units throughout: metres, radians, seconds. Load with
 #   ros2 run prs3_ros prs3_node --ros-args --params-file config/pm2.yaml
-prs3_kinematics:
+# The node waits for joint_states (start_from: joint_states) before it commands anything.
+/**/prs3_kinematics:            # any namespace: /head1/prs3_kinematics gets these values too
   ros__parameters:
     mechanism:
       preset: pm2

@@ -13,67 +13,34 @@
 # limitations under the License.
 
 """
-The spindle-head node, optionally with the mock CNC command stream, optionally in a namespace.
+The spindle-head node, optionally with the mock CNC command stream and a mock drive.
 
-    ros2 launch prs3_ros spindle_head.launch.py                       # PM I, no command stream
-    ros2 launch prs3_ros spindle_head.launch.py config:=/path/pm2.yaml mock:=true
-    mock_pattern:=circle ros2 launch prs3_ros spindle_head.launch.py namespace:=head1 mock:=true
+    ros2 launch prs3_ros spindle_head.launch.py                    # PM I, waits for joint_states
+    ros2 launch prs3_ros spindle_head.launch.py mock:=true         # + mock drive + mock CNC
+    ros2 launch prs3_ros spindle_head.launch.py config:=/path/pm2.yaml namespace:=head1 mock:=true
 
-Arguments: config (parameter YAML, default the installed config/pm1.yaml), namespace (default
-none), mock (true|false), mock_pattern (step|circle|random), mock_rate_hz, mock_malformed_every (0
-= never).
+Arguments: config (parameter YAML, default the installed config/pm1.yaml; its '/**/prs3_kinematics'
+key reaches the node in any namespace), namespace (default none), mock (true|false: start
+prs3_mock_drive, which publishes joint_states as a drive would, and prs3_mock_cnc), mock_pattern
+(step|circle|random), mock_rate_hz, mock_malformed_every (0 = never).
 """
 
 import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.actions import DeclareLaunchArgument
 from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
 
-def _nodes(context):
-    from prs3_ros.config import load_parameters
-
-    config = LaunchConfiguration('config').perform(context)
-    namespace = LaunchConfiguration('namespace').perform(context)
-    # The YAML's 'prs3_kinematics:' key would not match a namespaced node: pass the values instead.
-    params = load_parameters(config)
-    return [
-        Node(
-            package='prs3_ros',
-            executable='prs3_node',
-            name='prs3_kinematics',
-            namespace=namespace,
-            parameters=[params],
-            output='screen',
-            emulate_tty=True,
-        ),
-        Node(
-            package='prs3_ros',
-            executable='prs3_mock_cnc',
-            name='prs3_mock_cnc',
-            namespace=namespace,
-            arguments=[
-                '--config',
-                config,
-                '--pattern',
-                LaunchConfiguration('mock_pattern').perform(context),
-                '--rate-hz',
-                LaunchConfiguration('mock_rate_hz').perform(context),
-                '--malformed-every',
-                LaunchConfiguration('mock_malformed_every').perform(context),
-            ],
-            condition=IfCondition(LaunchConfiguration('mock')),
-            output='screen',
-        ),
-    ]
-
-
 def generate_launch_description():
+    """Return the launch description (see the module docstring for the arguments)."""
     default_config = os.path.join(get_package_share_directory('prs3_ros'), 'config', 'pm1.yaml')
+    config = LaunchConfiguration('config')
+    namespace = LaunchConfiguration('namespace')
+    mock = IfCondition(LaunchConfiguration('mock'))
     return LaunchDescription(
         [
             DeclareLaunchArgument(
@@ -83,7 +50,9 @@ def generate_launch_description():
                 'namespace', default_value='', description='namespace of the head'
             ),
             DeclareLaunchArgument(
-                'mock', default_value='false', description='start prs3_mock_cnc too'
+                'mock',
+                default_value='false',
+                description='start prs3_mock_drive and prs3_mock_cnc too',
             ),
             DeclareLaunchArgument(
                 'mock_pattern', default_value='circle', description='step | circle | random'
@@ -96,6 +65,42 @@ def generate_launch_description():
                 default_value='0',
                 description='break every N-th mock message (0 = never)',
             ),
-            OpaqueFunction(function=_nodes),
+            Node(
+                package='prs3_ros',
+                executable='prs3_node',
+                name='prs3_kinematics',
+                namespace=namespace,
+                parameters=[config],
+                output='screen',
+                emulate_tty=True,
+            ),
+            Node(
+                package='prs3_ros',
+                executable='prs3_mock_drive',
+                name='prs3_mock_drive',
+                namespace=namespace,
+                arguments=['--config', config],
+                condition=mock,
+                output='screen',
+            ),
+            Node(
+                package='prs3_ros',
+                executable='prs3_mock_cnc',
+                name='prs3_mock_cnc',
+                namespace=namespace,
+                condition=mock,
+                output='screen',
+                arguments=[
+                    '--config',
+                    config,
+                    '--pattern',
+                    LaunchConfiguration('mock_pattern'),
+                    '--rate-hz',
+                    LaunchConfiguration('mock_rate_hz'),
+                    '--malformed-every',
+                    LaunchConfiguration('mock_malformed_every'),
+                    '--wait-for-subscriber',
+                ],
+            ),
         ]
     )

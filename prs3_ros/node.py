@@ -21,122 +21,85 @@
 Subscribes ``pose_goal`` (head) or ``tool_goal`` (head_xy), both PoseStamped, and ``joint_states``;
 publishes every control cycle ``joint_commands`` (JointState), ``parasitic_offset`` and
 ``platform_pose`` (PoseStamped), in head_xy also ``tcp_pose``, optionally a ros2_control command
-(Float64MultiArray or JointTrajectory), and ``/diagnostics``. All topics but ``/diagnostics`` are
-relative, so a namespace can hold several heads.
+(Float64MultiArray or JointTrajectory), ``in_position`` (latched Bool) and ``/diagnostics``.
+Services ``~/hold``, ``~/resume`` and ``~/home`` (std_srvs/Trigger). All topics but
+``/diagnostics`` are relative, so a namespace can hold several heads.
+
+What it commands first: with ``start_from: joint_states`` (default) nothing, until a valid
+measured state arrives, then that state at rest; with ``home`` the home pose at once. A second
+publisher on its command topics (another head node, a ``ros2 topic pub``) stops its commands with
+an ERROR until the other is gone and ``resume`` is called.
 """
 
 from __future__ import annotations
 
 from collections import deque
 import math
+import os
+import sys
 import time
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
-import rclpy
-from rclpy.executors import ExternalShutdownException
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64, Float64MultiArray
+from std_msgs.msg import Bool, Float64, Float64MultiArray
+from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from . import conversions as conv
 from .config import (
-    DEFAULTS,
-    five_axis_limits_from_params,
-    machine_from_params,
-    mechanism_from_params,
-    motion_limits_from_params,
+    build_settings,
+    coerce,
+    ConfigError,
+    PARAMETERS,
+    Settings,
+    unknown_message,
+    unknown_parameters,
 )
-from .controller import GoalRejected, SpindleHeadController
+from .controller import GoalRejected, MeasurementRejected, SpindleHeadController
 from .five_axis import FiveAxisController
 from .kinematics import SINGULARITY_CONDITION_THRESHOLD
+from .runtime import run
 
-COMMAND_OUT_TYPES = ('none', 'Float64MultiArray', 'JointTrajectory')
-DEFAULT_COMMAND_TOPICS = {
-    'Float64MultiArray': 'slider_position_controller/commands',
-    'JointTrajectory': 'slider_trajectory_controller/joint_trajectory',
-}
-#: How long a rejected goal keeps /diagnostics at ERROR unless a good goal comes first (s).
+#: How long a rejected goal or measurement keeps /diagnostics at ERROR unless a good one comes (s).
 REJECTION_HOLD_S = 1.0
+#: A measurement older than this is not used for resynchronising or for in_position (s).
+MEASUREMENT_FRESH_S = 0.5
+#: How often the command topics are checked for another publisher (Hz).
+CONFLICT_CHECK_HZ = 50.0
 
-_DESCRIPTIONS = {
-    'mechanism.preset': 'pm1 | pm2 | custom (legs from mechanism.custom.*)',
-    'mechanism.leg_length_m': 'link length of pm1/pm2 legs [m]',
-    'mechanism.mode': "working mode: 'above' (spherical joint above the slider) or 'below'",
-    'mechanism.pm1.R_m': 'PM I base circumradius R [m]',
-    'mechanism.pm1.r_m': 'PM I platform circumradius r [m]',
-    'mechanism.pm2.a_m': 'PM II half distance B1B2 a [m]',
-    'mechanism.pm2.b_m': 'PM II distance O_B B3 b [m]',
-    'mechanism.pm2.c_m': 'PM II half distance S1S2 c [m]',
-    'mechanism.pm2.e_m': 'PM II distance O_m S3 e [m]',
-    'mechanism.custom.base_m': 'custom legs: rail origins in the base frame, 3 x xyz [m]',
-    'mechanism.custom.rail': 'custom legs: unit rail directions, 3 x xyz',
-    'mechanism.custom.normal': 'custom legs: unit leg-plane normals (revolute axes), 3 x xyz',
-    'mechanism.custom.attach_m': 'custom legs: spherical joints in the platform frame, 3 x xyz '
-    '[m]',
-    'mechanism.custom.length_m': 'custom legs: link lengths [m]',
-    'limits.stroke_m': 'slider stroke [min, max] [m]',
-    'limits.tilt_max_rad': 'tilt limits [|psi| max, |theta| max] [rad]',
-    'limits.cone_max_rad': 'spherical-joint cone half-angle [rad]; 0 disables the check',
-    'limits.max_velocity_m_s': 'per-slider velocity limit [m/s]',
-    'limits.max_acceleration_m_s2': 'per-slider acceleration limit [m/s^2]',
-    'limits.max_jerk_m_s3': 'per-slider jerk limit [m/s^3]',
-    'machine.tool_length_m': (
-        'head_xy: tool tip at (tool_offset_xy_m, -tool_length_m) in the platform frame [m]'
-    ),
-    'machine.tool_offset_xy_m': 'head_xy: lateral tool tip offset in the platform frame [m]',
-    'machine.base_offset_m': (
-        "head_xy: origin of the head's base frame in the machine frame at X = Y = 0 [m]"
-    ),
-    'machine.xy_travel_m': 'head_xy: [x min, x max, y min, y max] travel of the X/Y axes [m]',
-    'limits.xy_max_velocity_m_s': 'head_xy: X, Y velocity limits [m/s]',
-    'limits.xy_max_acceleration_m_s2': 'head_xy: X, Y acceleration limits [m/s^2]',
-    'limits.xy_max_jerk_m_s3': 'head_xy: X, Y jerk limits [m/s^3]',
-    'limits.tool_max_velocity': 'interpolation tool: [x, y, z m/s; psi, theta rad/s]',
-    'limits.tool_max_acceleration': 'interpolation tool: [x, y, z m/s^2; psi, theta rad/s^2]',
-    'limits.tool_max_jerk': 'interpolation tool: [x, y, z m/s^3; psi, theta rad/s^3]',
-}
+WAITING, RUNNING, CONFLICT = 'waiting for joint_states', 'running', 'command conflict'
 
-NODE_PARAMETERS: dict[str, tuple[Any, str]] = {
-    'control_rate_hz': (500.0, 'control loop rate [Hz]'),
-    'joint_names': (['slider_1', 'slider_2', 'slider_3'], 'slider joint names, legs 1..3'),
-    'base_frame': ('prs3_base', 'frame of pose goals and of every published pose'),
-    'command_out_type': (
-        'none',
-        'extra ros2_control output: none | Float64MultiArray | JointTrajectory',
-    ),
-    'command_out_topic': (
-        '',
-        "topic of that output ('' = slider_position_controller/commands or "
-        'slider_trajectory_controller/joint_trajectory)',
-    ),
-    'trajectory_sample_period_s': (0.01, 'point spacing of JointTrajectory output [s]'),
-    'diagnostics_rate_hz': (10.0, 'rate of /diagnostics [Hz]'),
-    'axes': (
-        'head',
-        "joints driven: 'head' (three sliders, pose_goal) or 'head_xy' (X, Y and the sliders, "
-        'tool_goal with tool-centre-point compensation); start-up only',
-    ),
-    'interpolation': (
-        'joint',
-        "head_xy: 'joint' (ruckig in joint space) or 'tool' (ruckig in tool space, "
-        'the tip on the straight line)',
-    ),
-    'machine_frame': ('prs3_machine', 'head_xy: frame of tool_goal and tcp_pose'),
-}
-_RANGES = {
-    'control_rate_hz': (1.0, 2000.0),
-    'trajectory_sample_period_s': (0.001, 1.0),
-    'diagnostics_rate_hz': (0.1, 100.0),
-    'mechanism.leg_length_m': (1e-3, 10.0),
-    'limits.cone_max_rad': (0.0, math.pi),
-}
+
+def descriptor(name: str) -> ParameterDescriptor:
+    """Return the ROS parameter descriptor of a schema entry (description, range, read-only)."""
+    spec = PARAMETERS[name]
+    desc = ParameterDescriptor(description=spec.description, read_only=spec.read_only)
+    constraints = []
+    if spec.choices:
+        constraints.append('one of: ' + ', '.join(spec.choices))
+    if spec.bounds is not None:
+        lo, hi = spec.bounds
+        if spec.kind == 'float':
+            desc.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
+        elif spec.kind == 'int':
+            desc.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+        else:
+            constraints.append(f'each value in [{lo:g}, {hi:g}]')
+    if spec.count is not None:
+        constraints.append(f'{spec.count} values')
+    desc.additional_constraints = '; '.join(constraints)
+    return desc
 
 
 class Prs3Node(Node):
@@ -144,25 +107,23 @@ class Prs3Node(Node):
 
     def __init__(self, *, node_name: str = 'prs3_kinematics', **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
-        for name, default in DEFAULTS.items():
-            self._declare(name, default, _DESCRIPTIONS.get(name, name))
-        for name, (default, text) in NODE_PARAMETERS.items():
-            self._declare(name, default, text)
-        params = self._current()
-        self._settings = self._validate(params)  # raises on a bad launch configuration
-        mechanism, limits = self._settings['mechanism'], self._settings['limits']
-        self.five_axis = self._settings['axes'] == 'head_xy'
-        cycle = 1.0 / self._settings['control_rate_hz']
+        self._settings = self._declare_parameters()  # ConfigError: refused at start-up
+        settings = self._settings
+        self.five_axis = settings.five_axis
+        cycle = 1.0 / settings.control_rate_hz
         if self.five_axis:
             self.controller = FiveAxisController(
-                self._settings['machine'],
-                *self._settings['five_axis_limits'],
+                settings.machine,
+                *settings.five_axis_limits,
                 cycle_time_s=cycle,
-                interpolation=self._settings['interpolation'],
+                interpolation=settings.interpolation,
             )
         else:
-            self.controller = SpindleHeadController(mechanism, limits, cycle_time_s=cycle)
-        self._staged: dict[str, Any] | None = None
+            self.controller = SpindleHeadController(
+                settings.mechanism, settings.limits, cycle_time_s=cycle
+            )
+        self._staged: Settings | None = None
+        self.add_pre_set_parameters_callback(self._coerce_parameters)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -170,6 +131,12 @@ class Prs3Node(Node):
         self._pub_offset = self.create_publisher(PoseStamped, 'parasitic_offset', qos)
         self._pub_pose = self.create_publisher(PoseStamped, 'platform_pose', qos)
         self._pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', qos)
+        latched = QoSProfile(
+            depth=1,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        )
+        self._pub_in_position = self.create_publisher(Bool, 'in_position', latched)
         self._pub_command = None
         self._make_command_publisher()
         self.create_subscription(PoseStamped, 'pose_goal', self._on_goal, QoSProfile(depth=100))
@@ -184,10 +151,13 @@ class Prs3Node(Node):
         )
         self._moves_reported = 0
         self.create_subscription(JointState, 'joint_states', self._on_joint_states, qos)
-        self._timer = self.create_timer(1.0 / self._settings['control_rate_hz'], self._on_cycle)
+        self.create_service(Trigger, '~/hold', self._on_hold)
+        self.create_service(Trigger, '~/resume', self._on_resume)
+        self.create_service(Trigger, '~/home', self._on_home)
+        self._timer = self.create_timer(1.0 / settings.control_rate_hz, self._on_cycle)
         # /diagnostics on a timer of its own, so its work never lands inside a control cycle
         self._diag_timer = self.create_timer(
-            1.0 / self._settings['diagnostics_rate_hz'], self._publish_diagnostics
+            1.0 / settings.diagnostics_rate_hz, self._publish_diagnostics
         )
         self._msgs = {
             'joints': JointState(),
@@ -197,99 +167,83 @@ class Prs3Node(Node):
             'array': Float64MultiArray(),
         }
         self._cycle = 0
-        self._compute_s: deque[float] = deque(
-            maxlen=2000
-        )  # per-cycle compute time, for /diagnostics
+        self._compute_s: deque[float] = deque(maxlen=2000)  # per-cycle compute time
         self._period_s: deque[float] = deque(maxlen=2000)  # time between cycle starts
         self._last_start = None
         self.missed_cycles = 0
         self.non_finite_cycles = 0
+        self.out_of_bounds_cycles = 0
         self._rejected_at = -math.inf
         self._last_out = None
-        self._measured_start = False
+        self._measured: tuple[tuple[float, ...], float] | None = None  # (position, monotonic)
+        self._measurement_error: tuple[str, float] | None = None  # (reason, monotonic)
+        self._conflict: str | None = None
+        self._conflict_every = max(1, round(settings.control_rate_hz / CONFLICT_CHECK_HZ))
+        self._in_position: bool | None = None
+        self.mode = WAITING if settings.start_from == 'joint_states' else RUNNING
         goal_topic = 'tool_goal' if self.five_axis else 'pose_goal'
+        first = (
+            f'waiting for joint_states on {self.resolve_topic_name("joint_states")}'
+            if self.mode == WAITING
+            else 'commanding home'
+        )
         self.get_logger().info(
-            f'{mechanism.name} head ({self._settings["axes"]}) at '
-            f'{self._settings["control_rate_hz"]:g} Hz, '
-            f'home z {mechanism.home_z:.6f} m, goals on {self.resolve_topic_name(goal_topic)}'
+            f'{settings.mechanism.name} head ({settings.axes}) at '
+            f'{settings.control_rate_hz:g} Hz, home z {settings.mechanism.home_z:.6f} m, '
+            f'goals on {self.resolve_topic_name(goal_topic)}; {first}'
         )
 
     # ------------------------------------------------------------------ parameters
-    def _declare(self, name: str, default: Any, text: str) -> None:
-        desc = ParameterDescriptor(description=text)
-        if name in _RANGES:
-            lo, hi = _RANGES[name]
-            desc.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
-        self.declare_parameter(name, default, desc)
+    def _declare_parameters(self) -> Settings:
+        """Declare the schema, coercing start-up values; refuse unknown names and bad values."""
+        overrides = self._parameter_overrides  # rclpy has no public accessor for them
+        unknown = unknown_parameters(list(overrides))
+        if unknown:
+            raise ConfigError(unknown_message(unknown), parameter=unknown[0])
+        for name, given in list(overrides.items()):
+            if name in PARAMETERS:  # an integer for a double is fine; a wrong type is one line
+                overrides[name] = Parameter(name, value=coerce(name, given.value))
+        for name, spec in PARAMETERS.items():
+            self.declare_parameter(name, spec.default, descriptor(name))
+        return build_settings(self._current())
 
     def _current(self) -> dict[str, Any]:
-        names = list(DEFAULTS) + list(NODE_PARAMETERS)
-        return {name: self.get_parameter(name).value for name in names}
+        return {name: self.get_parameter(name).value for name in PARAMETERS}
 
-    @staticmethod
-    def _validate(params: dict[str, Any]) -> dict[str, Any]:
-        """Everything the node runs on, built from parameters; ``ValueError`` names the bad one."""
-        mechanism = mechanism_from_params(params)
-        limits = motion_limits_from_params(params)
-        rate = float(params['control_rate_hz'])
-        if not (math.isfinite(rate) and 1.0 <= rate <= 2000.0):
-            raise ValueError(f'control_rate_hz must lie in [1, 2000], got {rate!r}')
-        axes = str(params['axes'])
-        if axes not in ('head', 'head_xy'):
-            raise ValueError(f"axes must be 'head' or 'head_xy', got {axes!r}")
-        count = 5 if axes == 'head_xy' else 3
-        names = [str(n) for n in params['joint_names']]
-        if len(names) != count or len(set(names)) != count or not all(names):
-            raise ValueError(
-                f"joint_names must be {count} distinct non-empty names for axes '{axes}' "
-                f'({"X, Y, then the sliders" if count == 5 else "the sliders"}), got {names!r}'
-            )
-        interpolation = str(params['interpolation'])
-        if interpolation not in ('joint', 'tool'):
-            raise ValueError(f"interpolation must be 'joint' or 'tool', got {interpolation!r}")
-        machine = machine_from_params(params, mechanism) if axes == 'head_xy' else None
-        five_limits = five_axis_limits_from_params(params) if axes == 'head_xy' else None
-        out_type = str(params['command_out_type'])
-        if out_type not in COMMAND_OUT_TYPES:
-            raise ValueError(
-                f'command_out_type must be one of {COMMAND_OUT_TYPES}, got {out_type!r}'
-            )
-        if not str(params['base_frame']):
-            raise ValueError('base_frame must not be empty')
-        period = float(params['trajectory_sample_period_s'])
-        diag = float(params['diagnostics_rate_hz'])
-        if not (period > 0.0 and diag > 0.0):
-            raise ValueError('trajectory_sample_period_s and diagnostics_rate_hz must be positive')
-        topic = str(params['command_out_topic']) or DEFAULT_COMMAND_TOPICS.get(out_type, '')
-        return {
-            'mechanism': mechanism,
-            'limits': limits,
-            'control_rate_hz': rate,
-            'joint_names': names,
-            'base_frame': str(params['base_frame']),
-            'command_out_type': out_type,
-            'command_out_topic': topic,
-            'trajectory_sample_period_s': period,
-            'diagnostics_rate_hz': diag,
-            'axes': axes,
-            'interpolation': interpolation,
-            'machine': machine,
-            'five_axis_limits': five_limits,
-            'machine_frame': str(params['machine_frame']),
-        }
+    def _coerce_parameters(self, changed: list[Parameter]) -> list[Parameter]:
+        """Turn integers given for doubles into doubles before rclpy checks the types."""
+        out = []
+        for p in changed:
+            try:
+                value = coerce(p.name, p.value) if p.name in PARAMETERS else p.value
+                out.append(Parameter(p.name, value=value) if value is not p.value else p)
+            except ConfigError:
+                out.append(p)  # rclpy then refuses the type with its own message
+        return out
 
     def _on_set_parameters(self, changed: list[Parameter]) -> SetParametersResult:
-        params = self._current()
-        for p in changed:
-            if p.name not in params:
-                return SetParametersResult(successful=False, reason=f'unknown parameter {p.name}')
-            params[p.name] = p.value
+        """Validate a runtime change as a whole; never raises (a refusal says why)."""
         try:
-            settings = self._validate(params)
-        except (ValueError, TypeError) as exc:
+            params = self._current()
+            for p in changed:
+                if p.name not in params:
+                    raise ConfigError(unknown_message([p.name]), parameter=p.name)
+                params[p.name] = coerce(p.name, p.value)
+            settings = build_settings(params)
+            if self.five_axis:
+                problem = self.controller.configuration_problem(
+                    settings.machine, *settings.five_axis_limits, settings.interpolation
+                )
+            else:
+                problem = self.controller.configuration_problem(
+                    settings.mechanism, settings.limits
+                )
+            if problem is not None:
+                return SetParametersResult(successful=False, reason=problem)
+        except ConfigError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
-        if settings['axes'] != self._settings['axes']:
-            return SetParametersResult(successful=False, reason='axes is read at start-up only')
+        except Exception as exc:  # noqa: B902 - a parameter must never kill the node
+            return SetParametersResult(successful=False, reason=f'refused: {exc!r}')
         self._staged = settings  # applied by the next control cycle, never mid-computation
         return SetParametersResult(successful=True)
 
@@ -299,24 +253,25 @@ class Prs3Node(Node):
         self._settings = settings
         if self.five_axis:
             self.controller.configure(
-                settings['machine'], *settings['five_axis_limits'], settings['interpolation']
+                settings.machine, *settings.five_axis_limits, settings.interpolation
             )
         else:
-            self.controller.configure(settings['mechanism'], settings['limits'])
-        if settings['control_rate_hz'] != old['control_rate_hz']:
+            self.controller.configure(settings.mechanism, settings.limits)
+        if settings.control_rate_hz != old.control_rate_hz:
             self._last_start = None  # a new period: not a missed cycle
             self._period_s.clear()
-            self.controller.set_cycle_time(1.0 / settings['control_rate_hz'])
+            self._conflict_every = max(1, round(settings.control_rate_hz / CONFLICT_CHECK_HZ))
+            self.controller.set_cycle_time(1.0 / settings.control_rate_hz)
             self.destroy_timer(self._timer)
-            self._timer = self.create_timer(1.0 / settings['control_rate_hz'], self._on_cycle)
-        if settings['diagnostics_rate_hz'] != old['diagnostics_rate_hz']:
+            self._timer = self.create_timer(1.0 / settings.control_rate_hz, self._on_cycle)
+        if settings.diagnostics_rate_hz != old.diagnostics_rate_hz:
             self.destroy_timer(self._diag_timer)
             self._diag_timer = self.create_timer(
-                1.0 / settings['diagnostics_rate_hz'], self._publish_diagnostics
+                1.0 / settings.diagnostics_rate_hz, self._publish_diagnostics
             )
-        if (settings['command_out_type'], settings['command_out_topic']) != (
-            old['command_out_type'],
-            old['command_out_topic'],
+        if (settings.command_out_type, settings.command_out_topic) != (
+            old.command_out_type,
+            old.command_out_topic,
         ):
             self._make_command_publisher()
         self.get_logger().info('parameters applied')
@@ -325,15 +280,15 @@ class Prs3Node(Node):
         if self._pub_command is not None:
             self.destroy_publisher(self._pub_command)
             self._pub_command = None
-        kind = self._settings['command_out_type']
+        kind = self._settings.command_out_type
         if kind == 'none':
             return
         msg_type = Float64MultiArray if kind == 'Float64MultiArray' else JointTrajectory
         self._pub_command = self.create_publisher(
-            msg_type, self._settings['command_out_topic'], QoSProfile(depth=10)
+            msg_type, self._settings.command_out_topic, QoSProfile(depth=10)
         )
 
-    # ------------------------------------------------------------------ callbacks
+    # ------------------------------------------------------------------ goals
     def _on_goal(self, msg: PoseStamped) -> None:
         self._handle(msg, tool=False)
 
@@ -350,13 +305,20 @@ class Prs3Node(Node):
                     else "axes is 'head_xy': send tool-tip goals on tool_goal",
                     limit='axes',
                 )
+            if self.mode == CONFLICT:
+                raise conv.InvalidMessage(f'{self.mode}: {self._conflict}', limit='conflict')
+            if self.mode == WAITING:
+                topic = self.resolve_topic_name('joint_states')
+                raise conv.InvalidMessage(
+                    f'no command yet: {self.mode} on {topic}', limit='waiting'
+                )
             if tool:
                 self.controller.submit(
-                    *conv.tool_goal_from_pose(msg, machine_frame=self._settings['machine_frame'])
+                    *conv.tool_goal_from_pose(msg, machine_frame=self._settings.machine_frame)
                 )
             else:
                 self.controller.submit(
-                    *conv.goal_from_pose(msg, base_frame=self._settings['base_frame'])
+                    *conv.goal_from_pose(msg, base_frame=self._settings.base_frame)
                 )
         except conv.InvalidMessage as exc:
             self._rejected(self.controller.reject(str(exc), limit=exc.limit))
@@ -364,11 +326,14 @@ class Prs3Node(Node):
         except GoalRejected as exc:
             self._rejected(exc)
             return
-        if self._settings['command_out_type'] == 'JointTrajectory':
-            samples = self.controller.sample(self._settings['trajectory_sample_period_s'])
+        self._publish_trajectory()
+
+    def _publish_trajectory(self) -> None:
+        if self._settings.command_out_type == 'JointTrajectory' and self.mode == RUNNING:
+            samples = self.controller.sample(self._settings.trajectory_sample_period_s)
             self._pub_command.publish(
                 conv.joint_trajectory_msg(
-                    self._settings['joint_names'], samples, stamp=self.get_clock().now().to_msg()
+                    self._settings.joint_names, samples, stamp=self.get_clock().now().to_msg()
                 )
             )
 
@@ -377,13 +342,110 @@ class Prs3Node(Node):
         self.get_logger().warning(f'goal rejected: {exc}', throttle_duration_sec=1.0)
         self._publish_diagnostics()
 
+    # ------------------------------------------------------------------ measured states
     def _on_joint_states(self, msg: JointState) -> None:
-        if self.controller.goals_accepted:
+        """Check a measured state; start from it when waiting; never command a bad one."""
+        try:
+            position = conv.positions_from_joint_state(msg, self._settings.joint_names)
+            if position is None:
+                return  # another joint group's state
+            waiting = self.mode == WAITING
+            self.controller.check_measured(position, solve=False)
+            if waiting:
+                self.controller.start_at(position)
+                self.mode = RUNNING
+                self.get_logger().info(f'started at the measured joints {position}')
+        except (conv.InvalidMessage, MeasurementRejected) as exc:
+            self._measurement_error = (str(exc), time.monotonic())
+            self._measured = None
+            self.get_logger().error(f'joint_states refused: {exc}', throttle_duration_sec=1.0)
             return
-        pos = conv.positions_from_joint_state(msg, self._settings['joint_names'])
-        if pos is not None and self.controller.set_measured(pos):
-            self._measured_start = True
+        self._measured = (position, time.monotonic())
 
+    def _fresh_measurement(self) -> tuple[float, ...] | None:
+        m = self._measured
+        if m is None or time.monotonic() - m[1] > MEASUREMENT_FRESH_S:
+            return None
+        return m[0]
+
+    # ------------------------------------------------------------------ services
+    def _on_hold(self, request, response):
+        self.controller.hold('hold service')
+        response.success, response.message = True, 'holding: goals refused until resume'
+        return response
+
+    def _on_resume(self, request, response):
+        if self.mode == CONFLICT:
+            others = self._other_publishers()
+            if others:
+                response.success = False
+                response.message = f'still another publisher: {others}'
+                return response
+            self._resynchronise()
+        self.controller.resume()
+        response.success = True
+        response.message = f'resumed ({self.mode})'
+        return response
+
+    def _on_home(self, request, response):
+        try:
+            if self.mode != RUNNING:
+                raise GoalRejected(f'not commanding: {self.mode}', limit='waiting')
+            self.controller.home()
+        except GoalRejected as exc:
+            response.success, response.message = False, str(exc)
+            return response
+        self._publish_trajectory()
+        response.success, response.message = True, 'moving home'
+        return response
+
+    # ------------------------------------------------------------------ command conflicts
+    def _command_topics(self) -> list[str]:
+        topics = [self._pub_joints.topic_name]
+        if self._pub_command is not None:
+            topics.append(self._pub_command.topic_name)
+        return topics
+
+    def _other_publishers(self) -> str:
+        """Name the other publishers on the command topics ('' when there are none)."""
+        found = []
+        for topic in self._command_topics():
+            if self.count_publishers(topic) <= 1:
+                continue
+            infos = self.get_publishers_info_by_topic(topic)
+            names = sorted(
+                {
+                    'a node not yet discovered'
+                    if 'UNKNOWN' in i.node_name
+                    else f'{i.node_namespace.rstrip("/")}/{i.node_name}'
+                    for i in infos
+                }
+            )
+            found.append(f'{topic} has {len(infos)} publishers ({", ".join(names)})')
+        return '; '.join(found)
+
+    def _check_conflict(self) -> None:
+        others = self._other_publishers()
+        if others and self.mode != CONFLICT:
+            self.mode, self._conflict = CONFLICT, others
+            self.controller.halt()
+            self.get_logger().error(f'stopped commanding: {others}')
+            self._publish_diagnostics()
+
+    def _resynchronise(self) -> None:
+        """After a conflict: restart from a fresh measurement, wait for one, or continue."""
+        self._conflict = None
+        measured = self._fresh_measurement()
+        if measured is not None:
+            try:
+                self.controller.start_at(measured)
+                self.mode = RUNNING
+                return
+            except MeasurementRejected as exc:
+                self._measurement_error = (str(exc), time.monotonic())
+        self.mode = WAITING if self._settings.start_from == 'joint_states' else RUNNING
+
+    # ------------------------------------------------------------------ the cycle
     def _on_cycle(self) -> None:
         if not self.context.ok():  # shutting down: the publishers are gone
             return
@@ -391,31 +453,49 @@ class Prs3Node(Node):
         if self._last_start is not None:
             period = started - self._last_start
             self._period_s.append(period)
-            if period > 1.5 / self._settings['control_rate_hz']:
+            if period > 1.5 / self._settings.control_rate_hz:
                 self.missed_cycles += 1
         self._last_start = started
         if self._staged is not None:
             self._apply_staged()
+        if self._cycle % self._conflict_every == 0:
+            self._check_conflict()
+        self._cycle += 1
+        if self.mode != RUNNING:
+            return
         out = self.controller.step()
-        # Last line of defence: a non-finite value never leaves the node; the last valid cycle is
-        # repeated.
-        values = (
-            out.state.position
-            + out.state.velocity
-            + (out.psi, out.theta, out.z, out.x, out.y, out.phi)
-        )
-        if not math.isfinite(math.fsum(values)):
-            self.non_finite_cycles += 1
+        if not self._publishable(out):
             if self._last_out is None:
                 return
             out = self._last_out
         self._last_out = out
+        self._publish_cycle(out)
+        self._compute_s.append(time.perf_counter() - started)
+
+    def _publishable(self, out) -> bool:
+        """
+        Last line of defence: nothing non-finite or outside the joint bounds is published.
+
+        The plans are checked before they start, so this never fires in normal operation; when
+        it does, the last valid cycle is repeated and the head brakes.
+        """
+        values = out.state.position + out.state.velocity
+        values += (out.psi, out.theta, out.z, out.x, out.y, out.phi)
+        if not math.isfinite(math.fsum(values)):
+            self.non_finite_cycles += 1
+            return False
+        for value, (lo, hi) in zip(out.state.position, self.controller.joints.bounds):
+            if not lo - 1e-9 <= value <= hi + 1e-9:
+                self.out_of_bounds_cycles += 1
+                self.controller.hold(f'commanded {value:.9g} m outside [{lo:.9g}, {hi:.9g}] m')
+                return False
+        return True
+
+    def _publish_cycle(self, out) -> None:
         stamp = self.get_clock().now().to_msg()
-        frame = self._settings['base_frame']
-        names = self._settings['joint_names']
-        msgs = (
-            self._msgs
-        )  # reused every cycle: building messages anew costs more than the kinematics
+        frame = self._settings.base_frame
+        names = self._settings.joint_names
+        msgs = self._msgs  # reused every cycle: building messages costs more than the kinematics
         msgs['joints'].header.frame_id = frame
         self._pub_joints.publish(
             conv.joint_state_msg(names, out.state, stamp=stamp, out=msgs['joints'])
@@ -432,7 +512,7 @@ class Prs3Node(Node):
                 out=msgs['pose'],
             )
         )
-        if self._settings['command_out_type'] == 'Float64MultiArray':
+        if self._settings.command_out_type == 'Float64MultiArray':
             self._pub_command.publish(
                 conv.float64_array_msg(names, out.state.position, out=msgs['array'])
             )
@@ -441,7 +521,7 @@ class Prs3Node(Node):
                 conv.pose_msg(
                     out.tip,
                     conv.quaternion_from_angles(out.psi, out.theta, out.phi),
-                    frame_id=self._settings['machine_frame'],
+                    frame_id=self._settings.machine_frame,
                     stamp=stamp,
                     out=msgs['tcp'],
                 )
@@ -451,11 +531,25 @@ class Prs3Node(Node):
                 self._pub_deviation.publish(
                     Float64(data=float(self.controller.last_move_deviation_m))
                 )
-        self._cycle += 1
-        self._compute_s.append(time.perf_counter() - started)
+        if not out.moving:
+            self._update_in_position()
+        elif self._in_position:
+            self._set_in_position(False)
+
+    def _update_in_position(self) -> None:
+        self._set_in_position(
+            self.controller.in_position(
+                self._settings.in_position_tolerance_m, self._fresh_measurement()
+            )
+        )
+
+    def _set_in_position(self, value: bool) -> None:
+        if value != self._in_position:
+            self._in_position = value
+            self._pub_in_position.publish(Bool(data=value))
 
     def timing(self) -> dict[str, float]:
-        """Per-cycle compute time and control period over the last 2000 cycles (microseconds)."""
+        """Return per-cycle compute time and period over the last 2000 cycles (microseconds)."""
         out: dict[str, float] = {'missed_cycles': self.missed_cycles}
         for name, values in (('compute', self._compute_s), ('period', self._period_s)):
             if values:
@@ -469,7 +563,8 @@ class Prs3Node(Node):
 
     # ------------------------------------------------------------------ diagnostics
     def _publish_diagnostics(self) -> None:
-        self._pub_diag.publish(self.diagnostics_msg())
+        if self.context.ok():
+            self._pub_diag.publish(self.diagnostics_msg())
 
     def diagnostics_msg(self) -> DiagnosticArray:
         """Build the /diagnostics message for the state of now."""
@@ -477,17 +572,24 @@ class Prs3Node(Node):
         ctl = self.controller
         out = self._last_out
         status = DiagnosticStatus(
-            name=f'{self.get_fully_qualified_name()}: spindle head', hardware_id=ctl.mechanism.name
+            name=f'{self.get_name()}: spindle head', hardware_id=self.get_fully_qualified_name()
         )
-        level, message = DiagnosticStatus.OK, 'tracking' if (out and out.moving) else 'at rest'
+        level = DiagnosticStatus.OK
+        message = 'tracking' if (out and out.moving) else 'at rest'
         values = {
+            'mode': self.mode,
+            'pid': os.getpid(),
+            'mechanism': ctl.mechanism.name,
             'goals_accepted': ctl.goals_accepted,
             'goals_rejected': ctl.goals_rejected,
+            'measurements_rejected': ctl.measurements_rejected,
             'fk_failures': ctl.fk_failures,
             'holds': ctl.holds,
+            'held': ctl.held,
             'cycles': self._cycle,
             'non_finite_cycles_suppressed': self.non_finite_cycles,
-            'start': 'measured joint_states' if self._measured_start else 'home',
+            'out_of_bounds_cycles_suppressed': self.out_of_bounds_cycles,
+            'in_position': bool(self._in_position),
         }
         values.update(
             {k: f'{v:.1f}' if isinstance(v, float) else v for k, v in self.timing().items()}
@@ -515,6 +617,15 @@ class Prs3Node(Node):
                 )
             if near:
                 level, message = DiagnosticStatus.WARN, '; '.join(near)
+        measured = self._fresh_measurement()
+        if measured is not None and out is not None:
+            values['following_error_m'] = (
+                f'{max(abs(a - b) for a, b in zip(out.state.position, measured)):.9g}'
+            )
+        if ctl.pending_reason is not None:
+            values['pending_parameters'] = ctl.pending_reason
+            if level == DiagnosticStatus.OK:
+                level, message = DiagnosticStatus.WARN, f'parameters staged: {ctl.pending_reason}'
         if self.five_axis:
             values.update(
                 {
@@ -529,12 +640,24 @@ class Prs3Node(Node):
             )
         if ctl.last_hold_reason is not None:
             values['last_hold'] = ctl.last_hold_reason
+        if ctl.held:
+            level, message = max(level, DiagnosticStatus.WARN), f'holding: {ctl.last_hold_reason}'
+        if self.mode == WAITING:
+            level = DiagnosticStatus.WARN
+            message = f'{WAITING} on {self.resolve_topic_name("joint_states")}: nothing commanded'
         if ctl.last_rejection is not None and now - self._rejected_at < REJECTION_HOLD_S:
             exc = ctl.last_rejection
             level, message = DiagnosticStatus.ERROR, f'goal rejected: {exc}'
             values.update(
                 {'rejected_limit': exc.limit, 'rejected_leg': '' if exc.leg is None else exc.leg}
             )
+        bad = self._measurement_error
+        if bad is not None and now - bad[1] < REJECTION_HOLD_S:
+            level, message = DiagnosticStatus.ERROR, f'joint_states refused: {bad[0]}'
+            values['measurement_refused'] = bad[0]
+        if self.mode == CONFLICT:
+            level = DiagnosticStatus.ERROR
+            message = f'not commanding, another publisher: {self._conflict} (resume when gone)'
         status.level, status.message = level, message
         status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         msg = DiagnosticArray()
@@ -543,22 +666,11 @@ class Prs3Node(Node):
         return msg
 
 
-def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = Prs3Node()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except _rclpy.RCLError:
-        if rclpy.ok():  # a real failure, not the race of a callback with Ctrl-C
-            raise
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+def main(args: list[str] | None = None) -> int:
+    """Run ``prs3_node``; exit code 0 on SIGINT/SIGTERM, 2 for a refused configuration."""
+    argv = sys.argv[1:] if args is None else list(args)
+    return run('prs3_node', argv, Prs3Node)
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())

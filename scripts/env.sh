@@ -1,5 +1,6 @@
-# Sourced by the other scripts: makes .venv (once) with requirements.txt and puts the repo on PYTHONPATH.
-# Keeps DDS traffic on this machine. PRS3_VENV overrides the venv location.
+# Sourced by the other scripts: makes the venv (once) with requirements.txt and the package itself
+# (editable, so prs3-analyze, prs3_node and the tools are commands in it), keeps DDS traffic on
+# this machine. PRS3_VENV overrides the venv location.
 set -euo pipefail
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 venv="${PRS3_VENV:-$repo/.venv}"
@@ -9,9 +10,10 @@ if [ ! -x "$venv/bin/python" ]; then
   "$python" -m venv "$venv"
 fi
 stamp="$venv/.prs3-requirements"
-if ! cmp -s "$repo/requirements.txt" "$stamp"; then
+if ! cat "$repo/requirements.txt" "$repo/setup.py" | cmp -s - "$stamp"; then
   "$venv/bin/python" -m pip install --quiet --disable-pip-version-check -r "$repo/requirements.txt"
-  cp "$repo/requirements.txt" "$stamp"
+  "$venv/bin/python" -m pip install --quiet --disable-pip-version-check --no-deps -e "$repo"
+  cat "$repo/requirements.txt" "$repo/setup.py" > "$stamp"
 fi
 export PATH="$venv/bin:$PATH"
 export PYTHONPATH="$repo${PYTHONPATH:+:$PYTHONPATH}"

@@ -31,9 +31,13 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterType, ParameterValue
+from rcl_interfaces.srv import GetParameters, SetParameters
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import parameter_value_to_python
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 
@@ -78,6 +82,29 @@ def stop(proc: subprocess.Popen, timeout: float = 10.0) -> int:
             proc.kill()
             proc.wait()
     return proc.returncode
+
+
+def param_value(value) -> ParameterValue:
+    """Return a ParameterValue of the type a Python value has (a ParameterValue is kept)."""
+    if isinstance(value, ParameterValue):
+        return value
+    t = ParameterType
+    if isinstance(value, bool):
+        return ParameterValue(type=t.PARAMETER_BOOL, bool_value=value)
+    if isinstance(value, int):
+        return ParameterValue(type=t.PARAMETER_INTEGER, integer_value=value)
+    if isinstance(value, float):
+        return ParameterValue(type=t.PARAMETER_DOUBLE, double_value=value)
+    if isinstance(value, str):
+        return ParameterValue(type=t.PARAMETER_STRING, string_value=value)
+    values = list(value)
+    if values and all(isinstance(v, str) for v in values):
+        return ParameterValue(type=t.PARAMETER_STRING_ARRAY, string_array_value=values)
+    if values and all(isinstance(v, int) and not isinstance(v, bool) for v in values):
+        return ParameterValue(type=t.PARAMETER_INTEGER_ARRAY, integer_array_value=values)
+    return ParameterValue(
+        type=t.PARAMETER_DOUBLE_ARRAY, double_array_value=[float(v) for v in values]
+    )
 
 
 def stamp_ns(stamp) -> int:
@@ -157,7 +184,9 @@ class Probe:
                     else int.from_bytes(status.level, 'little')
                 )
                 values = {kv.key: kv.value for kv in status.values}
-                self.diagnostics.append((time.monotonic(), level, status.message, values))
+                self.diagnostics.append(
+                    (time.monotonic(), level, status.message, values, stamp_ns(msg.header.stamp))
+                )
 
     # ------------------------------------------------------------------ helpers
     def wait_for(self, predicate, timeout: float, what: str) -> None:
@@ -197,6 +226,32 @@ class Probe:
         return len(tail) == cycles and all(
             max(abs(a - b) for a, b in zip(pos, target)) <= tol and max(map(abs, vel)) == 0.0
             for _, pos, vel in tail
+        )
+
+    def call(self, srv_type, name: str, request, timeout: float = 10.0):
+        """Call a service and return its response (AssertionError when it does not answer)."""
+        client = self.node.create_client(srv_type, name)
+        try:
+            assert client.wait_for_service(timeout_sec=timeout), f'no service {name}'
+            future = client.call_async(request)
+            end = time.monotonic() + timeout
+            while not future.done() and time.monotonic() < end:
+                time.sleep(0.01)
+            assert future.done(), f'{name} did not answer'
+            return future.result()
+        finally:
+            self.node.destroy_client(client)
+
+    def set_param(self, node: str, name: str, value, timeout: float = 10.0):
+        """Set one parameter of ``node`` (its full name); return the SetParametersResult."""
+        req = SetParameters.Request(parameters=[ParameterMsg(name=name, value=param_value(value))])
+        return self.call(SetParameters, f'{node}/set_parameters', req, timeout).results[0]
+
+    def get_param(self, node: str, name: str, timeout: float = 10.0):
+        """Return one parameter of ``node`` as a Python value."""
+        req = GetParameters.Request(names=[name])
+        return parameter_value_to_python(
+            self.call(GetParameters, f'{node}/get_parameters', req, timeout).values[0]
         )
 
     def close(self) -> None:

@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 from prs3_ros.config import MotionLimits
-from prs3_ros.controller import GoalRejected, SpindleHeadController
+from prs3_ros.controller import GoalRejected, MeasurementRejected, SpindleHeadController
 from prs3_ros.kinematics import pm1, pm2
 from prs3_ros.trajectory import PlanError, SliderTrajectory
 import pytest
@@ -171,17 +171,30 @@ def test_ruckig_error_makes_the_head_hold():
     np.testing.assert_allclose(outs[-1].state.position, mech.inverse(*mech.home), atol=1e-9)
 
 
-def test_measured_start_only_before_first_goal():
+def test_start_at_a_measurement_and_refusals_name_the_leg():
     mech = pm1()
     ctl = SpindleHeadController(mech, LIMITS, cycle_time_s=DT)
     measured = mech.inverse(0.05, -0.05, mech.home_z)
-    assert ctl.set_measured(measured)
+    ctl.start_at(measured)
     out = ctl.step()
     np.testing.assert_allclose(out.state.position, measured)
     np.testing.assert_allclose((out.psi, out.theta), (0.05, -0.05), atol=1e-10)
-    assert not ctl.set_measured([math.nan, 0.1, 0.1])
+    assert out.state.velocity == (0.0, 0.0, 0.0)
+    with pytest.raises(MeasurementRejected) as err:
+        ctl.start_at([math.nan, 0.1, 0.1])
+    assert err.value.limit == 'non_finite'
+    lo, hi = mech.stroke
+    with pytest.raises(MeasurementRejected) as err:
+        ctl.start_at([0.15, hi + 1e-6, 0.15])  # a micrometre outside is outside
+    assert (err.value.limit, err.value.leg, err.value.bound) == ('stroke', 2, hi)
+    assert 'leg 2' in str(err.value) and 'above stroke max' in str(err.value)
+    assert ctl.measurements_rejected == 2
+    np.testing.assert_allclose(ctl.step().state.position, measured)  # the state was kept
     ctl.submit(0.0, 0.0, mech.home_z)
-    assert not ctl.set_measured(measured)
+    ctl.step()
+    with pytest.raises(MeasurementRejected) as err:
+        ctl.start_at(measured)
+    assert err.value.limit == 'moving'
 
 
 def test_configuration_waits_for_rest():

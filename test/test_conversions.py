@@ -72,7 +72,6 @@ def test_builders_and_joint_state_reordering():
     assert list(js.position) == [0.1, 0.2, 0.3] and list(js.velocity) == [0.01, 0.02, 0.03]
     measured = JointState(name=['c', 'a', 'b'], position=[3.0, 1.0, 2.0])
     assert conv.positions_from_joint_state(measured, ['a', 'b', 'c']) == (1.0, 2.0, 3.0)
-    assert conv.positions_from_joint_state(measured, ['a', 'b', 'x']) is None
     traj = conv.joint_trajectory_msg(
         ['a', 'b', 'c'], [(0.01, state), (1.5, state)], stamp=js.header.stamp
     )
@@ -83,3 +82,21 @@ def test_builders_and_joint_state_reordering():
     off = conv.offset_msg(0.001, -0.002, 0.3, frame_id='f', stamp=js.header.stamp)
     assert 2 * math.atan2(off.pose.orientation.z, off.pose.orientation.w) == pytest.approx(0.3)
     assert off.pose.position.z == 0.0
+
+
+def test_joint_states_that_cannot_be_trusted_are_refused_with_the_reason():
+    names = ['a', 'b', 'c']
+    parse = conv.positions_from_joint_state
+    assert parse(JointState(name=['x', 'y'], position=[1.0, 2.0]), names) is None  # not ours
+    same_twice = JointState(name=['a', 'b', 'c', 'a'], position=[1.0, 2.0, 3.0, 1.0])
+    assert parse(same_twice, names) == (1.0, 2.0, 3.0)
+    cases = [
+        (JointState(name=['a', 'b', 'c', 'a'], position=[1.0, 2.0, 3.0, 1.5]), 'twice'),
+        (JointState(name=['a', 'b'], position=[1.0, 2.0]), 'lacks c'),
+        (JointState(name=['a', 'b', 'c'], position=[1.0, 2.0]), '2 positions'),
+        (JointState(name=['a', 'b', 'c'], position=[1.0, math.nan, 3.0]), 'non-finite'),
+    ]
+    for msg, reason in cases:
+        with pytest.raises(conv.InvalidMessage) as err:
+            parse(msg, names)
+        assert reason in str(err.value)

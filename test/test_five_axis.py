@@ -23,7 +23,7 @@ import math
 
 import numpy as np
 from prs3_ros.config import MotionLimits
-from prs3_ros.controller import GoalRejected
+from prs3_ros.controller import GoalRejected, MeasurementRejected
 from prs3_ros.five_axis import _segment_distance, FiveAxisController
 from prs3_ros.kinematics import pm1, pm2
 from prs3_ros.tcp import Machine
@@ -183,14 +183,43 @@ def test_tool_mode_samples_for_joint_trajectory_output():
         assert _segment_distance(back.tip, a, (a[0] + 0.02, a[1] + 0.01, a[2])) < 1e-9
 
 
-def test_five_axis_measured_start():
+def test_five_axis_start_at_a_measurement():
     m = machine()
     ctl = FiveAxisController(m, JOINT, TOOL, cycle_time_s=DT, interpolation='tool')
     measured = (0.01, -0.02) + m.head.inverse_tuple(0.05, -0.04, m.head.home_z)
-    assert ctl.set_measured(measured)
+    ctl.start_at(measured)
     out = ctl.step()
     np.testing.assert_allclose(out.state.position, measured, atol=1e-12)
     assert (out.psi, out.theta) == pytest.approx((0.05, -0.04), abs=1e-10)
-    assert not ctl.set_measured((math.nan,) * 5)
+    with pytest.raises(MeasurementRejected) as err:
+        ctl.start_at((math.nan,) * 5)
+    assert err.value.limit == 'non_finite'
+    with pytest.raises(MeasurementRejected) as err:
+        ctl.start_at((m.x_travel[1] + 1e-3,) + measured[1:])
+    assert (err.value.limit, err.value.leg) == ('travel', 1)
     ctl.submit(tip_at_home(m), 0.0, 0.0)
-    assert not ctl.set_measured(measured)
+    ctl.step()
+    with pytest.raises(MeasurementRejected):
+        ctl.start_at(measured)
+
+
+def test_a_hold_in_tool_interpolation_keeps_every_joint_in_its_limits():
+    """Regression (found by test_properties): the tool-space stop ignored the sliders' limits."""
+    m = machine()
+    joint = MotionLimits(
+        JOINT.max_velocity, JOINT.max_acceleration[:2] + (0.3,) * 3, JOINT.max_jerk
+    )
+    ctl = FiveAxisController(m, joint, TOOL, cycle_time_s=DT, interpolation='tool')
+    tip = tip_at_home(m)
+    ctl.submit((tip[0], tip[1], tip[2] + 0.03125), 0.0, 0.0)
+    outs = [ctl.step() for _ in range(28)]
+    ctl.hold('test')
+    outs += [ctl.step() for _ in range(400)]
+    vel = np.array([o.state.velocity for o in outs])
+    acc = np.diff(vel, axis=0) / DT
+    assert (np.abs(acc) <= np.array(joint.max_acceleration) + 1e-6).all(), np.abs(acc).max(0)
+    assert (np.abs(vel) <= np.array(joint.max_velocity) * (1 + 1e-9)).all()
+    assert not outs[-1].moving and max(map(abs, outs[-1].state.velocity)) == 0.0
+    # and the tool planner took over again where the joints stopped
+    assert ctl.trajectory is ctl.tool
+    np.testing.assert_allclose(ctl.tool.state.position[:3], outs[-1].tip, atol=1e-12)

@@ -26,96 +26,95 @@ import unittest
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
+from launch_support import LAUNCH_MISSING, share
 from prs3_ros.config import load_parameters, mechanism_from_params
 import pytest
 import rclpy
 from sensor_msgs.msg import JointState
 
-try:
-    from ament_index_python.packages import get_package_share_directory
+if LAUNCH_MISSING:
+
+    def test_launch_spindle_head():
+        pytest.skip(LAUNCH_MISSING)
+
+else:
     import launch
     from launch.launch_description_sources import PythonLaunchDescriptionSource
-    import launch_ros  # noqa: F401  (the launch file needs it)
     import launch_testing.actions
     import launch_testing.asserts
-except ImportError as exc:
-    pytest.skip(f'the launch stack is not installed ({exc})', allow_module_level=True)
 
-SHARE = get_package_share_directory('prs3_ros')
-CONFIG = os.path.join(SHARE, 'config', 'pm1.yaml')
+    SHARE = share()
+    CONFIG = share('config', 'pm1.yaml')
 
-
-@pytest.mark.launch_test
-def generate_test_description():
-    # the test's own DDS domain, localhost only: for this process (the probe) and, through the
-    # launch context, for the launched ones
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    os.environ.setdefault('ROS_DOMAIN_ID', str(150 + os.getpid() % 50))
-    env = [
-        launch.actions.SetEnvironmentVariable(name, os.environ[name])
-        for name in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID')
-    ]
-    head = launch.actions.IncludeLaunchDescription(
-        PythonLaunchDescriptionSource(os.path.join(SHARE, 'launch', 'spindle_head.launch.py')),
-        launch_arguments={
-            'config': CONFIG,
-            'mock': 'true',
-            'mock_pattern': 'circle',
-            'mock_malformed_every': '25',
-        }.items(),
-    )
-    return launch.LaunchDescription(env + [head, launch_testing.actions.ReadyToTest()])
-
-
-class TestSpindleHead(unittest.TestCase):
-    """While the launch runs: what the node publishes."""
-
-    @classmethod
-    def setUpClass(cls):
-        rclpy.init()
-        cls.node = rclpy.create_node('prs3_launch_test_probe')
-
-    @classmethod
-    def tearDownClass(cls):
-        cls.node.destroy_node()
-        rclpy.shutdown()
-
-    def test_commands_offsets_and_diagnostics(self, proc_output):
-        joints, offsets, diags = [], {}, []
-        self.node.create_subscription(JointState, 'joint_commands', joints.append, 1000)
-        self.node.create_subscription(
-            PoseStamped,
-            'parasitic_offset',
-            lambda m: offsets.__setitem__((m.header.stamp.sec, m.header.stamp.nanosec), m),
-            1000,
+    @pytest.mark.launch_test
+    def generate_test_description():
+        # the test's own DDS domain, localhost only: for this process (the probe) and, through the
+        # launch context, for the launched ones
+        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        os.environ.setdefault('ROS_DOMAIN_ID', str(150 + os.getpid() % 50))
+        env = [
+            launch.actions.SetEnvironmentVariable(name, os.environ[name])
+            for name in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID')
+        ]
+        head = launch.actions.IncludeLaunchDescription(
+            PythonLaunchDescriptionSource(os.path.join(SHARE, 'launch', 'spindle_head.launch.py')),
+            launch_arguments={
+                'config': CONFIG,
+                'mock': 'true',
+                'mock_pattern': 'circle',
+                'mock_malformed_every': '25',
+            }.items(),
         )
-        self.node.create_subscription(DiagnosticArray, '/diagnostics', diags.append, 100)
-        end = time.monotonic() + 8.0
-        while time.monotonic() < end:
-            rclpy.spin_once(self.node, timeout_sec=0.05)
-        self.assertGreater(len(joints), 500)
-        mech = mechanism_from_params(load_parameters(CONFIG))
-        moving = [j for j in joints if max(map(abs, j.velocity)) > 1e-4]
-        self.assertGreater(len(moving), 100, 'the mock stream did not move the head')
-        for j in joints:
-            self.assertTrue(all(math.isfinite(v) for v in list(j.position) + list(j.velocity)))
-            self.assertTrue(all(mech.stroke[0] <= v <= mech.stroke[1] for v in j.position))
-        for j in moving[::25]:
-            key = (j.header.stamp.sec, j.header.stamp.nanosec)
-            if key in offsets:
-                res = mech.forward_solve(list(j.position))
-                p = offsets[key].pose.position
-                self.assertAlmostEqual(p.x, res.x, delta=1e-9)
-                self.assertAlmostEqual(p.y, res.y, delta=1e-9)
-        messages = [s.message for d in diags for s in d.status]
-        self.assertTrue(
-            any('goal rejected' in m for m in messages), 'malformed goals left no ERROR'
-        )
+        return launch.LaunchDescription(env + [head, launch_testing.actions.ReadyToTest()])
 
+    class TestSpindleHead(unittest.TestCase):
+        """While the launch runs: what the node publishes."""
 
-@launch_testing.post_shutdown_test()
-class TestShutdown(unittest.TestCase):
-    """After the launch: every process exited cleanly."""
+        @classmethod
+        def setUpClass(cls):
+            rclpy.init()
+            cls.node = rclpy.create_node('prs3_launch_test_probe')
 
-    def test_exit_codes(self, proc_info):
-        launch_testing.asserts.assertExitCodes(proc_info)
+        @classmethod
+        def tearDownClass(cls):
+            cls.node.destroy_node()
+            rclpy.shutdown()
+
+        def test_commands_offsets_and_diagnostics(self, proc_output):
+            joints, offsets, diags = [], {}, []
+            self.node.create_subscription(JointState, 'joint_commands', joints.append, 1000)
+            self.node.create_subscription(
+                PoseStamped,
+                'parasitic_offset',
+                lambda m: offsets.__setitem__((m.header.stamp.sec, m.header.stamp.nanosec), m),
+                1000,
+            )
+            self.node.create_subscription(DiagnosticArray, '/diagnostics', diags.append, 100)
+            end = time.monotonic() + 8.0
+            while time.monotonic() < end:
+                rclpy.spin_once(self.node, timeout_sec=0.05)
+            self.assertGreater(len(joints), 500)
+            mech = mechanism_from_params(load_parameters(CONFIG))
+            moving = [j for j in joints if max(map(abs, j.velocity)) > 1e-4]
+            self.assertGreater(len(moving), 100, 'the mock stream did not move the head')
+            for j in joints:
+                self.assertTrue(all(math.isfinite(v) for v in list(j.position) + list(j.velocity)))
+                self.assertTrue(all(mech.stroke[0] <= v <= mech.stroke[1] for v in j.position))
+            for j in moving[::25]:
+                key = (j.header.stamp.sec, j.header.stamp.nanosec)
+                if key in offsets:
+                    res = mech.forward_solve(list(j.position))
+                    p = offsets[key].pose.position
+                    self.assertAlmostEqual(p.x, res.x, delta=1e-9)
+                    self.assertAlmostEqual(p.y, res.y, delta=1e-9)
+            messages = [s.message for d in diags for s in d.status]
+            self.assertTrue(
+                any('goal rejected' in m for m in messages), 'malformed goals left no ERROR'
+            )
+
+    @launch_testing.post_shutdown_test()
+    class TestShutdown(unittest.TestCase):
+        """After the launch: every process exited cleanly."""
+
+        def test_exit_codes(self, proc_info):
+            launch_testing.asserts.assertExitCodes(proc_info)

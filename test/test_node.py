@@ -30,7 +30,13 @@ from ros_probe import domain_id
 def node():
     context = Context()
     rclpy.init(context=context, domain_id=domain_id(60))
-    n = Prs3Node(context=context, parameter_overrides=[Parameter('control_rate_hz', value=500.0)])
+    n = Prs3Node(
+        context=context,
+        parameter_overrides=[
+            Parameter('control_rate_hz', value=500.0),
+            Parameter('start_from', value='home'),
+        ],
+    )
     n.destroy_timer(n._timer)  # the test drives the cycles
     yield n
     n.destroy_node()

@@ -65,7 +65,12 @@ class TcpProbe(Probe):
 def head_xy(tmp_path_factory):
     domain = domain_id(3)
     log = tmp_path_factory.mktemp('node') / 'prs3_node.log'
-    proc = start('prs3_ros.node', ['--ros-args', '--params-file', str(CONFIG)], domain, log)
+    proc = start(
+        'prs3_ros.node',
+        ['--ros-args', '--params-file', str(CONFIG), '-p', 'start_from:=home'],
+        domain,
+        log,
+    )
     probe = TcpProbe(domain)
     try:
         probe.wait_connected()

@@ -1,0 +1,264 @@
+# Copyright 2026 prs3_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The hardening defects, each reproduced through what a user touches: parameters, topics, services.
+
+The node runs in process with a private Context and the test drives its cycles, so every check is
+deterministic. Defect numbers refer to the hardening issue.
+"""
+
+from prs3_ros.config import ConfigError
+from prs3_ros.conversions import pose_goal_msg
+from prs3_ros.node import Prs3Node, RUNNING, WAITING
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.parameter import Parameter
+from ros_probe import domain_id
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+NAMES = ['slider_1', 'slider_2', 'slider_3']
+
+
+@pytest.fixture
+def context():
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain_id(61))
+    yield ctx
+    rclpy.try_shutdown(context=ctx)
+
+
+def make_node(context, **params):
+    params.setdefault('start_from', 'home')
+    node = Prs3Node(
+        context=context, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()]
+    )
+    node.destroy_timer(node._timer)  # the test drives the cycles
+    return node
+
+
+@pytest.fixture
+def node(context):
+    n = make_node(context)
+    yield n
+    n.destroy_node()
+
+
+def cycles(node, count):
+    for _ in range(count):
+        node._on_cycle()
+
+
+def goal(node, psi, theta, dz=0.0):
+    mech = node.controller.mechanism
+    node._on_goal(pose_goal_msg(psi, theta, mech.home_z + dz, frame_id='prs3_base'))
+
+
+def commanded(node):
+    return tuple(node._msgs['joints'].position)
+
+
+def status(node):
+    s = node.diagnostics_msg().status[0]
+    level = s.level if isinstance(s.level, int) else int.from_bytes(s.level, 'little')
+    return level, s.message, {kv.key: kv.value for kv in s.values}
+
+
+def assert_alive_and_moving(node):
+    """Check that a valid goal after the abuse is reached, inside the stroke."""
+    goal(node, 0.1, -0.05)
+    cycles(node, 600)
+    target = node.controller.mechanism.inverse(0.1, -0.05, node.controller.mechanism.home_z)
+    assert max(abs(a - b) for a, b in zip(commanded(node), target)) < 1e-9
+
+
+@pytest.mark.parametrize(
+    'changes',
+    [
+        [('mechanism.pm1.R_m', 1e308)],
+        [('mechanism.pm1.r_m', 1e308)],
+        [('mechanism.pm1.r_m', -1e308)],
+        [('mechanism.preset', 'pm2'), ('mechanism.pm2.c_m', 0.0)],
+        [('mechanism.preset', 'pm2'), ('mechanism.pm2.c_m', 5e-324)],
+    ],
+    ids=['R=1e308', 'r=1e308', 'r=-1e308', 'pm2 c=0', 'pm2 c=5e-324'],
+)
+def test_defect_1_extreme_geometry_is_refused_and_the_node_lives(node, changes):
+    cycles(node, 2)
+    result = node.set_parameters_atomically([Parameter(k, value=v) for k, v in changes])
+    assert not result.successful and 'mechanism.' in result.reason
+    cycles(node, 2)
+    assert node.controller.mechanism.name == 'pm1'
+    assert_alive_and_moving(node)
+
+
+@pytest.mark.parametrize(
+    'name, value',
+    [
+        ('limits.max_velocity_m_s', [1e-7] * 3),
+        ('limits.max_acceleration_m_s2', [1e-10] * 3),
+        ('limits.max_jerk_m_s3', [1e-15] * 3),
+    ],
+)
+def test_defect_2_limits_ruckig_cannot_plan_with_are_refused(node, name, value):
+    result = node.set_parameters([Parameter(name, value=value)])[0]
+    assert not result.successful, result
+    assert_alive_and_moving(node)
+
+
+def test_defect_3_a_measurement_outside_the_stroke_is_an_error_never_a_command(node):
+    cycles(node, 5)
+    before = commanded(node)
+    lo, hi = node.controller.mechanism.stroke
+    for bad in ([0.15, hi + 0.01, 0.15], [0.1, 0.1, 0.1]):
+        node._on_joint_states(JointState(name=NAMES, position=bad))
+        cycles(node, 5)
+        assert commanded(node) == before
+        level, message, _ = status(node)
+        assert level == 2 and 'joint_states refused' in message and 'stroke' in message
+    assert_alive_and_moving(node)  # not stuck: goals (home included) still work
+    assert node.controller.home() is not None
+
+
+def test_defect_3_a_node_waiting_for_joint_states_starts_only_at_a_valid_one(context):
+    node = make_node(context, start_from='joint_states')
+    try:
+        cycles(node, 5)
+        assert node.mode == WAITING and not node._msgs['joints'].position
+        level, message, _ = status(node)
+        assert level == 1 and 'waiting for joint_states' in message
+        goal(node, 0.1, 0.0)  # refused while nothing is known
+        assert node.controller.last_rejection.limit == 'waiting'
+        node._on_joint_states(JointState(name=NAMES, position=[0.2, 0.2, 0.2]))
+        cycles(node, 5)
+        assert node.mode == WAITING and not node._msgs['joints'].position
+        measured = node.controller.mechanism.inverse(0.05, 0.02, node.controller.mechanism.home_z)
+        node._on_joint_states(JointState(name=NAMES[::-1], position=list(measured[::-1])))
+        cycles(node, 1)
+        assert node.mode == RUNNING
+        assert commanded(node) == tuple(measured)  # the first command is where the drive is
+        assert_alive_and_moving(node)
+    finally:
+        node.destroy_node()
+
+
+def test_defect_4_a_stroke_that_excludes_the_sliders_is_refused(node):
+    cycles(node, 2)
+    home = commanded(node)
+    result = node.set_parameters([Parameter('limits.stroke_m', value=[0.16, 0.19])])[0]
+    assert not result.successful and 'excludes the sliders' in result.reason
+    assert 'leg' in result.reason
+    assert node.set_parameters([Parameter('limits.stroke_m', value=[0.12, 0.18])])[0].successful
+    cycles(node, 2)
+    assert node.controller.mechanism.stroke == (0.12, 0.18) and commanded(node) == home
+    assert_alive_and_moving(node)
+
+
+def test_defect_4_a_change_staged_mid_move_waits_until_the_sliders_are_inside(node):
+    goal(node, 0.25, 0.0)
+    cycles(node, 10)
+    # inside the new stroke now and at the target, so accepted; it applies at rest
+    target = node.controller.trajectory.target
+    lo, hi = min(target + commanded(node)) - 0.002, max(target + commanded(node)) + 0.002
+    assert node.set_parameters([Parameter('limits.stroke_m', value=[lo, hi])])[0].successful
+    cycles(node, 2)
+    assert node.controller.pending_configuration
+    assert 'rest' in status(node)[2]['pending_parameters']
+    cycles(node, 800)
+    assert not node.controller.pending_configuration
+    assert node.controller.mechanism.stroke == pytest.approx((lo, hi))
+
+
+def test_defect_5_duplicate_joint_names_with_different_values_are_refused(context):
+    node = make_node(context, start_from='joint_states')
+    try:
+        home = node.controller.home_joints()
+        node._on_joint_states(
+            JointState(name=NAMES + ['slider_2'], position=list(home) + [home[1] + 0.01])
+        )
+        cycles(node, 3)
+        assert node.mode == WAITING
+        level, message, _ = status(node)
+        assert level == 2 and "lists 'slider_2' twice" in message
+    finally:
+        node.destroy_node()
+
+
+def test_defect_7_integers_for_doubles_at_start_and_at_runtime(context):
+    node = make_node(context, control_rate_hz=250, **{'limits.max_velocity_m_s': [1, 1, 1]})
+    try:
+        assert node.get_parameter('control_rate_hz').value == 250.0
+        assert node.get_parameter('limits.max_velocity_m_s').value == [1.0, 1.0, 1.0]
+        result = node.set_parameters([Parameter('control_rate_hz', value=100)])[0]
+        assert result.successful, result.reason
+        assert node.get_parameter('control_rate_hz').value == 100.0
+        result = node.set_parameters([Parameter('control_rate_hz', value='fast')])[0]
+        assert not result.successful
+    finally:
+        node.destroy_node()
+
+
+def test_defect_7_unknown_parameters_are_refused_at_start(context):
+    with pytest.raises(ConfigError) as err:
+        make_node(context, control_rate_hs=100.0)
+    assert "did you mean 'control_rate_hz'" in str(err.value)
+    with pytest.raises(ConfigError):
+        make_node(context, control_rate_hz='fast')
+
+
+def test_read_only_parameters_cannot_change_at_runtime(node):
+    for name, value in (('axes', 'head_xy'), ('start_from', 'joint_states')):
+        assert not node.set_parameters([Parameter(name, value=value)])[0].successful
+
+
+def call(node, handler):
+    return handler(Trigger.Request(), Trigger.Response())
+
+
+def test_hold_brakes_within_limits_refuses_goals_until_resume(node):
+    goal(node, 0.25, -0.1)
+    cycles(node, 60)
+    assert max(map(abs, node._msgs['joints'].velocity)) > 0.01
+    assert call(node, node._on_hold).success
+    cycles(node, 300)
+    assert max(map(abs, node._msgs['joints'].velocity)) == 0.0
+    stopped = commanded(node)
+    goal(node, 0.0, 0.0)
+    assert node.controller.last_rejection.limit == 'held'
+    cycles(node, 10)
+    assert commanded(node) == stopped
+    assert not call(node, node._on_home).success
+    assert call(node, node._on_resume).success
+    assert call(node, node._on_home).success
+    cycles(node, 600)
+    home = node.controller.home_joints()
+    assert max(abs(a - b) for a, b in zip(commanded(node), home)) < 1e-9
+    assert node._in_position is True
+
+
+def test_in_position_is_latched_and_follows_the_goal(node):
+    cycles(node, 3)
+    assert node._in_position is False  # nothing asked yet
+    goal(node, 0.1, 0.1)
+    cycles(node, 5)
+    assert node._in_position is False
+    cycles(node, 600)
+    assert node._in_position is True
+    # a measured drive far from the goal keeps it false
+    far = [v + 1e-3 for v in commanded(node)]
+    node._on_joint_states(JointState(name=NAMES, position=far))
+    cycles(node, 2)
+    assert node._in_position is False
