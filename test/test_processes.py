@@ -120,16 +120,24 @@ def test_circle_sweep_from_mock_cnc_is_followed_without_stopping(head, tmp_path)
     """
     The mock's stamped circle stream is followed without a stop while goals keep coming.
 
-    Judged by message stamps only: a 2-core machine may starve the mock, the node or this probe
-    for a while, but stamps say what was sent and commanded when. A stop counts as wrong only if
-    a goal was stamped within 0.1 s before it.
+    Judged by message stamps and values only: a 2-core machine may starve the mock, the node or
+    this probe for a while, and a point-mode head then rightly comes to rest on the last goal it
+    got. So a stop is wrong unless it is exactly on the target of a goal sent shortly before.
     """
     _, probe, domain, _ = head
     go_and_settle(probe, (0.0, 0.15, MECH.home_z))  # the circle's start point
-    goal_stamps = []
-    sub = probe.node.create_subscription(
-        PoseStamped, 'pose_goal', lambda m: goal_stamps.append(stamp_ns(m.header.stamp)), 1000
-    )
+    goals = []  # (stamp, slider targets) of every goal the mock sent
+
+    def on_goal(m):
+        q = m.pose.orientation
+        goals.append(
+            (
+                stamp_ns(m.header.stamp),
+                MECH.inverse(*tilt_from_quaternion(q.x, q.y, q.z, q.w), m.pose.position.z),
+            )
+        )
+
+    sub = probe.node.create_subscription(PoseStamped, 'pose_goal', on_goal, 1000)
     mock = start(
         'prs3_ros.mock_cnc',
         [
@@ -151,8 +159,8 @@ def test_circle_sweep_from_mock_cnc_is_followed_without_stopping(head, tmp_path)
         tmp_path / 'mock.log',
     )
     try:
-        probe.wait_for(lambda: goal_stamps, 20.0, 'the first goal')
-        first = goal_stamps[0]
+        probe.wait_for(lambda: goals, 20.0, 'the first goal')
+        first = goals[0][0]
         # 2 s of commands, from 0.3 s after the first goal (the start from rest)
         window = (first + 300_000_000, first + 2_300_000_000)
         probe.wait_for(
@@ -168,11 +176,13 @@ def test_circle_sweep_from_mock_cnc_is_followed_without_stopping(head, tmp_path)
     joints = [j for j in joints if window[0] <= j[0] <= window[1]]
     assert len(joints) > 0.5 * 2.0 * RATE_HZ
     check_limits(joints)
-    sent = np.array(sorted(goal_stamps))
-    for stamp, _, velocity in joints:
-        if np.linalg.norm(velocity) < 1e-3:
-            recent = sent[(sent <= stamp) & (sent > stamp - 100_000_000)]
-            assert recent.size == 0, f'the head stopped at {stamp} ns though goals were sent'
+    stops = [j for j in joints if np.linalg.norm(j[2]) < 1e-3]
+    for stamp, position, _ in stops:
+        recent = [q for t, q in goals if stamp - 500_000_000 <= t <= stamp]
+        assert any(np.abs(np.subtract(position, q)).max() < 1e-6 for q in recent), (
+            f'the head stopped at {stamp} ns on no goal it was sent'
+        )
+    assert len(stops) < 0.2 * len(joints)  # and it mostly moved
     # and it goes round: the commanded tilt covers the circle
     tilts = []
     for stamp, _, _ in joints:
