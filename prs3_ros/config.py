@@ -34,7 +34,9 @@ import math
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-from .kinematics import Leg, Mechanism, pm1, pm2
+import numpy as np
+
+from .kinematics import ConvergenceError, Leg, Mechanism, pm1, pm2
 
 __all__ = [
     'ConfigError',
@@ -147,7 +149,7 @@ PARAMETERS: dict[str, ParamSpec] = {
     'mechanism.custom.length_m': ParamSpec([0.2] * 3, 'custom legs: link lengths [m]', _LEN, 3),
     'limits.stroke_m': ParamSpec([0.105, 0.195], 'slider stroke [min, max] [m]', _COORD, 2),
     'limits.tilt_max_rad': ParamSpec(
-        [math.radians(60.0)] * 2, 'tilt limits [|psi| max, |theta| max] [rad]', (1e-3, 1.4), 2
+        [math.radians(30.0)] * 2, 'tilt limits [|psi| max, |theta| max] [rad]', (1e-3, 1.4), 2
     ),
     'limits.cone_max_rad': ParamSpec(
         0.0, 'spherical-joint cone half-angle [rad]; 0 disables the check', (0.0, math.pi)
@@ -238,6 +240,50 @@ PARAMETERS: dict[str, ParamSpec] = {
         "state arrives, then that state) or 'home' (home at once); start-up only",
         choices=('joint_states', 'home'),
         read_only=True,
+    ),
+    'tracking': ParamSpec(
+        'stream',
+        "'stream': stamped goals that form a stream are followed without lag (a single goal, "
+        "a step and a stream's end are planned to rest); 'point': every goal planned to rest",
+        choices=('stream', 'point'),
+    ),
+    'stream.fit_window_s': ParamSpec(
+        0.03, 'stream: goals stamped this long before the newest are fitted [s]', (0.001, 1.0)
+    ),
+    'stream.delay_s': ParamSpec(
+        0.0, 'stream: the reference is evaluated this long in the past [s]', (0.0, 0.5)
+    ),
+    'stream.timeout_s': ParamSpec(
+        0.1,
+        'stream: a stream without a goal for this long has ended and is brought to rest on its '
+        'last goal; shorter holes are bridged by extrapolation [s]',
+        (0.001, 10.0),
+    ),
+    'stream.max_fit_window_s': ParamSpec(
+        0.1,
+        'stream: where goals are noisy the fit window grows up to this [s]',
+        (0.001, 1.0),
+    ),
+    'stream.step_threshold_m': ParamSpec(
+        1e-3,
+        'stream: a goal this far from where the stream was going, in any joint, is a step '
+        'and planned to rest [m]',
+        (1e-7, 1.0),
+    ),
+    'stream.bandwidth_hz': ParamSpec(
+        30.0,
+        'stream: bandwidth of the small-error correction (lowered automatically where '
+        'goals are noisy) [Hz]',
+        (0.0, 200.0),
+    ),
+    'stream.jerk_bandwidth_hz': ParamSpec(
+        2.0, "stream: bandwidth of the estimate of the stream's jerk [Hz]", (0.0, 100.0)
+    ),
+    'stream.stamp_tolerance_s': ParamSpec(
+        0.5,
+        'stream: a goal stamp further than this from its arrival time is replaced by the '
+        'arrival time, with a WARN [s]',
+        (1e-3, 60.0),
     ),
     'in_position_tolerance_m': ParamSpec(
         1e-6,
@@ -508,6 +554,7 @@ def mechanism_from_params(params: Mapping[str, Any]) -> Mechanism:
             )
             mech = Mechanism(legs=legs, **common)
         _check_home(mech)
+        _check_tilt_range(mech)
     except ConfigError:
         raise
     except Exception as exc:  # noqa: B902 - any failure of the kinematics is a refused geometry
@@ -529,6 +576,41 @@ def _check_home(mech: Mechanism) -> None:
     back = mech.forward(d, home)
     if max(abs(a - b) for a, b in zip(back, home)) > 1e-9:
         raise ValueError('forward kinematics does not return the home pose')
+
+
+#: Grid of the tilt range searched for a singularity at start-up (per tilt, per height).
+TILT_CHECK_POINTS = 9
+
+
+def _check_tilt_range(mech: Mechanism) -> None:
+    """
+    Refuse a mechanism with a singularity inside its tilt range.
+
+    Across a singularity the sliders fold back: two poses a few hundredths of a radian apart
+    take the same slider positions, and the forward kinematics may return either. The
+    Jacobian's determinant keeps the sign it has at home everywhere on a grid of the tilt
+    range at three heights (home, and a quarter of the stroke above and below it), or the
+    range crosses a singularity. Poses the inverse refuses are left out.
+    """
+    home = mech.home
+    sign = math.copysign(1.0, float(np.linalg.det(mech.jacobian(*home))))
+    quarter = 0.25 * (mech.stroke[1] - mech.stroke[0])
+    tilts = [np.linspace(-t, t, TILT_CHECK_POINTS) for t in mech.tilt_max]
+    for z in (home[2], home[2] - quarter, home[2] + quarter):
+        for psi in tilts[0]:
+            for theta in tilts[1]:
+                try:
+                    mech.inverse_tuple(psi, theta, z)
+                    det = float(np.linalg.det(mech.jacobian(psi, theta, z)))
+                except (ValueError, ConvergenceError):  # unreachable there: left out
+                    continue
+                if not det * sign > 0.0:
+                    raise ValueError(
+                        f'the tilt range crosses a singularity: at psi = {psi:.4g} rad, '
+                        f'theta = {theta:.4g} rad, z = {z:.4g} m the sliders fold back (the '
+                        "Jacobian's determinant changed sign from home); reduce "
+                        'limits.tilt_max_rad or change the geometry'
+                    )
 
 
 @dataclass(frozen=True)
@@ -646,6 +728,9 @@ class Settings:
     machine_frame: str
     start_from: str
     in_position_tolerance_m: float
+    tracking: str
+    stream: Any  # prs3_ros.tracking.StreamSettings
+    stamp_tolerance_s: float
 
     @property
     def five_axis(self) -> bool:
@@ -663,7 +748,7 @@ def build_settings(params: Mapping[str, Any]) -> Settings:
     unknown = unknown_parameters(list(params))
     if unknown:
         raise ConfigError(unknown_message(unknown), parameter=unknown[0])
-    from .trajectory import check_plannable  # ruckig; imported here, config stays light
+    from .trajectory import check_plannable
 
     axes = _choice(params, 'axes')
     mechanism = mechanism_from_params(params)
@@ -711,4 +796,24 @@ def build_settings(params: Mapping[str, Any]) -> Settings:
         machine_frame=_get(params, 'machine_frame'),
         start_from=_choice(params, 'start_from'),
         in_position_tolerance_m=_float(params, 'in_position_tolerance_m'),
+        tracking=_choice(params, 'tracking'),
+        stream=_stream_settings(params),
+        stamp_tolerance_s=_float(params, 'stream.stamp_tolerance_s'),
     )
+
+
+def _stream_settings(params: dict):
+    from .tracking import StreamSettings  # ruckig; imported here, config stays light
+
+    try:
+        return StreamSettings(
+            fit_window_s=_float(params, 'stream.fit_window_s'),
+            delay_s=_float(params, 'stream.delay_s'),
+            timeout_s=_float(params, 'stream.timeout_s'),
+            max_fit_window_s=_float(params, 'stream.max_fit_window_s'),
+            step_threshold_m=_float(params, 'stream.step_threshold_m'),
+            bandwidth_hz=_float(params, 'stream.bandwidth_hz'),
+            jerk_bandwidth_hz=_float(params, 'stream.jerk_bandwidth_hz'),
+        )
+    except ValueError as exc:
+        raise ConfigError(f'stream: {exc}') from None

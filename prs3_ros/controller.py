@@ -30,6 +30,7 @@ from typing import Sequence
 
 from .config import MotionLimits
 from .kinematics import ConvergenceError, LimitError, Mechanism, WorkspaceError
+from .tracking import MAX_LATE_PERIODS, StreamSettings, StreamTracker
 from .trajectory import PlanError, SliderState, SliderTrajectory
 
 __all__ = [
@@ -108,6 +109,7 @@ class ControllerBase:
         self.held = False
         self.goal_target: tuple[float, ...] | None = None
         self.pending_reason: str | None = None
+        self._joints_drive = False  # five-axis tool interpolation: the joint planner drives
 
     # ------------------------------------------------------------------ goals
     def reject(self, message: str, *, limit: str) -> GoalRejected:
@@ -153,9 +155,127 @@ class ControllerBase:
         self.last_rejection = None
         self.goal_target = tuple(target)
 
+    # ------------------------------------------------------------------ streams
+    def _setup_stream(
+        self,
+        limits: MotionLimits,
+        bounds,
+        cycle_time_s: float,
+        tracking: str,
+        stream: StreamSettings | None,
+    ) -> None:
+        if tracking not in ('stream', 'point'):
+            raise ValueError(f"tracking must be 'stream' or 'point', got {tracking!r}")
+        self.tracking = tracking
+        self.tracker = StreamTracker(limits, bounds, cycle_time_s=cycle_time_s, settings=stream)
+        self._final_target: tuple[float, ...] | None = None
+        self._clock = 0.0
+        self._clock_given: float | None = None  # the last time a caller gave
+        self._elapsed_s = cycle_time_s
+
+    @property
+    def moving(self) -> bool:
+        """Tell whether the head is commanded to move (a plan, a stream, a final approach)."""
+        return self.trajectory.moving or self.tracker.active or self._final_target is not None
+
+    def _offer(self, stamp_s: float | None, target: Sequence[float]) -> bool:
+        """
+        Return True when the stream tracker takes the goal, False when it is to be planned.
+
+        In ``tracking: point``, or without a stamp, every goal is planned rest-to-rest.
+        """
+        if self.tracking != 'stream' or stamp_s is None:
+            self.tracker.active = False
+            return False
+        was_tracking = self.tracker.active
+        if not self.tracker.offer(stamp_s, target):
+            return False
+        if not was_tracking:
+            state = self.joints.state
+            self.tracker.engage(state, self._clock_given)  # the state is that cycle's
+            self.joints.reset(state.position, state.velocity, state.acceleration)
+        self._final_target = None
+        return True
+
+    def _stream_state(self, now_s: float) -> SliderState | None:
+        """Advance the stream tracker; return its command, or None when it does not drive."""
+        if self._final_target is not None and not self.joints.moving:
+            target, self._final_target = self._final_target, None
+            self._plan_joints(target)
+        if not self.tracker.active:
+            return None
+        s = self.tracker.step(now_s)
+        if s is None:  # the stream ended: come to rest exactly on its last setpoint
+            self._plan_joints(self.tracker.reference.newest)
+            return None
+        self.joints.adopt(s)
+        return s
+
+    def set_tracking(self, tracking: str, stream: StreamSettings) -> None:
+        """
+        Follow streams (``'stream'``) or plan every goal to rest (``'point'``) from now on.
+
+        Safe at once (no limit changes): a stream being followed when ``'point'`` is chosen ends
+        as a stream ends, at rest on its last goal.
+        """
+        if tracking not in ('stream', 'point'):
+            raise ValueError(f"tracking must be 'stream' or 'point', got {tracking!r}")
+        self.tracking = tracking
+        self.tracker.set_settings(stream)
+        if tracking == 'point' and self.tracker.active:
+            self.tracker.active = False
+            self._plan_joints(self.tracker.reference.newest)
+
+    def _plan_joints(self, target) -> None:
+        """Plan the joints to ``target`` at rest; if that would overshoot, stop first."""
+        self._joints_drive = True
+        try:
+            self.joints.plan(target)
+        except PlanError:
+            self.joints.hold()
+            self._final_target = tuple(target)
+
+    def _now(self, now_s: float | None) -> float:
+        """
+        Return the cycle's time: the caller's clock, else the controller's own.
+
+        Sets :attr:`_elapsed_s`, the time since the last cycle, which the plans advance by.
+        """
+        period = self.joints.cycle_time_s
+        if now_s is None:
+            self._elapsed_s = period
+            self._clock += period
+        else:
+            now_s = float(now_s)
+            elapsed = period if self._clock_given is None else now_s - self._clock_given
+            self._elapsed_s = min(MAX_LATE_PERIODS * period, max(0.0, elapsed))
+            self._clock = self._clock_given = now_s
+        return self._clock
+
+    def stream_status(self, now_s: float | None = None) -> dict[str, float | int | str]:
+        """Return the stream tracker's figures for /diagnostics."""
+        t = self.tracker
+        ref = t.reference
+        period = ref.period_s
+        now = self._clock if now_s is None else now_s
+        return {
+            'tracking': self.tracking,
+            'stream_active': t.active,
+            'stream_rate_hz': 0.0 if not period else 1.0 / period,
+            'stream_extrapolation_age_s': (now - ref.newest_t) if ref.newest is not None else 0.0,
+            'stream_steps': t.steps,
+            'stream_brakes': t.brakes,
+            'stream_ends': t.stream_ends,
+            'stream_fallbacks': t.fallbacks,
+        }
+
     # ------------------------------------------------------------------ hold and resume
     def hold(self, reason: str = 'hold requested') -> None:
         """Decelerate to rest within the limits and refuse goals until :meth:`resume`."""
+        if self.tracker.active:  # the joints, not a tool-space plan, know where the head is
+            self._joints_drive = True
+        self.tracker.active = False
+        self._final_target = None
         self._brake()
         self.held = True
         self.holds += 1
@@ -209,7 +329,7 @@ class ControllerBase:
         were interrupted. Raises :class:`MeasurementRejected` and keeps the state when the
         measurement is refused (see :meth:`check_measured`) or a plan is running.
         """
-        if self.trajectory.moving:
+        if self.moving:
             raise MeasurementRejected(
                 'cannot restart at a measurement while moving', limit='moving'
             )
@@ -228,6 +348,11 @@ class ControllerBase:
         self._reset_to(position, self._solve_measured(position))
         self.goal_target = None
 
+    def _stop_stream(self) -> None:
+        self.tracker.active = False
+        self.tracker.braking = False
+        self._final_target = None
+
     # ------------------------------------------------------------------ monitoring
     def in_position(self, tolerance: float, measured: Sequence[float] | None = None) -> bool:
         """
@@ -237,7 +362,7 @@ class ControllerBase:
         """
         target = self.goal_target
         state = self.joints.state
-        if target is None or self.trajectory.moving or any(v != 0.0 for v in state.velocity):
+        if target is None or self.moving or any(v != 0.0 for v in state.velocity):
             return False
         for values in (state.position, measured):
             if values is not None and max(abs(a - b) for a, b in zip(values, target)) > tolerance:
@@ -274,6 +399,9 @@ class SpindleHeadController(ControllerBase):
     :param limits: per-slider velocity, acceleration and jerk limits.
     :param cycle_time_s: control period (s).
     :param start: initial slider positions (m); default the mechanism's home.
+    :param tracking: ``'stream'`` (stamped goals are followed as a stream, see
+        :mod:`prs3_ros.tracking`) or ``'point'`` (every goal planned to rest).
+    :param stream: how streams are followed.
     """
 
     def __init__(
@@ -283,6 +411,8 @@ class SpindleHeadController(ControllerBase):
         *,
         cycle_time_s: float,
         start: Sequence[float] | None = None,
+        tracking: str = 'stream',
+        stream: StreamSettings | None = None,
     ) -> None:
         super().__init__()
         self.mechanism = mechanism
@@ -293,6 +423,7 @@ class SpindleHeadController(ControllerBase):
             cycle_time_s=cycle_time_s,
             start=self.home_joints() if start is None else start,
         )
+        self._setup_stream(limits, [mechanism.stroke] * 3, cycle_time_s, tracking, stream)
         self._pending: tuple[Mechanism, MotionLimits] | None = None
         self._pose = self._solve_pose(self.trajectory.state.position, None)
         self._previous_pose = self._pose
@@ -312,28 +443,37 @@ class SpindleHeadController(ControllerBase):
         return self._solve_pose(position, self._pose[:3])
 
     def _reset_to(self, position, pose) -> None:
+        self._stop_stream()
         self.trajectory.reset(position)
         self._pose = self._previous_pose = pose
 
     def _brake(self) -> None:
         self.trajectory.hold()
 
-    def submit(self, psi: float, theta: float, z: float) -> tuple[float, float, float]:
+    def submit(
+        self, psi: float, theta: float, z: float, stamp_s: float | None = None
+    ) -> tuple[float, float, float]:
         """
-        Check a goal and, if it passes, re-plan towards it from the current commanded state.
+        Check a goal and, if it passes, move towards it from the current commanded state.
 
-        Returns the slider targets (m). Raises :class:`GoalRejected` with the reason otherwise; the
-        running motion then continues unchanged. A ruckig failure makes the head brake to rest.
+        ``stamp_s`` is the goal's time on the clock :meth:`step` is given: with it, in
+        ``tracking: stream``, goals that form a stream are followed (:mod:`prs3_ros.tracking`);
+        otherwise, and for a stream's first goal, a step or a stationary stream, the head re-plans
+        to the goal at rest. Returns the slider targets (m). Raises :class:`GoalRejected` with the
+        reason otherwise; the running motion then continues unchanged. A ruckig failure makes the
+        head brake to rest.
         """
         self._check_accepting()
         try:
             target = self.mechanism.inverse_tuple(psi, theta, z)
         except WorkspaceError as exc:
             raise self._rejected_limit(exc) from None
-        try:
-            self.trajectory.plan(target)
-        except PlanError as exc:
-            raise self._rejected_plan(exc, self.trajectory) from None
+        if not self._offer(stamp_s, target):
+            try:
+                self.trajectory.plan(target)
+            except PlanError as exc:
+                raise self._rejected_plan(exc, self.trajectory) from None
+            self._final_target = None
         self._accepted(target)
         return target
 
@@ -380,7 +520,7 @@ class SpindleHeadController(ControllerBase):
     def _apply_pending(self) -> bool:
         if self._pending is None:
             return False
-        if self.trajectory.moving:
+        if self.moving:
             self.pending_reason = 'waiting for the head to come to rest'
             return False
         mechanism, limits = self._pending
@@ -393,6 +533,7 @@ class SpindleHeadController(ControllerBase):
         self.mechanism = mechanism
         self.limits = limits
         self.trajectory.set_limits(limits, mechanism.stroke)
+        self.tracker.set_limits(limits, [mechanism.stroke] * 3)
         self._pose = self._previous_pose = self._solve_pose(
             self.trajectory.state.position, self._pose[:3]
         )
@@ -409,18 +550,20 @@ class SpindleHeadController(ControllerBase):
         self._last_iterations = res.iterations
         return (res.psi, res.theta, res.z, res.x, res.y, res.phi)
 
-    def step(self) -> CycleOutput:
+    def step(self, now_s: float | None = None) -> CycleOutput:
         """
-        Run one control cycle.
+        Run one control cycle for the time ``now_s`` (default: one period after the last).
 
-        Advance the plan, then solve the forward kinematics of the commanded sliders, seeded from
-        the previous cycle.
+        Advance the stream or the plan, then solve the forward kinematics of the commanded
+        sliders, seeded from the previous cycle.
 
         Never returns a non-finite value: a failed forward solve keeps the last valid pose
         (and counts in :attr:`fk_failures`).
         """
         self._apply_pending()
-        state = self.trajectory.step()
+        state = self._stream_state(self._now(now_s))
+        if state is None:
+            state = self.trajectory.step(self._elapsed_s)
         iterations = -1
         # Seed from the previous cycle's solution, extrapolated linearly along the last step: in
         # smooth motion that guess is second-order close, and one Newton step lands on 1e-12 m.
@@ -439,14 +582,22 @@ class SpindleHeadController(ControllerBase):
         if pose is not None:
             self._previous_pose, self._pose = last, pose
         psi, theta, z, x, y, phi = self._pose
-        return CycleOutput(state, psi, theta, z, x, y, phi, iterations, self.trajectory.moving)
+        return CycleOutput(state, psi, theta, z, x, y, phi, iterations, self.moving)
 
     def set_cycle_time(self, cycle_time_s: float) -> None:
         """Use a new control period from the next cycle on."""
         self.trajectory.set_cycle_time(cycle_time_s)
+        self.tracker.set_cycle_time(cycle_time_s)
 
     def sample(self, period_s: float):
-        """Sample the rest of the running plan every ``period_s`` (for JointTrajectory output)."""
+        """
+        Sample the rest of the running plan every ``period_s`` (for JointTrajectory output).
+
+        While a stream is followed there is no plan: the current command, one period ahead (the
+        streaming form JointTrajectoryController and MoveIt Servo use).
+        """
+        if self.tracker.active:
+            return [(self.joints.cycle_time_s, self.joints.state)]
         return self.trajectory.sample(period_s)
 
     # ------------------------------------------------------------------ monitoring

@@ -34,6 +34,7 @@ from .config import MotionLimits
 from .controller import bounds_violation, ControllerBase, near_limit_notes
 from .kinematics import ConvergenceError, WorkspaceError
 from .tcp import Machine
+from .tracking import StreamSettings
 from .trajectory import PlanError, SliderState, SliderTrajectory
 
 __all__ = ['FiveAxisController', 'FiveAxisOutput', 'JOINTS', 'TOOL_COORDINATES']
@@ -94,6 +95,11 @@ class FiveAxisController(ControllerBase):
     :param cycle_time_s: control period (s).
     :param interpolation: ``"joint"`` or ``"tool"``.
     :param start: initial joints; default X = Y = 0 (or mid-travel) and the head at home.
+    :param tracking: ``'stream'`` or ``'point'``, as for the head controller. A stream is
+        followed in joint space (the exact tip inverse of every goal); a goal from rest follows
+        ``interpolation``; what is planned from a moving tracked state (a step, a stream's end, a
+        brake) is a joint-space plan.
+    :param stream: how streams are followed.
     """
 
     def __init__(
@@ -105,6 +111,8 @@ class FiveAxisController(ControllerBase):
         cycle_time_s: float,
         interpolation: str = 'joint',
         start: Sequence[float] | None = None,
+        tracking: str = 'stream',
+        stream: StreamSettings | None = None,
     ) -> None:
         if joint_limits.dofs != 5 or tool_limits.dofs != 5:
             raise ValueError('five-axis limits need five values each')
@@ -132,7 +140,10 @@ class FiveAxisController(ControllerBase):
             bound_labels=('', '', '', 'tilt', 'tilt'),
             phase_sync=True,
         )
-        self._joint_brake = False  # tool interpolation braking in joint space (see _brake)
+        # in tool interpolation, the joint planner drives while a stream is followed or ends and
+        # while the head brakes in joint space (see _brake)
+        self._joints_drive = False
+        self._setup_stream(joint_limits, machine.bounds, cycle_time_s, tracking, stream)
         self.moves_completed = 0
         self.last_move_deviation_m: float | None = None
         self.last_limit_scale = 1.0
@@ -178,10 +189,14 @@ class FiveAxisController(ControllerBase):
     @property
     def trajectory(self) -> SliderTrajectory:
         """Return the planner that drives the joints now."""
-        return self.tool if self.interpolation == 'tool' and not self._joint_brake else self.joints
+        if self.interpolation == 'tool' and not self._joints_drive and not self.tracker.active:
+            return self.tool
+        return self.joints
 
     # ------------------------------------------------------------------ goals
-    def submit(self, tip: Sequence[float], psi: float, theta: float) -> tuple[float, ...]:
+    def submit(
+        self, tip: Sequence[float], psi: float, theta: float, stamp_s: float | None = None
+    ) -> tuple[float, ...]:
         """
         Check a tool-tip goal (tip in {M}, tool axis at tilt ``(psi, theta)``) and move towards it.
 
@@ -196,9 +211,17 @@ class FiveAxisController(ControllerBase):
             raise self._rejected_limit(exc) from None
         except ConvergenceError as exc:
             raise self._reject(str(exc), limit='reach') from None
+        moving_in_joints = self.tracker.active or self._joints_drive
+        if self._offer(stamp_s, target):
+            self._move = None  # a stream has no straight line between goals to measure against
+            self._accepted(target)
+            return target
         try:
             if self.interpolation == 'joint':
                 self.joints.plan(target)
+            elif moving_in_joints:  # from a moving tracked state: only the joints know it
+                self.joints.plan(target)
+                self._joints_drive = True
             else:
                 self._plan_tool(tip, float(psi), float(theta))
         except PlanError as exc:
@@ -207,6 +230,7 @@ class FiveAxisController(ControllerBase):
             raise self._rejected_limit(
                 exc, prefix='the straight tool path leaves the workspace: '
             ) from None
+        self._final_target = None
         self._start_move(tip)
         self._accepted(target)
         return target
@@ -379,6 +403,7 @@ class FiveAxisController(ControllerBase):
         self.interpolation = interpolation
         self.joints.set_limits(joint_limits, machine.bounds)
         self.tool.set_limits(tool_limits, self._tool_bounds())
+        self.tracker.set_limits(joint_limits, machine.bounds)
         self._reset_to(self._out.state.position, self._solve_measured(self._out.state.position))
         return True
 
@@ -386,6 +411,7 @@ class FiveAxisController(ControllerBase):
         """Use a new control period from the next cycle on."""
         self.joints.set_cycle_time(cycle_time_s)
         self.tool.set_cycle_time(cycle_time_s)
+        self.tracker.set_cycle_time(cycle_time_s)
 
     # ------------------------------------------------------------------ measured states
     def _solve_measured(self, position):
@@ -407,7 +433,8 @@ class FiveAxisController(ControllerBase):
             0.0,
         )
         self._move = None
-        self._joint_brake = False
+        self._joints_drive = False
+        self._stop_stream()
         self._sync_tool()
 
     def _brake(self) -> None:
@@ -418,7 +445,7 @@ class FiveAxisController(ControllerBase):
         joint inside its own velocity and acceleration limits; otherwise, and in joint
         interpolation, it is a joint-space stop, which ruckig holds to the joint limits exactly.
         """
-        if self.interpolation == 'tool' and not self._joint_brake:
+        if self.interpolation == 'tool' and not self._joints_drive:
             try:
                 trajectory = self.tool.stop_plan()
                 if self._joint_limit_ratio(trajectory) <= 1.0:
@@ -426,17 +453,24 @@ class FiveAxisController(ControllerBase):
                     return
             except (PlanError, WorkspaceError, ConvergenceError):
                 pass
-            self._joint_brake = True
+            self._joints_drive = True
             self._move = None  # the tip leaves the line while it brakes
         self.joints.hold()
 
     # ------------------------------------------------------------------ the cycle
-    def step(self) -> FiveAxisOutput:
-        """Run one control cycle; never non-finite (a failed solve keeps the last pose)."""
+    def step(self, now_s: float | None = None) -> FiveAxisOutput:
+        """
+        Run one control cycle for the time ``now_s`` (default: one period after the last).
+
+        Never non-finite: a failed solve keeps the last pose.
+        """
         self._apply_pending()
         last = self._out
         try:
-            if self.interpolation == 'tool' and not self._joint_brake:
+            state = self._stream_state(self._now(now_s))
+            if state is not None:
+                out = self._output_for(state, True)
+            elif self.interpolation == 'tool' and not self._joints_drive:
                 out = self._step_tool()
             else:
                 out = self._step_joint()
@@ -473,13 +507,16 @@ class FiveAxisController(ControllerBase):
             if not out.moving:
                 self._finish_move()
         self._previous, self._out = last, out
-        if self._joint_brake and not out.moving:  # stopped: tool interpolation takes over again
-            self._joint_brake = False
+        if self._joints_drive and not self.moving:  # at rest: tool interpolation takes over again
+            self._joints_drive = False
             self._sync_tool()
         return out
 
     def _step_joint(self) -> FiveAxisOutput:
-        state = self.joints.step()
+        return self._output_for(self.joints.step(self._elapsed_s), self.moving)
+
+    def _output_for(self, state: SliderState, moving: bool) -> FiveAxisOutput:
+        """Solve the forward kinematics of commanded joints, seeded from the last cycles."""
         last, before = self._out, self._previous
         guess = (
             2.0 * last.psi - before.psi,
@@ -500,16 +537,21 @@ class FiveAxisController(ControllerBase):
             pose.y,
             pose.phi,
             pose.iterations,
-            self.joints.moving,
+            moving,
             0.0,
         )
 
     def _step_tool(self) -> FiveAxisOutput:
-        s = self.tool.step()
+        s = self.tool.step(self._elapsed_s)
         tip, psi, theta = s.position[:3], s.position[3], s.position[4]
         q, vel, (_, _, z, x, y, phi) = self._joints_at(s.position, s.velocity)
-        dt = self.tool.cycle_time_s
-        acc = tuple((v - w) / dt for v, w in zip(vel, self._out.state.velocity))
+        dt = self._elapsed_s
+        last = self._out.state
+        acc = (
+            tuple((v - w) / dt for v, w in zip(vel, last.velocity))
+            if dt > 0.0
+            else last.acceleration
+        )
         state = SliderState(q, vel, acc)
         self.joints.reset(q, vel, acc)  # the joint planner follows, to take over in joint mode
         return FiveAxisOutput(
@@ -519,7 +561,9 @@ class FiveAxisController(ControllerBase):
     # ------------------------------------------------------------------ output helpers
     def sample(self, period_s: float) -> list[tuple[float, SliderState]]:
         """Sample the rest of the running plan as joint states every ``period_s``."""
-        if self.interpolation == 'joint':
+        if self.tracker.active:  # a stream: the current command, one period ahead
+            return [(self.joints.cycle_time_s, self.joints.state)]
+        if self.trajectory is self.joints:
             return self.joints.sample(period_s)
         out = []
         prev_t, prev_v = 0.0, self._out.state.velocity

@@ -32,10 +32,11 @@ Conventions
   (``d_i = u.w - sqrt((u.w)^2 - |w|^2 + L^2)`` with ``w = p + T s'_i - b_i``); ``"below"`` takes
   the other.
 
-Two speeds ---------- Array arguments go through vectorised numpy (analysis, workspace maps).
-Python floats go through plain ``math`` code with an analytic Jacobian (the control cycle: one
-inverse and one seeded forward per cycle), because numpy's per-call overhead would dominate scalar
-work.
+Two speeds
+----------
+Array arguments go through vectorised numpy (analysis, workspace maps). Python floats go through
+plain ``math`` code with an analytic Jacobian (the control cycle: one inverse and one seeded
+forward per cycle), because numpy's per-call overhead would dominate scalar work.
 """
 
 from __future__ import annotations
@@ -762,6 +763,10 @@ class Mechanism:
         else:
             psi, theta, z = (float(v) for v in guess)
         err = math.inf
+        # The first evaluation comes with the Jacobian (a seeded control-cycle solve almost always
+        # takes one step); later ones without it, as Newton's quadratic convergence makes them
+        # the converged one. One step then costs one evaluation with the Jacobian, one without.
+        with_jacobian = True
         for it in range(max_iterations + 1):
             try:
                 if not (
@@ -777,16 +782,20 @@ class Mechanism:
                         iterations=it,
                         residual=err,
                     )
-                (e0, e1, e2), par = self._kinematics(psi, theta, z, jacobian=False, check=False)
+                kin = self._kinematics(psi, theta, z, jacobian=with_jacobian, check=False)
+                (e0, e1, e2), par = kin[0], kin[1]
                 f0, f1, f2 = e0 - d0, e1 - d1, e2 - d2
                 err = max(abs(f0), abs(f1), abs(f2))
                 if err <= tol_m:
                     return ForwardResult(psi, theta, z, par[0], par[1], par[2], it, err)
                 if it == max_iterations:
                     break
-                # the Jacobian only when a step is needed: the converged pose costs one plain
-                # inverse
-                _, _, jac = self._kinematics(psi, theta, z, jacobian=True, check=False)
+                jac = (
+                    kin[2]
+                    if with_jacobian
+                    else self._kinematics(psi, theta, z, jacobian=True, check=False)[2]
+                )
+                with_jacobian = False
             except ConvergenceError as exc:
                 raise ConvergenceError(
                     f'forward kinematics diverged after {it} iterations for '

@@ -187,6 +187,12 @@ class SliderTrajectory:
         self._trajectory = None
         self._elapsed = 0.0
 
+    def adopt(self, state: SliderState) -> None:
+        """Take a state computed elsewhere (the stream tracker's) as commanded; drop any plan."""
+        self._state = state
+        self._trajectory = None
+        self._elapsed = 0.0
+
     @property
     def state(self) -> SliderState:
         """Return the commanded state of the last cycle."""
@@ -346,11 +352,16 @@ class SliderTrajectory:
         self.cycle_time_s = float(cycle_time_s)
 
     # ------------------------------------------------------------------ sampling
-    def step(self) -> SliderState:
-        """Advance one control period and return the new commanded state."""
+    def step(self, elapsed_s: float | None = None) -> SliderState:
+        """
+        Advance by ``elapsed_s`` (default one control period); return the new commanded state.
+
+        The node passes the time since the last cycle, so each command is the plan's state at its
+        own cycle's time: a late cycle commands where the plan is by then.
+        """
         if self._trajectory is None:
             return self._state
-        self._elapsed += self.cycle_time_s
+        self._elapsed += self.cycle_time_s if elapsed_s is None else elapsed_s
         duration = self._trajectory.duration
         if self._elapsed >= duration:
             pos, _, _ = self._trajectory.at_time(duration)

@@ -101,6 +101,29 @@ def test_geometry_inside_the_bounds_but_unusable_is_refused_as_a_family():
     assert err.value.parameter == 'mechanism.custom.*'
 
 
+FOLDING_PM2 = {  # found by test_properties: every value in range, a singularity at psi = -0.33
+    'mechanism.preset': 'pm2',
+    'mechanism.leg_length_m': 0.228515625,
+    'limits.tilt_max_rad': [0.34375, 0.34375],
+    'limits.stroke_m': [0.0, 0.5],
+    'mechanism.pm2.a_m': 0.25,
+    'mechanism.pm2.b_m': 0.271484375,
+    'mechanism.pm2.c_m': 0.25,
+    'mechanism.pm2.e_m': 0.05859375,
+}
+
+
+def test_a_tilt_range_across_a_singularity_is_refused():
+    with pytest.raises(ConfigError) as err:
+        build_settings(FOLDING_PM2)
+    assert err.value.parameter == 'mechanism.pm2.*'
+    assert 'singularity' in str(err.value) and 'limits.tilt_max_rad' in str(err.value)
+    # the same geometry with a tilt range that stops short of the fold builds (ill-conditioned
+    # near its edge, which the node reports at run time)
+    narrower = build_settings({**FOLDING_PM2, 'limits.tilt_max_rad': [0.3, 0.3]}).mechanism
+    assert narrower.condition_number(-0.3, 0.0, narrower.home_z) > 50.0
+
+
 @pytest.mark.parametrize(
     'name, value',
     [

@@ -23,8 +23,9 @@ Property-based tests (Hypothesis) over the ROS-free layers.
 """
 
 import math
+import random
 
-from hypothesis import event, given, HealthCheck, settings
+from hypothesis import event, example, given, HealthCheck, settings
 from hypothesis import strategies as st
 from prs3_ros.config import build_settings, ConfigError
 from prs3_ros.controller import GoalRejected, MeasurementRejected, SpindleHeadController
@@ -89,6 +90,21 @@ def mechanisms(draw):
 
 @SETTINGS
 @given(mechanisms(), st.floats(-1.0, 1.0), st.floats(-1.0, 1.0), st.floats(-0.05, 0.05))
+@example(
+    params={
+        'mechanism.preset': 'pm2',
+        'mechanism.leg_length_m': 0.228515625,
+        'limits.tilt_max_rad': [0.34375, 0.34375],
+        'limits.stroke_m': [0.0, 0.5],
+        'mechanism.pm2.a_m': 0.25,
+        'mechanism.pm2.b_m': 0.271484375,
+        'mechanism.pm2.c_m': 0.25,
+        'mechanism.pm2.e_m': 0.05859375,
+    },
+    a=-1.0,
+    b=0.0,
+    dz=0.0,
+).via('a fold inside the tilt range: the forward kinematics found the mirror pose')
 def test_random_mechanisms_round_trip_or_say_why(params, a, b, dz):
     try:
         mech = build_settings(params).mechanism
@@ -248,3 +264,80 @@ def test_random_operations_never_command_anything_unsafe_five_axis(ops, interpol
         FIVE.machine, *FIVE.five_axis_limits, cycle_time_s=DT, interpolation=interpolation
     )
     run_sequence(ctl, ops, five_goal, five_params)
+
+
+# ---------------------------------------------------------------------- stamped streams
+@st.composite
+def streams(draw):
+    """Draw a stamped goal stream: a random walk of random speed and rate, jumps and holes."""
+    rate = draw(st.sampled_from([50.0, 100.0, 200.0, 500.0, 1000.0]))
+    count = draw(st.integers(20, 300))
+    step = draw(st.floats(1e-5, 0.02))  # rad per goal: slow to far beyond the joints' limits
+    jitter = draw(st.floats(0.0, 0.4))
+    seed = draw(st.integers(0, 2**16))
+    return rate, count, step, jitter, seed
+
+
+def stream_goals(rate, count, step, jitter, seed, tilt_max):
+    rng = random.Random(seed)
+    psi = theta = 0.0
+    t = 0.0
+    for k in range(count):
+        if rng.random() < 0.02:
+            t += rng.uniform(0.0, 0.2)  # a hole, or the end of one stream and a new one
+        if rng.random() < 0.01:
+            psi, theta = rng.uniform(-1, 1) * tilt_max, rng.uniform(-1, 1) * tilt_max  # a jump
+        psi = max(-tilt_max, min(tilt_max, psi + rng.uniform(-step, step)))
+        theta = max(-tilt_max, min(tilt_max, theta + rng.uniform(-step, step)))
+        yield t + rng.uniform(-jitter, jitter) / rate, psi, theta
+        t += 1.0 / rate
+
+
+def run_stream(ctl, goals, submit, extra_cycles=400):
+    previous = previous_a = None
+    pending = next(goals, None)
+    k = 0
+    while pending is not None or extra_cycles > 0:
+        k += 1
+        t = k * DT
+        while pending is not None and pending[0] <= t:
+            try:
+                submit(ctl, pending)
+            except (GoalRejected, MeasurementRejected):
+                pass
+            pending = next(goals, None)
+        if pending is None:
+            extra_cycles -= 1
+        out = ctl.step(now_s=t)
+        check_cycle(ctl, out, previous)
+        if previous is not None:  # and the jerk, which streams exercise
+            limits = ctl.joint_limits if isinstance(ctl, FiveAxisController) else ctl.limits
+            for i, (a, a0) in enumerate(zip(out.state.acceleration, previous_a)):
+                assert abs(a - a0) / DT <= limits.max_jerk[i] * (1 + 1e-9), (i, a, a0)
+        previous, previous_a = out.state.velocity, out.state.acceleration
+    event(f'stream brakes {ctl.tracker.brakes > 0}, fallbacks {ctl.tracker.fallbacks > 0}')
+
+
+STREAMS = settings(SETTINGS, max_examples=120)
+
+
+@STREAMS
+@given(streams())
+@example((50.0, 25, 0.001, 0.001, 93))  # found: a braking state over the limit counted viable
+def test_random_stamped_streams_never_command_anything_unsafe_head(stream):
+    s = build_settings({'limits.tilt_max_rad': [0.5, 0.5]})
+    ctl = SpindleHeadController(s.mechanism, s.limits, cycle_time_s=DT)
+    z = s.mechanism.home_z
+    goals = stream_goals(*stream, 0.45)
+    run_stream(ctl, goals, lambda c, g: c.submit(g[1], g[2], z, stamp_s=g[0]))
+
+
+@STREAMS
+@given(streams(), st.sampled_from(['joint', 'tool']))
+def test_random_stamped_streams_never_command_anything_unsafe_five_axis(stream, interpolation):
+    ctl = FiveAxisController(
+        FIVE.machine, *FIVE.five_axis_limits, cycle_time_s=DT, interpolation=interpolation
+    )
+    tip = ctl.machine.tip_of(0.0, 0.0, 0.0, 0.0, ctl.mechanism.home_z, 0.0, 0.0, 0.0)
+    goals = stream_goals(*stream, 0.3)
+    run_stream(ctl, goals, lambda c, g: c.submit(tip, g[1], g[2], stamp_s=g[0]))
