@@ -15,14 +15,19 @@
 """
 ``prs3_mock_cnc``: the pose-goal streams a CNC controller would send, for demos and tests.
 
-Patterns (all SI units): step     one goal (``--psi``, ``--theta``, ``--z``), repeated every
-``--hold-s`` with alternating sign circle   psi = A sin(w t), theta = A cos(w t) at ``--rate-hz``
-goals per second (period ``--period-s``) random   a random walk inside the reachable workspace
-(checked with the kinematics), seeded With a head_xy configuration (``axes: head_xy``) the goals
-are tool-tip goals on ``tool_goal`` in the machine frame: the tip held at ``--tip`` (default: under
-the head at home) while the tool axis follows the pattern, the classic RTCP check. With
-``--malformed-every N`` every N-th message is broken (NaN, inf, zero quaternion, wrong frame,
-out-of-range tilt, unreachable z, in turn), for tests of the node's input checks.
+Patterns (all SI units), each goal stamped with the time its tilt belongs to:
+
+* ``step``: one goal (``--psi``, ``--theta``, ``--z``), repeated every ``--hold-s`` with
+  alternating sign.
+* ``circle``: ``psi = A sin(w t), theta = A cos(w t)`` at ``--rate-hz`` goals per second (period
+  ``--period-s``), starting from rest over ``--ramp-s`` as a CNC's interpolator would.
+* ``random``: a random walk inside the reachable workspace (checked with the kinematics), seeded.
+
+With a head_xy configuration (``axes: head_xy``) the goals are tool-tip goals on ``tool_goal`` in
+the machine frame: the tip held at ``--tip`` (default: under the head at home) while the tool axis
+follows the pattern, the classic RTCP check. With ``--malformed-every N`` every N-th message is
+broken (NaN, inf, zero quaternion, wrong frame, out-of-range tilt, unreachable z, in turn), for
+tests of the node's input checks.
 """
 
 from __future__ import annotations
@@ -45,10 +50,23 @@ from .runtime import EXIT_CONFIG, run, split_ros_args
 MALFORMED_KINDS = ('nan', 'inf', 'zero_quaternion', 'wrong_frame', 'tilt', 'unreachable_z')
 
 
-def circle(t: float, amplitude: float, period: float) -> tuple[float, float]:
-    """Return the circular tilt sweep at time t: ``(A sin(w t), A cos(w t))``."""
-    w = 2.0 * math.pi / period
-    return amplitude * math.sin(w * t), amplitude * math.cos(w * t)
+def ramped_time(t: float, ramp_s: float) -> float:
+    """
+    Return the pattern's own time at clock time ``t``: it starts from rest, as a CNC's would.
+
+    Its rate rises from 0 to 1 over ``ramp_s`` as a smoothstep, so position, velocity and
+    acceleration are continuous; after the ramp it runs ``ramp_s / 2`` behind the clock.
+    """
+    if ramp_s <= 0.0 or t >= ramp_s:
+        return t - 0.5 * ramp_s if ramp_s > 0.0 else t
+    x = max(0.0, t / ramp_s)
+    return ramp_s * (x * x * x - 0.5 * x * x * x * x)
+
+
+def circle(t: float, amplitude: float, period: float, ramp_s: float = 0.0) -> tuple[float, float]:
+    """Return the circular tilt sweep at time t: ``(A sin(w t'), A cos(w t'))``, t' ramped."""
+    w = 2.0 * math.pi / period * ramped_time(t, ramp_s)
+    return amplitude * math.sin(w), amplitude * math.cos(w)
 
 
 def random_walk(
@@ -135,7 +153,7 @@ class MockCnc(Node):
     def tick(self) -> None:
         now = self.get_clock().now()
         if self.t0 is None:
-            if self.args.wait_for_subscriber and self.pub.get_subscription_count() == 0:
+            if self.pub.get_subscription_count() < self.args.wait_for_subscriber:
                 return
             self.t0 = now
         t = (now - self.t0).nanoseconds * 1e-9
@@ -150,7 +168,7 @@ class MockCnc(Node):
                 self.done = True
                 return
         elif a.pattern == 'circle':
-            psi, theta = circle(t, a.amplitude_rad, a.period_s)
+            psi, theta = circle(t, a.amplitude_rad, a.period_s, a.ramp_s)
         else:
             psi, theta = next(self.walk)
         if self.machine is not None:
@@ -185,6 +203,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         '--rate-hz', type=float, default=200.0, help='goals per second (circle, random)'
     )
+    p.add_argument(
+        '--ramp-s',
+        type=float,
+        default=0.5,
+        help='circle: it starts from rest and reaches its speed in this long (0: at once)',
+    )
     p.add_argument('--amplitude-rad', type=float, default=0.2)
     p.add_argument('--period-s', type=float, default=4.0)
     p.add_argument('--psi', type=float, default=0.15, help='step goal psi [rad]')
@@ -214,7 +238,13 @@ def build_parser() -> argparse.ArgumentParser:
         '--malformed-every', type=int, default=0, help='break every N-th message (0 = never)'
     )
     p.add_argument(
-        '--wait-for-subscriber', action='store_true', help='start the clock when the node listens'
+        '--wait-for-subscriber',
+        type=int,
+        nargs='?',
+        const=1,
+        default=0,
+        metavar='N',
+        help='start the clock once N subscribers (default 1: the node) listen',
     )
     return p
 

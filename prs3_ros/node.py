@@ -38,8 +38,9 @@ import math
 import os
 import sys
 import time
-from typing import Any
+from typing import Any, Callable
 
+from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import (
@@ -105,8 +106,21 @@ def descriptor(name: str) -> ParameterDescriptor:
 class Prs3Node(Node):
     """The spindle-head node; see the module docstring for its interface."""
 
-    def __init__(self, *, node_name: str = 'prs3_kinematics', **kwargs: Any) -> None:
+    def __init__(
+        self,
+        *,
+        node_name: str = 'prs3_kinematics',
+        now_ns: Callable[[], int] | None = None,
+        **kwargs: Any,
+    ) -> None:
+        """
+        Build the node; ``now_ns`` replaces its clock (tests drive cycles at their own times).
+
+        Other keyword arguments go to rclpy's ``Node`` (``context``, ``parameter_overrides``...).
+        """
         super().__init__(node_name, **kwargs)
+        if now_ns is not None:
+            self._now_ns = now_ns
         self._settings = self._declare_parameters()  # ConfigError: refused at start-up
         settings = self._settings
         self.five_axis = settings.five_axis
@@ -117,11 +131,25 @@ class Prs3Node(Node):
                 *settings.five_axis_limits,
                 cycle_time_s=cycle,
                 interpolation=settings.interpolation,
+                tracking=settings.tracking,
+                stream=settings.stream,
             )
         else:
             self.controller = SpindleHeadController(
-                settings.mechanism, settings.limits, cycle_time_s=cycle
+                settings.mechanism,
+                settings.limits,
+                cycle_time_s=cycle,
+                tracking=settings.tracking,
+                stream=settings.stream,
             )
+        # times handed to the controller: seconds on the node's clock (ROS time, or sim time with
+        # use_sim_time) from this origin, exact to the nanosecond
+        self._t0_ns = self._now_ns()
+        self._last_goal_time: float | None = None
+        self.stamp_fallbacks = 0
+        self._stamp_problem: tuple[str, float] | None = None
+        self._last_brakes = 0
+        self._brake_seen_at = -math.inf
         self._staged: Settings | None = None
         self.add_pre_set_parameters_callback(self._coerce_parameters)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -166,6 +194,7 @@ class Prs3Node(Node):
             'tcp': PoseStamped(),
             'array': Float64MultiArray(),
         }
+        self._stamp = TimeMsg()  # the cycle's stamp, filled in place
         self._cycle = 0
         self._compute_s: deque[float] = deque(maxlen=2000)  # per-cycle compute time
         self._period_s: deque[float] = deque(maxlen=2000)  # time between cycle starts
@@ -257,6 +286,7 @@ class Prs3Node(Node):
             )
         else:
             self.controller.configure(settings.mechanism, settings.limits)
+        self.controller.set_tracking(settings.tracking, settings.stream)
         if settings.control_rate_hz != old.control_rate_hz:
             self._last_start = None  # a new period: not a missed cycle
             self._period_s.clear()
@@ -313,13 +343,10 @@ class Prs3Node(Node):
                     f'no command yet: {self.mode} on {topic}', limit='waiting'
                 )
             if tool:
-                self.controller.submit(
-                    *conv.tool_goal_from_pose(msg, machine_frame=self._settings.machine_frame)
-                )
+                goal = conv.tool_goal_from_pose(msg, machine_frame=self._settings.machine_frame)
             else:
-                self.controller.submit(
-                    *conv.goal_from_pose(msg, base_frame=self._settings.base_frame)
-                )
+                goal = conv.goal_from_pose(msg, base_frame=self._settings.base_frame)
+            self.controller.submit(*goal, stamp_s=self._goal_time(msg))
         except conv.InvalidMessage as exc:
             self._rejected(self.controller.reject(str(exc), limit=exc.limit))
             return
@@ -327,6 +354,44 @@ class Prs3Node(Node):
             self._rejected(exc)
             return
         self._publish_trajectory()
+
+    def _now_ns(self) -> int:
+        """Read the node's clock (ROS time, or sim time): the one place the node reads it."""
+        return self.get_clock().now().nanoseconds
+
+    def _clock_s(self, stamp_ns: int | None = None) -> float:
+        """Return seconds on the node's clock since the node started (now, or at a stamp)."""
+        ns = self._now_ns() if stamp_ns is None else stamp_ns
+        return (ns - self._t0_ns) * 1e-9
+
+    def _goal_time(self, msg: PoseStamped) -> float:
+        """
+        Return a goal's time on the node's clock: its stamp, or its arrival where that is wrong.
+
+        A stamp that is zero, not later than the previous goal's, or further than
+        ``stream.stamp_tolerance_s`` from the arrival time is replaced by the arrival time
+        (WARN on /diagnostics and in the log, counted).
+        """
+        now = self._clock_s()
+        stamp = msg.header.stamp
+        t = self._clock_s(stamp.sec * 1_000_000_000 + stamp.nanosec)
+        last = self._last_goal_time
+        problem = None
+        if stamp.sec == 0 and stamp.nanosec == 0:
+            problem = 'zero'
+        elif last is not None and t <= last:
+            problem = f'not later than the previous goal ({t - last:+.6f} s)'
+        elif abs(t - now) > self._settings.stamp_tolerance_s:
+            problem = f'{t - now:+.3f} s from its arrival'
+        if problem is not None:
+            self.stamp_fallbacks += 1
+            self._stamp_problem = (problem, time.monotonic())
+            self.get_logger().warning(
+                f'goal stamp {problem}: using its arrival time', throttle_duration_sec=1.0
+            )
+            t = now if last is None else max(now, last + 1e-6)
+        self._last_goal_time = t
+        return t
 
     def _publish_trajectory(self) -> None:
         if self._settings.command_out_type == 'JointTrajectory' and self.mode == RUNNING:
@@ -463,13 +528,14 @@ class Prs3Node(Node):
         self._cycle += 1
         if self.mode != RUNNING:
             return
-        out = self.controller.step()
+        now_ns = self._now_ns()  # one clock read: the controller's time and the stamps
+        out = self.controller.step(now_s=self._clock_s(now_ns))
         if not self._publishable(out):
             if self._last_out is None:
                 return
             out = self._last_out
         self._last_out = out
-        self._publish_cycle(out)
+        self._publish_cycle(out, now_ns)
         self._compute_s.append(time.perf_counter() - started)
 
     def _publishable(self, out) -> bool:
@@ -491,8 +557,9 @@ class Prs3Node(Node):
                 return False
         return True
 
-    def _publish_cycle(self, out) -> None:
-        stamp = self.get_clock().now().to_msg()
+    def _publish_cycle(self, out, now_ns: int) -> None:
+        stamp = self._stamp
+        stamp.sec, stamp.nanosec = divmod(now_ns, 1_000_000_000)
         frame = self._settings.base_frame
         names = self._settings.joint_names
         msgs = self._msgs  # reused every cycle: building messages costs more than the kinematics
@@ -622,6 +689,28 @@ class Prs3Node(Node):
             values['following_error_m'] = (
                 f'{max(abs(a - b) for a, b in zip(out.state.position, measured)):.9g}'
             )
+        values.update(ctl.stream_status(self._clock_s()))
+        values['stamp_fallbacks'] = self.stamp_fallbacks
+        brakes = ctl.tracker.brakes
+        if brakes != self._last_brakes:
+            self._last_brakes, self._brake_seen_at = brakes, now
+            self.get_logger().warning(
+                f'stream braked ({brakes} so far): it would not have stopped inside the stroke',
+                throttle_duration_sec=1.0,
+            )
+        if now - self._brake_seen_at < REJECTION_HOLD_S and level == DiagnosticStatus.OK:
+            level = DiagnosticStatus.WARN
+            message = (
+                f'stream braked to stay inside the stroke ({brakes} times): without '
+                'look-ahead a stream running into the stroke end is stopped short'
+            )
+        stamp = self._stamp_problem
+        if (
+            stamp is not None
+            and now - stamp[1] < REJECTION_HOLD_S
+            and level == DiagnosticStatus.OK
+        ):
+            level, message = DiagnosticStatus.WARN, f'goal stamp {stamp[0]}: arrival time used'
         if ctl.pending_reason is not None:
             values['pending_parameters'] = ctl.pending_reason
             if level == DiagnosticStatus.OK:

@@ -107,6 +107,33 @@ def param_value(value) -> ParameterValue:
     )
 
 
+def assert_command_limits(joints, limits, bounds):
+    """
+    Check received joint commands ``[(stamp_ns, position, velocity)]`` against their limits.
+
+    Finite, inside each joint's ``(min, max)`` of ``bounds``, velocities within the limit, and
+    accelerations measured from consecutive commands' velocities over their stamps (in integer
+    nanoseconds: seconds since the epoch in float64 would be only 0.24 us exact) within theirs.
+    Returns ``(positions, velocities)``.
+    """
+    import numpy as np
+
+    pos = np.array([j[1] for j in joints])
+    vel = np.array([j[2] for j in joints])
+    assert np.isfinite(pos).all() and np.isfinite(vel).all()
+    for i, (lo, hi) in enumerate(bounds):
+        assert (pos[:, i] >= lo - 1e-12).all() and (pos[:, i] <= hi + 1e-12).all(), i
+    vmax = np.array(limits.max_velocity)
+    assert (np.abs(vel) <= vmax * (1 + 1e-9)).all(), np.abs(vel).max(axis=0)
+    gaps = np.diff(np.array([j[0] for j in joints], dtype=np.int64)) * 1e-9
+    used = gaps > 0.0
+    assert used.sum() > 0.9 * len(gaps)
+    acc = np.diff(vel, axis=0)[used] / gaps[used, None]
+    amax = np.array(limits.max_acceleration)
+    assert (np.abs(acc) <= amax * (1 + 1e-6)).all(), np.abs(acc).max(axis=0)
+    return pos, vel
+
+
 def stamp_ns(stamp) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec
 

@@ -17,8 +17,8 @@
 import dataclasses
 import math
 
+from node_harness import cycles, make_node
 from prs3_ros.conversions import pose_goal_msg, pose_msg, quaternion_from_angles
-from prs3_ros.node import Prs3Node
 import pytest
 import rclpy
 from rclpy.context import Context
@@ -30,30 +30,23 @@ from ros_probe import domain_id
 def node():
     context = Context()
     rclpy.init(context=context, domain_id=domain_id(60))
-    n = Prs3Node(
-        context=context,
-        parameter_overrides=[
-            Parameter('control_rate_hz', value=500.0),
-            Parameter('start_from', value='home'),
-        ],
-    )
-    n.destroy_timer(n._timer)  # the test drives the cycles
+    n = make_node(context, control_rate_hz=500.0)
     yield n
     n.destroy_node()
     rclpy.try_shutdown(context=context)
 
 
 def test_a_non_finite_cycle_is_never_published(node):
-    node._on_cycle()
+    cycles(node)
     good = list(node._msgs['joints'].position)
     real_step = node.controller.step
 
-    def broken():
-        out = real_step()
+    def broken(**kw):
+        out = real_step(**kw)
         return dataclasses.replace(out, x=math.nan)
 
     node.controller.step = broken
-    node._on_cycle()
+    cycles(node)
     assert node.non_finite_cycles == 1
     assert list(node._msgs['joints'].position) == good
     assert all(
@@ -74,7 +67,7 @@ def test_goals_are_converted_and_delegated(node):
     assert node.controller.goals_rejected == 2
     assert node.controller.last_rejection.limit == 'axes'
     for _ in range(400):
-        node._on_cycle()
+        cycles(node)
     target = node.controller.mechanism.inverse(0.1, -0.05, node.controller.mechanism.home_z)
     assert max(abs(a - b) for a, b in zip(node._msgs['joints'].position, target)) < 1e-9
 
@@ -90,7 +83,7 @@ def test_parameter_changes_validated_and_staged(node):
         0.105,
         0.195,
     )  # not mid-computation: at the next cycle
-    node._on_cycle()
+    cycles(node)
     assert node.controller.mechanism.stroke == (0.1, 0.2)
 
 
@@ -100,7 +93,7 @@ def test_ruckig_failure_holds_and_diagnostics_say_why(node):
     home_z = node.controller.mechanism.home_z
     node._on_goal(pose_goal_msg(0.2, 0.0, home_z, frame_id='prs3_base'))
     for _ in range(50):
-        node._on_cycle()
+        cycles(node)
     planner = node.controller.trajectory
     real = planner._otg
 
@@ -121,7 +114,7 @@ def test_ruckig_failure_holds_and_diagnostics_say_why(node):
     assert 'injected' in status.message and 'injected' in values['last_hold']
     assert values['rejected_limit'] == 'ruckig' and values['holds'] == '1'
     for _ in range(500):
-        node._on_cycle()
+        cycles(node)
     assert (
         max(map(abs, node._msgs['joints'].velocity)) == 0.0
     )  # held: at rest, not at the refused goal

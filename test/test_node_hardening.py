@@ -19,9 +19,10 @@ The node runs in process with a private Context and the test drives its cycles, 
 deterministic. Defect numbers refer to the hardening issue.
 """
 
+from node_harness import cycles, make_node
 from prs3_ros.config import ConfigError
 from prs3_ros.conversions import pose_goal_msg
-from prs3_ros.node import Prs3Node, RUNNING, WAITING
+from prs3_ros.node import RUNNING, WAITING
 import pytest
 import rclpy
 from rclpy.context import Context
@@ -41,25 +42,11 @@ def context():
     rclpy.try_shutdown(context=ctx)
 
 
-def make_node(context, **params):
-    params.setdefault('start_from', 'home')
-    node = Prs3Node(
-        context=context, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()]
-    )
-    node.destroy_timer(node._timer)  # the test drives the cycles
-    return node
-
-
 @pytest.fixture
 def node(context):
     n = make_node(context)
     yield n
     n.destroy_node()
-
-
-def cycles(node, count):
-    for _ in range(count):
-        node._on_cycle()
 
 
 def goal(node, psi, theta, dz=0.0):

@@ -20,7 +20,6 @@ config/pm1.yaml, a probe node in this process publishes goals and records every 
 """
 
 import math
-import time
 
 from geometry_msgs.msg import PoseStamped
 import numpy as np
@@ -28,7 +27,7 @@ from prs3_ros.config import load_parameters, mechanism_from_params, motion_limit
 from prs3_ros.conversions import pose_goal_msg, tilt_from_quaternion
 import pytest
 from rcl_interfaces.srv import GetParameters
-from ros_probe import domain_id, Probe, REPO, stamp_ns, start, stop
+from ros_probe import assert_command_limits, domain_id, Probe, REPO, stamp_ns, start, stop
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
@@ -74,19 +73,7 @@ def go_and_settle(probe, goal, timeout=15.0):
 
 
 def check_limits(joints, limits=LIMITS):
-    pos = np.array([j[1] for j in joints])
-    vel = np.array([j[2] for j in joints])
-    assert np.isfinite(pos).all() and np.isfinite(vel).all()
-    assert (pos >= MECH.stroke[0] - 1e-12).all() and (pos <= MECH.stroke[1] + 1e-12).all()
-    assert (np.abs(vel) <= np.array(limits.max_velocity) + 1e-9).all(), np.abs(vel).max(axis=0)
-    # finite-difference accelerations over consecutive cycles (skip a cycle the transport dropped)
-    stamps = np.array([j[0] for j in joints]) * 1e-9
-    gaps = np.diff(stamps)
-    consecutive = (gaps > 0.3 * DT) & (gaps < 1.7 * DT)
-    acc = np.diff(vel, axis=0)[consecutive] / DT
-    assert consecutive.sum() > 0.5 * len(gaps)
-    assert (np.abs(acc) <= np.array(limits.max_acceleration) + 1e-6).all(), np.abs(acc).max(axis=0)
-    return pos, vel
+    return assert_command_limits(joints, limits, [MECH.stroke] * 3)
 
 
 def test_step_goal_settles_on_inverse_within_limits(head):
@@ -94,7 +81,9 @@ def test_step_goal_settles_on_inverse_within_limits(head):
     go_and_settle(probe, MECH.home)
     goal = (0.2, -0.12, MECH.home_z + 0.004)
     target = go_and_settle(probe, goal)
-    time.sleep(0.05)  # the cycle's other topics may still be on their way
+    # the cycle's other topics may still be on their way: wait for the last cycle's
+    last = probe.joints[-1][0]
+    probe.wait_for(lambda: last in probe.offsets and last in probe.poses, 5.0, 'the last cycle')
     joints, offsets, poses, _ = probe.snapshot()
     np.testing.assert_allclose(joints[-1][1], target, atol=1e-6)
     pos, vel = check_limits(joints)
@@ -236,9 +225,8 @@ def test_bad_input_is_rejected_with_a_reason_and_the_next_good_goal_works(head):
     # a flood: 1500 goals in one burst, good and bad mixed
     for k in range(1500):
         probe.goal_pub.publish(bad[k % len(bad)][0] if k % 3 else good)
-    time.sleep(1.0)
+    target = go_and_settle(probe, (-0.1, 0.08, MECH.home_z))  # taken after the whole burst
     assert proc.poll() is None, 'the node died'
-    target = go_and_settle(probe, (-0.1, 0.08, MECH.home_z))
     joints, offsets, _, _ = probe.snapshot()
     check_limits(joints)
     assert all(np.isfinite(v).all() for v in offsets.values())
@@ -272,13 +260,20 @@ def test_malformed_mock_stream_does_not_hurt(head, tmp_path):
     finally:
         stop(mock)
     assert mock.returncode == 0
-    time.sleep(0.3)
-    joints, offsets, _, diags = probe.snapshot()
+
+    def reasons():
+        return {d[3].get('rejected_limit') for d in probe.diagnostics if d[1] == 2}
+
+    probe.wait_for(
+        lambda: {'non_finite', 'quaternion', 'frame'} <= reasons(), 10.0, 'each reason reported'
+    )
+    probe.wait_for(
+        lambda: max(map(abs, probe.joints[-1][2])) == 0.0, 10.0, 'the head at rest after it'
+    )
+    joints, offsets, _, _ = probe.snapshot()
     assert proc.poll() is None
     check_limits(joints)
     assert all(np.isfinite(v).all() for v in offsets.values())
-    reasons = {d[3].get('rejected_limit') for d in diags if d[1] == 2}
-    assert {'non_finite', 'quaternion', 'frame'} <= reasons, reasons
     go_and_settle(probe, MECH.home)
 
 
@@ -320,18 +315,21 @@ def test_ros2_control_outputs(head):
         lambda m: arrays.append(list(m.data)),
         100,
     )
-    probe.node.create_subscription(
+    trajectory_sub = probe.node.create_subscription(
         JointTrajectory, 'slider_trajectory_controller/joint_trajectory', trajectories.append, 10
     )
     try:
         assert _set(probe, 'command_out_type', 'Float64MultiArray').successful
         probe.wait_for(lambda: len(arrays) > 20, 10.0, 'Float64MultiArray commands')
         target = go_and_settle(probe, (0.1, 0.1, MECH.home_z))
-        time.sleep(0.1)
+        probe.wait_for(
+            lambda: np.allclose(arrays[-1], target, atol=1e-6), 5.0, 'the array at the target'
+        )
         assert np.isfinite(arrays).all()
-        np.testing.assert_allclose(arrays[-1], target, atol=1e-6)
         assert _set(probe, 'command_out_type', 'JointTrajectory').successful
-        time.sleep(0.3)
+        probe.wait_for(
+            lambda: trajectory_sub.get_publisher_count() > 0, 10.0, 'the trajectory publisher'
+        )
         target = go_and_settle(probe, (-0.1, 0.05, MECH.home_z))
         probe.wait_for(lambda: len(trajectories) > 0, 5.0, 'a JointTrajectory')
         traj = trajectories[-1]

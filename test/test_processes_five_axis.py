@@ -15,7 +15,6 @@
 """Five-axis mode (axes: head_xy) over DDS: tool-tip goals, tcp_pose, line deviation."""
 
 import math
-import time
 
 from geometry_msgs.msg import PoseStamped
 import numpy as np
@@ -23,7 +22,7 @@ from prs3_ros.config import five_axis_limits_from_params, load_parameters, machi
 from prs3_ros.conversions import pose_goal_msg, pose_msg, quaternion_from_angles
 from prs3_ros.five_axis import _segment_distance
 import pytest
-from ros_probe import domain_id, Probe, REPO, stamp_ns, start, stop
+from ros_probe import assert_command_limits, domain_id, Probe, REPO, stamp_ns, start, stop
 from std_msgs.msg import Float64
 from test_processes import _set
 
@@ -96,20 +95,8 @@ def go(probe, tip, psi, theta, timeout=20.0):
 
 
 def check_joint_limits(joints):
-    pos = np.array([j[1] for j in joints])
-    vel = np.array([j[2] for j in joints])
-    assert pos.shape[1] == 5 and np.isfinite(pos).all() and np.isfinite(vel).all()
-    for i, (lo, hi) in enumerate(MACHINE.bounds):
-        assert (pos[:, i] >= lo - 1e-12).all() and (pos[:, i] <= hi + 1e-12).all()
-    assert (np.abs(vel) <= np.array(JOINT_LIMITS.max_velocity) * (1 + 1e-9)).all(), np.abs(
-        vel
-    ).max(axis=0)
-    stamps = np.array([j[0] for j in joints]) * 1e-9
-    consecutive = np.abs(np.diff(stamps) - DT) < 0.7 * DT
-    acc = np.diff(vel, axis=0)[consecutive] / DT
-    assert (np.abs(acc) <= np.array(JOINT_LIMITS.max_acceleration) * (1 + 1e-6)).all(), np.abs(
-        acc
-    ).max(axis=0)
+    assert len(joints[0][1]) == 5
+    return assert_command_limits(joints, JOINT_LIMITS, MACHINE.bounds)
 
 
 def test_tool_mode_tip_stays_on_the_line_and_joints_in_limits(head_xy):
@@ -140,7 +127,6 @@ def test_joint_mode_reports_the_deviation_it_makes(head_xy):
     go(probe, start_tip, 0.25, -0.2)
     assert _set(probe, 'interpolation', 'joint').successful
     try:
-        time.sleep(0.2)
         goal_tip = HOME_TIP
         go(probe, goal_tip, -0.1, 0.2)
         probe.wait_for(lambda: probe.deviations, 5.0, 'tcp_line_deviation')
@@ -154,7 +140,6 @@ def test_joint_mode_reports_the_deviation_it_makes(head_xy):
         check_joint_limits(joints)
     finally:
         assert _set(probe, 'interpolation', 'tool').successful
-        time.sleep(0.2)
 
 
 def test_bad_tip_goals_are_refused_with_the_reason(head_xy):
@@ -212,13 +197,16 @@ def test_rtcp_mock_stream_holds_the_tip_while_the_head_sweeps(head_xy, tmp_path)
         probe.wait_for(
             lambda: probe.joints and max(map(abs, probe.joints[-1][2])) > 0, 20.0, 'the sweep'
         )
-        probe.clear()
-        time.sleep(1.5)
-        joints, _, poses, _ = probe.snapshot()
         with probe.lock:
-            tcp = list(probe.tcp)
+            begin = probe.joints[-1][0]
+        end = begin + 1_500_000_000  # 1.5 s of the sweep, by the node's stamps
+        probe.wait_for(lambda: probe.tcp and probe.tcp[-1][0] > end, 20.0, '1.5 s of sweep')
+        joints, _, _, _ = probe.snapshot()
+        with probe.lock:
+            tcp = [(t, p) for t, p in probe.tcp if begin <= t <= end]
     finally:
         stop(mock)
+    joints = [j for j in joints if begin <= j[0] <= end]
     check_joint_limits(joints)
     xy_travel = np.ptp([j[1][0] for j in joints]) + np.ptp([j[1][1] for j in joints])
     assert xy_travel > 1e-3  # the X/Y axes work to hold the tip
