@@ -120,9 +120,12 @@ def in_process(rate_hz: float, cycles: int) -> None:
         parameter_overrides=[
             rclpy.parameter.Parameter(k, value=v)
             for k, v in params.items()
-            if k not in ('control_rate_hz',)
+            if k not in ('control_rate_hz', 'start_from')
         ]
-        + [rclpy.parameter.Parameter('control_rate_hz', value=rate_hz)],
+        + [
+            rclpy.parameter.Parameter('control_rate_hz', value=rate_hz),
+            rclpy.parameter.Parameter('start_from', value='home'),  # no drive in this bench
+        ],
     )
     node.destroy_timer(node._timer)  # we call the control step ourselves
     node_s = []
@@ -189,7 +192,15 @@ def over_dds(rate_hz: float, seconds: float) -> None:
     log = Path(tempfile.mkdtemp()) / 'node.log'
     proc = start(
         'prs3_ros.node',
-        ['--ros-args', '--params-file', str(CONFIG), '-p', f'control_rate_hz:={rate_hz}'],
+        [
+            '--ros-args',
+            '--params-file',
+            str(CONFIG),
+            '-p',
+            f'control_rate_hz:={rate_hz}',
+            '-p',
+            'start_from:=home',
+        ],
         domain,
         log,
     )

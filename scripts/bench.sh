@@ -2,4 +2,5 @@
 # Runs the benchmarks in the project's venv and prints their ratios.
 source "$(dirname "$0")/env.sh"
 python bench/kinematics.py "$@"
-if [ -f bench/node.py ]; then python bench/node.py; fi
+python bench/node.py
+python bench/stream.py
