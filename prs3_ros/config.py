@@ -220,6 +220,13 @@ PARAMETERS: dict[str, ParamSpec] = {
         0.01, 'point spacing of JointTrajectory output [s]', (0.001, 1.0)
     ),
     'diagnostics_rate_hz': ParamSpec(10.0, 'rate of /diagnostics [Hz]', (0.1, 100.0)),
+    'realtime_priority': ParamSpec(
+        0,
+        'SCHED_FIFO priority of the control thread, with memory locked (0: normal scheduling); '
+        'refused by the system: a WARN and normal scheduling; start-up only',
+        (0, 99),
+        read_only=True,
+    ),
     'axes': ParamSpec(
         'head',
         "joints driven: 'head' (three sliders, pose_goal) or 'head_xy' (X, Y and the "
@@ -731,6 +738,7 @@ class Settings:
     tracking: str
     stream: Any  # prs3_ros.tracking.StreamSettings
     stamp_tolerance_s: float
+    realtime_priority: int = 0
 
     @property
     def five_axis(self) -> bool:
@@ -799,6 +807,7 @@ def build_settings(params: Mapping[str, Any]) -> Settings:
         tracking=_choice(params, 'tracking'),
         stream=_stream_settings(params),
         stamp_tolerance_s=_float(params, 'stream.stamp_tolerance_s'),
+        realtime_priority=int(_float(params, 'realtime_priority')),
     )
 
 

@@ -102,6 +102,9 @@ class ControllerBase:
         self.goals_accepted = 0
         self.goals_rejected = 0
         self.fk_failures = 0
+        #: the slider Jacobian of the last cycle's forward solve (None before one), for the
+        #: singularity measure (``Mechanism.condition_of``) without another evaluation
+        self.last_jacobian: tuple | None = None
         self.holds = 0
         self.measurements_rejected = 0
         self.last_rejection: GoalRejected | None = None
@@ -548,6 +551,7 @@ class SpindleHeadController(ControllerBase):
     def _solve_pose(self, position, guess):
         res = self.mechanism.forward_solve(position, guess)
         self._last_iterations = res.iterations
+        self.last_jacobian = res.jacobian
         return (res.psi, res.theta, res.z, res.x, res.y, res.phi)
 
     def step(self, now_s: float | None = None) -> CycleOutput:

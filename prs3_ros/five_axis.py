@@ -527,6 +527,7 @@ class FiveAxisController(ControllerBase):
             pose = self.machine.forward(state.position, guess)
         except ConvergenceError:
             pose = self.machine.forward(state.position, (last.psi, last.theta, last.z))
+        self.last_jacobian = pose.jacobian
         return FiveAxisOutput(
             state,
             pose.tip,
@@ -545,6 +546,7 @@ class FiveAxisController(ControllerBase):
         s = self.tool.step(self._elapsed_s)
         tip, psi, theta = s.position[:3], s.position[3], s.position[4]
         q, vel, (_, _, z, x, y, phi) = self._joints_at(s.position, s.velocity)
+        self.last_jacobian = None  # solved inversely: no forward Jacobian this cycle
         dt = self._elapsed_s
         last = self._out.state
         acc = (

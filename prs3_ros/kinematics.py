@@ -166,7 +166,9 @@ class ForwardResult(NamedTuple):
     Result of :meth:`Mechanism.forward_solve`.
 
     The pose (radians, metres), its parasitic motion, and the solver's bookkeeping (Newton steps
-    taken, final max slider residual in metres).
+    taken, final max slider residual in metres). ``jacobian``: the slider Jacobian (rows, as
+    :meth:`Mechanism.jacobian`) of the solver's last evaluation that computed one, at most one
+    Newton step from the solution: what a singularity measure of the cycle needs, for free.
     """
 
     psi: float
@@ -177,6 +179,7 @@ class ForwardResult(NamedTuple):
     phi: float
     iterations: int
     residual_m: float
+    jacobian: tuple | None = None
 
 
 def _vec3(name: str, value: Sequence[float]) -> tuple[float, float, float]:
@@ -707,7 +710,11 @@ class Mechanism:
         The lever that makes the angular columns of the Jacobian dimensionless in
         :meth:`condition_number`.
         """
-        return float(np.mean([np.linalg.norm(leg.attach) for leg in self.legs]))
+        cached = self.__dict__.get('_characteristic_length')
+        if cached is None:
+            cached = float(np.mean([np.linalg.norm(leg.attach) for leg in self.legs]))
+            object.__setattr__(self, '_characteristic_length', cached)
+        return cached
 
     def condition_number(self, psi: float, theta: float, z: float) -> float:
         """
@@ -721,7 +728,48 @@ class Mechanism:
             jac = self.jacobian(psi, theta, z)
         except ConvergenceError:
             return math.inf
-        jac[:, :2] /= self.characteristic_length
+        return self.condition_of(jac)
+
+    def condition_of(self, jacobian) -> float:
+        """
+        Return :meth:`condition_number` for a Jacobian already at hand (rows or an array).
+
+        In plain floats (a /diagnostics budget): the eigenvalues of the symmetric ``J^T J`` in
+        closed form (the trigonometric solution of its characteristic cubic), their square roots
+        being the singular values. It loses about ``eps * cond^2`` relative, so above a condition
+        number of 100 (1e-12 lost there) the SVD decides.
+        """
+        k = 1.0 / self.characteristic_length
+        (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = (
+            (float(r[0]) * k, float(r[1]) * k, float(r[2])) for r in jacobian
+        )
+        # m = J^T J, symmetric
+        m00 = a0 * a0 + b0 * b0 + c0 * c0
+        m11 = a1 * a1 + b1 * b1 + c1 * c1
+        m22 = a2 * a2 + b2 * b2 + c2 * c2
+        m01 = a0 * a1 + b0 * b1 + c0 * c1
+        m02 = a0 * a2 + b0 * b2 + c0 * c2
+        m12 = a1 * a2 + b1 * b2 + c1 * c2
+        q = (m00 + m11 + m22) / 3.0
+        d0, d1, d2 = m00 - q, m11 - q, m22 - q
+        p2 = d0 * d0 + d1 * d1 + d2 * d2 + 2.0 * (m01 * m01 + m02 * m02 + m12 * m12)
+        if p2 <= 0.0:  # a multiple of the identity: isotropic
+            return 1.0 if q > 0.0 else math.inf
+        p = math.sqrt(p2 / 6.0)
+        # det((m - q I) / p) / 2, clamped into the arccos domain against rounding
+        det = (
+            d0 * (d1 * d2 - m12 * m12)
+            - m01 * (m01 * d2 - m12 * m02)
+            + m02 * (m01 * m12 - d1 * m02)
+        )
+        r = max(-1.0, min(1.0, det / (2.0 * p * p * p)))
+        phi = math.acos(r) / 3.0
+        largest = q + 2.0 * p * math.cos(phi)
+        smallest = q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
+        if smallest > 0.0 and largest < 1e4 * smallest:
+            return math.sqrt(largest / smallest)
+        jac = np.array(jacobian, dtype=float)
+        jac[:, :2] *= k
         sv = np.linalg.svd(jac, compute_uv=False)
         return math.inf if sv[-1] == 0.0 else float(sv[0] / sv[-1])
 
@@ -763,6 +811,7 @@ class Mechanism:
         else:
             psi, theta, z = (float(v) for v in guess)
         err = math.inf
+        jac = None
         # The first evaluation comes with the Jacobian (a seeded control-cycle solve almost always
         # takes one step); later ones without it, as Newton's quadratic convergence makes them
         # the converged one. One step then costs one evaluation with the Jacobian, one without.
@@ -784,17 +833,16 @@ class Mechanism:
                     )
                 kin = self._kinematics(psi, theta, z, jacobian=with_jacobian, check=False)
                 (e0, e1, e2), par = kin[0], kin[1]
+                if with_jacobian:
+                    jac = kin[2]
                 f0, f1, f2 = e0 - d0, e1 - d1, e2 - d2
                 err = max(abs(f0), abs(f1), abs(f2))
                 if err <= tol_m:
-                    return ForwardResult(psi, theta, z, par[0], par[1], par[2], it, err)
+                    return ForwardResult(psi, theta, z, par[0], par[1], par[2], it, err, jac)
                 if it == max_iterations:
                     break
-                jac = (
-                    kin[2]
-                    if with_jacobian
-                    else self._kinematics(psi, theta, z, jacobian=True, check=False)[2]
-                )
+                if not with_jacobian:
+                    jac = self._kinematics(psi, theta, z, jacobian=True, check=False)[2]
                 with_jacobian = False
             except ConvergenceError as exc:
                 raise ConvergenceError(

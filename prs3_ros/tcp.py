@@ -50,6 +50,7 @@ class TipPose(NamedTuple):
     y: float
     phi: float
     iterations: int
+    jacobian: tuple | None = None  # the head's, as in ForwardResult
 
 
 def _pair(name: str, value: Sequence[float]) -> tuple[float, float]:
@@ -118,7 +119,9 @@ class Machine:
         X, Y, d1, d2, d3 = (float(v) for v in joints)
         res = self.head.forward_solve((d1, d2, d3), guess)
         tip = self.tip_of(X, Y, res.psi, res.theta, res.z, res.x, res.y, res.phi)
-        return TipPose(tip, res.psi, res.theta, res.z, res.x, res.y, res.phi, res.iterations)
+        return TipPose(
+            tip, res.psi, res.theta, res.z, res.x, res.y, res.phi, res.iterations, res.jacobian
+        )
 
     # ------------------------------------------------------------------ the joints from a tip goal
     def head_pose_for_tip(

@@ -416,3 +416,20 @@ def test_analysis_cli_json_contract(capsys, tmp_path):
     report = json.loads(capsys.readouterr().out)
     assert png.stat().st_size > 10_000 and 0.5 < report['reachable_fraction'] <= 1.0
     assert report['square_tilt_deg'] == pytest.approx(23.0)
+
+
+@pytest.mark.parametrize('scale', [1.0, 1e-3, 1e-7])
+def test_condition_of_matches_numpy_svd_down_to_near_singular(scale):
+    """The closed form for /diagnostics against numpy's SVD, on random and near-rank-2 matrices."""
+    mech = pm1()
+    k = 1.0 / mech.characteristic_length
+    rng = np.random.default_rng(7)
+    for _ in range(300):
+        jac = rng.normal(size=(3, 3))
+        u, _, vt = np.linalg.svd(jac)
+        jac = u @ np.diag([1.0, rng.uniform(0.1, 1.0), scale * rng.uniform(0.5, 1.0)]) @ vt
+        ref = jac.copy()
+        ref[:, :2] *= k
+        sv = np.linalg.svd(ref, compute_uv=False)
+        assert mech.condition_of(jac) == pytest.approx(sv[0] / sv[-1], rel=1e-9)
+    assert mech.condition_of(np.zeros((3, 3))) == math.inf
