@@ -33,11 +33,13 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 from pathlib import Path
 import platform
 import statistics
 import sys
 import tempfile
+import threading
 import time
 
 import numpy as np
@@ -84,16 +86,16 @@ def in_process(rate_hz: float, cycles: int) -> None:
     dt = 1.0 / rate_hz
     every = max(1, int(round(rate_hz / 200.0)))  # a goal every `every` cycles: 200 goals/s
 
-    ctl = SpindleHeadController(mech, limits, cycle_time_s=dt)
-    ctl.submit(*circle_goal(0, rate_hz, mech.home_z))
+    ctl = SpindleHeadController(mech, limits, cycle_time_s=dt)  # tracking: stream
+    ctl.submit(*circle_goal(0, rate_hz, mech.home_z), stamp_s=0.0)
     step_s, goal_s = [], []
     for k in range(cycles):
         if k % every == 0:
             t0 = time.perf_counter()
-            ctl.submit(*circle_goal(k, rate_hz, mech.home_z))
+            ctl.submit(*circle_goal(k, rate_hz, mech.home_z), stamp_s=k * dt)
             goal_s.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
-        ctl.step()
+        ctl.step(now_s=k * dt)
         step_s.append(time.perf_counter() - t0)
 
     otg = Ruckig(dofs=3, delta_time=dt)
@@ -115,8 +117,11 @@ def in_process(rate_hz: float, cycles: int) -> None:
 
     context = Context()
     rclpy.init(context=context, domain_id=domain_id(40))
+    clock = [1_000_000_000_000]  # the node's clock, advanced a period per cycle
+    period_ns = round(1e9 / rate_hz)
     node = Prs3Node(
         context=context,
+        now_ns=lambda: clock[0],
         parameter_overrides=[
             rclpy.parameter.Parameter(k, value=v)
             for k, v in params.items()
@@ -130,13 +135,15 @@ def in_process(rate_hz: float, cycles: int) -> None:
     node.destroy_timer(node._timer)  # we call the control step ourselves
     node_s = []
     for k in range(cycles):
+        clock[0] += period_ns
         if k % every == 0:
-            node._on_goal(
-                pose_goal_msg(*circle_goal(k, rate_hz, mech.home_z), frame_id='prs3_base')
-            )
+            msg = pose_goal_msg(*circle_goal(k, rate_hz, mech.home_z), frame_id='prs3_base')
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(clock[0], 1_000_000_000)
+            node._on_goal(msg)
         t0 = time.perf_counter()
         node._on_cycle()
         node_s.append(time.perf_counter() - t0)
+    diag = node._diag_cost.values()
     node.destroy_node()
     rclpy.try_shutdown(context=context)
 
@@ -151,7 +158,8 @@ def in_process(rate_hz: float, cycles: int) -> None:
         f'p50 ratio {statistics.median(node_s) / base:5.1f}x'
         f'   (p99 = {np.percentile(node_s, 99) * rate_hz * 100:.1f} % of the period)'
     )
-    print(f'  goal handling (IK + ruckig plan, 200/s)  {stats_us(goal_s)}')
+    print(f'  goal handling (IK + stream fit, 200/s)  {stats_us(goal_s)}')
+    print(f'  /diagnostics (build + publish, {len(diag)} in the run)  {stats_us(diag)}')
 
 
 def five_axis(rate_hz: float, cycles: int) -> None:
@@ -185,25 +193,85 @@ def five_axis(rate_hz: float, cycles: int) -> None:
         )
 
 
-def over_dds(rate_hz: float, seconds: float) -> None:
+def cpu_seconds(pid: int) -> float:
+    """Return the CPU time (user + system, all threads) a process has used so far."""
+    fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def stream_goals(probe, mech, stop_event) -> None:
+    """Publish a stamped 200 Hz circle of pose goals until ``stop_event`` (the CNC's stream)."""
+    k = 0
+    t0 = time.monotonic()
+    while not stop_event.is_set():
+        msg = pose_goal_msg(*circle_goal(k, 200.0, mech.home_z), frame_id='prs3_base')
+        msg.header.stamp = probe.node.get_clock().now().to_msg()
+        probe.goal_pub.publish(msg)
+        k += 1
+        time.sleep(max(0.0, t0 + k / 200.0 - time.monotonic()))
+
+
+def over_dds(target: str, rate_hz: float, seconds: float, priority: int, loop='events-timer'):
+    """
+    Run ``target`` (``node`` or ``floor``) as its own process; measure it from here.
+
+    This process is the one subscriber (joint_commands, parasitic_offset, platform_pose,
+    /diagnostics) and the CNC (a stamped 200 Hz circle on pose_goal). Returns the figures.
+    """
+    mech = mechanism_from_params(load_parameters(CONFIG))
+    domain = domain_id(41 + int(rate_hz) % 50 + (7 if target == 'floor' else 0))
+    log = Path(tempfile.mkdtemp()) / f'{target}.log'
+    if target == 'node':
+        args = ['--ros-args', '--params-file', str(CONFIG), '-p', f'control_rate_hz:={rate_hz}']
+        args += ['-p', 'start_from:=home', '-p', f'realtime_priority:={priority}']
+        proc = start('prs3_ros.node', args, domain, log)
+    else:
+        args = ['--rate-hz', str(rate_hz), '--realtime', str(priority), '--loop', loop]
+        proc = start('bench.floor_node', args, domain, log)
+    probe = Probe(domain)
+    stop_goals = threading.Event()
+    cnc = threading.Thread(target=stream_goals, args=(probe, mech, stop_goals), daemon=True)
+    try:
+        probe.wait_connected()
+        cnc.start()
+        time.sleep(1.0)  # warm-up: the stream engaged, the caches warm
+        probe.clear()
+        cpu0, t0 = cpu_seconds(proc.pid), time.monotonic()
+        time.sleep(seconds)
+        cpu1, t1 = cpu_seconds(proc.pid), time.monotonic()
+        joints, _, _, _ = probe.snapshot()
+        with probe.lock:
+            diags = list(probe.loop_diagnostics)
+    finally:
+        stop_goals.set()
+        cnc.join()
+        probe.close()
+        code = stop(proc)
+    if code != 0:
+        raise RuntimeError(f'{target} exited {code}: {log.read_text()[-2000:]}')
+    stamps = np.array([j[0] for j in joints], dtype=np.int64)
+    gaps = np.diff(stamps) * 1e-9
+    own = [d[3] for d in diags if 'compute_p99_us' in d[3]][-1]
+    return {
+        'compute_p50': float(own['compute_p50_us']),
+        'compute_p99': float(own['compute_p99_us']),
+        'cpu': 100.0 * (cpu1 - cpu0) / (t1 - t0),
+        'jitter_p99': float(np.percentile(np.abs(gaps - 1.0 / rate_hz), 99)) * 1e6,
+        'late': int(np.sum(gaps > 1.5 / rate_hz)),
+        'cycles': len(gaps),
+        'diag_p99': float(own['diagnostics_p99_us']) if 'diagnostics_p99_us' in own else None,
+        'realtime': own.get('realtime', 'floor'),
+    }
+
+
+def latency(rate_hz: float, seconds: float) -> None:
+    """Goal published here -> first joint command moving towards it (step goals from rest)."""
     params = load_parameters(CONFIG)
     mech = mechanism_from_params(params)
-    domain = domain_id(41 + int(rate_hz))
+    domain = domain_id(30 + int(rate_hz) % 20)
     log = Path(tempfile.mkdtemp()) / 'node.log'
-    proc = start(
-        'prs3_ros.node',
-        [
-            '--ros-args',
-            '--params-file',
-            str(CONFIG),
-            '-p',
-            f'control_rate_hz:={rate_hz}',
-            '-p',
-            'start_from:=home',
-        ],
-        domain,
-        log,
-    )
+    args = ['--ros-args', '--params-file', str(CONFIG), '-p', f'control_rate_hz:={rate_hz}']
+    proc = start('prs3_ros.node', args + ['-p', 'start_from:=home'], domain, log)
     probe = Probe(domain)
     try:
         probe.wait_connected()
@@ -226,62 +294,111 @@ def over_dds(rate_hz: float, seconds: float) -> None:
         with probe.lock:
             recv = np.array(probe.recv_times)
             vel = np.array([j[2] for j in probe.joints])
-        latencies = []
-        for t_sent, sign in sent:
-            later = np.nonzero((recv > t_sent) & np.any(np.sign(vel) * sign > 0, axis=1))[0]
-            if later.size:
-                latencies.append(recv[later[0]] - t_sent)
-        joints, _, _, diags = probe.snapshot()
-        stamps = np.array([j[0] for j in joints]) * 1e-9
-        gaps = np.diff(stamps)
-        last = [d for d in diags if 'period_p99_us' in d[3]][-1][3]
-        print(
-            f"  node's own: compute p50 {last['compute_p50_us']} us "
-            f'p99 {last["compute_p99_us"]} us max {last["compute_max_us"]} us | '
-            f'period p50 {last["period_p50_us"]} us p99 {last["period_p99_us"]} us'
-            f' | missed cycles {last["missed_cycles"]} of {last["cycles"]}'
-        )
-        dev = np.abs(gaps - 1.0 / rate_hz)
-        print(
-            '  joint_commands stamps seen here: period jitter p99 '
-            f'{np.percentile(dev, 99) * 1e6:.0f} us, '
-            f'{int(np.sum(gaps > 1.5 / rate_hz))} gaps > 1.5 periods in {len(gaps)}'
-        )
-        lat = np.asarray(latencies) * 1e3
-        print(
-            f'  goal -> first joint command moving towards it ({len(lat)} goals): '
-            f'p50 {np.percentile(lat, 50):.2f}'
-            f' ms  p99 {np.percentile(lat, 99):.2f} ms  (one period = {1e3 / rate_hz:.1f} ms)'
-        )
     finally:
         probe.close()
         stop(proc)
+    latencies = []
+    for t_sent, sign in sent:
+        later = np.nonzero((recv > t_sent) & np.any(np.sign(vel) * sign > 0, axis=1))[0]
+        if later.size:
+            latencies.append(recv[later[0]] - t_sent)
+    lat = np.asarray(latencies) * 1e3
+    print(
+        f'  {rate_hz:g} Hz: goal -> first joint command moving towards it ({len(lat)} goals): '
+        f'p50 {np.percentile(lat, 50):.2f} ms  p99 {np.percentile(lat, 99):.2f} ms'
+        f'  (one period = {1e3 / rate_hz:.1f} ms)'
+    )
+
+
+def realtime_allowed() -> bool:
+    """Tell whether this user may use SCHED_FIFO here (tried in a child thread's process)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+    except (AttributeError, PermissionError, OSError):
+        return False
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    return True
+
+
+def row(name: str, r: dict, rate_hz: float) -> str:
+    return (
+        f'  {name:<5} compute p50 {r["compute_p50"]:6.1f} us p99 {r["compute_p99"]:6.1f} us | '
+        f'CPU {r["cpu"]:5.1f} % | jitter p99 {r["jitter_p99"]:6.0f} us | late '
+        f'{r["late"]:3d} of {r["cycles"]} ({100.0 * r["late"] / max(1, r["cycles"]):.2f} %)'
+        + (f' | /diagnostics p99 {r["diag_p99"]:.0f} us' if r['diag_p99'] is not None else '')
+    )
+
+
+def floor_comparison(seconds: float) -> None:
+    """Compare the node with the floor, 500 Hz and 1 kHz, with and without real-time priority."""
+    priorities = [0, 80] if realtime_allowed() else [0]
+    if len(priorities) == 1:
+        print('  (SCHED_FIFO refused to this user: real-time rows skipped)')
+    for rate in (500.0, 1000.0):
+        for prio in priorities:
+            floor = over_dds('floor', rate, seconds, prio)
+            node = over_dds('node', rate, seconds, prio)
+            label = f'SCHED_FIFO {prio}' if prio else 'normal scheduling'
+            print(f'\n  -- {rate:g} Hz, {label} (node: realtime {node["realtime"]})')
+            print(row('floor', floor, rate))
+            print(row('node', node, rate))
+            late_ratio = (node['late'] + 1) / (floor['late'] + 1)
+            print(
+                f'  node/floor: compute p50 {node["compute_p50"] / floor["compute_p50"]:.2f}, '
+                f'p99 {node["compute_p99"] / floor["compute_p99"]:.2f}, '
+                f'CPU {node["cpu"] / floor["cpu"]:.2f}, late cycles (n+1)/(f+1) {late_ratio:.2f}'
+            )
+
+
+def executors(seconds: float) -> None:
+    """Run the floor under each way of running cycles, 1 kHz, with and without SCHED_FIFO."""
+    for prio in [0, 80] if realtime_allowed() else [0]:
+        print(f'  -- {"SCHED_FIFO 80" if prio else "normal scheduling"}')
+        for loop in ('events-timer', 'deadline', 'timer'):
+            r = over_dds('floor', 1000.0, seconds, prio, loop=loop)
+            print(row(loop.ljust(12), r, 1000.0))
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--cycles', type=int, default=5000)
-    parser.add_argument('--seconds', type=float, default=8.0, help='DDS part: seconds per rate')
+    parser.add_argument('--seconds', type=float, default=8.0, help='DDS part: seconds per run')
+    parser.add_argument(
+        '--only', choices=('in-process', 'five-axis', 'floor', 'executors', 'latency')
+    )
     args = parser.parse_args()
     print(
         f'machine: {platform.machine()}, '
         f'{platform.python_implementation()} {platform.python_version()}, '
-        f'{__import__("os").cpu_count()} cores'
+        f'{os.cpu_count()} cores'
     )
-    for rate in (500.0, 1000.0):
+    if args.only in (None, 'in-process'):
+        for rate in (500.0, 1000.0):
+            print(
+                f'\n== {rate:g} Hz, in process, {args.cycles} cycles under a 200 Hz stamped '
+                'circle-goal stream'
+            )
+            in_process(rate, args.cycles)
+    if args.only in (None, 'five-axis'):
+        for rate in (500.0, 1000.0):
+            print(
+                f'\n== {rate:g} Hz, five-axis controller, {args.cycles} cycles '
+                'under a 200 Hz RTCP stream'
+            )
+            five_axis(rate, args.cycles)
+    if args.only in (None, 'floor'):
         print(
-            f'\n== {rate:g} Hz, in process, {args.cycles} cycles under a 200 Hz circle-goal stream'
+            f'\n== over DDS, {args.seconds:g} s each: prs3_node against the floor of rclpy '
+            '(bench/floor_node.py), one subscriber process, a 200 Hz goal stream'
         )
-        in_process(rate, args.cycles)
-    for rate in (500.0, 1000.0):
-        print(
-            f'\n== {rate:g} Hz, five-axis controller, {args.cycles} cycles '
-            'under a 200 Hz RTCP stream'
-        )
-        five_axis(rate, args.cycles)
-    for rate in (500.0, 1000.0):
-        print(f'\n== {rate:g} Hz, node process over DDS, {args.seconds:g} s of step goals')
-        over_dds(rate, args.seconds)
+        floor_comparison(args.seconds)
+    if args.only in (None, 'executors'):
+        print(f'\n== executors: the floor at 1 kHz, {args.seconds:g} s each')
+        executors(args.seconds)
+    if args.only in (None, 'latency'):
+        print('\n== latency over DDS, step goals')
+        for rate in (500.0, 1000.0):
+            latency(rate, args.seconds)
     return 0
 
 

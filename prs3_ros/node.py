@@ -33,7 +33,7 @@ an ERROR until the other is gone and ``resume`` is called.
 
 from __future__ import annotations
 
-from collections import deque
+import array
 import math
 import os
 import sys
@@ -52,6 +52,7 @@ from rcl_interfaces.msg import (
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos_overriding_options import QoSOverridingOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64, Float64MultiArray
 from std_srvs.srv import Trigger
@@ -70,7 +71,9 @@ from .config import (
 from .controller import GoalRejected, MeasurementRejected, SpindleHeadController
 from .five_axis import FiveAxisController
 from .kinematics import SINGULARITY_CONDITION_THRESHOLD
+from .realtime import make_realtime
 from .runtime import run
+from .timing import RingStats
 
 #: How long a rejected goal or measurement keeps /diagnostics at ERROR unless a good one comes (s).
 REJECTION_HOLD_S = 1.0
@@ -78,6 +81,13 @@ REJECTION_HOLD_S = 1.0
 MEASUREMENT_FRESH_S = 0.5
 #: How often the command topics are checked for another publisher (Hz).
 CONFLICT_CHECK_HZ = 50.0
+#: A rejection or a conflict is on /diagnostics after the next cycle, but no more often than this
+#: (a flood of bad goals costs the loop at most one extra /diagnostics per 10 ms) (ns).
+DIAGNOSTICS_SOON_NS = 10_000_000
+#: The control loop's status goes out with every this-many head statuses (1 Hz at 10 Hz).
+LOOP_DIAGNOSTICS_EVERY = 10
+#: The timing statistics the control loop's status reports.
+TIMING_STATS = ('compute', 'period', 'diagnostics')
 
 WAITING, RUNNING, CONFLICT = 'waiting for joint_states', 'running', 'command conflict'
 
@@ -145,6 +155,7 @@ class Prs3Node(Node):
         # times handed to the controller: seconds on the node's clock (ROS time, or sim time with
         # use_sim_time) from this origin, exact to the nanosecond
         self._t0_ns = self._now_ns()
+        self._cycle_s = 0.0  # node-clock seconds of the last cycle
         self._last_goal_time: float | None = None
         self.stamp_fallbacks = 0
         self._stamp_problem: tuple[str, float] | None = None
@@ -155,9 +166,9 @@ class Prs3Node(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self._pub_joints = self.create_publisher(JointState, 'joint_commands', qos)
-        self._pub_offset = self.create_publisher(PoseStamped, 'parasitic_offset', qos)
-        self._pub_pose = self.create_publisher(PoseStamped, 'platform_pose', qos)
+        self._pub_joints = self._per_cycle_publisher(JointState, 'joint_commands')
+        self._pub_offset = self._per_cycle_publisher(PoseStamped, 'parasitic_offset')
+        self._pub_pose = self._per_cycle_publisher(PoseStamped, 'platform_pose')
         self._pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', qos)
         latched = QoSProfile(
             depth=1,
@@ -172,7 +183,7 @@ class Prs3Node(Node):
             PoseStamped, 'tool_goal', self._on_tool_goal, QoSProfile(depth=100)
         )
         self._pub_tcp = (
-            self.create_publisher(PoseStamped, 'tcp_pose', qos) if self.five_axis else None
+            self._per_cycle_publisher(PoseStamped, 'tcp_pose') if self.five_axis else None
         )
         self._pub_deviation = (
             self.create_publisher(Float64, 'tcp_line_deviation', qos) if self.five_axis else None
@@ -182,23 +193,33 @@ class Prs3Node(Node):
         self.create_service(Trigger, '~/hold', self._on_hold)
         self.create_service(Trigger, '~/resume', self._on_resume)
         self.create_service(Trigger, '~/home', self._on_home)
+        # the control cycle: a ROS timer (it follows /clock under use_sim_time); prs3_node spins
+        # it on rclpy's EventsExecutor, which measured best (README, Speed)
         self._timer = self.create_timer(1.0 / settings.control_rate_hz, self._on_cycle)
-        # /diagnostics on a timer of its own, so its work never lands inside a control cycle
-        self._diag_timer = self.create_timer(
-            1.0 / settings.diagnostics_rate_hz, self._publish_diagnostics
+        self._period_ns = round(1e9 / settings.control_rate_hz)
+        self._prepare_messages()
+        self._diag_status = DiagnosticStatus(
+            name=f'{self.get_name()}: spindle head', hardware_id=self.get_fully_qualified_name()
         )
-        self._msgs = {
-            'joints': JointState(),
-            'offset': PoseStamped(),
-            'pose': PoseStamped(),
-            'tcp': PoseStamped(),
-            'array': Float64MultiArray(),
-        }
-        self._stamp = TimeMsg()  # the cycle's stamp, filled in place
+        self._diag_msg = DiagnosticArray(status=[self._diag_status])
+        self._diag_pairs: dict[str, KeyValue] = {}
+        self._loop_status = DiagnosticStatus(
+            name=f'{self.get_name()}: control loop', hardware_id=self.get_fully_qualified_name()
+        )
+        self._loop_msg = DiagnosticArray(status=[self._loop_status])
+        self._loop_pairs: dict[str, KeyValue] = {}
+        self._diag_rounds = 0
         self._cycle = 0
-        self._compute_s: deque[float] = deque(maxlen=2000)  # per-cycle compute time
-        self._period_s: deque[float] = deque(maxlen=2000)  # time between cycle starts
+        self._compute = RingStats(2000)  # per-cycle compute time (s)
+        self._period = RingStats(2000)  # time between cycle starts (s)
+        self._diag_cost = RingStats(200)  # building and publishing /diagnostics (s)
+        self._diag_due = 0  # node-clock time (ns) of the next /diagnostics
+        self._diag_soon = False  # a rejection or a conflict: publish after this cycle
+        self._diag_last = 0
+        self._diag_step: int | None = None  # the slice of /diagnostics due after this cycle
+        self._diag_timing: dict[str, float] = {}
         self._last_start = None
+        self.commands_published = 0
         self.missed_cycles = 0
         self.non_finite_cycles = 0
         self.out_of_bounds_cycles = 0
@@ -210,6 +231,12 @@ class Prs3Node(Node):
         self._conflict_every = max(1, round(settings.control_rate_hz / CONFLICT_CHECK_HZ))
         self._in_position: bool | None = None
         self.mode = WAITING if settings.start_from == 'joint_states' else RUNNING
+        self.realtime = make_realtime(settings.realtime_priority)
+        if self.realtime.problems:
+            self.get_logger().warning(
+                f'realtime_priority {settings.realtime_priority}: {self.realtime.summary}; '
+                'see the README for the limits.conf lines'
+            )
         goal_topic = 'tool_goal' if self.five_axis else 'pose_goal'
         first = (
             f'waiting for joint_states on {self.resolve_topic_name("joint_states")}'
@@ -220,6 +247,21 @@ class Prs3Node(Node):
             f'{settings.mechanism.name} head ({settings.axes}) at '
             f'{settings.control_rate_hz:g} Hz, home z {settings.mechanism.home_z:.6f} m, '
             f'goals on {self.resolve_topic_name(goal_topic)}; {first}'
+        )
+
+    def _per_cycle_publisher(self, msg_type, topic: str):
+        """
+        Create a per-cycle publisher whose QoS are start-up parameters, ROS's own way.
+
+        ``qos_overrides./<topic>.publisher.reliability:=best_effort`` (and ``depth``,
+        ``history``, ``durability``); reliable, depth 10 by default, as ros2_control's subscribers
+        expect. Each gets a profile of its own: rclpy writes the overrides into the one passed.
+        """
+        return self.create_publisher(
+            msg_type,
+            topic,
+            QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE),
+            qos_overriding_options=QoSOverridingOptions.with_default_policies(),
         )
 
     # ------------------------------------------------------------------ parameters
@@ -254,9 +296,13 @@ class Prs3Node(Node):
         """Validate a runtime change as a whole; never raises (a refusal says why)."""
         try:
             params = self._current()
-            for p in changed:
-                if p.name not in params:
-                    raise ConfigError(unknown_message([p.name]), parameter=p.name)
+            ours = [p for p in changed if p.name in PARAMETERS]
+            unknown = unknown_parameters([p.name for p in changed])
+            if unknown:
+                raise ConfigError(unknown_message(unknown), parameter=unknown[0])
+            if not ours:  # rclpy's own (use_sim_time, qos_overrides.*): rclpy's business
+                return SetParametersResult(successful=True)
+            for p in ours:
                 params[p.name] = coerce(p.name, p.value)
             settings = build_settings(params)
             if self.five_axis:
@@ -289,16 +335,19 @@ class Prs3Node(Node):
         self.controller.set_tracking(settings.tracking, settings.stream)
         if settings.control_rate_hz != old.control_rate_hz:
             self._last_start = None  # a new period: not a missed cycle
-            self._period_s.clear()
+            self._period.clear()
             self._conflict_every = max(1, round(settings.control_rate_hz / CONFLICT_CHECK_HZ))
             self.controller.set_cycle_time(1.0 / settings.control_rate_hz)
-            self.destroy_timer(self._timer)
-            self._timer = self.create_timer(1.0 / settings.control_rate_hz, self._on_cycle)
-        if settings.diagnostics_rate_hz != old.diagnostics_rate_hz:
-            self.destroy_timer(self._diag_timer)
-            self._diag_timer = self.create_timer(
-                1.0 / settings.diagnostics_rate_hz, self._publish_diagnostics
-            )
+            self._period_ns = round(1e9 / settings.control_rate_hz)
+            if self._timer is not None:  # else spin's loop takes the new period at once
+                self.destroy_timer(self._timer)
+                self._timer = self.create_timer(1.0 / settings.control_rate_hz, self._on_cycle)
+        if (settings.base_frame, settings.machine_frame, settings.joint_names) != (
+            old.base_frame,
+            old.machine_frame,
+            old.joint_names,
+        ):
+            self._prepare_messages()
         if (settings.command_out_type, settings.command_out_topic) != (
             old.command_out_type,
             old.command_out_topic,
@@ -385,7 +434,7 @@ class Prs3Node(Node):
             problem = f'{t - now:+.3f} s from its arrival'
         if problem is not None:
             self.stamp_fallbacks += 1
-            self._stamp_problem = (problem, time.monotonic())
+            self._stamp_problem = (problem, now)
             self.get_logger().warning(
                 f'goal stamp {problem}: using its arrival time', throttle_duration_sec=1.0
             )
@@ -403,9 +452,9 @@ class Prs3Node(Node):
             )
 
     def _rejected(self, exc: GoalRejected) -> None:
-        self._rejected_at = time.monotonic()
+        self._rejected_at = self._clock_s()
         self.get_logger().warning(f'goal rejected: {exc}', throttle_duration_sec=1.0)
-        self._publish_diagnostics()
+        self._diag_soon = True  # after the next cycle (a flood: see DIAGNOSTICS_SOON_S)
 
     # ------------------------------------------------------------------ measured states
     def _on_joint_states(self, msg: JointState) -> None:
@@ -421,15 +470,17 @@ class Prs3Node(Node):
                 self.mode = RUNNING
                 self.get_logger().info(f'started at the measured joints {position}')
         except (conv.InvalidMessage, MeasurementRejected) as exc:
-            self._measurement_error = (str(exc), time.monotonic())
+            self._measurement_error = (str(exc), self._clock_s())
             self._measured = None
             self.get_logger().error(f'joint_states refused: {exc}', throttle_duration_sec=1.0)
             return
-        self._measured = (position, time.monotonic())
+        self._measured = (position, self._clock_s())
 
-    def _fresh_measurement(self) -> tuple[float, ...] | None:
+    def _fresh_measurement(self, now_s: float | None = None) -> tuple[float, ...] | None:
+        """Return the last valid measurement if younger than MEASUREMENT_FRESH_S, else None."""
         m = self._measured
-        if m is None or time.monotonic() - m[1] > MEASUREMENT_FRESH_S:
+        now = self._clock_s() if now_s is None else now_s
+        if m is None or now - m[1] > MEASUREMENT_FRESH_S:
             return None
         return m[0]
 
@@ -495,7 +546,7 @@ class Prs3Node(Node):
             self.mode, self._conflict = CONFLICT, others
             self.controller.halt()
             self.get_logger().error(f'stopped commanding: {others}')
-            self._publish_diagnostics()
+            self._diag_soon = True
 
     def _resynchronise(self) -> None:
         """After a conflict: restart from a fresh measurement, wait for one, or continue."""
@@ -507,36 +558,83 @@ class Prs3Node(Node):
                 self.mode = RUNNING
                 return
             except MeasurementRejected as exc:
-                self._measurement_error = (str(exc), time.monotonic())
+                self._measurement_error = (str(exc), self._clock_s())
         self.mode = WAITING if self._settings.start_from == 'joint_states' else RUNNING
 
     # ------------------------------------------------------------------ the cycle
     def _on_cycle(self) -> None:
+        """One control cycle; then, in the time left, what may wait (conflicts, /diagnostics)."""
         if not self.context.ok():  # shutting down: the publishers are gone
             return
         started = time.perf_counter()
-        if self._last_start is not None:
-            period = started - self._last_start
-            self._period_s.append(period)
-            if period > 1.5 / self._settings.control_rate_hz:
+        last = self._last_start
+        if last is not None:
+            period = started - last
+            self._period.add(period)
+            if period * self._settings.control_rate_hz > 1.5:
                 self.missed_cycles += 1
         self._last_start = started
         if self._staged is not None:
             self._apply_staged()
+        self._cycle += 1
+        now_ns = self._now_ns()  # one clock read: the controller's time, stamps, diagnostics
+        self._cycle_s = now_s = (now_ns - self._t0_ns) * 1e-9
+        if self.mode == RUNNING:
+            out = self.controller.step(now_s=now_s)
+            if not self._publishable(out):
+                out = self._last_out
+            if out is not None:
+                self._last_out = out
+                self._publish_cycle(out, now_ns)
+            self._compute.add(time.perf_counter() - started)
+        # after the cycle's publishes, where they cannot delay a command
         if self._cycle % self._conflict_every == 0:
             self._check_conflict()
-        self._cycle += 1
-        if self.mode != RUNNING:
+        if self._diag_step is not None:
+            self._diag_slice(now_ns)
             return
-        now_ns = self._now_ns()  # one clock read: the controller's time and the stamps
-        out = self.controller.step(now_s=self._clock_s(now_ns))
-        if not self._publishable(out):
-            if self._last_out is None:
-                return
-            out = self._last_out
-        self._last_out = out
-        self._publish_cycle(out, now_ns)
-        self._compute_s.append(time.perf_counter() - started)
+        due = now_ns >= self._diag_due
+        if due or (self._diag_soon and now_ns - self._diag_last >= DIAGNOSTICS_SOON_NS):
+            if due:  # the regular rate, whatever was published in between
+                period = round(1e9 / self._settings.diagnostics_rate_hz)
+                self._diag_due += period
+                if self._diag_due <= now_ns:  # the first, or after a pause: from now on
+                    self._diag_due = now_ns + period
+            self._diag_soon = False
+            self._diag_last = now_ns
+            self._diag_step = 0
+            self._diag_slice(now_ns)
+
+    def _diag_slice(self, now_ns: int) -> None:
+        """
+        Do one slice of a /diagnostics publication, one slice per cycle, each timed.
+
+        The head's status is built, then published; every LOOP_DIAGNOSTICS_EVERY-th time the
+        control loop's follows: one timing statistic per slice, its message, its publication.
+        After consecutive cycles' publishes, so no cycle carries all of it.
+        """
+        started = time.perf_counter()
+        step = self._diag_step
+        if step == 0:
+            self.diagnostics_msg(now_ns)
+            self._diag_step = 1
+        elif step == 1:
+            if self.context.ok():
+                self._pub_diag.publish(self._diag_msg)
+            self._diag_rounds += 1
+            self._diag_step = 2 if self._diag_rounds % LOOP_DIAGNOSTICS_EVERY == 1 else None
+            self._diag_timing = {}
+        elif step < 2 + len(TIMING_STATS):
+            self._diag_timing.update(self.timing((TIMING_STATS[step - 2],)))
+            self._diag_step = step + 1
+        elif step == 2 + len(TIMING_STATS):
+            self.loop_diagnostics_msg(now_ns, timing=self._diag_timing)
+            self._diag_step = step + 1
+        else:
+            if self.context.ok():
+                self._pub_diag.publish(self._loop_msg)
+            self._diag_step = None
+        self._diag_cost.add(time.perf_counter() - started)
 
     def _publishable(self, out) -> bool:
         """
@@ -557,42 +655,66 @@ class Prs3Node(Node):
                 return False
         return True
 
+    def _prepare_messages(self) -> None:
+        """
+        Build the per-cycle messages once; each cycle only writes numbers into them.
+
+        Every header shares one stamp object (filled in place per cycle), names and frames are
+        set here, and the position and velocity arrays are the messages' own ``array('d')``,
+        overwritten element by element: no message, list or array is allocated per cycle.
+        """
+        s = self._settings
+        self._stamp = stamp = TimeMsg()
+        n = len(s.joint_names)
+        joints = JointState()
+        joints.header.stamp, joints.header.frame_id = stamp, s.base_frame
+        joints.name = list(s.joint_names)
+        joints.position = array.array('d', [0.0] * n)
+        joints.velocity = array.array('d', [0.0] * n)
+        self._joints_msg = joints
+        self._offset_msg = conv.offset_msg(0.0, 0.0, 0.0, frame_id=s.base_frame, stamp=stamp)
+        self._pose_msg = conv.pose_msg(
+            (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), frame_id=s.base_frame, stamp=stamp
+        )
+        self._tcp_msg = conv.pose_msg(
+            (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), frame_id=s.machine_frame, stamp=stamp
+        )
+        self._array_msg = conv.float64_array_msg(s.joint_names, [0.0] * n)
+        self._array_msg.data = array.array('d', [0.0] * n)
+
     def _publish_cycle(self, out, now_ns: int) -> None:
-        stamp = self._stamp
-        stamp.sec, stamp.nanosec = divmod(now_ns, 1_000_000_000)
-        frame = self._settings.base_frame
-        names = self._settings.joint_names
-        msgs = self._msgs  # reused every cycle: building messages costs more than the kinematics
-        msgs['joints'].header.frame_id = frame
-        self._pub_joints.publish(
-            conv.joint_state_msg(names, out.state, stamp=stamp, out=msgs['joints'])
-        )
-        self._pub_offset.publish(
-            conv.offset_msg(out.x, out.y, out.phi, frame_id=frame, stamp=stamp, out=msgs['offset'])
-        )
-        self._pub_pose.publish(
-            conv.pose_msg(
-                (out.x, out.y, out.z),
-                conv.quaternion_from_angles(out.psi, out.theta, out.phi),
-                frame_id=frame,
-                stamp=stamp,
-                out=msgs['pose'],
-            )
-        )
+        self._stamp.sec, self._stamp.nanosec = divmod(now_ns, 1_000_000_000)
+        state = out.state
+        joints = self._joints_msg
+        position, velocity = joints.position, joints.velocity
+        for i, v in enumerate(state.position):
+            position[i] = v
+        for i, v in enumerate(state.velocity):
+            velocity[i] = v
+        self._pub_joints.publish(joints)
+        self.commands_published += 1
+        half = 0.5 * out.phi
+        offset = self._offset_msg.pose
+        offset.position.x, offset.position.y = out.x, out.y
+        offset.orientation.z, offset.orientation.w = math.sin(half), math.cos(half)
+        self._pub_offset.publish(self._offset_msg)
+        q = conv.quaternion_from_angles(out.psi, out.theta, out.phi)
+        pose = self._pose_msg.pose
+        pose.position.x, pose.position.y, pose.position.z = out.x, out.y, out.z
+        o = pose.orientation
+        o.x, o.y, o.z, o.w = q
+        self._pub_pose.publish(self._pose_msg)
         if self._settings.command_out_type == 'Float64MultiArray':
-            self._pub_command.publish(
-                conv.float64_array_msg(names, out.state.position, out=msgs['array'])
-            )
+            data = self._array_msg.data
+            for i, v in enumerate(state.position):
+                data[i] = v
+            self._pub_command.publish(self._array_msg)
         if self.five_axis:
-            self._pub_tcp.publish(
-                conv.pose_msg(
-                    out.tip,
-                    conv.quaternion_from_angles(out.psi, out.theta, out.phi),
-                    frame_id=self._settings.machine_frame,
-                    stamp=stamp,
-                    out=msgs['tcp'],
-                )
-            )
+            tcp = self._tcp_msg.pose
+            tcp.position.x, tcp.position.y, tcp.position.z = out.tip
+            o = tcp.orientation
+            o.x, o.y, o.z, o.w = q
+            self._pub_tcp.publish(self._tcp_msg)
             if self.controller.moves_completed != self._moves_reported:
                 self._moves_reported = self.controller.moves_completed
                 self._pub_deviation.publish(
@@ -606,7 +728,7 @@ class Prs3Node(Node):
     def _update_in_position(self) -> None:
         self._set_in_position(
             self.controller.in_position(
-                self._settings.in_position_tolerance_m, self._fresh_measurement()
+                self._settings.in_position_tolerance_m, self._fresh_measurement(self._cycle_s)
             )
         )
 
@@ -615,32 +737,81 @@ class Prs3Node(Node):
             self._in_position = value
             self._pub_in_position.publish(Bool(data=value))
 
-    def timing(self) -> dict[str, float]:
-        """Return per-cycle compute time and period over the last 2000 cycles (microseconds)."""
+    def timing(self, which: tuple[str, ...] = TIMING_STATS) -> dict[str, float]:
+        """
+        Return per-cycle compute time, period and /diagnostics slice cost, last samples (us).
+
+        ``which``: the statistics to compute (each is a partition of up to 2000 samples).
+        """
         out: dict[str, float] = {'missed_cycles': self.missed_cycles}
-        for name, values in (('compute', self._compute_s), ('period', self._period_s)):
-            if values:
-                ordered = sorted(values)
-                out[f'{name}_p50_us'] = ordered[len(ordered) // 2] * 1e6
-                out[f'{name}_p99_us'] = (
-                    ordered[min(len(ordered) - 1, int(0.99 * len(ordered)))] * 1e6
-                )
-                out[f'{name}_max_us'] = ordered[-1] * 1e6
+        stats = {'compute': self._compute, 'period': self._period, 'diagnostics': self._diag_cost}
+        for name in which:
+            for key, value in stats[name].summary().items():
+                out[f'{name}_{key}_us'] = value * 1e6
         return out
 
     # ------------------------------------------------------------------ diagnostics
-    def _publish_diagnostics(self) -> None:
-        if self.context.ok():
-            self._pub_diag.publish(self.diagnostics_msg())
+    def loop_diagnostics_msg(
+        self, now_ns: int | None = None, *, timing: dict[str, float] | None = None
+    ) -> DiagnosticArray:
+        """
+        Build the control loop's /diagnostics (status ``<node>: control loop``), reused.
 
-    def diagnostics_msg(self) -> DiagnosticArray:
-        """Build the /diagnostics message for the state of now."""
-        now = time.monotonic()
+        Compute time, period and /diagnostics slice cost (p50, p99, max over the last samples),
+        late cycles (a period over 1.5 control periods) since start and among the last 2000 (WARN
+        above 1 %), and the scheduling obtained (``realtime_priority``). ``timing``: what
+        :meth:`timing` returns, gathered beforehand (one statistic per cycle), else computed here.
+        """
+        now_ns = self._now_ns() if now_ns is None else now_ns
+        timing = self.timing() if timing is None else timing
+        recent = self._period.count_above(1.5 / self._settings.control_rate_hz)
+        window = max(1, len(self._period))
+        values = {k: f'{v:.1f}' if isinstance(v, float) else v for k, v in timing.items()}
+        values.update(
+            {
+                'cycles': self._cycle,
+                'late_cycles_recent': f'{recent} of {window}',
+                'rate_hz': f'{self._settings.control_rate_hz:g}',
+                'realtime': self.realtime.summary,
+            }
+        )
+        status = self._loop_status
+        if recent > 0.01 * window:
+            status.level = DiagnosticStatus.WARN
+            status.message = (
+                f'{recent} of the last {window} cycles late (> 1.5 periods): see realtime_priority'
+            )
+        else:
+            status.level, status.message = DiagnosticStatus.OK, 'on time'
+        status.values = self._key_values(values, self._loop_pairs)
+        msg = self._loop_msg
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(now_ns, 1_000_000_000)
+        return msg
+
+    @staticmethod
+    def _key_values(values: dict, pairs: dict) -> list:
+        """Return KeyValues for ``values``, one object per key reused from ``pairs``."""
+        kvs = []
+        for k, v in values.items():
+            kv = pairs.get(k)
+            if kv is None:
+                kv = pairs[k] = KeyValue(key=k)
+            kv.value = v if isinstance(v, str) else str(v)
+            kvs.append(kv)
+        return kvs
+
+    def diagnostics_msg(self, now_ns: int | None = None) -> DiagnosticArray:
+        """
+        Build the head's /diagnostics (status ``<node>: spindle head``) at ``now_ns``.
+
+        ``now_ns``: the clock, read once, by default. The message and its KeyValues are the
+        node's own, reused: copy what you keep.
+        """
+        now_ns = self._now_ns() if now_ns is None else now_ns
+        now = (now_ns - self._t0_ns) * 1e-9  # node-clock seconds, as every hold below
         ctl = self.controller
         out = self._last_out
-        status = DiagnosticStatus(
-            name=f'{self.get_name()}: spindle head', hardware_id=self.get_fully_qualified_name()
-        )
+        status = self._diag_status
         level = DiagnosticStatus.OK
         message = 'tracking' if (out and out.moving) else 'at rest'
         values = {
@@ -653,16 +824,17 @@ class Prs3Node(Node):
             'fk_failures': ctl.fk_failures,
             'holds': ctl.holds,
             'held': ctl.held,
-            'cycles': self._cycle,
             'non_finite_cycles_suppressed': self.non_finite_cycles,
             'out_of_bounds_cycles_suppressed': self.out_of_bounds_cycles,
             'in_position': bool(self._in_position),
         }
-        values.update(
-            {k: f'{v:.1f}' if isinstance(v, float) else v for k, v in self.timing().items()}
-        )
         if out is not None:
-            cond = ctl.mechanism.condition_number(out.psi, out.theta, out.z)
+            jac = ctl.last_jacobian  # the last cycle's, one Newton step from its pose at most
+            cond = (
+                ctl.mechanism.condition_of(jac)
+                if jac is not None
+                else ctl.mechanism.condition_number(out.psi, out.theta, out.z)
+            )
             values.update(
                 {
                     'psi_rad': f'{out.psi:.9g}',
@@ -684,12 +856,12 @@ class Prs3Node(Node):
                 )
             if near:
                 level, message = DiagnosticStatus.WARN, '; '.join(near)
-        measured = self._fresh_measurement()
+        measured = self._fresh_measurement(now)
         if measured is not None and out is not None:
             values['following_error_m'] = (
                 f'{max(abs(a - b) for a, b in zip(out.state.position, measured)):.9g}'
             )
-        values.update(ctl.stream_status(self._clock_s()))
+        values.update(ctl.stream_status((now_ns - self._t0_ns) * 1e-9))
         values['stamp_fallbacks'] = self.stamp_fallbacks
         brakes = ctl.tracker.brakes
         if brakes != self._last_brakes:
@@ -748,10 +920,9 @@ class Prs3Node(Node):
             level = DiagnosticStatus.ERROR
             message = f'not commanding, another publisher: {self._conflict} (resume when gone)'
         status.level, status.message = level, message
-        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
-        msg = DiagnosticArray()
-        msg.header.stamp = self.get_clock().now().to_msg()
-        msg.status = [status]
+        status.values = self._key_values(values, self._diag_pairs)
+        msg = self._diag_msg
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(now_ns, 1_000_000_000)
         return msg
 
 

@@ -18,6 +18,13 @@ How the package's executables start, spin and stop.
 * Start-up errors are one line and exit code 2: a ``--params-file`` that is missing or is not
   YAML is caught before ``rclpy.init`` (rcl would log its own error and raise a traceback), and a
   :class:`~prs3_ros.config.ConfigError` from building the node is printed, not raised.
+* The executor is rclpy's ``EventsExecutor`` (a C++ event queue: a third of the CPU of the
+  ``SingleThreadedExecutor``, whose wait set is rebuilt in Python for every callback; see the
+  README's Speed section), spun with a timeout so the loop sees the flag below. Where the
+  EventsExecutor is missing, the ``SingleThreadedExecutor``.
+* Once the node is built, ``gc.freeze()``: the garbage collector's full collections no longer
+  walk the hundreds of thousands of objects rclpy, numpy and ruckig leave, each a pause of
+  milliseconds that a cycle would have waited for.
 * SIGINT and SIGTERM only set a flag. rclpy's own handlers shut the context down under a running
   executor, which races with callbacks still publishing (``RCLError: publisher's context is
   invalid``, or a wait set on a dead context) and made the tools exit 1 now and then. Here the
@@ -26,13 +33,14 @@ How the package's executables start, spin and stop.
 
 from __future__ import annotations
 
+import gc
 import sys
 from typing import Callable, Sequence
 
 from .config import ConfigError, read_parameter_file
 from .entry import catch_signals
 
-__all__ = ['EXIT_CONFIG', 'check_params_files', 'run', 'split_ros_args']
+__all__ = ['EXIT_CONFIG', 'check_params_files', 'make_executor', 'run', 'split_ros_args']
 
 #: Exit code of a start-up refused for its configuration (as argparse uses for bad arguments).
 EXIT_CONFIG = 2
@@ -57,6 +65,17 @@ def check_params_files(ros_args: Sequence[str]) -> None:
             read_parameter_file(args[i + 1])
 
 
+def make_executor(context):
+    """Return rclpy's EventsExecutor for ``context``, else a SingleThreadedExecutor."""
+    try:
+        from rclpy.experimental import EventsExecutor
+    except ImportError:  # an rclpy without it
+        from rclpy.executors import SingleThreadedExecutor
+
+        return SingleThreadedExecutor(context=context)
+    return EventsExecutor(context=context)
+
+
 def run(
     name: str,
     argv: Sequence[str],
@@ -77,7 +96,7 @@ def run(
         ``threading.Event`` the signals set); it must return soon after ``stop`` is set.
     """
     import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
     _, ros_args = split_ros_args(argv)
@@ -99,14 +118,22 @@ def run(
         except ConfigError as exc:
             print(f'{name}: error: {exc}', file=sys.stderr)
             return EXIT_CONFIG
+        # everything built so far (rclpy, numpy, ruckig, the node) is moved out of the garbage
+        # collector's reach: a full collection then scans only what the loop allocates since,
+        # instead of pausing a cycle for milliseconds
+        gc.collect()
+        gc.freeze()
         if spin is not None:
             spin(node, stop)
         else:
-            executor = SingleThreadedExecutor()
+            executor = make_executor(node.context)
             executor.add_node(node)
-            while not stop.is_set() and rclpy.ok() and not (until is not None and until(node)):
-                executor.spin_once(timeout_sec=0.05)
-            executor.remove_node(node)
+            try:
+                while not stop.is_set() and rclpy.ok() and not (until is not None and until(node)):
+                    executor.spin_once(timeout_sec=0.05)
+            finally:
+                executor.remove_node(node)
+                executor.shutdown()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

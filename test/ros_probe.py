@@ -153,7 +153,8 @@ class Probe:
         self.recv_times: list[float] = []  # time.monotonic() at arrival of each joint command
         self.offsets: dict[int, tuple[float, float, float]] = {}
         self.poses: dict[int, PoseStamped] = {}
-        self.diagnostics: list = []
+        self.diagnostics: list = []  # the head's statuses (and any but a control loop's)
+        self.loop_diagnostics: list = []  # "<node>: control loop" statuses
         qos = QoSProfile(depth=1000)
         self.node.create_subscription(JointState, 'joint_commands', self._on_joints, qos)
         if poses:  # 500 Hz topics cost the probe CPU: leave them out where a test needs none
@@ -211,9 +212,17 @@ class Probe:
                     else int.from_bytes(status.level, 'little')
                 )
                 values = {kv.key: kv.value for kv in status.values}
-                self.diagnostics.append(
-                    (time.monotonic(), level, status.message, values, stamp_ns(msg.header.stamp))
+                entry = (
+                    time.monotonic(),
+                    level,
+                    status.message,
+                    values,
+                    stamp_ns(msg.header.stamp),
                 )
+                if status.name.endswith(': control loop'):  # timing, at 1 Hz
+                    self.loop_diagnostics.append(entry)
+                else:
+                    self.diagnostics.append(entry)
 
     # ------------------------------------------------------------------ helpers
     def wait_for(self, predicate, timeout: float, what: str) -> None:
@@ -242,6 +251,7 @@ class Probe:
             self.offsets.clear()
             self.poses.clear()
             self.diagnostics.clear()
+            self.loop_diagnostics.clear()
 
     def snapshot(self):
         with self.lock:

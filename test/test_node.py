@@ -38,7 +38,7 @@ def node():
 
 def test_a_non_finite_cycle_is_never_published(node):
     cycles(node)
-    good = list(node._msgs['joints'].position)
+    good = list(node._joints_msg.position)
     real_step = node.controller.step
 
     def broken(**kw):
@@ -48,10 +48,10 @@ def test_a_non_finite_cycle_is_never_published(node):
     node.controller.step = broken
     cycles(node)
     assert node.non_finite_cycles == 1
-    assert list(node._msgs['joints'].position) == good
+    assert list(node._joints_msg.position) == good
     assert all(
         math.isfinite(v)
-        for v in (node._msgs['offset'].pose.position.x, node._msgs['pose'].pose.position.x)
+        for v in (node._offset_msg.pose.position.x, node._pose_msg.pose.position.x)
     )
 
 
@@ -69,7 +69,7 @@ def test_goals_are_converted_and_delegated(node):
     for _ in range(400):
         cycles(node)
     target = node.controller.mechanism.inverse(0.1, -0.05, node.controller.mechanism.home_z)
-    assert max(abs(a - b) for a, b in zip(node._msgs['joints'].position, target)) < 1e-9
+    assert max(abs(a - b) for a, b in zip(node._joints_msg.position, target)) < 1e-9
 
 
 def test_parameter_changes_validated_and_staged(node):
@@ -116,5 +116,46 @@ def test_ruckig_failure_holds_and_diagnostics_say_why(node):
     for _ in range(500):
         cycles(node)
     assert (
-        max(map(abs, node._msgs['joints'].velocity)) == 0.0
+        max(map(abs, node._joints_msg.velocity)) == 0.0
     )  # held: at rest, not at the refused goal
+
+
+def published(node, publisher_attr):
+    """Record what the node publishes on one of its publishers (in place of publishing it)."""
+    seen = []
+    real = getattr(node, publisher_attr)
+
+    class Recorder:
+        topic_name = real.topic_name
+
+        def publish(self, msg):
+            if hasattr(msg, 'status') and not msg.status[0].name.endswith('spindle head'):
+                return  # the control loop's status
+            level = msg.status[0].level if hasattr(msg, 'status') else None
+            if isinstance(level, bytes):  # rclpy gives a byte field as bytes
+                level = ord(level)
+            seen.append((node.sim_clock.ns, level))
+
+    setattr(node, publisher_attr, Recorder())
+    return seen
+
+
+def test_diagnostics_keep_their_rate_through_a_flood_of_bad_goals(node):
+    """Regression: each rejection pushed the next regular /diagnostics 0.1 s further away."""
+    diags = published(node, '_pub_diag')
+    bad = pose_goal_msg(0.1, 0.0, 5.0, frame_id='prs3_base')  # unreachable height
+    for _ in range(1000):  # 2 s at 500 Hz, five bad goals per cycle
+        for _ in range(5):
+            node._on_goal(bad)
+        cycles(node)
+    times = [t for t, _ in diags]
+    gaps = [(b - a) * 1e-9 for a, b in zip(times, times[1:])]
+    # while goals are refused: at most one extra per 10 ms on top of the regular 10 Hz, and never
+    # a gap of more than a period (10 Hz) plus the cycles a /diagnostics takes (slices)
+    assert 150 <= len(diags) <= 2.0 / 0.01 + 2.0 * 10 + 1, len(diags)
+    assert max(gaps) <= 0.1 + 0.002 * 6 + 1e-9, max(gaps)
+    assert all(level == 2 for _, level in diags[1:])  # ERROR: goal rejected
+    for _ in range(600):  # the rejections age out; the regular rate goes on
+        cycles(node)
+    tail = [t for t, _ in diags if t > times[-1]]
+    assert 10 <= len(tail) <= 13 and diags[-1][1] == 0, (len(tail), diags[-1])

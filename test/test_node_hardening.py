@@ -55,7 +55,7 @@ def goal(node, psi, theta, dz=0.0):
 
 
 def commanded(node):
-    return tuple(node._msgs['joints'].position)
+    return tuple(node._joints_msg.position)
 
 
 def status(node):
@@ -124,14 +124,14 @@ def test_defect_3_a_node_waiting_for_joint_states_starts_only_at_a_valid_one(con
     node = make_node(context, start_from='joint_states')
     try:
         cycles(node, 5)
-        assert node.mode == WAITING and not node._msgs['joints'].position
+        assert node.mode == WAITING and node.commands_published == 0
         level, message, _ = status(node)
         assert level == 1 and 'waiting for joint_states' in message
         goal(node, 0.1, 0.0)  # refused while nothing is known
         assert node.controller.last_rejection.limit == 'waiting'
         node._on_joint_states(JointState(name=NAMES, position=[0.2, 0.2, 0.2]))
         cycles(node, 5)
-        assert node.mode == WAITING and not node._msgs['joints'].position
+        assert node.mode == WAITING and node.commands_published == 0
         measured = node.controller.mechanism.inverse(0.05, 0.02, node.controller.mechanism.home_z)
         node._on_joint_states(JointState(name=NAMES[::-1], position=list(measured[::-1])))
         cycles(node, 1)
@@ -218,10 +218,10 @@ def call(node, handler):
 def test_hold_brakes_within_limits_refuses_goals_until_resume(node):
     goal(node, 0.25, -0.1)
     cycles(node, 60)
-    assert max(map(abs, node._msgs['joints'].velocity)) > 0.01
+    assert max(map(abs, node._joints_msg.velocity)) > 0.01
     assert call(node, node._on_hold).success
     cycles(node, 300)
-    assert max(map(abs, node._msgs['joints'].velocity)) == 0.0
+    assert max(map(abs, node._joints_msg.velocity)) == 0.0
     stopped = commanded(node)
     goal(node, 0.0, 0.0)
     assert node.controller.last_rejection.limit == 'held'

@@ -165,7 +165,9 @@ def test_circle_sweep_from_mock_cnc_is_followed_without_stopping(head, tmp_path)
     joints = [j for j in joints if window[0] <= j[0] <= window[1]]
     assert len(joints) > 0.5 * 2.0 * RATE_HZ
     check_limits(joints)
-    stops = [j for j in joints if np.linalg.norm(j[2]) < 1e-3]
+    # at rest = every velocity exactly zero (a reversal after a starved stream's overshoot passes
+    # through slow speeds, but it is no stop)
+    stops = [j for j in joints if max(map(abs, j[2])) == 0.0]
     for stamp, position, _ in stops:
         recent = [q for t, q in goals if stamp - 500_000_000 <= t <= stamp]
         assert any(np.abs(np.subtract(position, q)).max() < 1e-6 for q in recent), (
@@ -357,5 +359,8 @@ def test_diagnostics_ok_at_rest_and_warn_near_a_limit(head):
     assert all(d[1] == 1 and 'tilt psi' in d[2] for d in diags), [d[2] for d in diags]
     values = diags[-1][3]
     assert float(values['psi_rad']) == pytest.approx(near[0], abs=1e-9)
-    assert float(values['compute_p99_us']) > 0 and int(values['cycles']) > 0
+    probe.wait_for(lambda: probe.loop_diagnostics, 5.0, 'the control loop status')
+    loop = probe.loop_diagnostics[-1][3]
+    assert float(loop['compute_p99_us']) > 0 and int(loop['cycles']) > 0
+    assert float(loop['diagnostics_p99_us']) > 0 and loop['realtime'].startswith('off')
     go_and_settle(probe, MECH.home)
