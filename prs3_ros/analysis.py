@@ -339,6 +339,58 @@ def write_workspace_png(report: dict[str, Any], path: str | Path) -> Path:
     return Path(path)
 
 
+# ---------------------------------------------------------------------- the head, drawn
+#: Poses ``(psi_deg, theta_deg)`` of ``prs3-analyze head`` by default.
+HEAD_POSES_DEG = ((0.0, 0.0), (20.0, 0.0), (0.0, -20.0), (15.0, 15.0))
+
+
+def write_head_png(mech: Mechanism, poses_deg, path: str | Path, tool=(0.0, 0.0, -0.12)) -> Path:
+    """
+    Draw the head in each pose (3-D, one panel each) from the marker geometry; return the path.
+
+    Each pose is solved as the node does it (inverse, then forward kinematics of those sliders),
+    and drawn with :func:`prs3_ros.markers.head_geometry`, as the RViz markers are.
+    """
+    from .markers import head_geometry
+
+    plt = _pyplot()
+    fig = plt.figure(figsize=(4.0 * len(poses_deg), 4.8), constrained_layout=True)
+    for k, (psi_deg, theta_deg) in enumerate(poses_deg):
+        psi, theta, z = math.radians(psi_deg), math.radians(theta_deg), mech.home_z
+        d = mech.inverse(psi, theta, z)
+        res = mech.forward_solve(d, (psi, theta, z))
+        g = head_geometry(mech, d, (res.psi, res.theta, res.z, res.x, res.y, res.phi), tool)
+        ax = fig.add_subplot(1, len(poses_deg), k + 1, projection='3d')
+        mm = 1e3
+        for seg in g.rails:
+            ax.plot(*(seg.T * mm), color='0.6', lw=2)
+        for seg in g.links:
+            ax.plot(*(seg.T * mm), color='tab:orange', lw=2.5)
+        ax.scatter(*(g.sliders.T * mm), color='tab:blue', s=40, marker='s')
+        ax.scatter(*(g.joints.T * mm), color='tab:red', s=30)
+        tri = np.vstack([g.joints, g.joints[:1]]) * mm
+        ax.plot(*tri.T, color='tab:green', lw=2)
+        ax.plot_trisurf(*(g.joints.T * mm), color='tab:green', alpha=0.35)
+        base = np.vstack([g.rail_origins, g.rail_origins[:1]]) * mm
+        ax.plot(*base.T, color='0.4', lw=1.5)
+        ax.plot(*(np.vstack([g.centre, g.tool_tip]).T * mm), color='k', lw=3)
+        arrow = g.offset[0] + 10.0 * (g.offset[1] - g.offset[0])
+        ax.plot(*(np.vstack([g.offset[0], arrow]).T * mm), color='m', lw=2)
+        ax.set_title(
+            f'{mech.name}: psi {psi_deg:g}, theta {theta_deg:g} deg\n'
+            f'x {res.x * mm:.2f} mm, y {res.y * mm:.2f} mm, phi {math.degrees(res.phi):.3f} deg',
+            fontsize=9,
+        )
+        ax.set_xlabel('x [mm]')
+        ax.set_ylabel('y [mm]')
+        ax.set_zlabel('z [mm]')
+        ax.set_box_aspect((1, 1, 1.1))
+        ax.view_init(elev=18, azim=-60)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return Path(path)
+
+
 # ---------------------------------------------------------------------- five-axis tip error
 TCP_TILTS_DEG = ((5.0, 0.0), (0.0, 10.0), (10.0, 10.0), (15.0, -10.0), (20.0, 20.0), (-20.0, 15.0))
 
@@ -410,6 +462,17 @@ def build_parser() -> argparse.ArgumentParser:
     )
     w.add_argument('--png', default=None, help='output PNG (default: workspace_<mechanism>.png)')
     w.add_argument('--json', action='store_true')
+    h = sub.add_parser('head', help='draw the head in a few poses (the RViz markers geometry)')
+    h.add_argument('--config', default=None, help='parameter YAML (default: PM I defaults)')
+    h.add_argument(
+        '--pose',
+        nargs=2,
+        type=float,
+        action='append',
+        metavar=('PSI_DEG', 'THETA_DEG'),
+        help='a pose to draw (repeat; default: four poses)',
+    )
+    h.add_argument('--png', default='head_poses.png')
     c = sub.add_parser('tcp', help='tool-tip error with and without five-axis compensation')
     c.add_argument(
         '--config', default=None, help='parameter YAML (default: config/pm1_xy.yaml values)'
@@ -429,6 +492,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         elif args.command == 'plot':
             for path in write_figures(args.out_dir):
                 print(path)
+        elif args.command == 'head':
+            from .config import build_settings
+
+            params = load_parameters(args.config) if args.config else {}
+            settings = build_settings(params)
+            poses = [tuple(p) for p in args.pose] if args.pose else HEAD_POSES_DEG
+            print(write_head_png(settings.mechanism, poses, args.png, settings.tool_offset))
         elif args.command == 'tcp':
             machine = machine_from_params(
                 load_parameters(args.config) if args.config else {'machine.tool_length_m': 0.12}

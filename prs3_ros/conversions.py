@@ -28,10 +28,11 @@ import math
 from typing import Sequence
 
 from builtin_interfaces.msg import Duration as DurationMsg
-from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import Point, PoseStamped
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from visualization_msgs.msg import Marker, MarkerArray
 
 from .kinematics import Mechanism, rotation, tilt_from_axis, WorkspaceError
 from .trajectory import SliderState
@@ -42,6 +43,7 @@ __all__ = [
     'quaternion_from_angles',
     'tool_goal_from_pose',
     'joint_state_msg',
+    'marker_array_msg',
     'pose_goal_msg',
     'pose_msg',
     'positions_from_joint_state',
@@ -316,4 +318,59 @@ def positions_from_joint_state(msg: JointState, names: Sequence[str]) -> tuple[f
     out = tuple(values[n] for n in names)
     if not all(math.isfinite(v) for v in out):
         raise InvalidMessage(f'non-finite measured position {out}', limit='non_finite')
+    return out
+
+
+#: Marker ids, namespaces, types, colours (r, g, b, a) and sizes (m) of the head's parts.
+_MARKERS = (
+    ('rails', Marker.LINE_LIST, (0.6, 0.6, 0.6, 1.0), 0.004),
+    ('sliders', Marker.CUBE_LIST, (0.1, 0.4, 0.9, 1.0), 0.014),
+    ('links', Marker.LINE_LIST, (0.9, 0.6, 0.1, 1.0), 0.006),
+    ('spherical_joints', Marker.SPHERE_LIST, (0.9, 0.2, 0.2, 1.0), 0.012),
+    ('platform', Marker.TRIANGLE_LIST, (0.3, 0.8, 0.4, 0.8), 1.0),
+    ('base', Marker.LINE_STRIP, (0.4, 0.4, 0.4, 1.0), 0.004),
+    ('tool', Marker.ARROW, (0.2, 0.2, 0.2, 1.0), 0.008),
+    ('parasitic_offset', Marker.ARROW, (0.8, 0.1, 0.8, 1.0), 0.003),
+)
+
+
+def _points(rows) -> list:
+    return [Point(x=float(r[0]), y=float(r[1]), z=float(r[2])) for r in rows]
+
+
+def marker_array_msg(geometry, *, frame_id: str, stamp, offset_scale: float = 10.0) -> MarkerArray:
+    """
+    Build RViz markers of a :class:`~prs3_ros.markers.HeadGeometry` in ``frame_id``.
+
+    One marker per part (namespace = the part): rails, sliders, links, spherical joints, the
+    platform triangle, the base triangle through the rail origins, the tool (an arrow from the
+    platform centre to the tip) and the parasitic offset, drawn ``offset_scale`` times its size
+    (it is millimetres on a head of decimetres) from ``(0, 0, z)``.
+    """
+    g = geometry
+    offset_end = g.offset[0] + offset_scale * (g.offset[1] - g.offset[0])
+    points = {
+        'rails': g.rails.reshape(-1, 3),
+        'sliders': g.sliders,
+        'links': g.links.reshape(-1, 3),
+        'spherical_joints': g.joints,
+        'platform': g.joints,
+        'base': list(g.rail_origins) + [g.rail_origins[0]],
+        'tool': [g.centre, g.tool_tip],
+        'parasitic_offset': [g.offset[0], offset_end],
+    }
+    out = MarkerArray()
+    for i, (ns, kind, (r, gr, b, a), size) in enumerate(_MARKERS):
+        m = Marker()
+        m.header.frame_id = frame_id
+        m.header.stamp = stamp
+        m.ns, m.id, m.type, m.action = ns, i, kind, Marker.ADD
+        m.pose.orientation.w = 1.0
+        m.color.r, m.color.g, m.color.b, m.color.a = r, gr, b, a
+        if kind == Marker.ARROW:  # shaft diameter, head diameter, head length
+            m.scale.x, m.scale.y, m.scale.z = size, 2.0 * size, 3.0 * size
+        else:
+            m.scale.x = m.scale.y = m.scale.z = size
+        m.points = _points(points[ns])
+        out.markers.append(m)
     return out
