@@ -12,7 +12,7 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""ament_python shell: installs the package, its index marker, package.xml, config/ and launch/."""
+"""ament_python shell: the package, its index marker, package.xml, config/, launch/, rviz/."""
 
 from glob import glob
 
@@ -30,6 +30,7 @@ setup(
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', glob('config/*.yaml')),
         ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
+        ('share/' + package_name + '/rviz', glob('rviz/*.rviz')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
@@ -47,6 +48,7 @@ setup(
             'prs3_mock_cnc = prs3_ros.entry:prs3_mock_cnc',
             'prs3_echo = prs3_ros.entry:prs3_echo',
             'prs3_mock_drive = prs3_ros.entry:prs3_mock_drive',
+            'prs3_lifecycle_node = prs3_ros.entry:prs3_lifecycle_node',
         ],
     },
 )

@@ -18,11 +18,15 @@ The spindle-head node, optionally with the mock CNC command stream and a mock dr
     ros2 launch prs3_ros spindle_head.launch.py                    # PM I, waits for joint_states
     ros2 launch prs3_ros spindle_head.launch.py mock:=true         # + mock drive + mock CNC
     ros2 launch prs3_ros spindle_head.launch.py config:=/path/pm2.yaml namespace:=head1 mock:=true
+    ros2 launch prs3_ros spindle_head.launch.py managed:=true     # then: ros2 lifecycle set ...
+    ros2 launch prs3_ros spindle_head.launch.py mock:=true rviz:=true
 
 Arguments: config (parameter YAML, default the installed config/pm1.yaml; its '/**/prs3_kinematics'
 key reaches the node in any namespace), namespace (default none), mock (true|false: start
 prs3_mock_drive, which publishes joint_states as a drive would, and prs3_mock_cnc), mock_pattern
-(step|circle|random), mock_rate_hz, mock_malformed_every (0 = never).
+(step|circle|random), mock_rate_hz, mock_malformed_every (0 = never), managed (true: the lifecycle
+node prs3_lifecycle_node, unconfigured until `ros2 lifecycle set /prs3_kinematics configure` and
+`activate`), rviz (true: RViz with the package's rviz/prs3.rviz, the head's markers).
 """
 
 import os
@@ -30,17 +34,26 @@ import os
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
-from launch.conditions import IfCondition
+from launch.conditions import IfCondition, UnlessCondition
 from launch.substitutions import LaunchConfiguration
-from launch_ros.actions import Node
+from launch_ros.actions import LifecycleNode, Node
 
 
 def generate_launch_description():
     """Return the launch description (see the module docstring for the arguments)."""
-    default_config = os.path.join(get_package_share_directory('prs3_ros'), 'config', 'pm1.yaml')
+    share = get_package_share_directory('prs3_ros')
+    default_config = os.path.join(share, 'config', 'pm1.yaml')
     config = LaunchConfiguration('config')
     namespace = LaunchConfiguration('namespace')
     mock = IfCondition(LaunchConfiguration('mock'))
+    head = {
+        'package': 'prs3_ros',
+        'name': 'prs3_kinematics',
+        'namespace': namespace,
+        'parameters': [config],
+        'output': 'screen',
+        'emulate_tty': True,
+    }
     return LaunchDescription(
         [
             DeclareLaunchArgument(
@@ -65,14 +78,33 @@ def generate_launch_description():
                 default_value='0',
                 description='break every N-th mock message (0 = never)',
             ),
+            DeclareLaunchArgument(
+                'managed',
+                default_value='false',
+                description='the lifecycle node (configure and activate it to command)',
+            ),
+            DeclareLaunchArgument(
+                'rviz', default_value='false', description='RViz with the head markers'
+            ),
             Node(
-                package='prs3_ros',
                 executable='prs3_node',
-                name='prs3_kinematics',
+                condition=UnlessCondition(LaunchConfiguration('managed')),
+                **head,
+            ),
+            LifecycleNode(
+                executable='prs3_lifecycle_node',
+                condition=IfCondition(LaunchConfiguration('managed')),
+                **head,
+            ),
+            Node(
+                package='rviz2',
+                executable='rviz2',
+                name='rviz2',
                 namespace=namespace,
-                parameters=[config],
+                arguments=['-d', os.path.join(share, 'rviz', 'prs3.rviz')],
+                remappings=[('/markers', 'markers')],  # the head's, in its namespace
+                condition=IfCondition(LaunchConfiguration('rviz')),
                 output='screen',
-                emulate_tty=True,
             ),
             Node(
                 package='prs3_ros',

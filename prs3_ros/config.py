@@ -220,6 +220,12 @@ PARAMETERS: dict[str, ParamSpec] = {
         0.01, 'point spacing of JointTrajectory output [s]', (0.001, 1.0)
     ),
     'diagnostics_rate_hz': ParamSpec(10.0, 'rate of /diagnostics [Hz]', (0.1, 100.0)),
+    'markers_rate_hz': ParamSpec(
+        10.0,
+        'rate of the RViz MarkerArray on markers (rails, sliders, links, joints, platform, '
+        'tool, parasitic offset x10); 0: none [Hz]',
+        (0.0, 100.0),
+    ),
     'realtime_priority': ParamSpec(
         0,
         'SCHED_FIFO priority of the control thread, with memory locked (0: normal scheduling); '
@@ -739,6 +745,8 @@ class Settings:
     stream: Any  # prs3_ros.tracking.StreamSettings
     stamp_tolerance_s: float
     realtime_priority: int = 0
+    markers_rate_hz: float = 0.0
+    tool_offset: tuple[float, float, float] = (0.0, 0.0, -0.12)
 
     @property
     def five_axis(self) -> bool:
@@ -808,6 +816,11 @@ def build_settings(params: Mapping[str, Any]) -> Settings:
         stream=_stream_settings(params),
         stamp_tolerance_s=_float(params, 'stream.stamp_tolerance_s'),
         realtime_priority=int(_float(params, 'realtime_priority')),
+        markers_rate_hz=_float(params, 'markers_rate_hz'),
+        tool_offset=(
+            *_floats(params, 'machine.tool_offset_xy_m'),
+            -_float(params, 'machine.tool_length_m'),
+        ),
     )
 
 

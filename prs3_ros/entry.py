@@ -68,3 +68,11 @@ def prs3_echo() -> int:
     from .monitor import main
 
     return main()
+
+
+def prs3_lifecycle_node() -> int:
+    """Run ``prs3_lifecycle_node``."""
+    catch_signals()
+    from .lifecycle_node import main
+
+    return main()

@@ -51,12 +51,17 @@ from rcl_interfaces.msg import (
 )
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.qos_overriding_options import QoSOverridingOptions
+from rclpy.service import Service
+from rclpy.subscription import Subscription
+from rclpy.timer import Timer
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
+from visualization_msgs.msg import MarkerArray
 
 from . import conversions as conv
 from .config import (
@@ -71,6 +76,7 @@ from .config import (
 from .controller import GoalRejected, MeasurementRejected, SpindleHeadController
 from .five_axis import FiveAxisController
 from .kinematics import SINGULARITY_CONDITION_THRESHOLD
+from .markers import head_geometry
 from .realtime import make_realtime
 from .runtime import run
 from .timing import RingStats
@@ -87,7 +93,7 @@ DIAGNOSTICS_SOON_NS = 10_000_000
 #: The control loop's status goes out with every this-many head statuses (1 Hz at 10 Hz).
 LOOP_DIAGNOSTICS_EVERY = 10
 #: The timing statistics the control loop's status reports.
-TIMING_STATS = ('compute', 'period', 'diagnostics')
+TIMING_STATS = ('compute', 'period', 'diagnostics', 'markers')
 
 WAITING, RUNNING, CONFLICT = 'waiting for joint_states', 'running', 'command conflict'
 
@@ -121,18 +127,74 @@ class Prs3Node(Node):
         *,
         node_name: str = 'prs3_kinematics',
         now_ns: Callable[[], int] | None = None,
+        configure: bool = True,
         **kwargs: Any,
     ) -> None:
         """
         Build the node; ``now_ns`` replaces its clock (tests drive cycles at their own times).
 
-        Other keyword arguments go to rclpy's ``Node`` (``context``, ``parameter_overrides``...).
+        ``configure=False`` declares the parameters only (the managed node builds the rest in
+        its configure transition). Other keyword arguments go to rclpy's ``Node``
+        (``context``, ``parameter_overrides``...).
         """
         super().__init__(node_name, **kwargs)
         if now_ns is not None:
             self._now_ns = now_ns
-        self._settings = self._declare_parameters()  # ConfigError: refused at start-up
-        settings = self._settings
+        self._built = False
+        self._commanding = configure  # the managed node commands only while active
+        self._declare_parameters()  # unknown names and wrong types: refused at start-up
+        self.add_pre_set_parameters_callback(self._coerce_parameters)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        if configure:
+            self._build(build_settings(self._current()))  # ConfigError: refused at start-up
+
+    # ------------------------------------------------------------------ building and tearing down
+    def _own(self, entity):
+        """Remember an entity :meth:`_build` created, for :meth:`_teardown`; return it."""
+        self._entities.append(entity)
+        return entity
+
+    def _make_publisher(self, *args, **kwargs):
+        """Create a publisher of the head's outputs (the managed node: a lifecycle one)."""
+        return self.create_publisher(*args, **kwargs)
+
+    def _destroy_publisher(self, publisher) -> None:
+        self.destroy_publisher(publisher)
+
+    def _publisher(self, *args, **kwargs):
+        """:meth:`_make_publisher`, remembered for :meth:`_teardown`."""
+        return self._own(self._make_publisher(*args, **kwargs))
+
+    def _teardown(self) -> None:
+        """Destroy what :meth:`_build` created: the node is as after ``configure=False``."""
+        if self._pub_command is not None:
+            self._entities.append(self._pub_command)
+            self._pub_command = None
+        if self._pub_markers is not None and self._pub_markers not in self._entities:
+            self._entities.append(self._pub_markers)
+        if self._timer is not None and self._timer not in self._entities:
+            self._entities.append(self._timer)
+        for entity in reversed(self._entities):
+            self._destroy(entity)
+        self._entities = []
+        self._timer = None
+        self._built = False
+
+    def _destroy(self, entity) -> None:
+        for kind, destroy in (
+            (Publisher, self._destroy_publisher),
+            (Subscription, self.destroy_subscription),
+            (Service, self.destroy_service),
+            (Timer, self.destroy_timer),
+        ):
+            if isinstance(entity, kind):
+                destroy(entity)
+                return
+
+    def _build(self, settings: Settings) -> None:
+        """Build the controller, the topics, the services and the cycle from ``settings``."""
+        self._entities: list = []
+        self._settings = settings
         self.five_axis = settings.five_axis
         cycle = 1.0 / settings.control_rate_hz
         if self.five_axis:
@@ -162,37 +224,39 @@ class Prs3Node(Node):
         self._last_brakes = 0
         self._brake_seen_at = -math.inf
         self._staged: Settings | None = None
-        self.add_pre_set_parameters_callback(self._coerce_parameters)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
 
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self._pub_joints = self._per_cycle_publisher(JointState, 'joint_commands')
         self._pub_offset = self._per_cycle_publisher(PoseStamped, 'parasitic_offset')
         self._pub_pose = self._per_cycle_publisher(PoseStamped, 'platform_pose')
-        self._pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', qos)
+        self._pub_diag = self._own(self.create_publisher(DiagnosticArray, '/diagnostics', qos))
+        self._pub_markers = (
+            self._publisher(MarkerArray, 'markers', qos)
+            if settings.markers_rate_hz > 0.0
+            else None
+        )
         latched = QoSProfile(
             depth=1,
             reliability=ReliabilityPolicy.RELIABLE,
             durability=DurabilityPolicy.TRANSIENT_LOCAL,
         )
-        self._pub_in_position = self.create_publisher(Bool, 'in_position', latched)
+        self._pub_in_position = self._publisher(Bool, 'in_position', latched)
         self._pub_command = None
         self._make_command_publisher()
-        self.create_subscription(PoseStamped, 'pose_goal', self._on_goal, QoSProfile(depth=100))
-        self.create_subscription(
-            PoseStamped, 'tool_goal', self._on_tool_goal, QoSProfile(depth=100)
-        )
+        goals = QoSProfile(depth=100)
+        self._own(self.create_subscription(PoseStamped, 'pose_goal', self._on_goal, goals))
+        self._own(self.create_subscription(PoseStamped, 'tool_goal', self._on_tool_goal, goals))
         self._pub_tcp = (
             self._per_cycle_publisher(PoseStamped, 'tcp_pose') if self.five_axis else None
         )
         self._pub_deviation = (
-            self.create_publisher(Float64, 'tcp_line_deviation', qos) if self.five_axis else None
+            self._publisher(Float64, 'tcp_line_deviation', qos) if self.five_axis else None
         )
         self._moves_reported = 0
-        self.create_subscription(JointState, 'joint_states', self._on_joint_states, qos)
-        self.create_service(Trigger, '~/hold', self._on_hold)
-        self.create_service(Trigger, '~/resume', self._on_resume)
-        self.create_service(Trigger, '~/home', self._on_home)
+        self._own(self.create_subscription(JointState, 'joint_states', self._on_joint_states, qos))
+        self._own(self.create_service(Trigger, '~/hold', self._on_hold))
+        self._own(self.create_service(Trigger, '~/resume', self._on_resume))
+        self._own(self.create_service(Trigger, '~/home', self._on_home))
         # the control cycle: a ROS timer (it follows /clock under use_sim_time); prs3_node spins
         # it on rclpy's EventsExecutor, which measured best (README, Speed)
         self._timer = self.create_timer(1.0 / settings.control_rate_hz, self._on_cycle)
@@ -217,6 +281,10 @@ class Prs3Node(Node):
         self._diag_soon = False  # a rejection or a conflict: publish after this cycle
         self._diag_last = 0
         self._diag_step: int | None = None  # the slice of /diagnostics due after this cycle
+        self._marker_step: int | None = None  # the same for the markers
+        self._marker_due = 0
+        self._marker_cost = RingStats(200)
+        self._marker_msg = None
         self._diag_timing: dict[str, float] = {}
         self._last_start = None
         self.commands_published = 0
@@ -246,8 +314,10 @@ class Prs3Node(Node):
         self.get_logger().info(
             f'{settings.mechanism.name} head ({settings.axes}) at '
             f'{settings.control_rate_hz:g} Hz, home z {settings.mechanism.home_z:.6f} m, '
-            f'goals on {self.resolve_topic_name(goal_topic)}; {first}'
+            f'goals on {self.resolve_topic_name(goal_topic)}; '
+            + (first if self._commanding else 'configured, inactive')
         )
+        self._built = True
 
     def _per_cycle_publisher(self, msg_type, topic: str):
         """
@@ -257,7 +327,7 @@ class Prs3Node(Node):
         ``history``, ``durability``); reliable, depth 10 by default, as ros2_control's subscribers
         expect. Each gets a profile of its own: rclpy writes the overrides into the one passed.
         """
-        return self.create_publisher(
+        return self._publisher(
             msg_type,
             topic,
             QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE),
@@ -265,8 +335,8 @@ class Prs3Node(Node):
         )
 
     # ------------------------------------------------------------------ parameters
-    def _declare_parameters(self) -> Settings:
-        """Declare the schema, coercing start-up values; refuse unknown names and bad values."""
+    def _declare_parameters(self) -> None:
+        """Declare the schema, coercing start-up values; refuse unknown names and wrong types."""
         overrides = self._parameter_overrides  # rclpy has no public accessor for them
         unknown = unknown_parameters(list(overrides))
         if unknown:
@@ -276,7 +346,6 @@ class Prs3Node(Node):
                 overrides[name] = Parameter(name, value=coerce(name, given.value))
         for name, spec in PARAMETERS.items():
             self.declare_parameter(name, spec.default, descriptor(name))
-        return build_settings(self._current())
 
     def _current(self) -> dict[str, Any]:
         return {name: self.get_parameter(name).value for name in PARAMETERS}
@@ -305,6 +374,8 @@ class Prs3Node(Node):
             for p in ours:
                 params[p.name] = coerce(p.name, p.value)
             settings = build_settings(params)
+            if not self._built:  # the managed node, unconfigured: read at configure
+                return SetParametersResult(successful=True)
             if self.five_axis:
                 problem = self.controller.configuration_problem(
                     settings.machine, *settings.five_axis_limits, settings.interpolation
@@ -348,6 +419,15 @@ class Prs3Node(Node):
             old.joint_names,
         ):
             self._prepare_messages()
+        if (settings.markers_rate_hz > 0.0) != (self._pub_markers is not None):
+            if self._pub_markers is None:
+                self._pub_markers = self._make_publisher(MarkerArray, 'markers', 10)
+            else:
+                if self._pub_markers in self._entities:
+                    self._entities.remove(self._pub_markers)
+                self._destroy_publisher(self._pub_markers)
+                self._pub_markers = None
+                self._marker_step = None
         if (settings.command_out_type, settings.command_out_topic) != (
             old.command_out_type,
             old.command_out_topic,
@@ -357,13 +437,13 @@ class Prs3Node(Node):
 
     def _make_command_publisher(self) -> None:
         if self._pub_command is not None:
-            self.destroy_publisher(self._pub_command)
+            self._destroy_publisher(self._pub_command)
             self._pub_command = None
         kind = self._settings.command_out_type
         if kind == 'none':
             return
         msg_type = Float64MultiArray if kind == 'Float64MultiArray' else JointTrajectory
-        self._pub_command = self.create_publisher(
+        self._pub_command = self._make_publisher(
             msg_type, self._settings.command_out_topic, QoSProfile(depth=10)
         )
 
@@ -383,6 +463,10 @@ class Prs3Node(Node):
                     if tool
                     else "axes is 'head_xy': send tool-tip goals on tool_goal",
                     limit='axes',
+                )
+            if not self._commanding:
+                raise conv.InvalidMessage(
+                    'inactive (managed node): activate it to command', limit='inactive'
                 )
             if self.mode == CONFLICT:
                 raise conv.InvalidMessage(f'{self.mode}: {self._conflict}', limit='conflict')
@@ -505,8 +589,9 @@ class Prs3Node(Node):
 
     def _on_home(self, request, response):
         try:
-            if self.mode != RUNNING:
-                raise GoalRejected(f'not commanding: {self.mode}', limit='waiting')
+            if self.mode != RUNNING or not self._commanding:
+                reason = self.mode if self._commanding else 'inactive'
+                raise GoalRejected(f'not commanding: {reason}', limit='waiting')
             self.controller.home()
         except GoalRejected as exc:
             response.success, response.message = False, str(exc)
@@ -579,7 +664,7 @@ class Prs3Node(Node):
         self._cycle += 1
         now_ns = self._now_ns()  # one clock read: the controller's time, stamps, diagnostics
         self._cycle_s = now_s = (now_ns - self._t0_ns) * 1e-9
-        if self.mode == RUNNING:
+        if self.mode == RUNNING and self._commanding:
             out = self.controller.step(now_s=now_s)
             if not self._publishable(out):
                 out = self._last_out
@@ -593,6 +678,9 @@ class Prs3Node(Node):
         if self._diag_step is not None:
             self._diag_slice(now_ns)
             return
+        if self._marker_step is not None:
+            self._marker_slice(now_ns)
+            return
         due = now_ns >= self._diag_due
         if due or (self._diag_soon and now_ns - self._diag_last >= DIAGNOSTICS_SOON_NS):
             if due:  # the regular rate, whatever was published in between
@@ -604,6 +692,39 @@ class Prs3Node(Node):
             self._diag_last = now_ns
             self._diag_step = 0
             self._diag_slice(now_ns)
+        elif self._pub_markers is not None and now_ns >= self._marker_due:
+            period = round(1e9 / self._settings.markers_rate_hz)
+            self._marker_due += period
+            if self._marker_due <= now_ns:  # the first, or after a pause: from now on
+                self._marker_due = now_ns + period
+            self._marker_step = 0
+            self._marker_slice(now_ns)
+
+    def _marker_slice(self, now_ns: int) -> None:
+        """Build the RViz markers of the last cycle's state, or publish them (two cycles)."""
+        started = time.perf_counter()
+        if self._marker_step == 0:
+            out = self._last_out
+            if out is None:
+                self._marker_step = None
+                return
+            geometry = head_geometry(
+                self.controller.mechanism,
+                out.state.position[-3:],  # the sliders (after X, Y in head_xy)
+                (out.psi, out.theta, out.z, out.x, out.y, out.phi),
+                self._settings.tool_offset,
+            )
+            stamp = TimeMsg()
+            stamp.sec, stamp.nanosec = divmod(now_ns, 1_000_000_000)
+            self._marker_msg = conv.marker_array_msg(
+                geometry, frame_id=self._settings.base_frame, stamp=stamp
+            )
+            self._marker_step = 1
+        else:
+            if self.context.ok():
+                self._pub_markers.publish(self._marker_msg)
+            self._marker_step = None
+        self._marker_cost.add(time.perf_counter() - started)
 
     def _diag_slice(self, now_ns: int) -> None:
         """
@@ -744,7 +865,12 @@ class Prs3Node(Node):
         ``which``: the statistics to compute (each is a partition of up to 2000 samples).
         """
         out: dict[str, float] = {'missed_cycles': self.missed_cycles}
-        stats = {'compute': self._compute, 'period': self._period, 'diagnostics': self._diag_cost}
+        stats = {
+            'compute': self._compute,
+            'period': self._period,
+            'diagnostics': self._diag_cost,
+            'markers': self._marker_cost,
+        }
         for name in which:
             for key, value in stats[name].summary().items():
                 out[f'{name}_{key}_us'] = value * 1e6
@@ -903,7 +1029,9 @@ class Prs3Node(Node):
             values['last_hold'] = ctl.last_hold_reason
         if ctl.held:
             level, message = max(level, DiagnosticStatus.WARN), f'holding: {ctl.last_hold_reason}'
-        if self.mode == WAITING:
+        if not self._commanding:
+            level, message = DiagnosticStatus.OK, 'inactive (managed node): nothing commanded'
+        elif self.mode == WAITING:
             level = DiagnosticStatus.WARN
             message = f'{WAITING} on {self.resolve_topic_name("joint_states")}: nothing commanded'
         if ctl.last_rejection is not None and now - self._rejected_at < REJECTION_HOLD_S:

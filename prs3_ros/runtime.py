@@ -140,4 +140,9 @@ def run(
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        # frozen objects are never collected, not even at exit, where nanobind (ruckig) would
+        # then report its live instances as leaks
+        node = None
+        gc.unfreeze()
+        gc.collect()
     return 0

@@ -159,3 +159,27 @@ def test_diagnostics_keep_their_rate_through_a_flood_of_bad_goals(node):
         cycles(node)
     tail = [t for t, _ in diags if t > times[-1]]
     assert 10 <= len(tail) <= 13 and diags[-1][1] == 0, (len(tail), diags[-1])
+
+
+def test_markers_show_the_commanded_sliders_at_their_rate(node):
+    seen = []
+
+    class Recorder:
+        topic_name = 'markers'
+
+        def publish(self, msg):
+            seen.append((node.sim_clock.ns, msg))
+
+    node._pub_markers = Recorder()
+    node._on_goal(pose_goal_msg(0.2, -0.1, node.controller.mechanism.home_z, frame_id='prs3_base'))
+    for _ in range(500):  # 1 s at 500 Hz
+        cycles(node)
+    assert 9 <= len(seen) <= 11  # 10 Hz
+    _, last = seen[-1]
+    sliders = next(m for m in last.markers if m.ns == 'sliders')
+    mech = node.controller.mechanism
+    commanded = list(node._joints_msg.position)
+    for leg, d, p in zip(mech.legs, commanded, sliders.points):
+        # the markers are of a cycle at most two periods old: at rest, exactly the command
+        expected = [b + d * u for b, u in zip(leg.base, leg.rail)]
+        assert [p.x, p.y, p.z] == pytest.approx(expected, abs=1e-12)
