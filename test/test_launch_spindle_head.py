@@ -90,13 +90,20 @@ else:
                 1000,
             )
             self.node.create_subscription(DiagnosticArray, '/diagnostics', diags.append, 100)
-            end = time.monotonic() + 8.0
-            while time.monotonic() < end:
+
+            def rejected():
+                return any('goal rejected' in s.message for d in diags for s in d.status)
+
+            # until the mock has moved the head for 500 cycles and a malformed goal was refused
+            # (conditions, not a fixed time: a loaded machine only takes longer)
+            end = time.monotonic() + 60.0
+            moving, seen = [], 0
+            while time.monotonic() < end and not (len(moving) > 500 and rejected()):
                 rclpy.spin_once(self.node, timeout_sec=0.05)
-            self.assertGreater(len(joints), 500)
+                fresh, seen = joints[seen:], len(joints)
+                moving += [j for j in fresh if max(map(abs, j.velocity)) > 1e-4]
             mech = mechanism_from_params(load_parameters(CONFIG))
-            moving = [j for j in joints if max(map(abs, j.velocity)) > 1e-4]
-            self.assertGreater(len(moving), 100, 'the mock stream did not move the head')
+            self.assertGreater(len(moving), 500, 'the mock stream did not move the head')
             for j in joints:
                 self.assertTrue(all(math.isfinite(v) for v in list(j.position) + list(j.velocity)))
                 self.assertTrue(all(mech.stroke[0] <= v <= mech.stroke[1] for v in j.position))

@@ -1,0 +1,137 @@
+# Copyright 2026 prs3_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+launch_testing test of the five-axis configuration with the mock's RTCP stream.
+
+``spindle_head.launch.py config:=pm1_xy.yaml mock:=true``: the mock CNC holds the tool tip while
+the tool axis circles; the tip the node reports (tcp_pose, the forward kinematics of its commanded
+joints) stays put. Skipped where launch_testing or a sourced install is missing.
+"""
+
+import math
+import os
+import time
+import unittest
+
+from geometry_msgs.msg import PoseStamped
+from launch_support import LAUNCH_MISSING, share
+import numpy as np
+import pytest
+import rclpy
+from sensor_msgs.msg import JointState
+
+if LAUNCH_MISSING:
+
+    def test_launch_five_axis():
+        pytest.skip(LAUNCH_MISSING)
+
+else:
+    import launch
+    from launch.launch_description_sources import PythonLaunchDescriptionSource
+    import launch_testing.actions
+    import launch_testing.asserts
+
+    SHARE = share()
+    CONFIG = share('config', 'pm1_xy.yaml')
+
+    @pytest.mark.launch_test
+    def generate_test_description():
+        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        os.environ.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 50))
+        env = [
+            launch.actions.SetEnvironmentVariable(name, os.environ[name])
+            for name in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID')
+        ]
+        head = launch.actions.IncludeLaunchDescription(
+            PythonLaunchDescriptionSource(os.path.join(SHARE, 'launch', 'spindle_head.launch.py')),
+            launch_arguments={'config': CONFIG, 'mock': 'true', 'mock_pattern': 'circle'}.items(),
+        )
+        return launch.LaunchDescription(env + [head, launch_testing.actions.ReadyToTest()])
+
+    class TestFiveAxis(unittest.TestCase):
+        """While the launch runs: the tip held while the tool axis moves."""
+
+        @classmethod
+        def setUpClass(cls):
+            rclpy.init()
+            cls.node = rclpy.create_node('prs3_launch_five_axis_probe')
+
+        @classmethod
+        def tearDownClass(cls):
+            cls.node.destroy_node()
+            rclpy.shutdown()
+
+        def test_the_tip_stays_while_the_head_sweeps(self):
+            joints, tips, goals = [], [], []
+            self.node.create_subscription(JointState, 'joint_commands', joints.append, 1000)
+            self.node.create_subscription(PoseStamped, 'tcp_pose', tips.append, 1000)
+            self.node.create_subscription(PoseStamped, 'tool_goal', goals.append, 1000)
+            end = time.monotonic() + 60.0
+            while time.monotonic() < end and len(steady(tips, goals)) < 400:
+                stop = time.monotonic() + 0.5
+                while time.monotonic() < stop:
+                    rclpy.spin_once(self.node, timeout_sec=0.05)
+            held = steady(tips, goals)
+            self.assertGreaterEqual(len(held), 400, 'no steady stretch of the mock stream')
+            self.assertEqual(list(joints[-1].name)[:2], ['axis_x', 'axis_y'])
+            # the mock holds one tip point in every goal
+            point = goals[0].pose.position
+            point = (point.x, point.y, point.z)
+            for g in goals:
+                p = g.pose.position
+                self.assertEqual((p.x, p.y, p.z), point)
+            travel = [
+                max(j.position[k] for j in joints) - min(j.position[k] for j in joints)
+                for k in range(2)
+            ]
+            self.assertGreater(sum(travel), 1e-3, 'the X/Y axes did not work to hold the tip')
+            tilted = [t for t in held if abs(t.pose.orientation.w) < math.cos(0.05)]
+            self.assertGreater(len(tilted), 100, 'the tool axis did not move')
+            for t in held:
+                p = t.pose.position
+                self.assertLess(math.dist((p.x, p.y, p.z), point), 1e-5)
+
+    def stamp_s(msg):
+        return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+    def steady(tips, goals, settle_s=1.0, window_s=0.3, gap_s=0.05):
+        """
+        Return the tips reported while the mock stream was steady, judged by stamps only.
+
+        A loaded 2-core machine may starve the mock: the stream then ends, the head brakes and
+        catches the stream again from rest, moving the tip meanwhile. Steady = at least settle_s
+        after the stream began (the mock ramps up from rest) and no gap over gap_s among the goal
+        stamps of the window_s before.
+        """
+        if not goals:
+            return []
+        g = np.sort([stamp_s(m) for m in goals])
+        holes = np.flatnonzero(np.diff(g) > gap_s)  # a hole between g[i] and g[i + 1]
+        out = []
+        for t in tips:
+            ts = stamp_s(t)
+            if not g[0] + settle_s <= ts <= g[-1]:
+                continue
+            # the window [ts - window_s, ts] must not overlap a hole
+            if not np.any((g[holes] < ts) & (g[holes + 1] > ts - window_s)):
+                out.append(t)
+        return out
+
+    @launch_testing.post_shutdown_test()
+    class TestShutdown(unittest.TestCase):
+        """After the launch: every process exited cleanly."""
+
+        def test_exit_codes(self, proc_info):
+            launch_testing.asserts.assertExitCodes(proc_info)
