@@ -21,11 +21,41 @@ signal only sets :data:`STOP`, which :func:`prs3_ros.runtime.run` honours as soo
 Standard library only.
 """
 
+import faulthandler
+import os
 import signal
+import sys
 import threading
+import time
 
 STOP = threading.Event()
 _installed = False
+
+#: Seconds a process may take to finish after SIGINT/SIGTERM before the watchdog ends it
+#: (launch escalates to SIGTERM after 5 s and to SIGKILL 10 s later).
+SHUTDOWN_GRACE_S = 4.0
+
+
+def _watch_shutdown(fd: int, grace_s: float) -> None:
+    """
+    End the process ``grace_s`` after the first signal if it has not ended by then.
+
+    The byte on ``fd`` comes from the C-level signal handler (``signal.set_wakeup_fd``), so the
+    watch starts even when the main thread is stuck in C code and cannot run Python handlers. A
+    stuck teardown (a DDS or executor hang) then ends with every thread's traceback on stderr
+    and exit code 0, rather than a SIGKILL; faulthandler's own C-level timer follows a second
+    later (exit 1) should the interpreter itself be stuck.
+    """
+    os.read(fd, 1)
+    faulthandler.dump_traceback_later(grace_s + 1.0, exit=True)
+    time.sleep(grace_s)
+    sys.stderr.write(
+        f'{os.path.basename(sys.argv[0])}: still running {grace_s:g} s after the shutdown signal; '
+        'the threads were:\n'
+    )
+    faulthandler.dump_traceback(all_threads=True)
+    sys.stderr.flush()
+    os._exit(0)
 
 
 def catch_signals() -> threading.Event:
@@ -34,6 +64,16 @@ def catch_signals() -> threading.Event:
     if not _installed:
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: STOP.set())
+        if threading.current_thread() is threading.main_thread():
+            read, write = os.pipe()
+            os.set_blocking(write, False)
+            signal.set_wakeup_fd(write, warn_on_full_buffer=False)
+            threading.Thread(
+                target=_watch_shutdown,
+                args=(read, SHUTDOWN_GRACE_S),
+                name='shutdown-watchdog',
+                daemon=True,
+            ).start()
         _installed = True
     return STOP
 

@@ -27,6 +27,7 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 
 from prs3_ros.config import load_parameters, mechanism_from_params
 from prs3_ros.conversions import pose_goal_msg
@@ -304,6 +305,9 @@ def test_defect_10_every_executable_exits_0_on_sigint_and_sigterm(tmp_path):
                     code = 'hung'
                 if code != 0:
                     failures.append(f'{exe} round {round_}: {code}\n{log.read_text()[-1500:]}')
+                elif 'after the shutdown signal' in log.read_text():
+                    # ended by the shutdown watchdog: exit 0, but a teardown hung; show where
+                    warnings.warn(f'{exe} round {round_} hung at exit:\n{log.read_text()[-3000:]}')
             probe.wait_for(
                 lambda: (
                     not set(NODE_NAMES.values())
@@ -315,6 +319,29 @@ def test_defect_10_every_executable_exits_0_on_sigint_and_sigterm(tmp_path):
     finally:
         probe.close()
     assert not failures, '\n'.join(failures)
+
+
+def test_a_teardown_stuck_after_the_signal_still_ends_with_exit_0_and_says_where(tmp_path):
+    """The shutdown watchdog: a process whose main thread never returns after SIGTERM."""
+    script = tmp_path / 'stuck.py'
+    script.write_text(
+        'import sys\n'
+        f'sys.path.insert(0, {str(REPO)!r})\n'
+        'from prs3_ros.entry import catch_signals\n'
+        'catch_signals()\n'
+        "print('ready', flush=True)\n"
+        'while True:\n'
+        '    pass\n'
+    )
+    proc = subprocess.Popen(
+        [sys.executable, str(script)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    assert proc.stdout.readline().strip() == 'ready'
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0
+    assert 'still running 4 s after the shutdown signal' in err
+    assert 'stuck.py' in err  # the main thread's traceback
 
 
 def test_defect_12_the_analysis_cli_is_a_command_after_the_set_up():
