@@ -44,6 +44,7 @@ setup(
     entry_points={
         'console_scripts': [
             'prs3-analyze = prs3_ros.analysis:main',
+            'prs3-calibrate = prs3_ros.calibrate:main',
             'prs3_node = prs3_ros.entry:prs3_node',
             'prs3_mock_cnc = prs3_ros.entry:prs3_mock_cnc',
             'prs3_echo = prs3_ros.entry:prs3_echo',

@@ -4,3 +4,4 @@ source "$(dirname "$0")/env.sh"
 python bench/kinematics.py "$@"
 python bench/node.py
 python bench/stream.py
+python bench/calibration.py
