@@ -544,9 +544,12 @@ class FiveAxisController(ControllerBase):
 
     def _step_tool(self) -> FiveAxisOutput:
         s = self.tool.step(self._elapsed_s)
-        tip, psi, theta = s.position[:3], s.position[3], s.position[4]
-        q, vel, (_, _, z, x, y, phi) = self._joints_at(s.position, s.velocity)
-        self.last_jacobian = None  # solved inversely: no forward Jacobian this cycle
+        q, vel, (_, _, z, _, _, _) = self._joints_at(s.position, s.velocity)
+        # what is reported is the forward kinematics of the commanded joints, not the plan: an
+        # inverse that is wrong then shows on tcp_pose (seeded from the plan: one Newton step)
+        fk = self.machine.forward(q, (s.position[3], s.position[4], z))
+        tip, psi, theta, z, x, y, phi = fk.tip, fk.psi, fk.theta, fk.z, fk.x, fk.y, fk.phi
+        self.last_jacobian = fk.jacobian
         dt = self._elapsed_s
         last = self._out.state
         acc = (
@@ -557,7 +560,7 @@ class FiveAxisController(ControllerBase):
         state = SliderState(q, vel, acc)
         self.joints.reset(q, vel, acc)  # the joint planner follows, to take over in joint mode
         return FiveAxisOutput(
-            state, tuple(tip), psi, theta, z, x, y, phi, 0, self.tool.moving, 0.0
+            state, tuple(tip), psi, theta, z, x, y, phi, fk.iterations, self.tool.moving, 0.0
         )
 
     # ------------------------------------------------------------------ output helpers

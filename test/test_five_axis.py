@@ -82,13 +82,42 @@ def test_tool_interpolation_keeps_the_tip_on_the_line(head):
     outs = run(ctl, 2000)
     assert not outs[-1].moving
     for o in outs:
-        assert _segment_distance(o.tip, a, b) < 1e-9
+        assert segment_distance(o.tip, a, b) < 1e-9
         # the commanded joints really put the tip there
         back = m.forward(o.state.position)
         assert max(abs(p - q) for p, q in zip(back.tip, o.tip)) < 1e-9
     np.testing.assert_allclose(outs[-1].state.position, target, atol=1e-9)
     check_joint_limits(outs)
     assert ctl.last_move_deviation_m < 1e-9
+
+
+def segment_distance(p, a, b):
+    """Distance of point p from the segment a-b (the test's own, not the module's)."""
+    p, a, b = (np.asarray(v, float) for v in (p, a, b))
+    ab = b - a
+    t = np.clip(np.dot(p - a, ab) / np.dot(ab, ab), 0.0, 1.0)
+    return float(np.linalg.norm(p - (a + t * ab)))
+
+
+def test_a_wrong_inverse_shows_on_the_reported_tip(monkeypatch):
+    """tcp_pose is the forward kinematics of the commanded joints, so a biased inverse shows."""
+    m = machine()
+    real = Machine.inverse_with_pose
+
+    def biased(self, tip, psi, theta, *args, **kwargs):
+        q, pose = real(self, tip, psi, theta, *args, **kwargs)
+        return (q[0] + 1.2e-4, *q[1:]), pose  # 0.12 mm on X
+
+    ctl = FiveAxisController(m, JOINT, TOOL, cycle_time_s=DT, interpolation='tool')
+    a = tip_at_home(m)
+    b = (a[0] + 0.03, a[1] - 0.02, a[2] + 0.005)
+    ctl.submit(a, 0.0, 0.0)
+    run(ctl, 50)
+    ctl.submit(b, 0.25, -0.2)
+    monkeypatch.setattr(Machine, 'inverse_with_pose', biased)  # planned right, commanded wrong
+    outs = run(ctl, 300)
+    worst = max(segment_distance(o.tip, a, b) for o in outs)
+    assert worst > 0.5 * 1.2e-4, worst
 
 
 def test_tool_limits_are_scaled_when_a_joint_would_exceed_its_own():
