@@ -22,6 +22,7 @@ from prs3_ros.controller import GoalRejected, MeasurementRejected, SpindleHeadCo
 from prs3_ros.kinematics import pm1, pm2
 from prs3_ros.trajectory import PlanError, SliderTrajectory
 import pytest
+from references import cycle_jerk
 from ruckig import RuckigError
 
 LIMITS = MotionLimits(
@@ -46,6 +47,10 @@ def assert_within_limits(outs, limits, dt):
     assert (np.abs(fd_acc) <= np.array(limits.max_acceleration) + 1e-6).all()
     fd_vel = np.diff(pos, axis=0) / dt
     assert (np.abs(fd_vel) <= np.array(limits.max_velocity) + 1e-6).all()
+    # jerk, measured from the commanded accelerations of consecutive cycles
+    jerk = np.abs(cycle_jerk(acc, dt))
+    assert (jerk <= np.array(limits.max_jerk) * (1 + 1e-6)).all(), jerk.max(axis=0)
+    return jerk
 
 
 @pytest.mark.parametrize('mech', [pm1(), pm2()], ids=['pm1', 'pm2'])
@@ -57,7 +62,8 @@ def test_step_goal_settles_on_inverse(mech):
     assert not outs[-1].moving
     np.testing.assert_allclose(outs[-1].state.position, mech.inverse(*goal), atol=1e-9)
     np.testing.assert_allclose(target, mech.inverse(*goal), atol=1e-15)
-    assert_within_limits(outs, LIMITS, DT)
+    jerk = assert_within_limits(outs, LIMITS, DT)
+    assert (jerk.max(axis=0) > 0.9 * np.array(LIMITS.max_jerk)).all()  # the limit is used
     # parasitic offset once settled equals the closed form at the goal
     np.testing.assert_allclose(
         (outs[-1].x, outs[-1].y, outs[-1].phi), mech.parasitic(*goal[:2]), atol=1e-10
@@ -139,6 +145,62 @@ def test_overshoot_beyond_stroke_is_refused_before_it_starts():
     outs = run(ctl, 1500)
     assert max(max(o.state.position) for o in outs) <= hi
     np.testing.assert_allclose(outs[-1].state.position, mech.inverse(*mech.home), atol=1e-9)
+
+
+def test_an_overshoot_of_micrometres_is_refused():
+    """The stroke check has no slack: a plan a few um over the stroke is refused, under it not."""
+    from ruckig import ControlInterface, InputParameter, Result, Ruckig, Trajectory
+
+    mech = pm1()
+    _, hi = mech.stroke
+    v = 0.05
+
+    def stopping_distance(k):  # ruckig's own time-optimal stop from v, per joint
+        otg, inp, traj = Ruckig(1), InputParameter(1), Trajectory(1)
+        inp.control_interface = ControlInterface.Velocity
+        inp.current_position, inp.current_velocity, inp.current_acceleration = [0.0], [v], [0.0]
+        inp.target_velocity, inp.target_acceleration = [0.0], [0.0]
+        inp.max_velocity = [LIMITS.max_velocity[k]]
+        inp.max_acceleration = [LIMITS.max_acceleration[k]]
+        inp.max_jerk = [LIMITS.max_jerk[k]]
+        assert otg.calculate(inp, traj) == Result.Working
+        return traj.position_extrema[0].max
+
+    stop = [stopping_distance(k) for k in range(3)]
+    # the goal: all sliders 0.5 mm under the top (zero tilt: every slider at the same place)
+    offset = mech.home_z - mech.inverse(*mech.home)[0]
+    target = hi - 5e-4
+    for over, refused in ((1e-4, True), (-1e-4, False)):
+        ctl = SpindleHeadController(mech, LIMITS, cycle_time_s=DT)
+        # moving up so that braking alone ends `over` above the stroke (the goal is below it)
+        ctl.trajectory.reset(tuple(hi + over - s for s in stop), velocity=(v, v, v))
+        if refused:
+            with pytest.raises(GoalRejected) as err:
+                ctl.submit(0.0, 0.0, target + offset)
+            assert err.value.limit == 'trajectory_stroke'
+            assert 1e-6 < err.value.value - hi < 2e-4  # well under a millimetre
+        else:
+            ctl.submit(0.0, 0.0, target + offset)
+            outs = run(ctl, 1500)
+            assert max(max(o.state.position) for o in outs) <= hi
+
+
+def test_the_extrapolated_seed_saves_forward_kinematics_iterations():
+    """In a 1 kHz sweep most cycles converge in one Newton step from the extrapolated seed."""
+    limits = MotionLimits((0.1,) * 3, (1.0,) * 3, (20.0,) * 3)
+    for mech in (pm1(), pm2()):
+        ctl = SpindleHeadController(mech, limits, cycle_time_s=0.001)
+        iterations = []
+        for k in range(3000):
+            t = k * 0.001
+            if k % 5 == 0:  # a 200 Hz stream of a tilt circle
+                w = 2 * math.pi * t
+                ctl.submit(0.3 * math.sin(w), 0.3 * math.sin(w + 1.0), mech.home_z, stamp_s=t)
+            iterations.append(ctl.step(t).fk_iterations)
+        steady = np.array(iterations[200:])
+        assert (steady >= 0).all() and steady.max() <= 2
+        # from the plain previous solution one step suffices on under 5 % of these cycles
+        assert np.mean(steady == 1) > 0.25, np.bincount(steady)
 
 
 def test_ruckig_error_makes_the_head_hold():

@@ -37,6 +37,13 @@ def test_tilt_from_tool_axis_ignores_phi(psi, theta, phi):
 def test_slightly_non_unit_quaternion_is_normalised_far_one_refused():
     q = np.array(conv.quaternion_from_angles(0.2, 0.1, 0.0))
     assert conv.tilt_from_quaternion(*(q * 1.005)) == pytest.approx((0.2, 0.1), abs=1e-14)
+    # the 1 % tolerance, on both sides
+    for factor in (0.991, 1.009):
+        assert conv.tilt_from_quaternion(*(q * factor)) == pytest.approx((0.2, 0.1), abs=1e-14)
+    for factor in (0.989, 1.011):
+        with pytest.raises(conv.InvalidMessage) as err:
+            conv.tilt_from_quaternion(*(q * factor))
+        assert err.value.limit == 'quaternion'
     for bad, limit in [
         (q * 0.0, 'quaternion'),
         (q * 2.0, 'quaternion'),

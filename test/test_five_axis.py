@@ -24,10 +24,11 @@ import math
 import numpy as np
 from prs3_ros.config import MotionLimits
 from prs3_ros.controller import GoalRejected, MeasurementRejected
-from prs3_ros.five_axis import _segment_distance, FiveAxisController
+from prs3_ros.five_axis import FiveAxisController
 from prs3_ros.kinematics import pm1, pm2
 from prs3_ros.tcp import Machine
 import pytest
+from references import central_velocity, segment_distance
 
 DT = 0.002
 JOINT = MotionLimits(
@@ -89,14 +90,10 @@ def test_tool_interpolation_keeps_the_tip_on_the_line(head):
     np.testing.assert_allclose(outs[-1].state.position, target, atol=1e-9)
     check_joint_limits(outs)
     assert ctl.last_move_deviation_m < 1e-9
-
-
-def segment_distance(p, a, b):
-    """Distance of point p from the segment a-b (the test's own, not the module's)."""
-    p, a, b = (np.asarray(v, float) for v in (p, a, b))
-    ab = b - a
-    t = np.clip(np.dot(p - a, ab) / np.dot(ab, ab), 0.0, 1.0)
-    return float(np.linalg.norm(p - (a + t * ab)))
+    # the commanded velocities are the rate of the commanded positions
+    pos = np.array([o.state.position for o in outs])
+    vel = np.array([o.state.velocity for o in outs])
+    np.testing.assert_allclose(vel[1:-1], central_velocity(pos, DT), atol=2e-4)
 
 
 def test_a_wrong_inverse_shows_on_the_reported_tip(monkeypatch):
@@ -148,7 +145,7 @@ def test_joint_interpolation_reports_the_deviation_from_the_line():
     ctl.submit(b, 0.3, 0.2)
     outs = run(ctl, 3000)
     assert not outs[-1].moving
-    measured = max(_segment_distance(o.tip, a, b) for o in outs)
+    measured = max(segment_distance(o.tip, a, b) for o in outs)
     assert ctl.last_move_deviation_m == pytest.approx(measured, abs=1e-12)
     assert measured > 1e-4  # joint space really bends the tip path
     np.testing.assert_allclose(outs[-1].tip, b, atol=1e-9)
@@ -209,7 +206,7 @@ def test_tool_mode_samples_for_joint_trajectory_output():
         assert np.isfinite(s.position).all() and np.isfinite(s.velocity).all()
         assert (np.abs(s.velocity) <= np.array(JOINT.max_velocity) * 1.01).all()
         back = m.forward(s.position)  # every sampled joint set keeps the tip on the line
-        assert _segment_distance(back.tip, a, (a[0] + 0.02, a[1] + 0.01, a[2])) < 1e-9
+        assert segment_distance(back.tip, a, (a[0] + 0.02, a[1] + 0.01, a[2])) < 1e-9
 
 
 def test_five_axis_start_at_a_measurement():

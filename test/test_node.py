@@ -55,6 +55,28 @@ def test_a_non_finite_cycle_is_never_published(node):
     )
 
 
+@pytest.mark.parametrize('field', ['position', 'velocity'])
+def test_a_non_finite_slider_command_is_never_published(node, field):
+    from prs3_ros.trajectory import SliderState
+
+    cycles(node)
+    good = list(getattr(node._joints_msg, field))
+    real_step = node.controller.step
+
+    def broken(**kw):
+        out = real_step(**kw)
+        s = out.state
+        values = {'position': s.position, 'velocity': s.velocity}
+        values[field] = (values[field][0], math.inf, values[field][2])
+        state = SliderState(values['position'], values['velocity'], s.acceleration)
+        return dataclasses.replace(out, state=state)
+
+    node.controller.step = broken
+    cycles(node)
+    assert node.non_finite_cycles == 1
+    assert list(getattr(node._joints_msg, field)) == good
+
+
 def test_goals_are_converted_and_delegated(node):
     node._on_goal(
         pose_goal_msg(0.1, -0.05, node.controller.mechanism.home_z, frame_id='prs3_base')

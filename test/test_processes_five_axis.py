@@ -20,8 +20,8 @@ from geometry_msgs.msg import PoseStamped
 import numpy as np
 from prs3_ros.config import five_axis_limits_from_params, load_parameters, machine_from_params
 from prs3_ros.conversions import pose_goal_msg, pose_msg, quaternion_from_angles
-from prs3_ros.five_axis import _segment_distance
 import pytest
+from references import segment_distance
 from ros_probe import assert_command_limits, domain_id, Probe, REPO, stamp_ns, start, stop
 from std_msgs.msg import Float64
 from test_processes import _set
@@ -109,7 +109,7 @@ def test_tool_mode_tip_stays_on_the_line_and_joints_in_limits(head_xy):
     with probe.lock:
         tcp = list(probe.tcp)
     assert len(tcp) > 100
-    worst = max(_segment_distance(p, a, b) for _, p in tcp)
+    worst = max(segment_distance(p, a, b) for _, p in tcp)
     assert worst < 1e-6, worst
     np.testing.assert_allclose(tcp[-1][1], b, atol=1e-6)
     np.testing.assert_allclose(joints[-1][1], target, atol=1e-6)
@@ -133,7 +133,7 @@ def test_joint_mode_reports_the_deviation_it_makes(head_xy):
         with probe.lock:
             tcp = list(probe.tcp)
             reported = probe.deviations[-1]
-        measured = max(_segment_distance(p, start_tip, goal_tip) for _, p in tcp)
+        measured = max(segment_distance(p, start_tip, goal_tip) for _, p in tcp)
         assert measured > 1e-4  # joint interpolation bends the tip path
         assert abs(reported - measured) < 1e-9, (reported, measured)
         joints, _, _, _ = probe.snapshot()

@@ -21,6 +21,7 @@ import numpy as np
 from prs3_ros.kinematics import pm1, pm2, rotation, tilt_from_axis, WorkspaceError
 from prs3_ros.tcp import Machine
 import pytest
+from references import platform_rotation
 
 MACHINES = {
     'pm1': Machine(
@@ -59,6 +60,37 @@ def test_tip_goal_round_trip(name):
             (psi, theta),
             atol=1e-12,
         )
+        done += 1
+
+
+@pytest.mark.parametrize('name', list(MACHINES))
+def test_the_joints_of_a_tip_goal_put_the_tip_there_by_an_independent_reference(name):
+    """The tip rebuilt from scratch: the head's pose by its solver, the rotation by scipy."""
+    mach = MACHINES[name]
+    head = mach.head
+    rng = np.random.default_rng(5)
+    tool = np.asarray(mach.tool_offset)
+    done = 0
+    while done < 100:
+        psi, theta = rng.uniform(-0.45, 0.45, 2)
+        tip = np.array(
+            [*rng.uniform(-0.1, 0.1, 2), mach.base_offset[2] + head.home_z + tool[2]]
+        ) + (0.0, 0.0, rng.uniform(-0.02, 0.02))
+        try:
+            joints = mach.inverse(tip, psi, theta)
+        except WorkspaceError:
+            continue
+        pose = head.forward_solve(joints[2:])
+        assert abs(pose.psi - psi) < 1e-9 and abs(pose.theta - theta) < 1e-9
+        platform = np.array([pose.x, pose.y, pose.z])
+        rebuilt = (
+            np.array([joints[0], joints[1], 0.0])
+            + np.asarray(mach.base_offset)
+            + platform
+            + platform_rotation(pose.psi, pose.theta, pose.phi) @ tool
+        )
+        np.testing.assert_allclose(rebuilt, tip, atol=1e-9)
+        np.testing.assert_allclose(mach.forward(joints).tip, rebuilt, atol=1e-9)
         done += 1
 
 

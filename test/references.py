@@ -1,0 +1,46 @@
+# Copyright 2026 prs3_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Independent references for the tests: nothing here calls the module under test.
+
+Rotations from scipy, distances and derivatives computed from the numbers the code commands.
+"""
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+
+def platform_rotation(psi, theta, phi):
+    """Return ``T = Ry(theta) Rx(psi) Rz(phi)``: scipy's intrinsic Y-X-Z Euler angles."""
+    return Rotation.from_euler('YXZ', [theta, psi, phi]).as_matrix()
+
+
+def segment_distance(p, a, b) -> float:
+    """Return the distance of point ``p`` from the segment ``a``-``b``."""
+    p, a, b = (np.asarray(v, float) for v in (p, a, b))
+    ab = b - a
+    t = np.clip(np.dot(p - a, ab) / np.dot(ab, ab), 0.0, 1.0)
+    return float(np.linalg.norm(p - (a + t * ab)))
+
+
+def central_velocity(positions, dt):
+    """Return velocities of the inner samples by central differences of positions (N-2, n)."""
+    q = np.asarray(positions, float)
+    return (q[2:] - q[:-2]) / (2.0 * dt)
+
+
+def cycle_jerk(accelerations, dt):
+    """Return the mean jerk over each cycle, from the commanded accelerations (N-1, n)."""
+    return np.diff(np.asarray(accelerations, float), axis=0) / dt
