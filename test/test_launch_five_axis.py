@@ -79,12 +79,30 @@ else:
             self.node.create_subscription(PoseStamped, 'tcp_pose', tips.append, 1000)
             self.node.create_subscription(PoseStamped, 'tool_goal', goals.append, 1000)
             end = time.monotonic() + 60.0
-            while time.monotonic() < end and len(steady(tips, goals)) < 400:
+
+            def held():
+                # the stream's first setpoint is a step away from home (the circle starts at
+                # theta = A), planned to rest in joint space: the tip is held once the head has
+                # caught the stream, so judged from the first tilted tip on the point (+0.2 s)
+                if not goals:
+                    return []
+                p = goals[0].pose.position
+                point = (p.x, p.y, p.z)
+                on = [
+                    t
+                    for t in tips
+                    if dist(t, point) < 1e-5 and abs(t.pose.orientation.w) < math.cos(0.05)
+                ]  # tilted (the home pose has the tip on the point too) and on the point
+                if not on:
+                    return []
+                return [t for t in steady(tips, goals) if stamp_s(t) > stamp_s(on[0]) + 0.2]
+
+            while time.monotonic() < end and len(held()) < 400:
                 stop = time.monotonic() + 0.5
                 while time.monotonic() < stop:
                     rclpy.spin_once(self.node, timeout_sec=0.05)
-            held = steady(tips, goals)
-            self.assertGreaterEqual(len(held), 400, 'no steady stretch of the mock stream')
+            caught = held()
+            self.assertGreaterEqual(len(caught), 400, 'no steady stretch of the mock stream')
             self.assertEqual(list(joints[-1].name)[:2], ['axis_x', 'axis_y'])
             # the mock holds one tip point in every goal
             point = goals[0].pose.position
@@ -92,28 +110,33 @@ else:
             for g in goals:
                 p = g.pose.position
                 self.assertEqual((p.x, p.y, p.z), point)
+            # and the head caught the stream soon after it began
+            first = min(stamp_s(t) for t in caught)
+            self.assertLess(first - stamp_s(goals[0]), 5.0)
             travel = [
                 max(j.position[k] for j in joints) - min(j.position[k] for j in joints)
                 for k in range(2)
             ]
             self.assertGreater(sum(travel), 1e-3, 'the X/Y axes did not work to hold the tip')
-            tilted = [t for t in held if abs(t.pose.orientation.w) < math.cos(0.05)]
+            tilted = [t for t in caught if abs(t.pose.orientation.w) < math.cos(0.05)]
             self.assertGreater(len(tilted), 100, 'the tool axis did not move')
-            for t in held:
-                p = t.pose.position
-                self.assertLess(math.dist((p.x, p.y, p.z), point), 1e-5)
+            for t in caught:
+                self.assertLess(dist(t, point), 1e-5)
+
+    def dist(tip_msg, point):
+        p = tip_msg.pose.position
+        return math.dist((p.x, p.y, p.z), point)
 
     def stamp_s(msg):
         return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
-    def steady(tips, goals, settle_s=1.0, window_s=0.3, gap_s=0.05):
+    def steady(tips, goals, window_s=1.0, gap_s=0.05):
         """
         Return the tips reported while the mock stream was steady, judged by stamps only.
 
         A loaded 2-core machine may starve the mock: the stream then ends, the head brakes and
-        catches the stream again from rest, moving the tip meanwhile. Steady = at least settle_s
-        after the stream began (the mock ramps up from rest) and no gap over gap_s among the goal
-        stamps of the window_s before.
+        catches the stream again, moving the tip meanwhile. Steady = no gap over gap_s among the
+        goal stamps of the window_s before.
         """
         if not goals:
             return []
@@ -122,7 +145,7 @@ else:
         out = []
         for t in tips:
             ts = stamp_s(t)
-            if not g[0] + settle_s <= ts <= g[-1]:
+            if not g[0] <= ts <= g[-1]:
                 continue
             # the window [ts - window_s, ts] must not overlap a hole
             if not np.any((g[holes] < ts) & (g[holes + 1] > ts - window_s)):
