@@ -124,9 +124,14 @@ class MockCnc(Node):
     """Publishes one pattern of pose goals on ``pose_goal``."""
 
     def __init__(
-        self, args: argparse.Namespace, mech: Mechanism, machine=None, machine_frame: str = ''
+        self,
+        args: argparse.Namespace,
+        mech: Mechanism,
+        machine=None,
+        machine_frame: str = '',
+        **node_options,
     ) -> None:
-        super().__init__('prs3_mock_cnc')
+        super().__init__('prs3_mock_cnc', **node_options)
         self.args = args
         self.mech = mech
         self.machine = machine

@@ -42,8 +42,8 @@ LEVELS = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}
 class Monitor(Node):
     """Subscribes the head's outputs and prints one line every ``every`` joint commands."""
 
-    def __init__(self, every: int) -> None:
-        super().__init__('prs3_echo')
+    def __init__(self, every: int, **node_options) -> None:
+        super().__init__('prs3_echo', **node_options)
         self.every = every
         self.count = 0
         self.offset = None

@@ -22,7 +22,7 @@ from prs3_ros.controller import GoalRejected, MeasurementRejected, SpindleHeadCo
 from prs3_ros.kinematics import pm1, pm2
 from prs3_ros.trajectory import PlanError, SliderTrajectory
 import pytest
-from references import cycle_jerk
+from references import cycle_jerk, platform_rotation
 from ruckig import RuckigError
 
 LIMITS = MotionLimits(
@@ -62,6 +62,16 @@ def test_step_goal_settles_on_inverse(mech):
     assert not outs[-1].moving
     np.testing.assert_allclose(outs[-1].state.position, mech.inverse(*goal), atol=1e-9)
     np.testing.assert_allclose(target, mech.inverse(*goal), atol=1e-15)
+    # and that target is the goal pose by the legs' own geometry (not the inverse again): each
+    # spherical joint at its link's length from its slider and in its leg plane
+    x, y, phi = mech.parasitic(goal[0], goal[1])
+    rot = platform_rotation(goal[0], goal[1], phi)
+    p = np.array([x, y, goal[2]])
+    for leg, d in zip(mech.legs, outs[-1].state.position):
+        joint = p + rot @ np.asarray(leg.attach)
+        slider = np.asarray(leg.base) + d * np.asarray(leg.rail)
+        assert np.linalg.norm(joint - slider) == pytest.approx(leg.length, abs=1e-12)
+        assert abs(np.dot(joint - np.asarray(leg.base), leg.normal)) < 1e-12
     jerk = assert_within_limits(outs, LIMITS, DT)
     assert (jerk.max(axis=0) > 0.9 * np.array(LIMITS.max_jerk)).all()  # the limit is used
     # parasitic offset once settled equals the closed form at the goal

@@ -36,8 +36,16 @@ def node():
     rclpy.try_shutdown(context=context)
 
 
+def moving(node):
+    """Start a move and run into it: a repeated position then differs from a new one."""
+    home_z = node.controller.mechanism.home_z
+    node._on_goal(pose_goal_msg(0.2, -0.1, home_z, frame_id='prs3_base'))
+    cycles(node, 50)
+    assert max(map(abs, node._joints_msg.velocity)) > 1e-3
+
+
 def test_a_non_finite_cycle_is_never_published(node):
-    cycles(node)
+    moving(node)
     good = list(node._joints_msg.position)
     real_step = node.controller.step
 
@@ -59,7 +67,7 @@ def test_a_non_finite_cycle_is_never_published(node):
 def test_a_non_finite_slider_command_is_never_published(node, field):
     from prs3_ros.trajectory import SliderState
 
-    cycles(node)
+    moving(node)
     good = list(getattr(node._joints_msg, field))
     real_step = node.controller.step
 

@@ -1,0 +1,47 @@
+#!/usr/bin/env bash
+# Mutation testing (mutmut 3) of the ROS-free modules, one module at a time, each against the
+# in-process tests named for it, in a copy of the tree (the working tree stays untouched).
+#   bash scripts/mutation.sh                  # kinematics trajectory controller five_axis tcp ...
+#   bash scripts/mutation.sh tcp kinematics   # some modules
+# Prints killed / total per module and keeps each module's surviving mutants in
+# mutation-report/<module>.txt (show one with: cd mutation-report/<module>.tree && mutmut show NAME).
+source "$(dirname "$0")/env.sh"
+python -m pip install -q "mutmut>=3.8,<4"
+declare -A TESTS=(
+  [kinematics]="test/test_kinematics.py test/test_properties.py test/test_tcp.py test/test_controller.py"
+  [trajectory]="test/test_controller.py test/test_five_axis.py test/test_properties.py"
+  [controller]="test/test_controller.py test/test_node.py test/test_node_hardening.py test/test_properties.py"
+  [five_axis]="test/test_five_axis.py test/test_node.py"
+  [tcp]="test/test_tcp.py test/test_five_axis.py"
+  [tracking]="test/test_tracking.py test/test_controller.py"
+  [calibration]="test/test_calibration.py"
+  [markers]="test/test_markers.py"
+  [timing]="test/test_realtime.py test/test_node.py"
+)
+modules=("$@")
+[ ${#modules[@]} -gt 0 ] || modules=(kinematics trajectory controller five_axis tcp tracking)
+report="$PWD/mutation-report"
+mkdir -p "$report"
+for m in "${modules[@]}"; do
+  [ -n "${TESTS[$m]:-}" ] || { echo "no tests named for $m"; exit 2; }
+  tree="$report/$m.tree"
+  rm -rf "$tree" && mkdir -p "$tree"
+  git ls-files -co --exclude-standard | tar cf - -T - | tar xf - -C "$tree"
+  {
+    printf '\n[mutmut]\nsource_paths=prs3_ros/\nonly_mutate=prs3_ros/%s.py\n' "$m"
+    printf 'pytest_add_cli_args_test_selection=\n'
+    for t in ${TESTS[$m]}; do printf '    %s\n' "$t"; done
+    printf 'also_copy=\n    config/\n'
+  } >> "$tree/setup.cfg"
+  start=$(date +%s)
+  (cd "$tree" && mutmut run > "$report/$m.log" 2>&1; mutmut export-cicd-stats > /dev/null 2>&1;
+   mutmut results > "$report/$m.txt" 2>/dev/null)
+  python - "$tree/mutants/mutmut-cicd-stats.json" "$m" "$(( $(date +%s) - start ))" <<'PY'
+import json, sys
+s = json.load(open(sys.argv[1]))
+total = s['total'] - s['skipped']
+killed = s['killed'] + s['timeout'] + s['segfault']
+print(f"{sys.argv[2]:12} {killed:5d} of {total:5d} killed ({100.0 * killed / max(total, 1):5.1f} %), "
+      f"{s['survived']} survived, {s['no_tests']} without tests, {sys.argv[3]} s")
+PY
+done
