@@ -94,7 +94,7 @@ def test_the_joints_of_a_tip_goal_put_the_tip_there_by_an_independent_reference(
         done += 1
 
 
-@pytest.mark.parametrize('name', ['pm1', 'pm2'])
+@pytest.mark.parametrize('name', ['pm1', 'pm2', 'pm1_offaxis'])
 def test_without_compensation_the_tip_misses_by_parasitic_plus_lever(name):
     mach = MACHINES[name]
     head = mach.head
@@ -133,6 +133,63 @@ def test_bad_tip_goals_are_refused_with_the_reason():
     assert err.value.limit == 'tilt'
     with pytest.raises(ValueError, match='x_travel'):
         Machine(pm1(), x_travel=(0.3, -0.3))
+
+
+def test_the_travel_limits_to_the_last_bit_and_what_a_refusal_carries():
+    mach = Machine(
+        pm1(), tool_offset=(0.0, 0.0, -0.1), x_travel=(-0.2, 0.25), y_travel=(-0.1, 0.1)
+    )
+    z_tip = mach.head.home_z - 0.1
+    for axis, (lo, hi) in ((0, mach.x_travel), (1, mach.y_travel)):
+        for value, bound, word in ((hi, hi, 'max'), (lo, lo, 'min')):
+            tip = [0.0, 0.0, z_tip]
+            tip[axis] = value
+            joints = mach.inverse(tip, 0.0, 0.0)  # exactly on the limit: inside
+            assert joints[axis] == pytest.approx(value, abs=1e-15)
+            tip[axis] = value + (1e-12 if word == 'max' else -1e-12)  # just outside
+            with pytest.raises(WorkspaceError, match=f'travel {word} {bound:.6g} m') as err:
+                mach.inverse(tip, 0.0, 0.0)
+            e = err.value
+            assert e.limit == 'xy_travel' and e.bound == bound
+            assert e.value == pytest.approx(tip[axis], abs=1e-12)
+            # without checks (derivatives taken at a limit's edge) it is solved all the same
+            q, pose = mach.inverse_with_pose(tip, 0.0, 0.0)
+            assert q[axis] == pytest.approx(tip[axis], abs=1e-12) and pose[axis] == q[axis]
+    # a tip beyond the stroke: refused with checks, solved without
+    far = (0.0, 0.0, z_tip + 0.1)
+    with pytest.raises(WorkspaceError):
+        mach.inverse(far, 0.0, 0.0)
+    q = mach.inverse(far, 0.0, 0.0, check=False)
+    assert q[2] > mach.head.stroke[1]
+    with pytest.raises(WorkspaceError, match='non-finite tip goal'):
+        mach.inverse((0.0, math.inf, z_tip), 0.0, 0.0)
+
+
+@pytest.mark.parametrize(
+    'kwargs, word',
+    [
+        ({'tool_offset': (0.0, -0.1)}, 'tool_offset must be three finite numbers'),
+        ({'tool_offset': (0.0, 0.0, math.nan)}, 'tool_offset must be three finite numbers'),
+        ({'base_offset': (0.0, 0.0, 0.0, 0.0)}, 'base_offset must be three finite numbers'),
+        ({'base_offset': (math.inf, 0.0, 0.0)}, 'base_offset must be three finite numbers'),
+        ({'x_travel': (0.1, 0.1)}, 'x_travel'),
+        ({'y_travel': (0.1, 0.1)}, 'y_travel'),
+        ({'y_travel': (-math.inf, 0.1)}, 'y_travel'),
+    ],
+)
+def test_a_machine_with_unusable_offsets_or_travels_is_refused(kwargs, word):
+    with pytest.raises(ValueError, match=word):
+        Machine(pm1(), **kwargs)
+
+
+def test_a_machine_keeps_its_values_as_float_tuples():
+    mach = Machine(
+        pm1(), tool_offset=[0, 0, -1], base_offset=np.array([1, 2, 3]), x_travel=[-1, 2],
+        y_travel=np.array([-3, 4]),
+    )  # fmt: skip
+    for value in (mach.tool_offset, mach.base_offset, mach.x_travel, mach.y_travel):
+        assert isinstance(value, tuple) and all(type(v) is float for v in value)
+    assert mach.bounds == [(-1.0, 2.0), (-3.0, 4.0)] + [mach.head.stroke] * 3
 
 
 def test_tcp_error_table_of_the_analysis_cli():
