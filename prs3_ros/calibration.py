@@ -54,6 +54,7 @@ from __future__ import annotations
 
 import csv
 from dataclasses import dataclass, field
+import functools
 import math
 from pathlib import Path
 import time
@@ -693,6 +694,20 @@ def split(n: int, fraction: float, seed: int = 0) -> tuple[np.ndarray, np.ndarra
     return np.sort(order[count:]), np.sort(order[:count])
 
 
+def _calibration_errors(function):
+    """Turn a solve that does not converge into a :class:`CalibrationError` (one line)."""
+
+    @functools.wraps(function)
+    def wrapper(*args, **kwargs):
+        try:
+            return function(*args, **kwargs)
+        except (ConvergenceError, np.linalg.LinAlgError) as exc:
+            raise CalibrationError(f'the identification did not converge: {exc}') from None
+
+    return wrapper
+
+
+@_calibration_errors
 def fit(
     nominal: Mechanism,
     samples: Samples,
@@ -717,36 +732,6 @@ def fit(
         the head's characteristic length) is larger is held at nominal.
     :param validation_fraction: share of the samples left out of the fit and reported apart.
     """
-    try:
-        return _fit(
-            nominal,
-            samples,
-            tool=tool,
-            noise=noise,
-            loss=loss,
-            threshold=threshold,
-            max_std_m=max_std_m,
-            validation_fraction=validation_fraction,
-            seed=seed,
-            max_iterations=max_iterations,
-        )
-    except (ConvergenceError, np.linalg.LinAlgError) as exc:
-        raise CalibrationError(f'the identification did not converge: {exc}') from None
-
-
-def _fit(
-    nominal: Mechanism,
-    samples: Samples,
-    *,
-    tool: Sequence[float] | None = None,
-    noise: Noise = Noise(),
-    loss: str = 'cauchy',
-    threshold: float = 3.0,
-    max_std_m: float = 1e-4,
-    validation_fraction: float = 0.0,
-    seed: int = 0,
-    max_iterations: int = 50,
-) -> Fit:
     start = time.perf_counter()
     if loss not in LOSSES:
         raise CalibrationError(f'loss must be one of {LOSSES}, got {loss!r}')

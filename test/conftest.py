@@ -53,3 +53,16 @@ def skewed_mechanism() -> Mechanism:
             Leg(base=base, rail=rail, normal=normal, attach=attach, length=0.21 + 0.005 * k)
         )
     return Mechanism(legs=tuple(legs), stroke=(0.08, 0.25), tilt_max=(0.6, 0.6))
+
+
+@pytest.fixture
+def context():
+    """Return a private rclpy Context of the test's own (in-process nodes), shut down after."""
+    import rclpy
+    from rclpy.context import Context
+    from ros_probe import domain_id
+
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain_id(61))
+    yield ctx
+    rclpy.try_shutdown(context=ctx)

@@ -48,3 +48,29 @@ def share(*parts: str) -> str:
     from ament_index_python.packages import get_package_share_directory
 
     return os.path.join(get_package_share_directory('prs3_ros'), *parts)
+
+
+def spindle_head_test_description(domain_base: int, **launch_arguments: str):
+    """
+    Return the launch description of a launch test: spindle_head.launch.py with these arguments.
+
+    The test's own DDS domain (``domain_base`` + pid % 50 unless ROS_DOMAIN_ID is set), localhost
+    only: for this process (the probe) and, through the launch context, for the launched ones.
+    """
+    import os
+
+    import launch
+    from launch.launch_description_sources import PythonLaunchDescriptionSource
+    import launch_testing.actions
+
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    os.environ.setdefault('ROS_DOMAIN_ID', str(domain_base + os.getpid() % 50))
+    env = [
+        launch.actions.SetEnvironmentVariable(name, os.environ[name])
+        for name in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID')
+    ]
+    head = launch.actions.IncludeLaunchDescription(
+        PythonLaunchDescriptionSource(share('launch', 'spindle_head.launch.py')),
+        launch_arguments=launch_arguments.items(),
+    )
+    return launch.LaunchDescription(env + [head, launch_testing.actions.ReadyToTest()])

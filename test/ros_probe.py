@@ -21,6 +21,7 @@ the traffic stays on this machine and parallel runs do not hear each other.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 from pathlib import Path
@@ -82,6 +83,29 @@ def stop(proc: subprocess.Popen, timeout: float = 10.0) -> int:
             proc.kill()
             proc.wait()
     return proc.returncode
+
+
+@contextlib.contextmanager
+def running_node(config: Path, domain: int, log: Path, probe_type=None, args: tuple = ()):
+    """
+    Run ``prs3_node`` with ``config`` (starting at home) and a connected probe; yield both.
+
+    At the end the probe is closed and the node must exit 0 on SIGINT (its log tail otherwise).
+    """
+    proc = start(
+        'prs3_ros.node',
+        ['--ros-args', '--params-file', str(config), '-p', 'start_from:=home', *args],
+        domain,
+        log,
+    )
+    probe = (probe_type or Probe)(domain)
+    try:
+        probe.wait_connected()
+        yield proc, probe
+    finally:
+        probe.close()
+        code = stop(proc)
+        assert code == 0, f'prs3_node exited with {code}:\n{log.read_text()[-3000:]}'
 
 
 def param_value(value) -> ParameterValue:

@@ -21,12 +21,11 @@ joints) stays put. Skipped where launch_testing or a sourced install is missing.
 """
 
 import math
-import os
 import time
 import unittest
 
 from geometry_msgs.msg import PoseStamped
-from launch_support import LAUNCH_MISSING, share
+from launch_support import LAUNCH_MISSING, share, spindle_head_test_description
 import numpy as np
 import pytest
 import rclpy
@@ -38,27 +37,16 @@ if LAUNCH_MISSING:
         pytest.skip(LAUNCH_MISSING)
 
 else:
-    import launch
-    from launch.launch_description_sources import PythonLaunchDescriptionSource
     import launch_testing.actions
     import launch_testing.asserts
 
-    SHARE = share()
     CONFIG = share('config', 'pm1_xy.yaml')
 
     @pytest.mark.launch_test
     def generate_test_description():
-        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-        os.environ.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 50))
-        env = [
-            launch.actions.SetEnvironmentVariable(name, os.environ[name])
-            for name in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID')
-        ]
-        head = launch.actions.IncludeLaunchDescription(
-            PythonLaunchDescriptionSource(os.path.join(SHARE, 'launch', 'spindle_head.launch.py')),
-            launch_arguments={'config': CONFIG, 'mock': 'true', 'mock_pattern': 'circle'}.items(),
+        return spindle_head_test_description(
+            100, config=CONFIG, mock='true', mock_pattern='circle'
         )
-        return launch.LaunchDescription(env + [head, launch_testing.actions.ReadyToTest()])
 
     class TestFiveAxis(unittest.TestCase):
         """While the launch runs: the tip held while the tool axis moves."""

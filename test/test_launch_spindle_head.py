@@ -20,13 +20,12 @@ Runs under `colcon test` on a real ROS 2 Jazzy install; skipped where launch_tes
 """
 
 import math
-import os
 import time
 import unittest
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
-from launch_support import LAUNCH_MISSING, share
+from launch_support import LAUNCH_MISSING, share, spindle_head_test_description
 from prs3_ros.config import load_parameters, mechanism_from_params
 import pytest
 import rclpy
@@ -38,34 +37,16 @@ if LAUNCH_MISSING:
         pytest.skip(LAUNCH_MISSING)
 
 else:
-    import launch
-    from launch.launch_description_sources import PythonLaunchDescriptionSource
     import launch_testing.actions
     import launch_testing.asserts
 
-    SHARE = share()
     CONFIG = share('config', 'pm1.yaml')
 
     @pytest.mark.launch_test
     def generate_test_description():
-        # the test's own DDS domain, localhost only: for this process (the probe) and, through the
-        # launch context, for the launched ones
-        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-        os.environ.setdefault('ROS_DOMAIN_ID', str(150 + os.getpid() % 50))
-        env = [
-            launch.actions.SetEnvironmentVariable(name, os.environ[name])
-            for name in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID')
-        ]
-        head = launch.actions.IncludeLaunchDescription(
-            PythonLaunchDescriptionSource(os.path.join(SHARE, 'launch', 'spindle_head.launch.py')),
-            launch_arguments={
-                'config': CONFIG,
-                'mock': 'true',
-                'mock_pattern': 'circle',
-                'mock_malformed_every': '25',
-            }.items(),
+        return spindle_head_test_description(
+            150, config=CONFIG, mock='true', mock_pattern='circle', mock_malformed_every='25'
         )
-        return launch.LaunchDescription(env + [head, launch_testing.actions.ReadyToTest()])
 
     class TestSpindleHead(unittest.TestCase):
         """While the launch runs: what the node publishes."""

@@ -24,22 +24,11 @@ from prs3_ros.config import ConfigError
 from prs3_ros.conversions import pose_goal_msg
 from prs3_ros.node import RUNNING, WAITING
 import pytest
-import rclpy
-from rclpy.context import Context
 from rclpy.parameter import Parameter
-from ros_probe import domain_id
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 NAMES = ['slider_1', 'slider_2', 'slider_3']
-
-
-@pytest.fixture
-def context():
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=domain_id(61))
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
 
 
 @pytest.fixture

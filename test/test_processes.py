@@ -27,7 +27,15 @@ from prs3_ros.config import load_parameters, mechanism_from_params, motion_limit
 from prs3_ros.conversions import pose_goal_msg, tilt_from_quaternion
 import pytest
 from rcl_interfaces.srv import GetParameters
-from ros_probe import assert_command_limits, domain_id, Probe, REPO, stamp_ns, start, stop
+from ros_probe import (
+    assert_command_limits,
+    domain_id,
+    REPO,
+    running_node,
+    stamp_ns,
+    start,
+    stop,
+)
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
@@ -44,20 +52,8 @@ def head(tmp_path_factory):
     """One node process for the module and a probe connected to it."""
     domain = domain_id(1)
     log = tmp_path_factory.mktemp('node') / 'prs3_node.log'
-    proc = start(
-        'prs3_ros.node',
-        ['--ros-args', '--params-file', str(CONFIG), '-p', 'start_from:=home'],
-        domain,
-        log,
-    )
-    probe = Probe(domain)
-    try:
-        probe.wait_connected()
+    with running_node(CONFIG, domain, log) as (proc, probe):
         yield proc, probe, domain, log
-    finally:
-        probe.close()
-        code = stop(proc)
-        assert code == 0, f'prs3_node exited with {code}:\n{log.read_text()[-3000:]}'
 
 
 def send_goal(probe, psi, theta, z, **kw):

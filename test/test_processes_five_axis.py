@@ -22,7 +22,16 @@ from prs3_ros.config import five_axis_limits_from_params, load_parameters, machi
 from prs3_ros.conversions import pose_goal_msg, pose_msg, quaternion_from_angles
 import pytest
 from references import segment_distance
-from ros_probe import assert_command_limits, domain_id, Probe, REPO, stamp_ns, start, stop
+from ros_probe import (
+    assert_command_limits,
+    domain_id,
+    Probe,
+    REPO,
+    running_node,
+    stamp_ns,
+    start,
+    stop,
+)
 from std_msgs.msg import Float64
 from test_processes import _set
 
@@ -64,22 +73,11 @@ class TcpProbe(Probe):
 def head_xy(tmp_path_factory):
     domain = domain_id(3)
     log = tmp_path_factory.mktemp('node') / 'prs3_node.log'
-    proc = start(
-        'prs3_ros.node',
-        ['--ros-args', '--params-file', str(CONFIG), '-p', 'start_from:=home'],
-        domain,
-        log,
-    )
-    probe = TcpProbe(domain)
-    try:
-        probe.wait_connected()
+    with running_node(CONFIG, domain, log, TcpProbe) as (proc, probe):
         probe.wait_for(
             lambda: probe.tool_pub.get_subscription_count() > 0, 10.0, 'tool_goal subscriber'
         )
         yield proc, probe, domain
-    finally:
-        probe.close()
-        assert stop(proc) == 0, log.read_text()[-3000:]
 
 
 def tool_goal(tip, psi, theta, frame='prs3_machine'):

@@ -28,7 +28,7 @@ import numpy as np
 from prs3_ros.config import load_parameters, mechanism_from_params, motion_limits_from_params
 from prs3_ros.conversions import pose_goal_msg, pose_msg, quaternion_from_angles
 from rcl_interfaces.msg import ParameterType, ParameterValue
-from ros_probe import domain_id, Probe, REPO, start, stop
+from ros_probe import domain_id, REPO, running_node
 from sensor_msgs.msg import JointState
 
 CONFIG = REPO / 'config' / 'pm1.yaml'
@@ -174,16 +174,8 @@ def broken_parameters():
 def test_fuzz_goals_states_and_parameters_over_dds(tmp_path):
     domain = domain_id(80)
     log = tmp_path / 'node.log'
-    proc = start(
-        'prs3_ros.node',
-        ['--ros-args', '--params-file', str(CONFIG), '-p', 'start_from:=home'],
-        domain,
-        log,
-    )
-    probe = Probe(domain)
-    tool_pub = probe.node.create_publisher(PoseStamped, 'tool_goal', 100)
-    try:
-        probe.wait_connected()
+    with running_node(CONFIG, domain, log) as (proc, probe):
+        tool_pub = probe.node.create_publisher(PoseStamped, 'tool_goal', 100)
         probe.wait_for(
             lambda: probe.joint_state_pub.get_subscription_count() > 0,
             10.0,
@@ -226,6 +218,3 @@ def test_fuzz_goals_states_and_parameters_over_dds(tmp_path):
         assert {'non_finite', 'quaternion', 'frame', 'tilt'} <= reasons, reasons
         assert probe.get_param(NODE, 'control_rate_hz') == 500.0  # nothing bad stuck
         assert probe.get_param(NODE, 'limits.stroke_m') == [0.105, 0.195]
-    finally:
-        probe.close()
-        assert stop(proc) == 0, log.read_text()[-3000:]

@@ -28,7 +28,7 @@ import numpy as np
 from prs3_ros.config import load_parameters, mechanism_from_params
 from prs3_ros.conversions import pose_goal_msg
 import pytest
-from ros_probe import domain_id, Probe, REPO, stamp_ns, start, stop
+from ros_probe import domain_id, REPO, running_node, stamp_ns, start, stop
 
 CONFIG = REPO / 'config' / 'pm1.yaml'
 MECH = mechanism_from_params(load_parameters(CONFIG))
@@ -51,19 +51,8 @@ def circle(t: float) -> tuple[float, float]:
 def node(tmp_path_factory):
     domain = domain_id(90)
     log = tmp_path_factory.mktemp('stream') / 'node.log'
-    proc = start(
-        'prs3_ros.node',
-        ['--ros-args', '--params-file', str(CONFIG), '-p', 'start_from:=home'],
-        domain,
-        log,
-    )
-    probe = Probe(domain)
-    try:
-        probe.wait_connected()
+    with running_node(CONFIG, domain, log) as (proc, probe):
         yield proc, probe, domain, log
-    finally:
-        probe.close()
-        assert stop(proc) == 0, log.read_text()[-3000:]
 
 
 def follow(probe, domain, tmp_path, mode: str):

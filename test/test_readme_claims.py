@@ -29,24 +29,12 @@ from prs3_ros.controller import GoalRejected, SpindleHeadController
 from prs3_ros.conversions import goal_from_pose, InvalidMessage, pose_goal_msg, pose_msg
 from prs3_ros.kinematics import pm1, WorkspaceError
 import pytest
-from rclpy.context import Context
 from rclpy.parameter import Parameter
 from references import platform_rotation
-from ros_probe import domain_id
 from sensor_msgs.msg import JointState
 
 REPO = Path(__file__).resolve().parents[1]
 README = (REPO / 'README.md').read_text()
-
-
-@pytest.fixture
-def context():
-    import rclpy
-
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=domain_id(93))
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
 
 
 def test_the_tcp_table_is_what_prs3_analyze_tcp_computes():
