@@ -8,15 +8,15 @@
 source "$(dirname "$0")/env.sh"
 python -m pip install -q "mutmut>=3.8,<4"
 declare -A TESTS=(
-  [kinematics]="test/test_kinematics.py test/test_properties.py test/test_tcp.py test/test_controller.py"
-  [trajectory]="test/test_controller.py test/test_five_axis.py test/test_properties.py"
-  [controller]="test/test_controller.py test/test_node.py test/test_node_hardening.py test/test_properties.py"
-  [five_axis]="test/test_five_axis.py test/test_node.py"
+  [kinematics]="test/test_kinematics.py test/test_tcp.py"
+  [trajectory]="test/test_controller.py test/test_five_axis.py"
+  [controller]="test/test_controller.py"
+  [five_axis]="test/test_five_axis.py"
   [tcp]="test/test_tcp.py test/test_five_axis.py"
-  [tracking]="test/test_tracking.py test/test_controller.py"
+  [tracking]="test/test_tracking.py"
   [calibration]="test/test_calibration.py"
   [markers]="test/test_markers.py"
-  [timing]="test/test_realtime.py test/test_node.py"
+  [timing]="test/test_realtime.py"
 )
 modules=("$@")
 [ ${#modules[@]} -gt 0 ] || modules=(kinematics trajectory controller five_axis tcp tracking)
