@@ -249,3 +249,59 @@ def test_a_hold_in_tool_interpolation_keeps_every_joint_in_its_limits():
     # and the tool planner took over again where the joints stopped
     assert ctl.trajectory is ctl.tool
     np.testing.assert_allclose(ctl.tool.state.position[:3], outs[-1].tip, atol=1e-12)
+
+
+@pytest.mark.parametrize('interpolation', ['joint', 'tool'])
+def test_an_rtcp_stream_holds_the_tip_in_process(interpolation):
+    """Stamped tip goals at 100 Hz (tip held, tool axis circling), followed at 500 Hz."""
+    m = machine()
+    ctl = FiveAxisController(m, JOINT, TOOL, cycle_time_s=DT, interpolation=interpolation)
+    tip = tip_at_home(m)
+    outs, times = [], []
+    amplitude, period = 0.1, 3.0
+    for k in range(2000):  # 4 s
+        t = k * DT
+        if k % 5 == 0:  # 100 Hz; the circle's radius grows smoothly over the first second
+            w = 2 * math.pi * t / period
+            ramp = 0.5 * (1.0 - math.cos(math.pi * min(1.0, t)))
+            ctl.submit(tip, ramp * amplitude * math.sin(w), ramp * amplitude * math.cos(w), t)
+        outs.append(ctl.step(t))
+        times.append(t)
+    moving = [o for o, t in zip(outs, times) if t > 1.2]
+    assert max(max(map(abs, o.state.velocity)) for o in moving) > 1e-3  # it really moved
+    for o in moving:
+        back = m.forward(o.state.position)  # the reported pose is that of the commanded joints
+        np.testing.assert_allclose(back.tip, o.tip, atol=1e-12)
+        np.testing.assert_allclose((back.x, back.y, back.phi), (o.x, o.y, o.phi), atol=1e-12)
+        assert math.dist(o.tip, tip) < 1e-6
+        assert o.fk_iterations >= 0
+    check_joint_limits(outs)
+    pos = np.array([o.state.position for o in moving])
+    vel = np.array([o.state.velocity for o in moving])
+    np.testing.assert_allclose(vel[1:-1], central_velocity(pos, DT), atol=1e-4)
+
+
+def test_a_forward_kinematics_failure_repeats_the_last_cycle(monkeypatch):
+    from prs3_ros.kinematics import ConvergenceError
+
+    m = machine()
+    ctl = FiveAxisController(m, JOINT, TOOL, cycle_time_s=DT)
+    a = tip_at_home(m)
+    ctl.submit((a[0] + 0.01, a[1], a[2]), 0.1, 0.0)
+    last = run(ctl, 20)[-1]
+    real = m.head.forward_solve
+
+    def failing(*args, **kwargs):
+        raise ConvergenceError('injected', reason='diverged', iterations=0, residual=1.0)
+
+    monkeypatch.setattr(type(m.head), 'forward_solve', failing)
+    out = ctl.step()
+    monkeypatch.setattr(type(m.head), 'forward_solve', real)
+    assert ctl.fk_failures == 1 and out.fk_iterations == -1
+    assert out.state == last.state and out.tip == last.tip
+    assert (out.psi, out.theta, out.z, out.x, out.y, out.phi) == (
+        last.psi, last.theta, last.z, last.x, last.y, last.phi
+    )  # fmt: skip
+    assert out.moving  # the motion goes on: the next cycle solves again
+    after = ctl.step()
+    assert after.fk_iterations >= 0 and after.state != last.state
