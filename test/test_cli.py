@@ -27,6 +27,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import time
 
 from launch_support import LAUNCH_MISSING
 import pytest
@@ -54,9 +55,14 @@ def ros2(domain, *args, timeout=60.0, check=True):
     return proc.stdout
 
 
-def ros2_retry(domain, *args, attempts=20):
-    """Run ``ros2 args`` until it succeeds (a fresh daemon may not have discovered the node)."""
-    for _ in range(attempts - 1):
+def ros2_retry(domain, *args, within_s=90.0):
+    """
+    Run ``ros2 args`` until it succeeds (a fresh daemon may not have discovered the node yet).
+
+    A condition with a generous deadline, not a count: on a loaded machine each try takes seconds.
+    """
+    deadline = time.monotonic() + within_s
+    while time.monotonic() < deadline:
         proc = subprocess.run(
             [ROS2, *args],
             env=ros_env(domain),
@@ -67,6 +73,7 @@ def ros2_retry(domain, *args, attempts=20):
         )
         if proc.returncode == 0:
             return proc.stdout
+        time.sleep(0.5)
     return ros2(domain, *args)
 
 

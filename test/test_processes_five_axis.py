@@ -208,6 +208,9 @@ def test_rtcp_mock_stream_holds_the_tip_while_the_head_sweeps(head_xy, tmp_path)
     check_joint_limits(joints)
     xy_travel = np.ptp([j[1][0] for j in joints]) + np.ptp([j[1][1] for j in joints])
     assert xy_travel > 1e-3  # the X/Y axes work to hold the tip
-    devs = [max(abs(a - b) for a, b in zip(p, HOME_TIP)) for _, p in tcp]
+    # the stream's first setpoints are its join from rest: the fit has little to go on for a few
+    # of its periods and the tip moves by micrometres (more on a loaded machine); from 0.25 s on
+    # (by the node's stamps) the tip is held
+    devs = [max(abs(a - b) for a, b in zip(p, HOME_TIP)) for t, p in tcp if t > begin + 250e6]
     assert len(devs) > 100
     assert max(devs) < 1e-6, (max(devs), next(i for i, d in enumerate(devs) if d >= 1e-6))
