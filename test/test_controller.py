@@ -157,13 +157,15 @@ def test_overshoot_beyond_stroke_is_refused_before_it_starts():
     np.testing.assert_allclose(outs[-1].state.position, mech.inverse(*mech.home), atol=1e-9)
 
 
-def test_an_overshoot_of_micrometres_is_refused():
-    """The stroke check has no slack: a plan a few um over the stroke is refused, under it not."""
+@pytest.mark.parametrize('side', [1.0, -1.0], ids=['max', 'min'])
+def test_an_overshoot_of_micrometres_is_refused(side):
+    """The stroke check has no slack: a plan a few um past the stroke is refused, short of it not."""
     from ruckig import ControlInterface, InputParameter, Result, Ruckig, Trajectory
 
     mech = pm1()
-    _, hi = mech.stroke
-    v = 0.05
+    lo, hi = mech.stroke
+    end = hi if side > 0 else lo
+    v = 0.05 * side
 
     def stopping_distance(k):  # ruckig's own time-optimal stop from v, per joint
         otg, inp, traj = Ruckig(1), InputParameter(1), Trajectory(1)
@@ -174,25 +176,29 @@ def test_an_overshoot_of_micrometres_is_refused():
         inp.max_acceleration = [LIMITS.max_acceleration[k]]
         inp.max_jerk = [LIMITS.max_jerk[k]]
         assert otg.calculate(inp, traj) == Result.Working
-        return traj.position_extrema[0].max
+        ext = traj.position_extrema[0]
+        return ext.max if side > 0 else ext.min
 
     stop = [stopping_distance(k) for k in range(3)]
-    # the goal: all sliders 0.5 mm under the top (zero tilt: every slider at the same place)
+    # the goal: all sliders 0.5 mm inside the end (zero tilt: every slider at the same place)
     offset = mech.home_z - mech.inverse(*mech.home)[0]
-    target = hi - 5e-4
+    target = end - side * 5e-4
     for over, refused in ((1e-4, True), (-1e-4, False)):
         ctl = SpindleHeadController(mech, LIMITS, cycle_time_s=DT)
-        # moving up so that braking alone ends `over` above the stroke (the goal is below it)
-        ctl.trajectory.reset(tuple(hi + over - s for s in stop), velocity=(v, v, v))
+        # moving towards the end so that braking alone ends `over` past it (the goal is inside)
+        ctl.trajectory.reset(tuple(end + side * over - s for s in stop), velocity=(v, v, v))
         if refused:
             with pytest.raises(GoalRejected) as err:
                 ctl.submit(0.0, 0.0, target + offset)
-            assert err.value.limit == 'trajectory_stroke'
-            assert 1e-6 < err.value.value - hi < 2e-4  # well under a millimetre
+            e = err.value
+            assert e.limit == 'trajectory_stroke' and e.bound == end and e.leg == 1
+            assert ('above stroke max' if side > 0 else 'below stroke min') in str(e)
+            assert 1e-6 < side * (e.value - end) < 2e-4  # well under a millimetre
         else:
             ctl.submit(0.0, 0.0, target + offset)
             outs = run(ctl, 1500)
-            assert max(max(o.state.position) for o in outs) <= hi
+            reached = [p for o in outs for p in o.state.position]
+            assert (max(reached) <= hi) if side > 0 else (min(reached) >= lo)
 
 
 def test_the_extrapolated_seed_saves_forward_kinematics_iterations():
