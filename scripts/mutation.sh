@@ -8,9 +8,9 @@
 source "$(dirname "$0")/env.sh"
 python -m pip install -q "mutmut>=3.8,<4"
 declare -A TESTS=(
-  [kinematics]="test/test_kinematics.py test/test_tcp.py"
-  [trajectory]="test/test_controller.py test/test_five_axis.py"
-  [controller]="test/test_controller.py"
+  [kinematics]="test/test_kinematics.py test/test_tcp.py test/test_readme_claims.py"
+  [trajectory]="test/test_controller.py test/test_five_axis.py test/test_node_hardening.py"
+  [controller]="test/test_controller.py test/test_node_hardening.py"
   [five_axis]="test/test_five_axis.py"
   [tcp]="test/test_tcp.py test/test_five_axis.py"
   [tracking]="test/test_tracking.py"
