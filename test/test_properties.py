@@ -31,6 +31,7 @@ from prs3_ros.config import build_settings, ConfigError
 from prs3_ros.controller import GoalRejected, MeasurementRejected, SpindleHeadController
 from prs3_ros.five_axis import FiveAxisController
 from prs3_ros.kinematics import ConvergenceError, WorkspaceError
+from test_config import FOLDING_PM2
 
 SETTINGS = settings(deadline=None, suppress_health_check=[HealthCheck.too_slow])
 SEQUENCES = settings(SETTINGS, max_examples=200)
@@ -91,16 +92,7 @@ def mechanisms(draw):
 @SETTINGS
 @given(mechanisms(), st.floats(-1.0, 1.0), st.floats(-1.0, 1.0), st.floats(-0.05, 0.05))
 @example(
-    params={
-        'mechanism.preset': 'pm2',
-        'mechanism.leg_length_m': 0.228515625,
-        'limits.tilt_max_rad': [0.34375, 0.34375],
-        'limits.stroke_m': [0.0, 0.5],
-        'mechanism.pm2.a_m': 0.25,
-        'mechanism.pm2.b_m': 0.271484375,
-        'mechanism.pm2.c_m': 0.25,
-        'mechanism.pm2.e_m': 0.05859375,
-    },
+    params=FOLDING_PM2,
     a=-1.0,
     b=0.0,
     dz=0.0,
