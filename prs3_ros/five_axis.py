@@ -47,6 +47,8 @@ _DERIVATIVE_STEP_S = 1e-4
 LIMIT_CHECK_SAMPLES = 40
 #: Fraction of each joint limit a checked plan may use (the rest covers peaks between samples).
 LIMIT_CHECK_MARGIN = 0.98
+#: A plan whose sampled ratio is above this (of 1) is checked again at four times the samples.
+LIMIT_REFINE_ABOVE = 0.9
 
 
 @dataclass(frozen=True)
@@ -268,6 +270,9 @@ class FiveAxisController(ControllerBase):
         for _ in range(6):
             trajectory = self.tool.preview(target, limits)
             ratio = self._joint_limit_ratio(trajectory)
+            if LIMIT_REFINE_ABOVE < ratio <= 1.0:
+                # close to a limit: a peak between the samples could pass it, so look closer
+                ratio = max(ratio, self._joint_limit_ratio(trajectory, 4 * LIMIT_CHECK_SAMPLES))
             if ratio <= 1.0:
                 self.tool.start(trajectory, target)
                 self.last_limit_scale = scale
@@ -281,7 +286,7 @@ class FiveAxisController(ControllerBase):
             reason='joint_limits',
         )
 
-    def _joint_limit_ratio(self, trajectory) -> float:
+    def _joint_limit_ratio(self, trajectory, samples: int = LIMIT_CHECK_SAMPLES) -> float:
         """
         Return the largest ratio of a joint's velocity or acceleration to its limit.
 
@@ -289,14 +294,14 @@ class FiveAxisController(ControllerBase):
 
         Raises ``WorkspaceError`` where the path leaves the workspace.
 
-        Sampled at no more than :data:`LIMIT_CHECK_SAMPLES` points (a goal stream re-plans hundreds
+        Sampled at no more than ``samples`` points (a goal stream re-plans hundreds
         of times a second), each with central differences over one control period around it, so the
         figures are the ones the cycle will command; :data:`LIMIT_CHECK_MARGIN` covers the peaks
         between samples.
         """
         dt = self.tool.cycle_time_s
         duration = trajectory.duration
-        count = max(1, min(LIMIT_CHECK_SAMPLES, int(math.ceil(duration / dt))))
+        count = max(1, min(samples, int(math.ceil(duration / dt))))
         spacing = duration / count
         vmax, amax = self.joint_limits.max_velocity, self.joint_limits.max_acceleration
         inverse = self.machine.inverse
@@ -306,8 +311,9 @@ class FiveAxisController(ControllerBase):
             return inverse(pos[:3], pos[3], pos[4], check=check)
 
         worst = 0.0
-        for k in range(1, count + 1):
-            t = k * spacing
+        # the first cycle too: a plan from a moving state starts at its largest acceleration
+        times = [min(dt, duration)] + [k * spacing for k in range(1, count + 1)]
+        for t in times:
             q = joints(t, check=True)  # every sampled pose inside the limits
             qa, qb = joints(t + dt), joints(t - dt)
             for i in range(5):

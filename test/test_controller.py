@@ -159,7 +159,7 @@ def test_overshoot_beyond_stroke_is_refused_before_it_starts():
 
 @pytest.mark.parametrize('side', [1.0, -1.0], ids=['max', 'min'])
 def test_an_overshoot_of_micrometres_is_refused(side):
-    """The stroke check has no slack: a plan a few um past the stroke is refused, short of it not."""
+    """The stroke check has no slack: some um past the stroke is refused, short of it not."""
     from ruckig import ControlInterface, InputParameter, Result, Ruckig, Trajectory
 
     mech = pm1()

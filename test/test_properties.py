@@ -251,6 +251,15 @@ def five_params(ctl, change):
 
 @SEQUENCES
 @given(st.lists(op, min_size=1, max_size=20), st.sampled_from(['joint', 'tool']))
+@example(
+    ops=[
+        (('params', {'limits.max_acceleration_m_s2': [0.3, 0.3, 0.3]}), 0),
+        (('resume',), 0),
+        (('goal', 0.0, 0.5, 0.0), 77),
+        (('goal', 0.6875, 0.5, 0.0), 33),
+    ],
+    interpolation='tool',
+).via('found in CI: a tool plan from a moving state, slider 3 at 100.2 % of its acceleration')
 def test_random_operations_never_command_anything_unsafe_five_axis(ops, interpolation):
     ctl = FiveAxisController(
         FIVE.machine, *FIVE.five_axis_limits, cycle_time_s=DT, interpolation=interpolation
