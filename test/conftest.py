@@ -16,11 +16,18 @@
 
 import json
 import math
+import os
 from pathlib import Path
 
+from hypothesis import settings
 import numpy as np
 from prs3_ros.kinematics import Leg, Mechanism
 import pytest
+
+# CI runs the property tests on a fixed sequence of examples (HYPOTHESIS_PROFILE=ci, set by
+# .ci/run), so a landing does not depend on what a random seed happens to try; local runs explore.
+settings.register_profile('ci', derandomize=True, print_blob=True)
+settings.load_profile(os.environ.get('HYPOTHESIS_PROFILE', 'default'))
 
 HERE = Path(__file__).resolve().parent
 SHARED_TABLES = HERE.parents[1] / 'shared' / 'reference' / 'paper_tables.json'
