@@ -40,16 +40,26 @@ CONFIG = REPO / 'config' / 'pm1.yaml'
 NODE = '/prs3_kinematics'
 
 
-def ros2(domain, *args, timeout=60.0, check=True):
-    """Run ``ros2 args`` on the test's domain; return its stdout."""
-    proc = subprocess.run(
-        [ROS2, *args],
-        env=ros_env(domain),
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-    )
+def ros2(domain, *args, timeout=60.0, check=True, within_s=60.0):
+    """
+    Run ``ros2 args`` on the test's domain; return its stdout.
+
+    "Node not found" is the daemon's graph missing the node for a moment (seen on a loaded
+    machine): nothing was done, so the command is run again, until ``within_s``.
+    """
+    deadline = time.monotonic() + within_s
+    while True:
+        proc = subprocess.run(
+            [ROS2, *args],
+            env=ros_env(domain),
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+        )
+        if 'Node not found' not in proc.stderr or time.monotonic() > deadline:
+            break
+        time.sleep(0.5)
     if check:
         assert proc.returncode == 0, (args, proc.stdout, proc.stderr)
     return proc.stdout
