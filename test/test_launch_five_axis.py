@@ -71,7 +71,8 @@ else:
             def held():
                 # the stream's first setpoint is a step away from home (the circle starts at
                 # theta = A), planned to rest in joint space: the tip is held once the head has
-                # caught the stream, so judged from the first tilted tip on the point (+0.2 s)
+                # caught the stream (a join from the step, a brake if the join would leave the stroke: up to
+                # a second), so judged from 1 s after the first tilted tip on the point
                 if not goals:
                     return []
                 p = goals[0].pose.position
@@ -83,7 +84,7 @@ else:
                 ]  # tilted (the home pose has the tip on the point too) and on the point
                 if not on:
                     return []
-                return [t for t in steady(tips, goals) if stamp_s(t) > stamp_s(on[0]) + 0.2]
+                return [t for t in steady(tips, goals) if stamp_s(t) > stamp_s(on[0]) + 1.0]
 
             while time.monotonic() < end and len(held()) < 400:
                 stop = time.monotonic() + 0.5
@@ -108,8 +109,12 @@ else:
             self.assertGreater(sum(travel), 1e-3, 'the X/Y axes did not work to hold the tip')
             tilted = [t for t in caught if abs(t.pose.orientation.w) < math.cos(0.05)]
             self.assertGreater(len(tilted), 100, 'the tool axis did not move')
-            for t in caught:
-                self.assertLess(dist(t, point), 1e-5)
+            worst = max(caught, key=lambda t: dist(t, point))
+            self.assertLess(
+                dist(worst, point),
+                1e-5,
+                f'{stamp_s(worst) - stamp_s(caught[0]):.3f} s into the held stretch',
+            )
 
     def dist(tip_msg, point):
         p = tip_msg.pose.position
