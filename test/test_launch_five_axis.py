@@ -71,8 +71,9 @@ else:
             def held():
                 # the stream's first setpoint is a step away from home (the circle starts at
                 # theta = A), planned to rest in joint space: the tip is held once the head has
-                # caught the stream (a join from the step, a brake if the join would leave the stroke: up to
-                # a second), so judged from 1 s after the first tilted tip on the point
+                # caught the stream (the join from the step, with a brake where the join would
+                # leave the stroke, takes up to a second): judged from 1 s after the first tilted
+                # tip on the point
                 if not goals:
                     return []
                 p = goals[0].pose.position
