@@ -559,6 +559,11 @@ def residual_jacobian(
     return out
 
 
+def _sample_rms(samples: Samples, r: np.ndarray) -> np.ndarray:
+    """Return each sample's RMS residual over the values it has (6 for a pose, 3 for a tip)."""
+    return np.sqrt((r**2).sum(axis=1) / np.where(samples.is_pose, 6, 3))
+
+
 def _rows(samples: Samples, per_sample: np.ndarray) -> np.ndarray:
     """Stack the used rows (6 for a pose sample, 3 for a tip sample) of (N, 6, ...) arrays."""
     used = np.ones((len(samples), 6), bool)
@@ -754,21 +759,16 @@ def fit(
         raise CalibrationError(f'the nominal head has no pose at a sample: {exc}') from None
     q = q0[train_i]
     p = np.zeros(N_PARAMS)
-    weights = np.ones(len(train))
     iterations = 0
-    held_v = np.zeros((N_PARAMS, 0))
     s = np.zeros(0)
     vt = np.eye(N_PARAMS)
-    res_scale = 1.0
     # a redescending loss (Cauchy) starts from the convex Huber solution
     current = 'huber' if loss == 'cauchy' else loss
     for iterations in range(1, max_iterations + 1):
         q = solve_poses(model.geometry(p), train.d, q)
         r = residuals(train, q, tool_v, noise)
         jac = residual_jacobian(train, q, pose_sensitivity(model, p, q, train.d), tool_v, noise)
-        used = 6 * train.is_pose + 3 * ~train.is_pose
-        e = np.sqrt((r**2).sum(axis=1) / used)
-        weights, res_scale = robust_weights(e, current, threshold)
+        weights, _ = robust_weights(_sample_rms(train, r), current, threshold)
         sw = np.sqrt(weights)
         rw = _rows(train, r * sw[:, None])
         jw = _rows(train, jac * sw[:, None, None])
@@ -779,16 +779,14 @@ def fit(
         step = -vt[keep].T @ ((u[:, keep].T @ rw) / s[keep])
         ps = p * scale + step
         ps -= held_v @ (held_v.T @ ps)  # what the data cannot determine stays nominal
-        p_new = ps / scale
-        p = p_new
+        p = ps / scale
         if np.abs(step).max() < 1e-11:  # scaled metres: the parameters no longer move
             if current == loss:
                 break
             current = loss
     q = solve_poses(model.geometry(p), train.d, q)
     r = residuals(train, q, tool_v, noise)
-    used = 6 * train.is_pose + 3 * ~train.is_pose
-    e = np.sqrt((r**2).sum(axis=1) / used)
+    e = _sample_rms(train, r)
     weights, res_scale = robust_weights(e, loss, threshold)
     keep = s > 1.0 / max_std_m
     k = int(keep.sum())
