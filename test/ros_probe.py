@@ -85,6 +85,12 @@ def stop(proc: subprocess.Popen, timeout: float = 10.0) -> int:
     return proc.returncode
 
 
+def start_head(module: str, config: Path, domain: int, log: Path, *args: str):
+    """Start the node ``module`` (plain or managed) with ``config``, starting at home."""
+    ros_args = ['--ros-args', '--params-file', str(config), '-p', 'start_from:=home', *args]
+    return start(module, ros_args, domain, log)
+
+
 @contextlib.contextmanager
 def running_node(config: Path, domain: int, log: Path, probe_type=None, args: tuple = ()):
     """
@@ -92,12 +98,7 @@ def running_node(config: Path, domain: int, log: Path, probe_type=None, args: tu
 
     At the end the probe is closed and the node must exit 0 on SIGINT (its log tail otherwise).
     """
-    proc = start(
-        'prs3_ros.node',
-        ['--ros-args', '--params-file', str(config), '-p', 'start_from:=home', *args],
-        domain,
-        log,
-    )
+    proc = start_head('prs3_ros.node', config, domain, log, *args)
     probe = (probe_type or Probe)(domain)
     try:
         probe.wait_connected()

@@ -31,7 +31,7 @@ import time
 
 from launch_support import LAUNCH_MISSING
 import pytest
-from ros_probe import domain_id, REPO, ros_env, start, stop
+from ros_probe import domain_id, REPO, ros_env, start_head, stop
 import yaml
 
 ROS2 = shutil.which('ros2', path=os.path.dirname(sys.executable)) or shutil.which('ros2')
@@ -107,12 +107,7 @@ def goal_yaml(psi):
 @pytest.fixture
 def node(tmp_path):
     domain = domain_id(28)
-    proc = start(
-        'prs3_ros.node',
-        ['--ros-args', '--params-file', str(CONFIG), '-p', 'start_from:=home'],
-        domain,
-        tmp_path / 'node.log',
-    )
+    proc = start_head('prs3_ros.node', CONFIG, domain, tmp_path / 'node.log')
     yield domain
     assert stop(proc) == 0, (tmp_path / 'node.log').read_text()[-2000:]
 
@@ -167,12 +162,7 @@ def check_echo_param_and_services(domain):
 
 def test_lifecycle_set_drives_the_managed_node(tmp_path):
     domain = domain_id(29)
-    proc = start(
-        'prs3_ros.lifecycle_node',
-        ['--ros-args', '--params-file', str(CONFIG), '-p', 'start_from:=home'],
-        domain,
-        tmp_path / 'node.log',
-    )
+    proc = start_head('prs3_ros.lifecycle_node', CONFIG, domain, tmp_path / 'node.log')
     try:
         for _ in range(30):  # the node's services appear with discovery
             if 'unconfigured' in ros2(domain, 'lifecycle', 'get', NODE, check=False):

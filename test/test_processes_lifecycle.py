@@ -18,7 +18,7 @@ from lifecycle_msgs.msg import State, Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 from prs3_ros.config import load_parameters, mechanism_from_params, motion_limits_from_params
 from prs3_ros.conversions import pose_goal_msg
-from ros_probe import assert_command_limits, domain_id, Probe, REPO, start, stop
+from ros_probe import assert_command_limits, domain_id, Probe, REPO, start_head, stop
 
 CONFIG = REPO / 'config' / 'pm1.yaml'
 PARAMS = load_parameters(CONFIG)
@@ -43,12 +43,7 @@ def state(probe):
 def test_commands_only_while_active_and_a_deactivation_brakes_first(tmp_path):
     domain = domain_id(27)
     log = tmp_path / 'node.log'
-    proc = start(
-        'prs3_ros.lifecycle_node',
-        ['--ros-args', '--params-file', str(CONFIG), '-p', 'start_from:=home'],
-        domain,
-        log,
-    )
+    proc = start_head('prs3_ros.lifecycle_node', CONFIG, domain, log)
     probe = Probe(domain, poses=False)
     try:
         probe.wait_for(
