@@ -47,6 +47,9 @@ __all__ = ['PlanError', 'SliderState', 'SliderTrajectory', 'calculate', 'check_p
 #: Displacement, velocity and acceleration below which a joint counts as already at its target
 #: (SI).
 _SNAP = 1e-12
+#: Relative reduction of the jerk limits for the one retry of a plan ruckig failed (see
+#: :func:`calculate`).
+_JERK_RETRY = 1e-9
 
 
 class PlanError(LimitError):
@@ -72,7 +75,28 @@ def calculate(otg: Ruckig, inp: InputParameter, dofs: int) -> Trajectory:
     The Python binding throws ``RuckigError`` on invalid input, and ruckig 0.19's ``Result`` has
     no member for some codes (-101, a trajectory beyond its duration limit), so converting the
     result raises ``ValueError``; a finished plan must also have a finite duration.
+
+    A failed plan is tried once more with every jerk limit lower by :data:`_JERK_RETRY` (relative):
+    ruckig 0.19 fails "in step 1" for about half of the moves that sit on the border of two
+    profile types, e.g. a rest-to-rest displacement of ``2 a^3 / j^2`` to rounding (0.15 m to
+    0.155 m at 0.1 m/s, 1 m/s^2, 20 m/s^3), and the lower jerk moves them off it. The plan then
+    keeps every limit; ``inp`` is left as it was. When the retry fails too, the first error is
+    raised.
     """
+    try:
+        return _calculate_once(otg, inp, dofs)
+    except PlanError as first:
+        jerk = list(inp.max_jerk)
+        inp.max_jerk = [j * (1.0 - _JERK_RETRY) for j in jerk]
+        try:
+            return _calculate_once(otg, inp, dofs)
+        except PlanError:
+            raise first from None
+        finally:
+            inp.max_jerk = jerk
+
+
+def _calculate_once(otg: Ruckig, inp: InputParameter, dofs: int) -> Trajectory:
     trajectory = Trajectory(dofs)
     try:
         result = otg.calculate(inp, trajectory)
@@ -162,8 +186,8 @@ class SliderTrajectory:
             tuple(bound_labels) if bound_labels is not None else ('stroke',) * self.dofs
         )
         self.phase_sync = phase_sync
-        self._trajectory: Trajectory | None = None
-        self._elapsed = 0.0
+        self._trajectory: Trajectory | None  # the running plan; set by reset() and start()
+        self._elapsed: float  # time into the running plan (s); set by start()
         self.set_limits(limits, bounds)
         self.reset(start)
 
@@ -185,13 +209,11 @@ class SliderTrajectory:
             )
         self._state = SliderState(*values)
         self._trajectory = None
-        self._elapsed = 0.0
 
     def adopt(self, state: SliderState) -> None:
         """Take a state computed elsewhere (the stream tracker's) as commanded; drop any plan."""
         self._state = state
         self._trajectory = None
-        self._elapsed = 0.0
 
     @property
     def state(self) -> SliderState:

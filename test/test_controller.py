@@ -231,7 +231,7 @@ def test_ruckig_error_makes_the_head_hold():
 
         def calculate(self, inp, trajectory):
             Failing.calls += 1
-            if Failing.calls == 1:
+            if Failing.calls <= 2:  # the plan and its retry with a lower jerk
                 raise RuckigError('[ruckig] injected failure')
             return real.calculate(inp, trajectory)
 

@@ -127,16 +127,16 @@ def test_ruckig_failure_holds_and_diagnostics_say_why(node):
     planner = node.controller.trajectory
     real = planner._otg
 
-    class FailOnce:
-        failed = False
+    class FailTwice:  # the plan and its retry with a lower jerk
+        calls = 0
 
         def calculate(self, inp, traj):
-            if not FailOnce.failed:
-                FailOnce.failed = True
+            FailTwice.calls += 1
+            if FailTwice.calls <= 2:
                 raise RuckigError('[ruckig] injected')
             return real.calculate(inp, traj)
 
-    planner._otg = FailOnce()
+    planner._otg = FailTwice()
     node._on_goal(pose_goal_msg(-0.2, 0.0, home_z, frame_id='prs3_base'))
     status = node.diagnostics_msg().status[0]
     values = {kv.key: kv.value for kv in status.values}
