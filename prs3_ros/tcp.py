@@ -149,7 +149,8 @@ class Machine:
             x, y, phi = self.head.parasitic_scalar(psi, theta, z)
             rx, ry, rz = rotate(psi, theta, phi, self.tool_offset)
             z_new = pz - oz - rz
-            if independent_of_z or abs(z_new - z) <= 1e-15:
+            change = abs(z_new - z)
+            if independent_of_z or change <= 1e-15:
                 break
             z = z_new
         else:
@@ -157,7 +158,7 @@ class Machine:
                 'tip goal: head height did not settle',
                 reason='max_iterations',
                 iterations=50,
-                residual=abs(z_new - z),
+                residual=change,
             )
         return (px - ox - x - rx, py - oy - y - ry, z_new, x, y, phi)
 

@@ -172,13 +172,13 @@ def test_the_travel_limits_to_the_last_bit_and_what_a_refusal_carries():
         ({'tool_offset': (0.0, 0.0, math.nan)}, 'tool_offset must be three finite numbers'),
         ({'base_offset': (0.0, 0.0, 0.0, 0.0)}, 'base_offset must be three finite numbers'),
         ({'base_offset': (math.inf, 0.0, 0.0)}, 'base_offset must be three finite numbers'),
-        ({'x_travel': (0.1, 0.1)}, 'x_travel'),
-        ({'y_travel': (0.1, 0.1)}, 'y_travel'),
-        ({'y_travel': (-math.inf, 0.1)}, 'y_travel'),
+        ({'x_travel': (0.1, 0.1)}, r'x_travel must be \(min, max\) with min < max, got \(0\.1'),
+        ({'y_travel': (0.1, 0.1)}, r'y_travel must be \(min, max\) with min < max'),
+        ({'y_travel': (-math.inf, 0.1)}, r'y_travel must be \(min, max\)'),
     ],
 )
 def test_a_machine_with_unusable_offsets_or_travels_is_refused(kwargs, word):
-    with pytest.raises(ValueError, match=word):
+    with pytest.raises(ValueError, match='^' + word):
         Machine(pm1(), **kwargs)
 
 
@@ -205,3 +205,30 @@ def test_tcp_error_table_of_the_analysis_cli():
         )
         assert r['error_uncompensated_mm'] > r['error_lever_only_mm']
     assert main(['tcp']) == 0
+
+
+def test_forward_uses_its_seed_and_returns_the_head_jacobian():
+    mach = MACHINES['pm1']
+    joints = (0.1, -0.2) + mach.head.inverse_tuple(0.2, -0.15, mach.head.home_z)
+    exact = mach.forward(joints)
+    seeded = mach.forward(joints, (exact.psi, exact.theta, exact.z))
+    assert seeded.iterations <= 1 < exact.iterations
+    head = mach.head.forward_solve(joints[2:], None)
+    assert exact.jacobian is not None
+    np.testing.assert_array_equal(np.asarray(exact.jacobian), np.asarray(head.jacobian))
+
+
+def test_a_head_height_that_does_not_settle_is_a_convergence_error(monkeypatch):
+    """A head whose parasitic twist swings with z (no real head) never settles in 50 passes."""
+    from prs3_ros.kinematics import ConvergenceError, Mechanism
+
+    mach = MACHINES['skewed']
+    mach = Machine(mach.head, tool_offset=(0.05, 0.0, -0.1))
+    monkeypatch.setattr(
+        Mechanism, 'parasitic_scalar', lambda self, psi, theta, z: (0.0, 0.0, 1e4 * z)
+    )
+    with pytest.raises(ConvergenceError) as err:
+        mach.head_pose_for_tip((0.0, 0.0, -0.3), 0.3, 0.2)
+    e = err.value
+    assert str(e).startswith('tip goal: head height did not settle')
+    assert e.reason == 'max_iterations' and e.iterations == 50 and 0.0 < e.residual < 1.0
