@@ -139,7 +139,8 @@ class FiveAxisController(ControllerBase):
             cycle_time_s=cycle_time_s,
             start=(0.0,) * 5,
             names=TOOL_COORDINATES,
-            bound_labels=('', '', '', 'tilt', 'tilt'),
+            bound_labels=('', '', '', 'tilt', 'tilt'),  # the tip's bounds are infinite
+            units=('m', 'm', 'm', 'rad', 'rad'),
             phase_sync=True,
         )
         # in tool interpolation, the joint planner drives while a stream is followed or ends and

@@ -160,6 +160,7 @@ class SliderTrajectory:
     :param start: initial positions at rest.
     :param names: joint names for messages (default ``leg 1``, ``leg 2``, ...).
     :param bound_labels: what each joint's bounds are called in messages (default ``stroke``).
+    :param units: each joint's unit in messages (default ``m``).
     :param phase_sync: plan phase-synchronised motion (every joint's profile a scaled copy of the
         others', so from rest to rest the motion is a straight line in joint space), where ruckig
         can.
@@ -174,6 +175,7 @@ class SliderTrajectory:
         start: Sequence[float],
         names: Sequence[str] | None = None,
         bound_labels: Sequence[str] | None = None,
+        units: Sequence[str] | None = None,
         phase_sync: bool = False,
     ) -> None:
         self.set_cycle_time(cycle_time_s)
@@ -185,6 +187,7 @@ class SliderTrajectory:
         self.bound_labels = (
             tuple(bound_labels) if bound_labels is not None else ('stroke',) * self.dofs
         )
+        self.units = tuple(units) if units is not None else ('m',) * self.dofs
         self.phase_sync = phase_sync
         self._trajectory: Trajectory | None  # the running plan; set by reset() and start()
         self._elapsed: float  # time into the running plan (s); set by start()
@@ -250,12 +253,11 @@ class SliderTrajectory:
     def _check_stroke(self, trajectory: Trajectory) -> None:
         for i, ext in enumerate(trajectory.position_extrema):
             lo, hi = self.bounds[i]
-            label = self.bound_labels[i]
+            label, unit = self.bound_labels[i], self.units[i]
             if ext.min < lo - 1e-12:
                 raise PlanError(
-                    f'{self.names[i]} trajectory reaches {ext.min:.6g} m below {label} min '
-                    f'{lo:.6g} m '
-                    f'(overshoot at t = {ext.t_min:.3f} s)',
+                    f'{self.names[i]} trajectory reaches {ext.min:.6g} {unit} below {label} min '
+                    f'{lo:.6g} {unit} (overshoot at t = {ext.t_min:.3f} s)',
                     reason='stroke',
                     leg=i + 1,
                     value=ext.min,
@@ -263,9 +265,8 @@ class SliderTrajectory:
                 )
             if ext.max > hi + 1e-12:
                 raise PlanError(
-                    f'{self.names[i]} trajectory reaches {ext.max:.6g} m above {label} max '
-                    f'{hi:.6g} m '
-                    f'(overshoot at t = {ext.t_max:.3f} s)',
+                    f'{self.names[i]} trajectory reaches {ext.max:.6g} {unit} above {label} max '
+                    f'{hi:.6g} {unit} (overshoot at t = {ext.t_max:.3f} s)',
                     reason='stroke',
                     leg=i + 1,
                     value=ext.max,

@@ -1,0 +1,281 @@
+# Copyright 2026 prs3_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The five-axis controller's edges without ROS: set-up, home, refusals, moves, configuration.
+
+Written for what mutation testing found untested in prs3_ros/five_axis.py; each expected value
+comes from the machine's own geometry or from the numbers the test chose.
+"""
+
+import math
+
+from prs3_ros.config import MotionLimits
+from prs3_ros.controller import GoalRejected
+from prs3_ros.five_axis import FiveAxisController
+from prs3_ros.kinematics import ConvergenceError, Mechanism, pm1
+from prs3_ros.tcp import Machine
+from prs3_ros.tracking import StreamSettings
+from prs3_ros.trajectory import PlanError
+import pytest
+from test_five_axis import DT, JOINT, machine, run, tip_at_home, TOOL
+
+HEAD = pm1(tilt_max=(0.5236, 0.5236))
+
+
+def controller(m=None, **kw):
+    return FiveAxisController(m or machine(HEAD), JOINT, TOOL, cycle_time_s=DT, **kw)
+
+
+def settle(ctl, cycles=5000):
+    for _ in range(cycles):
+        out = ctl.step()
+        if not out.moving:
+            return out
+    raise AssertionError('the head did not come to rest')
+
+
+def test_limits_and_interpolation_are_checked_at_construction():
+    four = MotionLimits((0.1,) * 4, (1.0,) * 4, (20.0,) * 4)
+    for joint, tool in ((four, TOOL), (JOINT, four)):
+        with pytest.raises(ValueError) as err:
+            FiveAxisController(machine(HEAD), joint, tool, cycle_time_s=DT)
+        assert str(err.value) == 'five-axis limits need five values each'
+    with pytest.raises(ValueError) as err:
+        controller(interpolation='linear')
+    assert str(err.value) == "interpolation must be 'joint' or 'tool', got 'linear'"
+    with pytest.raises(ValueError):
+        controller().configure(machine(HEAD), JOINT, TOOL, 'Tool')
+
+
+def test_a_new_controller_starts_counted_from_zero_with_its_stream_settings():
+    ctl = controller(stream=StreamSettings(fit_window_s=0.05))
+    assert ctl.tracker.settings.fit_window_s == 0.05
+    assert ctl.moves_completed == 0 and ctl.last_move_deviation_m is None
+    assert ctl.last_limit_scale == 1.0 and not ctl.moving
+
+
+def test_a_failed_first_cycle_repeats_the_start_pose(monkeypatch):
+    """No cycle has run: the repeated output is the start, with every field finite."""
+    ctl = controller()
+    start = ctl.machine.forward(ctl.joints.state.position)
+
+    def failing(*args, **kwargs):
+        raise ConvergenceError('injected', reason='diverged', iterations=0, residual=1.0)
+
+    monkeypatch.setattr(Mechanism, 'forward_solve', failing)
+    out = ctl.step()
+    assert out.fk_iterations == -1 and ctl.fk_failures == 1
+    assert (out.tip, out.psi, out.theta, out.z, out.x, out.y, out.phi) == (
+        start.tip, start.psi, start.theta, start.z, start.x, start.y, start.phi,
+    )  # fmt: skip
+    assert out.moving is False and out.line_deviation_m == 0.0
+
+
+# ---------------------------------------------------------------- home
+@pytest.mark.parametrize(
+    'travel, home',
+    [((-0.2, 0.6), 0.0), ((0.0, 0.5), 0.0), ((-0.5, 0.0), 0.0), ((0.1, 0.5), 0.3)],
+    ids=['zero inside', 'zero at min', 'zero at max', 'zero outside: mid-travel'],
+)
+def test_home_joints_put_the_axes_at_zero_or_mid_travel(travel, home):
+    m = Machine(HEAD, tool_offset=(0.0, 0.0, -0.12), x_travel=travel, y_travel=(-0.3, -0.1))
+    ctl = controller(m)
+    joints = ctl.home_joints()
+    assert joints[0] == pytest.approx(home, abs=1e-15) and joints[1] == pytest.approx(-0.2)
+    assert joints[2:] == HEAD.inverse_tuple(*HEAD.home)
+
+
+def test_home_is_a_goal_to_the_home_joints_at_zero_tilt():
+    ctl = controller()
+    a = tip_at_home(ctl.machine)
+    ctl.submit((a[0] + 0.02, a[1] - 0.01, a[2]), 0.2, -0.1)
+    settle(ctl)
+    target = ctl.home()
+    out = settle(ctl)
+    assert target == pytest.approx(ctl.home_joints(), abs=1e-12)
+    assert out.state.position == pytest.approx(ctl.home_joints(), abs=1e-12)
+    assert (out.psi, out.theta) == pytest.approx((0.0, 0.0), abs=1e-12)
+
+
+# ---------------------------------------------------------------- refusals
+def test_a_tip_goal_whose_head_height_does_not_settle_is_refused_as_reach(monkeypatch):
+    from conftest import skewed_mechanism
+
+    head = skewed_mechanism()
+    m = Machine(head, tool_offset=(0.05, 0.0, -0.1))
+    ctl = FiveAxisController(m, JOINT, TOOL, cycle_time_s=DT)
+    tip = ctl._out.tip
+    monkeypatch.setattr(
+        Mechanism, 'parasitic_scalar', lambda self, psi, theta, z: (0.0, 0.0, 1e4 * z)
+    )
+    with pytest.raises(GoalRejected) as err:
+        ctl.submit(tip, 0.2, 0.1)
+    assert err.value.limit == 'reach'
+    assert str(err.value).startswith('tip goal: head height did not settle')
+    assert ctl.goals_rejected == 1
+
+
+def test_a_straight_tool_path_that_bulges_out_of_the_travel_is_refused():
+    """
+    X = tip x + 0.12 sin(theta) (the lever) bulges between the ends of a move.
+
+    From theta 0 to 0.35 rad with the tip moved so that X is 0 at both ends: the middle reaches
+    0.33 mm. With X travel up to 0.2 mm tool interpolation refuses; joint interpolation takes it.
+    """
+    m = Machine(HEAD, tool_offset=(0.0, 0.0, -0.12), x_travel=(-0.01, 0.0002))
+    a = tip_at_home(m)
+    b = (a[0] - 0.12 * math.sin(0.35), a[1], a[2] - 0.005)
+    for _ in range(5):  # correct for the parasitic motion: X = 0, Y = 0 at the far end
+        q = m.inverse(b, 0.0, 0.35)
+        b = (b[0] - q[0], b[1] - q[1], b[2])
+    assert max(map(abs, m.inverse(b, 0.0, 0.35)[:2])) < 1e-12
+    ctl = controller(m, interpolation='tool')
+    with pytest.raises(GoalRejected) as err:
+        ctl.submit(b, 0.0, 0.35)
+    assert err.value.limit == 'xy_travel' and err.value.bound == 0.0002
+    assert str(err.value).startswith('the straight tool path leaves the workspace: axis X 0.0002')
+    assert not ctl.moving
+    ctl.configure(m, JOINT, TOOL, 'joint')
+    ctl.submit(b, 0.0, 0.35)
+    assert settle(ctl).state.position[0] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_joint_refusals_and_notes_name_the_axis_or_leg_and_its_bound():
+    m = machine(HEAD)
+    ctl = controller(m)
+    lo, hi = m.x_travel
+    ylo, _ = m.y_travel
+    slo, shi = HEAD.stroke
+    ctl.joints.reset((hi - 1e-4, ylo + 1e-4, slo + 1e-4, 0.15, shi - 1e-4))
+    notes = ctl.near_limits(ctl.step())
+    for start, bound in (
+        ('axis X at', f'of travel max {hi:.6g} m'),
+        ('axis Y at', f'of travel min {ylo:.6g} m'),
+        ('leg 1 at', f'of stroke min {slo:.6g} m'),
+        ('leg 3 at', f'of stroke max {shi:.6g} m'),
+    ):
+        assert any(n.startswith(start) and n.endswith(bound) for n in notes), (start, notes)
+    assert not any(n.startswith('leg 2') for n in notes)
+    # a joint plan that cannot brake inside the travel names the axis
+    ctl.joints.reset((hi - 1e-3, 0.0, 0.15, 0.15, 0.15), velocity=(0.2, 0.0, 0.0, 0.0, 0.0))
+    with pytest.raises(PlanError) as err:
+        ctl.joints.preview((hi - 2e-3, 0.0, 0.15, 0.15, 0.15))
+    assert str(err.value).startswith('axis X trajectory reaches ')
+    assert f'm above travel max {hi:.6g} m' in str(err.value)
+
+
+def test_a_tool_plan_that_overshoots_the_tilt_says_so_in_radians():
+    ctl = controller(interpolation='tool')
+    tip = ctl._out.tip
+    ctl.tool.reset(tip + (0.5, 0.0), velocity=(0.0, 0.0, 0.0, 0.5, 0.0))
+    with pytest.raises(PlanError) as err:
+        ctl.tool.preview(tip + (0.5, 0.0))
+    assert str(err.value).startswith('psi trajectory reaches 0.5')
+    assert 'rad above tilt max 0.5236 rad' in str(err.value)
+    assert (err.value.leg, err.value.bound) == (4, 0.5236)
+
+
+# ---------------------------------------------------------------- moves
+@pytest.mark.parametrize('interpolation', ['joint', 'tool'])
+def test_moves_are_counted_when_done_or_replaced(interpolation):
+    ctl = controller(interpolation=interpolation)
+    a = tip_at_home(ctl.machine)
+    ctl.submit((a[0] + 0.01, a[1], a[2]), 0.1, 0.0)
+    settle(ctl)
+    assert ctl.moves_completed == 1 and ctl.last_move_deviation_m is not None
+    ctl.submit((a[0] - 0.01, a[1], a[2]), -0.1, 0.0)
+    run(ctl, 20)
+    ctl.submit(a, 0.0, 0.0)  # replaces the running move, which counts as done
+    assert ctl.moves_completed == 2
+    settle(ctl)
+    assert ctl.moves_completed == 3
+
+
+# ---------------------------------------------------------------- configuration
+def test_a_new_machine_waits_for_rest_and_for_the_joints_inside_its_bounds():
+    m = machine(HEAD)
+    ctl = controller(m)
+    a = tip_at_home(m)
+    assert not ctl.pending_configuration
+    target = ctl.submit((a[0] + 0.03, a[1], a[2]), 0.0, 0.0)
+    ctl.step()
+    narrow = Machine(HEAD, tool_offset=(0.0, 0.0, -0.12), x_travel=(-0.1, 0.01))
+    # moving: staged, not applied
+    assert ctl.configure(narrow, JOINT, TOOL, 'joint') is False
+    assert ctl.pending_configuration
+    assert ctl.pending_reason == 'waiting for the head to come to rest'
+    assert ctl.machine is m
+    # at rest outside the new travel: it says where and waits
+    settle(ctl)
+    ctl.step()
+    assert ctl.pending_configuration and ctl.machine is m
+    assert ctl.pending_reason == (
+        f'the new limits exclude the joints now: axis X at {target[0]:.9g} m above travel max '
+        '0.01 m; move inside them first'
+    )
+    # back inside: applied at the next cycle
+    ctl.submit(a, 0.0, 0.0)
+    settle(ctl)
+    ctl.step()
+    assert not ctl.pending_configuration and ctl.pending_reason is None
+    assert ctl.machine is narrow and ctl.joints.bounds[0] == (-0.1, 0.01)
+
+
+def test_a_new_machine_that_excludes_the_end_of_the_running_move_waits():
+    m = machine(HEAD)
+    ctl = controller(m)
+    a = tip_at_home(m)
+    target = ctl.submit((a[0] + 0.03, a[1], a[2]), 0.0, 0.0)
+    ctl.step()
+    narrow = Machine(HEAD, tool_offset=(0.0, 0.0, -0.12), x_travel=(-0.1, 0.01))
+    where = ctl.joints.state.position
+    assert where[0] < 0.01  # still inside the new travel now; the goal is not
+    problem = ctl.configuration_problem(narrow, JOINT, TOOL, 'joint')
+    assert problem == (
+        'the new limits exclude the joints at the end of the running move: axis X at '
+        f'{target[0]:.9g} m above travel max 0.01 m; move inside them first'
+    )
+    settle(ctl)
+    assert ctl.configuration_problem(narrow, JOINT, TOOL, 'joint').startswith(
+        'the new limits exclude the joints now: '
+    )
+
+
+def test_a_new_head_that_has_no_pose_at_the_joints_is_refused_with_the_reason():
+    ctl = controller()
+    other = Machine(pm1(R=0.5, tilt_max=(0.5236, 0.5236)), tool_offset=(0.0, 0.0, -0.12))
+    problem = ctl.configuration_problem(other, JOINT, TOOL, 'joint')
+    assert problem is not None and problem.startswith(
+        'the joints now are no pose of the new head: '
+    )
+    assert ctl.configure(other, JOINT, TOOL, 'joint') is False
+    assert ctl.pending_reason == problem and ctl.machine is not other
+
+
+def test_an_applied_machine_resets_the_pose_at_the_joints():
+    ctl = controller()
+    a = tip_at_home(ctl.machine)
+    ctl.submit((a[0] + 0.01, a[1], a[2]), 0.1, 0.05)
+    out = settle(ctl)
+    longer = Machine(HEAD, tool_offset=(0.0, 0.0, -0.2))
+    assert ctl.configure(longer, JOINT, TOOL, 'tool') is True
+    assert ctl.interpolation == 'tool' and ctl.tool.limits is TOOL
+    after = ctl.step()
+    assert after.state.position == pytest.approx(out.state.position, abs=1e-12)
+    expected = longer.forward(out.state.position)
+    assert after.tip == pytest.approx(expected.tip, abs=1e-12)
+    assert after.tip[2] == pytest.approx(
+        out.tip[2] - 0.08 * math.cos(0.1) * math.cos(0.05), abs=1e-3
+    )
