@@ -352,8 +352,7 @@ class ControllerBase:
         self.goal_target = None
 
     def _stop_stream(self) -> None:
-        self.tracker.active = False
-        self.tracker.braking = False
+        self.tracker.active = False  # engage() starts the next stream afresh (braking too)
         self._final_target = None
 
     # ------------------------------------------------------------------ monitoring
@@ -430,7 +429,6 @@ class SpindleHeadController(ControllerBase):
         self._pending: tuple[Mechanism, MotionLimits] | None = None
         self._pose = self._solve_pose(self.trajectory.state.position, None)
         self._previous_pose = self._pose
-        self._last_iterations = 0
 
     @property
     def joints(self) -> SliderTrajectory:

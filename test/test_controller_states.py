@@ -21,6 +21,7 @@ held to its exact result (mutation testing found them reached only through the n
 
 import math
 
+import numpy as np
 from prs3_ros.config import MotionLimits
 from prs3_ros.controller import (
     bounds_violation,
@@ -290,3 +291,291 @@ def test_start_at_a_measurement_only_at_rest_and_halt_stops_where_commanded():
     assert (out.psi, out.theta, out.z) == pytest.approx(
         (expected.psi, expected.theta, expected.z), abs=1e-12
     )
+
+
+# ---------------------------------------------------------------- set-up and counters
+def test_a_new_controller_starts_where_told_with_nothing_counted():
+    ctl = controller(start=(0.16, 0.15, 0.14), stream=StreamSettings(fit_window_s=0.05))
+    assert ctl.trajectory.state.position == (0.16, 0.15, 0.14)
+    assert ctl.tracker.settings.fit_window_s == 0.05
+    assert (ctl.goals_accepted, ctl.goals_rejected, ctl.fk_failures, ctl.holds) == (0, 0, 0, 0)
+    assert ctl.last_rejection is None and ctl.last_hold_reason is None
+    assert ctl.pending_reason is None and not ctl.held and ctl.goal_target is None
+
+
+def test_goals_are_counted_and_refusals_keep_the_limit_error_text():
+    ctl = controller()
+    ctl.submit(0.1, 0.0, MECH.home_z)
+    ctl.submit(0.0, 0.1, MECH.home_z)
+    assert ctl.goals_accepted == 2
+    err = ctl.reject('goal in frame map, expected prs3_base', limit='frame')
+    assert isinstance(err, GoalRejected) and err.limit == 'frame'
+    assert str(err) == 'goal in frame map, expected prs3_base'
+    assert ctl.goals_rejected == 1 and ctl.last_rejection is err
+    with pytest.raises(GoalRejected) as refused:
+        ctl.submit(0.9, 0.0, MECH.home_z)
+    try:
+        MECH.inverse_tuple(0.9, 0.0, MECH.home_z)
+    except Exception as exc:  # the kinematics' own words, without a prefix
+        assert str(refused.value) == str(exc) and refused.value.limit == exc.limit
+    assert ctl.goals_rejected == 2
+
+
+def test_every_ruckig_failure_is_a_hold():
+    from ruckig import RuckigError
+
+    ctl = controller()
+    real = ctl.trajectory._otg
+
+    class Failing:
+        """Fails every plan (and its retry), stops excepted."""
+
+        def calculate(self, inp, trajectory):
+            if list(inp.target_velocity) == [0.0] * 3 and inp.control_interface.name == 'Velocity':
+                return real.calculate(inp, trajectory)
+            raise RuckigError('[ruckig] injected')
+
+    ctl.trajectory._otg = Failing()
+    for psi in (0.1, 0.2):
+        with pytest.raises(GoalRejected):
+            ctl.submit(psi, 0.0, MECH.home_z)
+    assert ctl.holds == 2 and 'injected' in ctl.last_hold_reason
+
+
+# ---------------------------------------------------------------- time
+def test_cycles_advance_by_their_own_time_up_to_the_late_cap():
+    from prs3_ros.tracking import MAX_LATE_PERIODS
+
+    for late in (3, 40):
+        ctl, twin = controller(), controller()
+        for c in (ctl, twin):
+            c.submit(0.2, 0.0, MECH.home_z)
+            c.step(10.0)
+        out = ctl.step(10.0 + late * DT)
+        for _ in range(int(min(late, MAX_LATE_PERIODS))):
+            expected = twin.step()
+        assert out.state.position == pytest.approx(expected.state.position, abs=1e-12), late
+    # on time, with and without a clock, the same cycle
+    ctl, twin = controller(), controller()
+    for c in (ctl, twin):
+        c.submit(0.2, 0.0, MECH.home_z)
+    for k in range(1, 30):
+        a, b = ctl.step(5.0 + k * DT), twin.step()
+    assert a.state.position == pytest.approx(b.state.position, abs=1e-15)
+    assert a.state.velocity == pytest.approx(b.state.velocity, abs=1e-12)
+
+
+def test_the_own_clock_counts_periods_from_zero():
+    """Without times given, the k-th cycle is at k periods: stamps on that clock are on time."""
+    ctl = controller()
+    for k in range(1, 200):
+        stamp = k * DT
+        if k % 5 == 0:
+            ctl.submit(*circle(stamp), stamp_s=stamp)
+            assert ctl.stream_status()['stream_extrapolation_age_s'] == pytest.approx(
+                -DT, abs=1e-12
+            )  # stamped for the cycle about to run
+        ctl.step()
+    assert ctl.tracker.active and ctl.stream_status()['stream_fallbacks'] == 0
+    assert ctl.stream_status()['stream_extrapolation_age_s'] == pytest.approx(4 * DT, abs=1e-12)
+
+
+def test_the_control_period_changes_for_plans_and_streams():
+    ctl, twin = controller(), controller()
+    ctl.set_cycle_time(DT / 2)
+    assert ctl.trajectory.cycle_time_s == DT / 2 and ctl.tracker.cycle_time_s == DT / 2
+    for c in (ctl, twin):
+        c.submit(0.2, 0.0, MECH.home_z)
+    half = [ctl.step() for _ in range(20)][-1]
+    full = [twin.step() for _ in range(10)][-1]
+    assert half.state.position == pytest.approx(full.state.position, abs=1e-12)
+    assert ctl.sample(0.01) == ctl.trajectory.sample(0.01) and ctl.sample(0.01)[0][0] == 0.01
+
+
+# ---------------------------------------------------------------- streams
+def test_a_stream_is_followed_without_lag():
+    """Point tracking lags a 100 Hz circle by ~50 ms; stream tracking stays on it."""
+    ctl = controller()
+    out, now, _ = stream(ctl, 0.0, 1.0)
+    clock = now - DT
+    reference = MECH.inverse_tuple(*circle(clock))
+    assert max(abs(a - b) for a, b in zip(out.state.position, reference)) < 2e-5
+    assert ctl.stream_status()['stream_steps'] == 0
+
+
+def test_a_stream_end_that_cannot_be_planned_stops_first_then_goes_to_the_last_setpoint():
+    """The plan to the last setpoint fails (ruckig, injected): brake, then plan from rest."""
+    from ruckig import RuckigError
+
+    ctl = controller()
+    _, now, newest = stream(ctl, 0.0, 0.4)
+    real = ctl.trajectory._otg
+
+    class FailingMoves:
+        """Fails the position plan (and its retry) from the moving state; stops plan."""
+
+        calls = 0
+
+        def calculate(self, inp, trajectory):
+            if inp.control_interface.name == 'Position' and FailingMoves.calls < 2:
+                FailingMoves.calls += 1
+                raise RuckigError('[ruckig] injected')
+            return real.calculate(inp, trajectory)
+
+    ctl.trajectory._otg = FailingMoves()
+    ctl.set_tracking('point', StreamSettings())
+    assert ctl.moving and ctl.trajectory.target is not None
+    stop = ctl.trajectory.target
+    outs = []
+    for _ in range(3000):
+        outs.append(ctl.step(now))
+        now += DT
+        if not outs[-1].moving:
+            break
+    target = MECH.inverse_tuple(*circle(newest))
+    assert min(max(abs(a - b) for a, b in zip(o.state.position, stop)) for o in outs) < 1e-12
+    assert outs[-1].state.position == pytest.approx(target, abs=1e-12)
+
+
+def test_a_start_at_a_measurement_has_no_goal_to_be_in_position_on():
+    ctl = controller()
+    ctl.submit(0.1, 0.0, MECH.home_z)
+    settle(ctl)
+    assert ctl.in_position(1e-9)
+    ctl.start_at(ctl.trajectory.state.position)
+    assert ctl.goal_target is None and not ctl.in_position(1.0)
+
+
+# ---------------------------------------------------------------- forward kinematics
+def test_one_seeded_solve_per_cycle_on_a_general_head(monkeypatch):
+    """Tilted rails: the slider positions depend on z non-linearly, so the z seed counts too."""
+    from conftest import skewed_mechanism
+    from prs3_ros.kinematics import Mechanism
+
+    head = skewed_mechanism()
+    ctl = SpindleHeadController(head, LIMITS, cycle_time_s=0.001)
+    calls = []
+    real = Mechanism.forward_solve
+
+    def counting(self, d, guess=None, **kw):
+        calls.append(guess)
+        return real(self, d, guess, **kw)
+
+    monkeypatch.setattr(Mechanism, 'forward_solve', counting)
+    iterations = []
+    for k in range(1500):
+        t = k * 0.001
+        if k % 5 == 0:
+            w = 2 * math.pi * t
+            ctl.submit(0.1 * math.sin(w), 0.1 * math.cos(w) - 0.1, head.home_z, stamp_s=t)
+        iterations.append(ctl.step(t).fk_iterations)
+    steady = iterations[300:]
+    assert len(calls) == 1500  # one a cycle
+    assert max(steady) <= 2 and sum(i == 1 for i in steady) > 0.25 * len(steady)
+
+
+def test_a_failed_extrapolated_seed_falls_back_and_a_failed_cycle_repeats(monkeypatch):
+    from prs3_ros.kinematics import ConvergenceError, Mechanism
+
+    ctl = controller()
+    ctl.submit(0.2, 0.0, MECH.home_z)
+    outs = [ctl.step() for _ in range(20)]
+    real = Mechanism.forward_solve
+    calls = []
+
+    def first_fails(self, d, guess=None, **kw):
+        calls.append(guess)
+        if len(calls) % 2 == 1:
+            raise ConvergenceError('injected', reason='diverged', iterations=3, residual=1.0)
+        return real(self, d, guess, **kw)
+
+    monkeypatch.setattr(Mechanism, 'forward_solve', first_fails)
+    out = ctl.step()
+    assert len(calls) == 2 and calls[1] == (outs[-1].psi, outs[-1].theta, outs[-1].z)
+    ref = real(MECH, out.state.position, None)
+    assert (out.psi, out.theta, out.z) == pytest.approx((ref.psi, ref.theta, ref.z), abs=1e-10)
+    assert isinstance(out.fk_iterations, int) and out.fk_iterations >= 0
+    assert ctl.fk_failures == 0
+    np.testing.assert_allclose(ctl.last_jacobian, ref.jacobian, atol=1e-6)
+
+    def failing(self, d, guess=None, **kw):
+        raise ConvergenceError('injected', reason='diverged', iterations=3, residual=1.0)
+
+    monkeypatch.setattr(Mechanism, 'forward_solve', failing)
+    failed = [ctl.step() for _ in range(2)]
+    assert ctl.fk_failures == 2 and all(o.fk_iterations == -1 for o in failed)
+    assert all(
+        (o.psi, o.theta, o.z, o.x, o.y, o.phi)
+        == (out.psi, out.theta, out.z, out.x, out.y, out.phi)
+        for o in failed
+    )
+    monkeypatch.setattr(Mechanism, 'forward_solve', real)
+    assert ctl.step().fk_iterations >= 0
+
+
+# ---------------------------------------------------------------- configuration
+def test_a_new_mechanism_waits_for_rest_then_for_the_sliders_inside_its_stroke():
+    ctl = controller()
+    target = ctl.submit(0.0, 0.0, MECH.home_z + 0.03)
+    ctl.step()
+    short = pm1(stroke=(0.105, 0.17))
+    assert ctl.configure(short, LIMITS) is False
+    assert ctl.pending_configuration
+    assert ctl.pending_reason == 'waiting for the head to come to rest'
+    settle(ctl)
+    ctl.step()
+    assert ctl.mechanism is MECH and ctl.pending_configuration
+    assert ctl.pending_reason == (
+        f'the new stroke excludes the sliders now: leg 1 at {target[0]:.9g} m above stroke max '
+        '0.17 m; move inside it first'
+    )
+    ctl.submit(*MECH.home)
+    settle(ctl)
+    out = ctl.step()
+    assert not ctl.pending_configuration and ctl.pending_reason is None
+    assert ctl.mechanism is short and ctl.trajectory.bounds[0] == (0.105, 0.17)
+    assert out.z == pytest.approx(short.forward_solve(out.state.position, None).z, abs=1e-12)
+    assert ctl.configure(MECH, LIMITS) is True  # at rest and inside: at once
+
+
+def test_the_end_of_the_running_move_must_fit_the_new_stroke():
+    ctl = controller()
+    target = ctl.submit(0.0, 0.0, MECH.home_z + 0.03)
+    ctl.step()
+    short = pm1(stroke=(0.105, 0.17))
+    assert ctl.trajectory.state.position[0] < 0.17 < target[0]
+    assert ctl.configuration_problem(short, LIMITS) == (
+        'the new stroke excludes the sliders at the end of the running move: leg 1 at '
+        f'{target[0]:.9g} m above stroke max 0.17 m; move inside it first'
+    )
+
+
+def test_a_new_mechanism_with_no_pose_at_the_sliders_says_so():
+    ctl = controller()
+    other = pm1(R=0.5)
+    problem = ctl.configuration_problem(other, LIMITS)
+    assert problem.startswith('the sliders now are no pose of the new mechanism: ')
+    assert ctl.configure(other, LIMITS) is False and ctl.pending_reason == problem
+
+
+# ---------------------------------------------------------------- near-limit notes
+def test_near_limit_notes_at_their_exact_margins():
+    from prs3_ros.controller import NEAR_LIMIT_FRACTION, near_limit_notes
+    from prs3_ros.trajectory import SliderTrajectory
+
+    assert NEAR_LIMIT_FRACTION == 0.02
+    traj = SliderTrajectory(LIMITS, (1.0, 2.0), cycle_time_s=DT, start=(1.5,) * 3)
+    mech = pm1(tilt_max=(0.25, 0.5))
+    # 0.02 m from each end is not 'within' 0.02 m; a hair closer is
+    assert near_limit_notes(traj, (1.02, 1.5, 1.98), mech, 0.0, 0.0) == []
+    notes = near_limit_notes(traj, (1.0199, 1.5, 1.9801), mech, 0.0, 0.0)
+    assert notes == [
+        'leg 1 at 1.0199 m within 0.02 m of stroke min 1 m',
+        'leg 3 at 1.9801 m within 0.02 m of stroke max 2 m',
+    ]
+    # the tilts against their own limits: psi 0.25 rad, theta 0.5 rad, 98 % exactly is not near
+    assert near_limit_notes(traj, (1.5,) * 3, mech, 0.98 * 0.25, 0.98 * 0.5) == []
+    assert near_limit_notes(traj, (1.5,) * 3, mech, -0.246, 0.491) == [
+        'tilt psi -0.246 rad near limit 0.25 rad',
+        'tilt theta 0.491 rad near limit 0.5 rad',
+    ]

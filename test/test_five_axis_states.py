@@ -21,6 +21,7 @@ comes from the machine's own geometry or from the numbers the test chose.
 
 import math
 
+import numpy as np
 from prs3_ros.config import MotionLimits
 from prs3_ros.controller import GoalRejected
 from prs3_ros.five_axis import FiveAxisController
@@ -64,6 +65,7 @@ def test_a_new_controller_starts_counted_from_zero_with_its_stream_settings():
     assert ctl.tracker.settings.fit_window_s == 0.05
     assert ctl.moves_completed == 0 and ctl.last_move_deviation_m is None
     assert ctl.last_limit_scale == 1.0 and not ctl.moving
+    assert ctl.last_jacobian is None and ctl.last_rejection is None and not ctl.held
 
 
 def test_a_failed_first_cycle_repeats_the_start_pose(monkeypatch):
@@ -279,3 +281,201 @@ def test_an_applied_machine_resets_the_pose_at_the_joints():
     assert after.tip[2] == pytest.approx(
         out.tip[2] - 0.08 * math.cos(0.1) * math.cos(0.05), abs=1e-3
     )
+
+
+# ---------------------------------------------------------------- cycles
+def check_cycle(ctl, out, previous):
+    """Check one cycle's output against the machine, the head and the previous cycle."""
+    m = ctl.machine
+    ref = m.head.forward_solve(out.state.position[2:], None)  # from scratch, not the seed
+    # both solved to 1e-12 m at the sliders: the angles agree to 1e-10 rad
+    assert (out.psi, out.theta, out.z, out.x, out.y, out.phi) == pytest.approx(
+        (ref.psi, ref.theta, ref.z, ref.x, ref.y, ref.phi), abs=1e-10
+    )
+    assert out.tip == pytest.approx(m.forward(out.state.position).tip, abs=1e-10)
+    assert 0 <= out.fk_iterations <= 2  # seeded from the plan or the last cycles
+    assert ctl.last_jacobian is not None
+    # the Jacobian of the last Newton iterate: within the step of the solution
+    np.testing.assert_allclose(ctl.last_jacobian, ref.jacobian, atol=1e-6)
+    if previous is not None and out.moving and ctl.trajectory is ctl.tool:
+        # tool interpolation commands the joints' accelerations as differences of velocities
+        acc = [(v - w) / DT for v, w in zip(out.state.velocity, previous.state.velocity)]
+        assert out.state.acceleration == pytest.approx(acc, rel=1e-9, abs=1e-12)
+
+
+@pytest.mark.parametrize('interpolation', ['joint', 'tool'])
+def test_every_cycle_reports_the_pose_of_the_commanded_joints(interpolation):
+    ctl = controller(interpolation=interpolation)
+    a = tip_at_home(ctl.machine)
+    idle = ctl.step()
+    assert not idle.moving and idle.line_deviation_m == 0.0
+    ctl.submit((a[0] + 0.01, a[1] - 0.005, a[2] + 0.003), 0.15, -0.1)
+    previous = idle
+    outs = []
+    for _ in range(3000):
+        out = ctl.step()
+        check_cycle(ctl, out, previous)
+        outs.append(out)
+        if interpolation == 'tool':
+            assert ctl.joints.state == out.state  # the joint planner follows, to take over
+        previous = out
+        if not out.moving:
+            break
+    assert not outs[-1].moving and outs[0].moving
+    assert ctl.moves_completed == 1
+
+
+def test_a_cycle_given_the_same_time_twice_advances_nothing():
+    ctl = controller(interpolation='tool')
+    a = tip_at_home(ctl.machine)
+    ctl.submit((a[0] + 0.01, a[1], a[2]), 0.1, 0.0)
+    t = 0.0
+    for _ in range(30):
+        t += DT
+        out = ctl.step(t)
+    again = ctl.step(t)
+    assert again.state.position == out.state.position
+    assert again.state.acceleration == out.state.acceleration
+
+
+@pytest.mark.parametrize('interpolation', ['joint', 'tool'])
+def test_a_late_cycle_commands_where_the_plan_is_by_then(interpolation):
+    ctl = controller(interpolation=interpolation)
+    twin = controller(interpolation=interpolation)
+    a = tip_at_home(ctl.machine)
+    for c in (ctl, twin):
+        c.submit((a[0] + 0.01, a[1], a[2]), 0.1, 0.0)
+        c.step(0.0)
+    late = ctl.step(3 * DT)  # two cycles missed
+    for k in (1, 2, 3):
+        on_time = twin.step(k * DT)
+    assert late.state.position == pytest.approx(on_time.state.position, abs=1e-12)
+
+
+def test_the_control_period_changes_for_every_planner():
+    for interpolation in ('joint', 'tool'):
+        ctl = controller(interpolation=interpolation)
+        twin = controller(interpolation=interpolation)
+        ctl.set_cycle_time(DT / 2)
+        assert ctl.joints.cycle_time_s == ctl.tool.cycle_time_s == DT / 2
+        a = tip_at_home(ctl.machine)
+        for c in (ctl, twin):
+            c.submit((a[0] + 0.01, a[1], a[2]), 0.1, 0.0)
+        half = [ctl.step() for _ in range(20)][-1]
+        full = [twin.step() for _ in range(10)][-1]
+        assert half.state.position == pytest.approx(full.state.position, abs=1e-12)
+    with pytest.raises(ValueError):
+        ctl.set_cycle_time(0.0)
+
+
+def test_a_stream_reports_motion_and_no_line_deviation():
+    ctl = controller(interpolation='joint')
+    tip = ctl._out.tip
+    outs = []
+    for k in range(600):
+        t = k * DT
+        if k % 5 == 0:
+            w = 2 * math.pi * t / 2.0
+            ctl.submit(tip, 0.05 * math.sin(w), 0.05 * (math.cos(w) - 1.0), t)
+        outs.append(ctl.step(t))
+    streamed = outs[100:]
+    assert ctl.tracker.active
+    assert all(o.moving for o in streamed) and all(o.line_deviation_m == 0.0 for o in streamed)
+
+
+def test_failures_are_counted_each_time(monkeypatch):
+    ctl = controller()
+    a = tip_at_home(ctl.machine)
+    ctl.submit((a[0] + 0.01, a[1], a[2]), 0.1, 0.0)
+    run(ctl, 5)
+
+    def failing(*args, **kwargs):
+        raise ConvergenceError('injected', reason='diverged', iterations=0, residual=1.0)
+
+    monkeypatch.setattr(Mechanism, 'forward_solve', failing)
+    outs = run(ctl, 2)
+    assert ctl.fk_failures == 2 and all(o.fk_iterations == -1 for o in outs)
+    assert all(o.moving for o in outs)
+
+
+def test_a_failed_cycle_after_a_restart_repeats_the_measured_pose(monkeypatch):
+    ctl = controller(interpolation='tool')
+    m = ctl.machine
+    measured = (0.01, -0.02) + m.head.inverse_tuple(0.05, -0.04, m.head.home_z)
+    ctl.start_at(measured)
+    start = m.forward(measured)
+
+    def failing(*args, **kwargs):
+        raise ConvergenceError('injected', reason='diverged', iterations=0, residual=1.0)
+
+    with monkeypatch.context() as patch:
+        patch.setattr(Mechanism, 'forward_solve', failing)
+        out = ctl.step()
+    assert out.fk_iterations == -1 and not out.moving and out.line_deviation_m == 0.0
+    assert out.tip + (out.x, out.y, out.phi) == pytest.approx(
+        start.tip + (start.x, start.y, start.phi), abs=1e-12
+    )
+    # after the restart tool interpolation drives: the next move keeps the tip on its line
+    b = (start.tip[0] + 0.01, start.tip[1], start.tip[2])
+    ctl.submit(b, 0.05, -0.04)
+    assert ctl.trajectory is ctl.tool
+    settle(ctl)
+    assert ctl.last_move_deviation_m < 1e-9
+
+
+# ---------------------------------------------------------------- hold
+def test_a_hold_in_joint_interpolation_brakes_short_of_the_goal():
+    ctl = controller(interpolation='joint')
+    a = tip_at_home(ctl.machine)
+    target = ctl.submit((a[0] + 0.03, a[1], a[2]), 0.2, 0.0)
+    run(ctl, 30)
+    ctl.hold()
+    out = settle(ctl)
+    assert out.state.velocity == (0.0,) * 5
+    assert 0.0 < out.state.position[0] < target[0] - 1e-3
+
+
+def test_a_feed_hold_in_tool_interpolation_stops_on_the_tool_path():
+    """Slow tool limits: the stop along the path keeps every joint in its limits, so it is used."""
+    slow = TOOL.scaled(0.2)
+    m = machine(HEAD)
+    ctl = FiveAxisController(m, JOINT, slow, cycle_time_s=DT, interpolation='tool')
+    a = tip_at_home(m)
+    b = (a[0] + 0.02, a[1] + 0.01, a[2])
+    ctl.submit(b, 0.1, 0.05)
+    run(ctl, 200)
+    ctl.hold('feed hold')
+    assert ctl.trajectory is ctl.tool and ctl.tool.moving
+    stop = ctl.tool.target
+    outs = run(ctl, 1000)
+    assert not outs[-1].moving and ctl.last_move_deviation_m < 1e-9
+    assert outs[-1].tip == pytest.approx(stop[:3], abs=1e-12)
+    assert (outs[-1].psi, outs[-1].theta) == pytest.approx(stop[3:], abs=1e-12)
+    from references import segment_distance
+
+    assert max(segment_distance(o.tip, a, b) for o in outs) < 1e-9
+    assert 0.0 < math.dist(outs[-1].tip, a) < math.dist(b, a)
+
+
+# ---------------------------------------------------------------- samples
+def test_joint_interpolation_samples_the_joint_plan():
+    ctl = controller(interpolation='joint')
+    a = tip_at_home(ctl.machine)
+    target = ctl.submit((a[0] + 0.01, a[1], a[2]), 0.1, 0.0)
+    samples = ctl.sample(0.01)
+    assert samples == ctl.joints.sample(0.01) and samples[0][0] == 0.01
+    assert samples[-1][1].position == pytest.approx(target, abs=1e-12)
+
+
+def test_tool_interpolation_samples_carry_accelerations_of_the_sampled_velocities():
+    ctl = controller(interpolation='tool')
+    a = tip_at_home(ctl.machine)
+    ctl.submit((a[0] + 0.02, a[1] + 0.01, a[2]), 0.2, -0.1)
+    run(ctl, 25)
+    now = ctl.joints.state.velocity
+    samples = ctl.sample(0.01)
+    prev_t, prev_v = 0.0, now
+    for t, s in samples:
+        expected = [(v - w) / (t - prev_t) for v, w in zip(s.velocity, prev_v)]
+        assert s.acceleration == pytest.approx(expected, rel=1e-9, abs=1e-12)
+        prev_t, prev_v = t, s.velocity
