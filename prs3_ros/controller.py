@@ -519,8 +519,7 @@ class SpindleHeadController(ControllerBase):
         return self._apply_pending()
 
     def _apply_pending(self) -> bool:
-        if self._pending is None:
-            return False
+        """Apply the staged configuration if it can apply now (one is staged)."""
         if self.moving:
             self.pending_reason = 'waiting for the head to come to rest'
             return False
@@ -562,7 +561,8 @@ class SpindleHeadController(ControllerBase):
         Never returns a non-finite value: a failed forward solve keeps the last valid pose
         (and counts in :attr:`fk_failures`).
         """
-        self._apply_pending()
+        if self._pending is not None:
+            self._apply_pending()
         state = self._stream_state(self._now(now_s))
         if state is None:
             state = self.trajectory.step(self._elapsed_s)

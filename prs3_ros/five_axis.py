@@ -394,8 +394,7 @@ class FiveAxisController(ControllerBase):
         return self._pending is not None
 
     def _apply_pending(self) -> bool:
-        if self._pending is None:
-            return False
+        """Apply the staged configuration if it can apply now (one is staged)."""
         if self.trajectory.moving:
             self.pending_reason = 'waiting for the head to come to rest'
             return False
@@ -471,7 +470,8 @@ class FiveAxisController(ControllerBase):
 
         Never non-finite: a failed solve keeps the last pose.
         """
-        self._apply_pending()
+        if self._pending is not None:
+            self._apply_pending()
         last = self._out
         try:
             state = self._stream_state(self._now(now_s))

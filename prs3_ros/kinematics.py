@@ -586,7 +586,8 @@ class Mechanism:
         if not jacobian:
             return (d[0], d[1], d[2]), (x, y, phi)
         # Angular velocity directions of psi, theta, phi in {O_B}: d(T s')/dq = w_q x (T s').
-        w_psi = (ct, 0.0, -st)
+        # w_psi = (cos theta, 0, -sin theta): its y component is zero, so only x and z appear
+        wpx, wpz = ct, -st
         w_phi = (t13, t23, t33)
         a_rows, b_rows, g_rows = [], [], []
         for rx, ry, rz, qx, qy, qz, ux, uy, uz, nx, ny, nz in legs:
@@ -595,13 +596,13 @@ class Mechanism:
             cqx, cqy, cqz = ry * qz - rz * qy, rz * qx - rx * qz, rx * qy - ry * qx
             inv_qu = 1.0 / (qx * ux + qy * uy + qz * uz)
             a_rows.append((nx, ny, cnx * w_phi[0] + cny * w_phi[1] + cnz * w_phi[2]))
-            b_rows.append((cnx * w_psi[0] + cnz * w_psi[2], cny, nz))
+            b_rows.append((cnx * wpx + cnz * wpz, cny, nz))
             g_rows.append(
                 (
                     qx * inv_qu,
                     qy * inv_qu,
                     qz * inv_qu,
-                    (cqx * w_psi[0] + cqz * w_psi[2]) * inv_qu,
+                    (cqx * wpx + cqz * wpz) * inv_qu,
                     cqy * inv_qu,
                     (cqx * w_phi[0] + cqy * w_phi[1] + cqz * w_phi[2]) * inv_qu,
                 )

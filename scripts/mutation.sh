@@ -3,15 +3,17 @@
 # in-process tests named for it, in a copy of the tree (the working tree stays untouched).
 #   bash scripts/mutation.sh                  # kinematics trajectory controller five_axis tcp ...
 #   bash scripts/mutation.sh tcp kinematics   # some modules
-# Prints killed / total per module and keeps each module's surviving mutants in
-# mutation-report/<module>.txt (show one with: cd mutation-report/<module>.tree && mutmut show NAME).
-source "$(dirname "$0")/env.sh"
+# Prints per module the mutants killed, the survivors scripts/mutation_equivalent.txt explains as
+# equivalent (each with its reason) and the rest, and writes every survivor's diff to
+# mutation-report/<module>.txt (the rest first marked "survived").
+here="$(cd "$(dirname "$0")" && pwd)"
+source "$here/env.sh"
 python -m pip install -q "mutmut>=3.8,<4"
 declare -A TESTS=(
   [kinematics]="test/test_kinematics.py test/test_tcp.py test/test_readme_claims.py"
-  [trajectory]="test/test_controller.py test/test_five_axis.py"
-  [controller]="test/test_controller.py"
-  [five_axis]="test/test_five_axis.py"
+  [trajectory]="test/test_trajectory.py test/test_controller.py test/test_five_axis.py"
+  [controller]="test/test_controller.py test/test_controller_states.py test/test_five_axis_states.py"
+  [five_axis]="test/test_five_axis.py test/test_five_axis_states.py"
   [tcp]="test/test_tcp.py test/test_five_axis.py"
   [tracking]="test/test_tracking.py"
   [calibration]="test/test_calibration.py"
@@ -35,13 +37,8 @@ for m in "${modules[@]}"; do
   } >> "$tree/setup.cfg"
   start=$(date +%s)
   (cd "$tree" && mutmut run > "$report/$m.log" 2>&1; mutmut export-cicd-stats > /dev/null 2>&1;
-   mutmut results > "$report/$m.txt" 2>/dev/null)
-  python - "$tree/mutants/mutmut-cicd-stats.json" "$m" "$(( $(date +%s) - start ))" <<'PY'
-import json, sys
-s = json.load(open(sys.argv[1]))
-total = s['total'] - s['skipped']
-killed = s['killed'] + s['timeout'] + s['segfault']
-print(f"{sys.argv[2]:12} {killed:5d} of {total:5d} killed ({100.0 * killed / max(total, 1):5.1f} %), "
-      f"{s['survived']} survived, {s['no_tests']} without tests, {sys.argv[3]} s")
-PY
+   mutmut results --all true > "$report/$m.results" 2>/dev/null;
+   python "$here/mutation_report.py" "$m" "$here/mutation_equivalent.txt" \
+     mutants/mutmut-cicd-stats.json "$report/$m.results" "$report/$m.txt" \
+     "$(( $(date +%s) - start ))")
 done

@@ -479,3 +479,215 @@ def test_tool_interpolation_samples_carry_accelerations_of_the_sampled_velocitie
         expected = [(v - w) / (t - prev_t) for v, w in zip(s.velocity, prev_v)]
         assert s.acceleration == pytest.approx(expected, rel=1e-9, abs=1e-12)
         prev_t, prev_v = t, s.velocity
+
+
+# ---------------------------------------------------------------- more edges
+def test_the_line_distance_against_the_tests_own():
+    from prs3_ros.five_axis import _segment_distance
+    from references import segment_distance
+
+    rng = np.random.default_rng(7)
+    a, b = (0.0, 0.0, 0.0), (0.1, 0.05, -0.02)
+    points = [tuple(rng.uniform(-0.2, 0.3, 3)) for _ in range(50)]
+    points += [(0.3, 0.15, -0.06), (-0.1, -0.05, 0.02)]  # beyond either end, on the line
+    for p in points:
+        assert _segment_distance(p, a, b) == pytest.approx(segment_distance(p, a, b), abs=1e-15)
+        assert _segment_distance(p, a, a) == pytest.approx(math.dist(p, a), abs=1e-15)
+
+
+def test_leg_2_and_theta_have_their_labels_too():
+    m = machine(HEAD)
+    ctl = controller(m)
+    slo, _ = HEAD.stroke
+    ctl.joints.reset((0.0, 0.0, 0.15, slo + 1e-4, 0.15))
+    notes = ctl.near_limits(ctl.step())
+    assert any(
+        n.startswith('leg 2 at') and n.endswith(f'of stroke min {slo:.6g} m') for n in notes
+    )
+    tool = controller(interpolation='tool')
+    tip = tool._out.tip
+    tool.tool.reset(tip + (0.0, -0.5), velocity=(0.0, 0.0, 0.0, 0.0, -0.5))
+    with pytest.raises(PlanError) as err:
+        tool.tool.preview(tip + (0.0, -0.5))
+    assert str(err.value).startswith('theta trajectory reaches -0.5')
+    assert 'rad below tilt min -0.5236 rad' in str(err.value) and err.value.leg == 5
+
+
+def joint_accelerations_within(outs, limits, dt=DT):
+    vel = np.array([o.state.velocity for o in outs])
+    acc = np.diff(vel, axis=0) / dt  # measured from the commanded velocities
+    ratio = np.abs(acc) / np.array(limits.max_acceleration)
+    return ratio.max()
+
+
+def test_a_replan_in_the_middle_of_a_tool_move_starts_from_the_moving_state():
+    ctl = controller(interpolation='tool')
+    a = tip_at_home(ctl.machine)
+    ctl.submit((a[0] + 0.02, a[1], a[2]), 0.1, 0.0)
+    outs = run(ctl, 60)
+    assert max(map(abs, outs[-1].state.velocity)) > 1e-3
+    ctl.submit((a[0] + 0.02, a[1] + 0.02, a[2]), 0.1, 0.1)
+    outs += run(ctl, 3000)
+    assert joint_accelerations_within(outs, JOINT) <= 1.0 + 1e-6  # no jump in velocity
+    assert ctl.last_limit_scale == 1.0  # these limits never needed slowing
+
+
+def test_a_tool_plan_slowed_twice_keeps_the_limits_and_reports_the_whole_slow_down():
+    """Hypothesis found it (a plan from a moving state): 1.32 at 40 samples, 1.03 at 160."""
+    from prs3_ros.config import build_settings
+
+    s = build_settings(
+        {
+            'axes': 'head_xy',
+            'limits.tilt_max_rad': [0.5, 0.5],
+            'joint_names': ['x', 'y', 's1', 's2', 's3'],
+            'limits.max_acceleration_m_s2': [0.3, 0.3, 0.3],
+        }
+    )
+    joint, tool = s.five_axis_limits
+    ctl = FiveAxisController(s.machine, joint, tool, cycle_time_s=DT, interpolation='tool')
+    home = ctl.machine.tip_of(0.0, 0.0, 0.0, 0.0, ctl.mechanism.home_z, 0.0, 0.0, 0.0)
+    ctl.submit((home[0], home[1] + 0.025, home[2]), 0.0, 0.15)
+    outs = run(ctl, 77)
+    ctl.submit((home[0] + 0.034375, home[1] + 0.025, home[2]), 0.20625, 0.15)
+    scale = ctl.last_limit_scale
+    plan = ctl.tool._trajectory
+    outs += run(ctl, 3000)
+    assert joint_accelerations_within(outs, joint) <= 1.0 + 1e-6
+    # the plan is time-optimal under the tool limits scaled by last_limit_scale (acceleration
+    # as k^2): braking from the moving state, an axis meets its scaled acceleration limit
+    times = np.linspace(0.0, plan.duration, 2001)
+    acc = np.abs([plan.at_time(t)[2] for t in times]) / (
+        np.array(tool.max_acceleration) * scale**2
+    )
+    assert 0.98 < acc.max() <= 1.0 + 1e-9
+    assert scale < 0.8
+
+
+def test_a_goal_while_a_stream_drives_the_joints_is_planned_in_joint_space():
+    ctl = controller(interpolation='tool')
+    tip = ctl._out.tip
+    outs = []
+    for k in range(300):
+        t = k * DT
+        if k % 5 == 0:
+            ctl.submit(tip, 0.05 * math.sin(2 * math.pi * t), 0.0, t)
+        outs.append(ctl.step(t))
+    assert ctl.tracker.active and max(map(abs, outs[-1].state.velocity)) > 1e-3
+    goal = (tip[0] + 0.01, tip[1], tip[2])
+    target = ctl.submit(goal, 0.0, 0.0)  # unstamped: a move, from the moving tracked state
+    assert ctl.trajectory is ctl.joints and not ctl.tracker.active
+    t = 300 * DT
+    for _ in range(3000):
+        outs.append(ctl.step(t))
+        t += DT
+        if not outs[-1].moving:
+            break
+    assert joint_accelerations_within(outs, JOINT) <= 1.0 + 1e-6
+    assert outs[-1].state.position == pytest.approx(target, abs=1e-12)
+    assert ctl.trajectory is ctl.tool  # at rest tool interpolation takes over again
+
+
+def test_a_ruckig_failure_in_five_axis_brakes_and_refuses():
+    from ruckig import RuckigError
+
+    ctl = controller(interpolation='joint')
+    a = tip_at_home(ctl.machine)
+    ctl.submit((a[0] + 0.03, a[1], a[2]), 0.2, 0.0)
+    run(ctl, 30)
+    real = ctl.joints._otg
+
+    class FailingMoves:
+        """Fails position plans; stops plan."""
+
+        def calculate(self, inp, trajectory):
+            if inp.control_interface.name == 'Position':
+                raise RuckigError('[ruckig] injected')
+            return real.calculate(inp, trajectory)
+
+    ctl.joints._otg = FailingMoves()
+    with pytest.raises(GoalRejected) as err:
+        ctl.submit(a, 0.0, 0.0)
+    assert err.value.limit == 'ruckig' and ctl.holds == 1
+    out = settle(ctl)
+    assert out.state.velocity == (0.0,) * 5 and 0.0 < out.state.position[0] < 0.03
+
+
+def test_right_after_a_restart_tool_interpolation_plans_in_tool_space():
+    ctl = controller(interpolation='tool')
+    m = ctl.machine
+    measured = (0.01, -0.02) + m.head.inverse_tuple(0.05, -0.04, m.head.home_z)
+    ctl.start_at(measured)
+    tip = m.forward(measured).tip
+    b = (tip[0] + 0.01, tip[1], tip[2])
+    ctl.submit(b, 0.05, -0.04)  # no cycle in between
+    assert ctl.trajectory is ctl.tool
+    settle(ctl)
+    assert ctl.last_move_deviation_m < 1e-9
+
+
+def test_each_cycle_reports_the_largest_distance_from_the_line_so_far():
+    from references import segment_distance
+
+    ctl = controller(interpolation='joint')
+    a = tip_at_home(ctl.machine)
+    ctl.submit(a, 0.0, 0.0)
+    settle(ctl)
+    b = (a[0] + 0.02, a[1], a[2])
+    ctl.submit(b, 0.3, 0.2)
+    worst = 0.0
+    for _ in range(3000):
+        out = ctl.step()
+        worst = max(worst, segment_distance(out.tip, a, b))
+        assert out.line_deviation_m == pytest.approx(worst, abs=1e-12)
+        if not out.moving:
+            break
+    assert worst > 1e-4
+
+
+def test_one_seeded_solve_per_cycle_on_a_general_head_in_five_axis(monkeypatch):
+    from conftest import skewed_mechanism
+
+    head = skewed_mechanism()
+    m = Machine(head, tool_offset=(0.0, 0.0, -0.1))
+    ctl = FiveAxisController(m, JOINT, TOOL, cycle_time_s=0.001, interpolation='joint')
+    tip = ctl._out.tip
+    calls = []
+    real = Mechanism.forward_solve
+
+    def counting(self, d, guess=None, **kw):
+        calls.append(guess)
+        return real(self, d, guess, **kw)
+
+    monkeypatch.setattr(Mechanism, 'forward_solve', counting)
+    iterations = []
+    for k in range(1500):
+        t = k * 0.001
+        if k % 5 == 0:
+            w = 2 * math.pi * t
+            ctl.submit(tip, 0.1 * math.sin(w), 0.1 * math.cos(w) - 0.1, t)
+        iterations.append(ctl.step(t).fk_iterations)
+    steady = iterations[300:]
+    assert len(calls) == 1500
+    assert max(steady) <= 2 and sum(i == 1 for i in steady) > 0.25 * len(steady)
+
+
+def test_a_tool_plan_no_slow_down_can_fix_is_refused_after_six_tries(monkeypatch):
+    """Forced: a joint ratio of 2 whatever the speed (a start state already over a limit)."""
+    ctl = controller(interpolation='tool')
+    tries = []
+
+    def always_over(self, trajectory, samples=40):
+        tries.append(samples)
+        return 2.0
+
+    monkeypatch.setattr(FiveAxisController, '_joint_limit_ratio', always_over)
+    a = tip_at_home(ctl.machine)
+    with pytest.raises(GoalRejected) as err:
+        ctl.submit((a[0] + 0.01, a[1], a[2]), 0.1, 0.0)
+    assert err.value.limit == 'joint_limits' and len(tries) == 6
+    scale = (0.99 / 2.0) ** 6
+    assert str(err.value) == (
+        f'no tool-space speed keeps the joints within their limits (last scale {scale:.3g})'
+    )
+    assert not ctl.moving and ctl.last_limit_scale == 1.0
