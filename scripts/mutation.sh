@@ -33,7 +33,7 @@ for m in "${modules[@]}"; do
     printf '\n[mutmut]\nsource_paths=prs3_ros/\nonly_mutate=prs3_ros/%s.py\n' "$m"
     printf 'pytest_add_cli_args_test_selection=\n'
     for t in ${TESTS[$m]}; do printf '    %s\n' "$t"; done
-    printf 'also_copy=\n    config/\n'
+    printf 'also_copy=\n    config/\n    README.md\n'
   } >> "$tree/setup.cfg"
   start=$(date +%s)
   (cd "$tree" && mutmut run > "$report/$m.log" 2>&1; mutmut export-cicd-stats > /dev/null 2>&1;

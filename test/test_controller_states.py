@@ -120,8 +120,9 @@ def test_tracking_must_be_stream_or_point():
         with pytest.raises(ValueError) as err:
             ctl.set_tracking(bad, StreamSettings())
         assert str(err.value) == f"tracking must be 'stream' or 'point', got {bad!r}"
-        with pytest.raises(ValueError):
+        with pytest.raises(ValueError) as err:
             controller(tracking=bad)
+        assert str(err.value) == f"tracking must be 'stream' or 'point', got {bad!r}"
     assert ctl.tracking == 'stream'
 
 
@@ -566,8 +567,13 @@ def test_near_limit_notes_at_their_exact_margins():
     assert NEAR_LIMIT_FRACTION == 0.02
     traj = SliderTrajectory(LIMITS, (1.0, 2.0), cycle_time_s=DT, start=(1.5,) * 3)
     mech = pm1(tilt_max=(0.25, 0.5))
-    # 0.02 m from each end is not 'within' 0.02 m; a hair closer is
-    assert near_limit_notes(traj, (1.02, 1.5, 1.98), mech, 0.0, 0.0) == []
+    # exactly 0.02 m from an end is not 'within' 0.02 m (0.02 - 0 and 0 - -0.02 are exact)
+    exact = SliderTrajectory(
+        LIMITS, [(0.0, 1.0), (0.0, 1.0), (-1.0, 0.0)], cycle_time_s=DT, start=(0.5, 0.5, -0.5)
+    )
+    assert near_limit_notes(exact, (0.02, 0.5, -0.02), mech, 0.0, 0.0) == []
+    assert len(near_limit_notes(exact, (0.0199, 0.5, -0.0199), mech, 0.0, 0.0)) == 2
+    # a hair closer than the margin is
     notes = near_limit_notes(traj, (1.0199, 1.5, 1.9801), mech, 0.0, 0.0)
     assert notes == [
         'leg 1 at 1.0199 m within 0.02 m of stroke min 1 m',
@@ -579,3 +585,110 @@ def test_near_limit_notes_at_their_exact_margins():
         'tilt psi -0.246 rad near limit 0.25 rad',
         'tilt theta 0.491 rad near limit 0.5 rad',
     ]
+
+
+def test_a_stream_that_runs_into_the_stroke_brakes_once_and_stays_inside():
+    """A ramp at 80 mm/s that stops 0.1 mm under the top: one brake, then the setpoint."""
+    ctl = controller()
+    lo, hi = MECH.stroke
+    offset = MECH.home_z - MECH.inverse_tuple(*MECH.home)[0]
+    top = hi - 1e-4 + offset
+    now, t = 0.0, 0.0
+    positions = []
+    while t < 1.0:
+        ctl.submit(0.0, 0.0, min(top, top - 0.04 + 0.08 * t), stamp_s=t)
+        for _ in range(5):
+            positions.append(max(ctl.step(now).state.position))
+            now += DT
+        t += 0.01
+    assert max(positions) <= hi
+    assert ctl.stream_status()['stream_brakes'] == 1
+    out = settle(ctl)
+    assert out.state.position == pytest.approx((hi - 1e-4,) * 3, abs=1e-12)
+
+
+def test_a_step_in_a_stream_is_planned_to_rest():
+    ctl = controller()
+    _, now, _ = stream(ctl, 0.0, 0.3)
+    target = ctl.submit(0.2, 0.0, MECH.home_z, stamp_s=now)
+    assert not ctl.tracker.active and ctl.trajectory.target == target
+    for _ in range(3000):
+        out = ctl.step(now)
+        now += DT
+        if not out.moving:
+            break
+    assert out.state.position == pytest.approx(target, abs=1e-12)
+
+
+def test_a_stream_that_stalls_right_after_it_is_engaged_ends_from_the_commanded_state():
+    """Engaged while the first goal's plan moves the head; the next cycle comes 0.2 s later."""
+    from prs3_ros.trajectory import SliderTrajectory
+
+    ctl = controller()
+    ctl.submit(*circle(0.3), stamp_s=0.0)  # the first setpoint, off home: planned to rest
+    now = 0.0
+    for _ in range(5):
+        ctl.step(now)
+        now += DT
+    ctl.submit(*circle(0.31), stamp_s=0.01)  # the second: tracking engages from this state
+    assert ctl.tracker.active
+    engaged = ctl.trajectory.state
+    assert max(map(abs, engaged.velocity)) > 1e-4
+    out = ctl.step(now + 0.2)  # the stream has ended: plan to its last setpoint from there
+    reference = SliderTrajectory(LIMITS, MECH.stroke, cycle_time_s=DT, start=engaged.position)
+    reference.reset(engaged.position, engaged.velocity, engaged.acceleration)
+    reference.plan(MECH.inverse_tuple(*circle(0.31)))
+    expected = reference.step(25 * DT)  # a late cycle advances at most 25 periods
+    assert out.state.position == pytest.approx(expected.position, abs=1e-12)
+    assert out.state.velocity == pytest.approx(expected.velocity, abs=1e-12)
+
+
+def test_the_first_tracked_cycle_advances_by_its_own_time():
+    """Engaged at the cycle of time t; the next cycle comes 3 periods later and moves 3 periods."""
+    results = []
+    for late in (1, 3):
+        ctl = controller()
+        ctl.submit(*circle(0.0), stamp_s=0.0)
+        now = 0.0
+        for _ in range(5):
+            ctl.step(now)
+            now += DT
+        ctl.submit(*circle(0.01), stamp_s=0.01)
+        ctl.submit(*circle(0.02), stamp_s=0.02)
+        engaged = ctl.trajectory.state
+        out = ctl.step(now - DT + late * DT)
+        results.append((engaged, out))
+    (e1, o1), (e3, o3) = results
+    moved1 = max(abs(a - b) for a, b in zip(o1.state.position, e1.position))
+    moved3 = max(abs(a - b) for a, b in zip(o3.state.position, e3.position))
+    assert moved3 > 2.0 * moved1
+
+
+def test_a_five_axis_stream_ends_in_joint_space_smoothly_in_tool_interpolation():
+    from prs3_ros.five_axis import FiveAxisController
+    from test_five_axis import JOINT, TOOL
+    from test_five_axis import machine as five_machine
+
+    for hold in (False, True):
+        ctl = FiveAxisController(
+            five_machine(), JOINT, TOOL, cycle_time_s=DT, interpolation='tool'
+        )
+        tip = ctl._out.tip
+        outs = []
+        for k in range(300):
+            t = k * DT
+            if k % 5 == 0:
+                ctl.submit(tip, 0.1 * math.sin(2 * math.pi * t), 0.0, t)
+            outs.append(ctl.step(t))
+        if hold:
+            ctl.hold('stream hold')
+        t = 300 * DT
+        for _ in range(2000):
+            outs.append(ctl.step(t))
+            t += DT
+            if not outs[-1].moving and not ctl.tracker.active:
+                break
+        vel = np.array([o.state.velocity for o in outs])
+        acc = np.abs(np.diff(vel, axis=0)) / DT
+        assert (acc <= np.array(JOINT.max_acceleration) * (1 + 1e-6)).all(), (hold, acc.max(0))
+        assert outs[-1].state.velocity == (0.0,) * 5
