@@ -73,3 +73,39 @@ def context():
     rclpy.init(context=ctx, domain_id=domain_id(61))
     yield ctx
     rclpy.try_shutdown(context=ctx)
+
+
+def solves_on_a_tilt_circle(monkeypatch, ctl, submit, cycles=1500, dt=0.001):
+    """
+    Follow a 200 Hz stream of a 0.1 rad tilt circle; count the forward solves and iterations.
+
+    ``submit(ctl, psi, theta, t)`` gives one stamped setpoint. Returns the number of
+    ``Mechanism.forward_solve`` calls and each cycle's ``fk_iterations``.
+    """
+    from prs3_ros.kinematics import Mechanism
+
+    calls = []
+    real = Mechanism.forward_solve
+
+    def counting(self, d, guess=None, **kw):
+        calls.append(guess)
+        return real(self, d, guess, **kw)
+
+    monkeypatch.setattr(Mechanism, 'forward_solve', counting)
+    iterations = []
+    for k in range(cycles):
+        t = k * dt
+        if k % 5 == 0:
+            w = 2 * math.pi * t
+            submit(ctl, 0.1 * math.sin(w), 0.1 * math.cos(w) - 0.1, t)
+        iterations.append(ctl.step(t).fk_iterations)
+    return len(calls), iterations
+
+
+def settle(ctl, cycles=5000):
+    """Step a controller until it is at rest; return that cycle's output."""
+    for _ in range(cycles):
+        out = ctl.step()
+        if not out.moving:
+            return out
+    raise AssertionError('the head did not come to rest')

@@ -21,6 +21,7 @@ held to its exact result (mutation testing found them reached only through the n
 
 import math
 
+from conftest import settle
 import numpy as np
 from prs3_ros.config import MotionLimits
 from prs3_ros.controller import (
@@ -40,14 +41,6 @@ MECH = pm1()
 
 def controller(**kw):
     return SpindleHeadController(MECH, LIMITS, cycle_time_s=DT, **kw)
-
-
-def settle(ctl, cycles=2000):
-    for _ in range(cycles):
-        out = ctl.step()
-        if not out.moving:
-            return out
-    raise AssertionError('the head did not come to rest')
 
 
 def circle(t):
@@ -450,28 +443,15 @@ def test_a_start_at_a_measurement_has_no_goal_to_be_in_position_on():
 # ---------------------------------------------------------------- forward kinematics
 def test_one_seeded_solve_per_cycle_on_a_general_head(monkeypatch):
     """Tilted rails: the slider positions depend on z non-linearly, so the z seed counts too."""
-    from conftest import skewed_mechanism
-    from prs3_ros.kinematics import Mechanism
+    from conftest import skewed_mechanism, solves_on_a_tilt_circle
 
     head = skewed_mechanism()
     ctl = SpindleHeadController(head, LIMITS, cycle_time_s=0.001)
-    calls = []
-    real = Mechanism.forward_solve
-
-    def counting(self, d, guess=None, **kw):
-        calls.append(guess)
-        return real(self, d, guess, **kw)
-
-    monkeypatch.setattr(Mechanism, 'forward_solve', counting)
-    iterations = []
-    for k in range(1500):
-        t = k * 0.001
-        if k % 5 == 0:
-            w = 2 * math.pi * t
-            ctl.submit(0.1 * math.sin(w), 0.1 * math.cos(w) - 0.1, head.home_z, stamp_s=t)
-        iterations.append(ctl.step(t).fk_iterations)
+    calls, iterations = solves_on_a_tilt_circle(
+        monkeypatch, ctl, lambda c, psi, theta, t: c.submit(psi, theta, head.home_z, stamp_s=t)
+    )
     steady = iterations[300:]
-    assert len(calls) == 1500  # one a cycle
+    assert calls == len(iterations)  # one a cycle
     assert max(steady) <= 2 and sum(i == 1 for i in steady) > 0.25 * len(steady)
 
 
@@ -668,18 +648,13 @@ def test_a_five_axis_stream_ends_in_joint_space_smoothly_in_tool_interpolation()
     from prs3_ros.five_axis import FiveAxisController
     from test_five_axis import JOINT, TOOL
     from test_five_axis import machine as five_machine
+    from test_five_axis_states import tip_stream
 
     for hold in (False, True):
         ctl = FiveAxisController(
             five_machine(), JOINT, TOOL, cycle_time_s=DT, interpolation='tool'
         )
-        tip = ctl._out.tip
-        outs = []
-        for k in range(300):
-            t = k * DT
-            if k % 5 == 0:
-                ctl.submit(tip, 0.1 * math.sin(2 * math.pi * t), 0.0, t)
-            outs.append(ctl.step(t))
+        outs = tip_stream(ctl, 300, lambda t: (0.1 * math.sin(2 * math.pi * t), 0.0))
         if hold:
             ctl.hold('stream hold')
         t = 300 * DT

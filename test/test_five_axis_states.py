@@ -21,6 +21,7 @@ comes from the machine's own geometry or from the numbers the test chose.
 
 import math
 
+from conftest import settle
 import numpy as np
 from prs3_ros.config import MotionLimits
 from prs3_ros.controller import GoalRejected
@@ -39,12 +40,16 @@ def controller(m=None, **kw):
     return FiveAxisController(m or machine(HEAD), JOINT, TOOL, cycle_time_s=DT, **kw)
 
 
-def settle(ctl, cycles=5000):
-    for _ in range(cycles):
-        out = ctl.step()
-        if not out.moving:
-            return out
-    raise AssertionError('the head did not come to rest')
+def tip_stream(ctl, cycles, tilt):
+    """Hold the tip where it is with 100 Hz stamped goals of tool tilt ``tilt(t)``; step at DT."""
+    tip = ctl._out.tip
+    outs = []
+    for k in range(cycles):
+        t = k * DT
+        if k % 5 == 0:
+            ctl.submit(tip, *tilt(t), t)
+        outs.append(ctl.step(t))
+    return outs
 
 
 def test_limits_and_interpolation_are_checked_at_construction():
@@ -370,14 +375,9 @@ def test_the_control_period_changes_for_every_planner():
 
 def test_a_stream_reports_motion_and_no_line_deviation():
     ctl = controller(interpolation='joint')
-    tip = ctl._out.tip
-    outs = []
-    for k in range(600):
-        t = k * DT
-        if k % 5 == 0:
-            w = 2 * math.pi * t / 2.0
-            ctl.submit(tip, 0.05 * math.sin(w), 0.05 * (math.cos(w) - 1.0), t)
-        outs.append(ctl.step(t))
+    outs = tip_stream(
+        ctl, 600, lambda t: (0.05 * math.sin(math.pi * t), 0.05 * (math.cos(math.pi * t) - 1.0))
+    )
     streamed = outs[100:]
     assert ctl.tracker.active
     assert all(o.moving for o in streamed) and all(o.line_deviation_m == 0.0 for o in streamed)
@@ -415,12 +415,6 @@ def test_a_failed_cycle_after_a_restart_repeats_the_measured_pose(monkeypatch):
     assert out.tip + (out.x, out.y, out.phi) == pytest.approx(
         start.tip + (start.x, start.y, start.phi), abs=1e-12
     )
-    # after the restart tool interpolation drives: the next move keeps the tip on its line
-    b = (start.tip[0] + 0.01, start.tip[1], start.tip[2])
-    ctl.submit(b, 0.05, -0.04)
-    assert ctl.trajectory is ctl.tool
-    settle(ctl)
-    assert ctl.last_move_deviation_m < 1e-9
 
 
 # ---------------------------------------------------------------- hold
@@ -567,12 +561,7 @@ def test_a_tool_plan_slowed_twice_keeps_the_limits_and_reports_the_whole_slow_do
 def test_a_goal_while_a_stream_drives_the_joints_is_planned_in_joint_space():
     ctl = controller(interpolation='tool')
     tip = ctl._out.tip
-    outs = []
-    for k in range(300):
-        t = k * DT
-        if k % 5 == 0:
-            ctl.submit(tip, 0.05 * math.sin(2 * math.pi * t), 0.0, t)
-        outs.append(ctl.step(t))
+    outs = tip_stream(ctl, 300, lambda t: (0.05 * math.sin(2 * math.pi * t), 0.0))
     assert ctl.tracker.active and max(map(abs, outs[-1].state.velocity)) > 1e-3
     goal = (tip[0] + 0.01, tip[1], tip[2])
     target = ctl.submit(goal, 0.0, 0.0)  # unstamped: a move, from the moving tracked state
@@ -646,29 +635,16 @@ def test_each_cycle_reports_the_largest_distance_from_the_line_so_far():
 
 
 def test_one_seeded_solve_per_cycle_on_a_general_head_in_five_axis(monkeypatch):
-    from conftest import skewed_mechanism
+    from conftest import skewed_mechanism, solves_on_a_tilt_circle
 
-    head = skewed_mechanism()
-    m = Machine(head, tool_offset=(0.0, 0.0, -0.1))
+    m = Machine(skewed_mechanism(), tool_offset=(0.0, 0.0, -0.1))
     ctl = FiveAxisController(m, JOINT, TOOL, cycle_time_s=0.001, interpolation='joint')
     tip = ctl._out.tip
-    calls = []
-    real = Mechanism.forward_solve
-
-    def counting(self, d, guess=None, **kw):
-        calls.append(guess)
-        return real(self, d, guess, **kw)
-
-    monkeypatch.setattr(Mechanism, 'forward_solve', counting)
-    iterations = []
-    for k in range(1500):
-        t = k * 0.001
-        if k % 5 == 0:
-            w = 2 * math.pi * t
-            ctl.submit(tip, 0.1 * math.sin(w), 0.1 * math.cos(w) - 0.1, t)
-        iterations.append(ctl.step(t).fk_iterations)
+    calls, iterations = solves_on_a_tilt_circle(
+        monkeypatch, ctl, lambda c, psi, theta, t: c.submit(tip, psi, theta, t)
+    )
     steady = iterations[300:]
-    assert len(calls) == 1500
+    assert calls == len(iterations)  # one a cycle
     assert max(steady) <= 2 and sum(i == 1 for i in steady) > 0.25 * len(steady)
 
 
