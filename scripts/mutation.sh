@@ -10,7 +10,7 @@ here="$(cd "$(dirname "$0")" && pwd)"
 source "$here/env.sh"
 python -m pip install -q "mutmut>=3.8,<4"
 declare -A TESTS=(
-  [kinematics]="test/test_kinematics.py test/test_tcp.py test/test_readme_claims.py"
+  [kinematics]="test/test_kinematics.py test/test_kinematics_edges.py test/test_tcp.py"
   [trajectory]="test/test_trajectory.py test/test_controller.py test/test_five_axis.py"
   [controller]="test/test_controller.py test/test_controller_states.py test/test_five_axis_states.py"
   [five_axis]="test/test_five_axis.py test/test_five_axis_states.py"

@@ -27,10 +27,9 @@ from prs3_ros import node as node_module
 from prs3_ros.config import load_parameters, machine_from_params, mechanism_from_params
 from prs3_ros.controller import GoalRejected, SpindleHeadController
 from prs3_ros.conversions import goal_from_pose, InvalidMessage, pose_goal_msg, pose_msg
-from prs3_ros.kinematics import pm1, WorkspaceError
+from prs3_ros.kinematics import WorkspaceError
 import pytest
 from rclpy.parameter import Parameter
-from references import platform_rotation
 from sensor_msgs.msg import JointState
 
 REPO = Path(__file__).resolve().parents[1]
@@ -90,26 +89,6 @@ def test_the_tilt_squares_the_readme_gives_at_home_height(config, inside_deg, ou
         for a in (-math.radians(30.0), math.radians(30.0)):
             mech.inverse(a, 0.0, z)
             mech.inverse(0.0, a, z)
-
-
-def test_working_mode_below_puts_the_spherical_joints_below_the_sliders():
-    for mode in ('above', 'below'):
-        mech = pm1(mode=mode)
-        rng = np.random.default_rng(3)
-        for _ in range(30):
-            psi, theta = rng.uniform(-0.3, 0.3, 2)
-            z = mech.home_z + rng.uniform(-0.01, 0.01)
-            d = mech.inverse(psi, theta, z)
-            back = mech.forward_solve(d, (psi, theta, z))
-            np.testing.assert_allclose((back.psi, back.theta, back.z), (psi, theta, z), atol=1e-9)
-            rot = platform_rotation(back.psi, back.theta, back.phi)
-            p = np.array([back.x, back.y, back.z])
-            for leg, di in zip(mech.legs, d):
-                slider = np.asarray(leg.base) + di * np.asarray(leg.rail)
-                joint = p + rot @ np.asarray(leg.attach)
-                assert np.linalg.norm(joint - slider) == pytest.approx(leg.length, abs=1e-12)
-                along = float(np.dot(joint - slider, leg.rail))
-                assert along > 0.0 if mode == 'above' else along < 0.0
 
 
 def test_a_warning_near_a_singularity(context, monkeypatch):
