@@ -23,13 +23,13 @@ the module.
 import math
 
 import numpy as np
-from prs3_ros.kinematics import ConvergenceError, pm1, WorkspaceError
+from prs3_ros.kinematics import ConvergenceError, pm1, Status, tilt_from_axis, WorkspaceError
 import pytest
 from references import platform_rotation
 
 
 def joint_positions(mech, psi, theta, z):
-    """The spherical joints in {O_B}, from the parasitic motion and scipy's rotation."""
+    """Return the spherical joints in {O_B}, from the parasitic motion and scipy's rotation."""
     x, y, phi = mech.parasitic_scalar(psi, theta, z)
     rot = platform_rotation(psi, theta, phi)
     return [np.array([x, y, z]) + rot @ np.asarray(leg.attach) for leg in mech.legs]
@@ -145,3 +145,172 @@ def test_a_spherical_joint_beyond_its_cone_is_named_with_its_angle():
         f'leg {first + 1} spherical joint at {e.value:.6g} rad beyond cone {cone:.6g} rad'
     )
     pm1(cone_max=angles[worst] + 1e-9).inverse(psi, theta, z)  # just inside: accepted
+
+
+# ---------------------------------------------------------------- tool axis
+def test_the_tilt_of_a_tool_axis_of_any_length():
+    rng = np.random.default_rng(11)
+    for _ in range(50):
+        psi, theta = rng.uniform(-1.2, 1.2, 2)
+        axis = platform_rotation(psi, theta, rng.uniform(-1, 1)) @ np.array([0.0, 0.0, 1.0])
+        for length in (1.0, 3.0, 1e-6):
+            got = tilt_from_axis(length * axis)
+            assert got == pytest.approx((psi, theta), abs=1e-12)
+
+
+def test_an_unusable_tool_axis_is_refused_with_the_reason():
+    for axis in ((0.0, 0.0, 0.0), (math.nan, 0.0, 1.0), (math.inf, 0.0, 1.0)):
+        with pytest.raises(WorkspaceError) as err:
+            tilt_from_axis(axis)
+        assert err.value.limit == 'non_finite'
+        assert str(err.value) == f'tool axis {tuple(axis)} is not a usable direction'
+    for axis, shown in (((2.0, 0.0, 0.0), '(1, 0, 0)'), ((0.0, 0.6, -0.8), '(0, 0.6, -0.8)')):
+        with pytest.raises(WorkspaceError) as err:
+            tilt_from_axis(axis)
+        assert err.value.limit == 'tilt'
+        assert str(err.value) == f'tool axis {shown} points at or below the base plane'
+
+
+# ---------------------------------------------------------------- inverse refusals
+def test_tilt_refusals_at_their_exact_bounds():
+    mech = pm1(tilt_max=(0.25, 0.5))
+    z = mech.home_z
+    mech.inverse(0.25, 0.0, z)  # exactly at a bound is inside
+    mech.inverse(0.0, -0.5, z)
+    for (psi, theta), name, value, bound in (
+        ((0.2500001, 0.0), 'psi', 0.2500001, 0.25),
+        ((0.0, -0.5000001), 'theta', -0.5000001, 0.5),
+    ):
+        with pytest.raises(WorkspaceError) as err:
+            mech.inverse(psi, theta, z)
+        e = err.value
+        assert (e.limit, e.value, e.bound) == ('tilt', value, bound)
+        assert str(e) == f'tilt {name} {value:.6g} rad beyond limit {bound:.6g} rad'
+    with pytest.raises(WorkspaceError) as err:
+        mech.inverse(0.0, math.nan, z)
+    assert str(err.value) == f'non-finite pose psi=0.0 theta=nan z={z}'
+
+
+def test_the_batch_marks_each_pose_as_the_scalar_inverse_decides():
+    """Every status against the scalar path, at the exact bounds as well."""
+    for mech in (pm1(tilt_max=(0.25, 0.5)), pm1(mode='below', tilt_max=(0.25, 0.5))):
+        z = mech.home_z
+        psi = np.array([0.0, 0.25, 0.2500001, 0.1, 0.0, math.nan, 0.1])
+        theta = np.array([0.0, 0.0, 0.0, -0.5, -0.5000001, 0.0, 0.3])
+        zz = np.array([z, z, z, z, z, z, z + 0.3])
+        batch = mech.inverse_batch(psi, theta, zz)
+        assert batch.status.dtype == np.int8
+        for k in range(len(psi)):
+            try:
+                d = mech.inverse(psi[k], theta[k], zz[k])
+            except WorkspaceError as exc:
+                assert batch.status[k] == getattr(Status, exc.limit.upper()), k
+            else:
+                assert batch.status[k] == Status.OK
+                np.testing.assert_allclose(batch.d[k], d, rtol=0, atol=1e-15)
+    # a stroke whose ends are exactly the batch's own sliders: inside, at both ends
+    mech = pm1()
+    d = mech.inverse_batch(np.array([0.2]), np.array([0.1]), np.array([mech.home_z])).d[0]
+    exact = pm1(stroke=(float(d.min()), float(d.max())))
+    status = exact.inverse_batch(np.array([0.2]), np.array([0.1]), np.array([mech.home_z])).status
+    assert status[0] == Status.OK
+
+
+# ---------------------------------------------------------------- parasitic motion
+def test_parasitic_motion_of_arrays_and_defaults():
+    from conftest import skewed_mechanism
+
+    for mech in (pm1(), skewed_mechanism()):
+        psi, theta = np.array([0.1, -0.2, 0.15]), np.array([0.05, 0.1, -0.2])
+        for p, t, z in ((psi, 0.1, 0.0), (0.1, theta, 0.0), (0.1, 0.1, np.array([0.0, 0.01]))):
+            p_b, t_b, z_b = np.broadcast_arrays(p, t, z)
+            x, y, phi = (np.broadcast_to(v, p_b.shape) for v in mech.parasitic(p, t, z))
+            for k in np.ndindex(p_b.shape):
+                expected = mech.parasitic_scalar(float(p_b[k]), float(t_b[k]), float(z_b[k]))
+                assert (x[k], y[k], phi[k]) == pytest.approx(expected, abs=1e-13)
+        # z defaults to 0 in both forms
+        assert mech.parasitic(0.1, 0.2) == pytest.approx(mech.parasitic(0.1, 0.2, 0.0), abs=0)
+        assert mech.parasitic_scalar(0.1, 0.2) == mech.parasitic_scalar(0.1, 0.2, 0.0)
+
+
+# ---------------------------------------------------------------- forward kinematics
+def test_forward_refusals_and_failures_say_what_happened():
+    mech = pm1()
+    with pytest.raises(WorkspaceError) as err:
+        mech.forward_solve((0.15, math.nan, 0.15))
+    assert err.value.limit == 'non_finite'
+    assert str(err.value) == 'non-finite slider positions (0.15, nan, 0.15)'
+    d = mech.inverse(0.3, -0.3, mech.home_z)
+    for cap in (1, 3):
+        with pytest.raises(ConvergenceError) as err:
+            mech.forward_solve(d, None, max_iterations=cap)
+        e = err.value
+        assert (e.reason, e.iterations) == ('max_iterations', cap) and 1e-12 < e.residual < 1.0
+        assert str(e) == (
+            f'forward kinematics did not converge in {cap} iterations '
+            f'(residual {e.residual:.3g} m)'
+        )
+    # a seed far outside the tilt range: the first iterate has left the workspace
+    with pytest.raises(ConvergenceError) as err:
+        mech.forward_solve(d, (1.6, 0.0, mech.home_z))
+    e = err.value
+    assert (e.reason, e.iterations, e.residual) == ('diverged', 0, math.inf)
+    assert str(e) == (
+        f'forward kinematics diverged after 0 iterations for d={tuple(float(v) for v in d)} '
+        '(iterate left the workspace)'
+    )
+    for seed in ((0.0, 1.6, mech.home_z), (0.0, 0.0, math.nan)):
+        with pytest.raises(ConvergenceError, match='iterate left the workspace'):
+            mech.forward_solve(d, seed)
+
+
+def test_forward_reports_its_residual_and_the_jacobian_it_stepped_with():
+    mech = pm1()
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        psi, theta = rng.uniform(-0.3, 0.3, 2)
+        d = mech.inverse(psi, theta, mech.home_z)
+        res = mech.forward_solve(d, None)
+        back = mech.inverse(res.psi, res.theta, res.z)
+        assert res.residual_m == pytest.approx(np.abs(back - d).max(), abs=1e-16)
+        assert res.residual_m <= 1e-12
+        np.testing.assert_allclose(
+            res.jacobian, mech.jacobian(res.psi, res.theta, res.z), atol=1e-6
+        )
+    # the first evaluation comes with the Jacobian: at the exact pose it is that pose's
+    exact = mech.forward_solve(d, (res.psi, res.theta, res.z))
+    assert exact.iterations == 0
+    np.testing.assert_array_equal(
+        np.asarray(exact.jacobian), mech.jacobian(res.psi, res.theta, res.z)
+    )
+
+
+def test_a_singular_jacobian_stops_the_forward_solver_with_that_reason(monkeypatch):
+    """Both singular systems: the leg planes' (parasitic rates) and the sliders' (Newton step)."""
+    from prs3_ros import kinematics
+
+    mech = pm1()
+    d = mech.inverse(0.1, 0.1, mech.home_z)
+    real = kinematics._solve3
+    monkeypatch.setattr(kinematics, '_solve3', lambda a, b: None)
+    with pytest.raises(ConvergenceError) as err:
+        mech.jacobian(0.1, 0.1, mech.home_z)
+    e = err.value
+    assert (e.reason, e.iterations, e.residual) == ('singular', 0, 0.0)
+    assert str(e) == 'constraint singularity: leg-plane Jacobian is singular'
+    with pytest.raises(ConvergenceError) as err:
+        mech.forward_solve(d, None)
+    assert err.value.reason == 'singular' and err.value.iterations == 0
+    assert str(err.value) == (
+        f'forward kinematics diverged after 0 iterations for d={tuple(float(v) for v in d)} '
+        '(constraint singularity: leg-plane Jacobian is singular)'
+    )
+    # the Newton step's own system (called with a tuple right-hand side) singular
+    monkeypatch.setattr(
+        kinematics, '_solve3', lambda a, b: None if isinstance(b, tuple) else real(a, b)
+    )
+    with pytest.raises(ConvergenceError) as err:
+        mech.forward_solve(d, None)
+    e = err.value
+    assert (e.reason, e.iterations) == ('singular', 0) and e.residual > 0.0
+    assert str(e) == 'forward kinematics: singular Jacobian at iteration 0'
