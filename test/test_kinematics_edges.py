@@ -23,7 +23,7 @@ the module.
 import math
 
 import numpy as np
-from prs3_ros.kinematics import ConvergenceError, pm1, Status, tilt_from_axis, WorkspaceError
+from prs3_ros.kinematics import ConvergenceError, pm1, pm2, Status, tilt_from_axis, WorkspaceError
 import pytest
 from references import platform_rotation
 
@@ -314,3 +314,217 @@ def test_a_singular_jacobian_stops_the_forward_solver_with_that_reason(monkeypat
     e = err.value
     assert (e.reason, e.iterations) == ('singular', 0) and e.residual > 0.0
     assert str(e) == 'forward kinematics: singular Jacobian at iteration 0'
+
+
+# ---------------------------------------------------------------- the condition number
+def test_the_condition_number_below_100_needs_no_svd(monkeypatch):
+    """The /diagnostics budget: plain floats below a condition number of 100, checked by SVD."""
+    from prs3_ros import kinematics
+
+    mech = pm1()
+    k = 1.0 / mech.characteristic_length
+    rng = np.random.default_rng(21)
+    cases = []
+    for scale in (1.0, 1e-3):  # the second: J^T J entries far below 1
+        for _ in range(100):
+            u, _, vt = np.linalg.svd(rng.normal(size=(3, 3)))
+            jac = scale * (u @ np.diag([1.0, rng.uniform(0.1, 1.0), rng.uniform(0.02, 1.0)]) @ vt)
+            ref = jac.copy()
+            ref[:, :2] *= k
+            sv = np.linalg.svd(ref, compute_uv=False)
+            if sv[0] / sv[-1] < 90.0:
+                cases.append((jac, sv[0] / sv[-1]))
+    assert len(cases) > 100
+    isotropic = np.diag([mech.characteristic_length, mech.characteristic_length, 1.0]) * 0.3
+    monkeypatch.setattr(kinematics.np.linalg, 'svd', None)  # any use of it fails
+    for jac, expected in cases:
+        assert expected < 100.0
+        assert mech.condition_of(jac) == pytest.approx(expected, rel=1e-9)
+    assert mech.condition_of(isotropic) == 1.0
+
+
+def test_the_svd_decides_for_singular_and_ill_conditioned_jacobians():
+    mech = pm1()
+    L = mech.characteristic_length
+    # exact singular values 200, 1, 1 once the angle columns are scaled by 1/L
+    assert mech.condition_of(np.diag([200.0 * L, L, 1.0])) == pytest.approx(200.0, rel=1e-12)
+    assert mech.condition_of([[1, 0, 0], [0, 1, 0], [0, 0, 0]]) == math.inf  # integers too
+
+
+# ---------------------------------------------------------------- small solvers
+def test_the_cramer_solvers_against_numpy():
+    from prs3_ros.kinematics import _solve3, _solve3_array
+
+    rng = np.random.default_rng(4)
+    mats = rng.normal(size=(20, 3, 3))
+    rhs = rng.normal(size=(20, 3))
+    for a, b in zip(mats, rhs):
+        assert _solve3(a.tolist(), b.tolist()) == pytest.approx(np.linalg.solve(a, b), rel=1e-9)
+    got = _solve3_array(mats[:, :, 0].T, mats[:, :, 1].T, mats[:, :, 2].T, rhs.T)
+    np.testing.assert_allclose(np.array(got).T, np.linalg.solve(mats, rhs[..., None])[..., 0])
+    assert _solve3([[1.0, 2.0, 3.0], [2.0, 4.0, 6.0], [0.0, 0.0, 1.0]], [1.0, 2.0, 3.0]) is None
+    assert _solve3([[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]], [1.0, 2.0, 3.0]) == (1.0, 2.0, 3.0)
+    assert _solve3([[math.inf, 0, 0], [0, 1.0, 0], [0, 0, 1.0]], [1.0, 2.0, 3.0]) is None
+
+
+# ---------------------------------------------------------------- construction
+def test_legs_are_checked_and_kept_as_float_tuples():
+    from prs3_ros.kinematics import Leg
+
+    good = {'base': (0, 0, 0), 'rail': (0, 0, 1), 'normal': (1, 0, 0), 'attach': (0, 0, 0)}
+    good['length'] = 1
+    tilted = {'base': [[0.1, 0.2, 0.3]], 'rail': (0.6000003, 0.8000004, 0.0), 'normal': (0, 0, 1)}
+    leg = Leg(**{**good, **tilted})
+    assert leg.base == (0.1, 0.2, 0.3) and type(leg.length) is float and leg.length == 1.0
+    assert leg.rail == pytest.approx((0.6, 0.8, 0.0), abs=1e-15)
+    leg = Leg(**{**good, 'normal': (1.0000005, 0.0, 0.0)})
+    assert leg.normal == (1.0, 0.0, 0.0)
+    for field in ('base', 'attach'):
+        with pytest.raises(ValueError) as err:
+            Leg(**{**good, field: (0.0, 0.0)})
+        assert str(err.value) == f'{field} must be three finite numbers, got (0.0, 0.0)'
+    for field in ('rail', 'normal'):
+        with pytest.raises(ValueError) as err:
+            Leg(**{**good, field: (0.0, math.nan, 1.0)})
+        assert str(err.value).startswith(f'{field} must be three finite numbers')
+        with pytest.raises(ValueError) as err:
+            Leg(**{**good, field: (0.0, 0.0, 2.0)})
+        assert str(err.value).startswith(f'{field} must be a unit vector')
+    for length in (0.0, -1.0, math.inf):
+        with pytest.raises(ValueError, match='^length must be'):
+            Leg(**{**good, 'length': length})
+    with pytest.raises(ValueError) as err:
+        Leg(**{**good, 'normal': (0.0, 0.6, 0.8)})
+    assert str(err.value) == (
+        'normal must be perpendicular to rail: the rail lies in the leg plane'
+    )
+
+
+def test_mechanisms_are_checked_and_kept_as_float_tuples():
+    from prs3_ros.kinematics import Mechanism
+
+    legs = list(pm1().legs)
+    mech = Mechanism(legs=legs, stroke=[0, 1], tilt_max=[0.5, 0.25], cone_max=1)
+    assert mech.legs == tuple(legs) and mech.stroke == (0.0, 1.0)
+    assert mech.tilt_max == (0.5, 0.25) and mech.cone_max == 1.0 and type(mech.cone_max) is float
+    assert Mechanism(legs=legs, stroke=(0.1, 0.2), cone_max=math.pi).cone_max == math.pi
+    bad = [
+        ({'legs': legs[:2]}, 'a 3-PRS mechanism needs exactly three Leg objects'),
+        ({'legs': legs[:2] + [None]}, 'a 3-PRS mechanism needs exactly three Leg objects'),
+        ({'stroke': (0.1, 0.1)}, 'stroke must be (min_m, max_m) with min < max, got (0.1, 0.1)'),
+        ({'tilt_max': (0.0, 0.5)}, 'tilt_max must lie in (0, pi/2) rad, got (0.0, 0.5)'),
+        ({'tilt_max': (0.5, 0.0)}, 'tilt_max must lie in (0, pi/2) rad'),
+        ({'tilt_max': (math.pi / 2, 0.5)}, 'tilt_max must lie in (0, pi/2) rad'),
+        ({'tilt_max': (0.5, math.pi / 2)}, 'tilt_max must lie in (0, pi/2) rad'),
+        ({'tilt_max': (2.0, 0.5)}, 'tilt_max must lie in (0, pi/2) rad'),
+        ({'tilt_max': (0.5, 2.0)}, 'tilt_max must lie in (0, pi/2) rad'),
+        ({'cone_max': 0.0}, 'cone_max must lie in (0, pi] rad, got 0.0'),
+        ({'cone_max': 3.2}, 'cone_max must lie in (0, pi] rad'),
+        ({'mode': 'up'}, "mode must be 'above' or 'below', got 'up'"),
+        ({'closed_form': 'pm3'}, 'closed_form must be one of'),
+    ]
+    for change, message in bad:
+        kwargs = {'legs': legs, 'stroke': (0.1, 0.2), **change}
+        with pytest.raises(ValueError) as err:
+            Mechanism(**kwargs)
+        assert str(err.value).startswith(message), (change, str(err.value))
+
+
+def test_the_paper_presets_and_what_they_pass_on():
+    head = pm1()
+    assert (head.name, head.closed_form, head.closed_form_size) == ('pm1', 'pm1', 0.080)
+    head = pm2(stroke=(0.0, 0.5), tilt_max=(0.4, 0.3), cone_max=1.0, mode='below')
+    assert (head.name, head.closed_form, head.closed_form_size) == ('pm2', 'pm2', 0.060)
+    assert (head.stroke, head.tilt_max, head.cone_max, head.mode) == (
+        (0.0, 0.5), (0.4, 0.3), 1.0, 'below'
+    )  # fmt: skip
+    # Table 4: B1, B2 = (-a, 0, 0), (a, 0, 0), B3 = (0, b, 0); S1, S2 = (-c, 0, 0), (c, 0, 0),
+    # S3 = (0, e, 0)
+    a, b, c, e = 0.125, 0.150, 0.080, 0.060
+    assert [leg.base for leg in pm2().legs] == [(-a, 0.0, 0.0), (a, 0.0, 0.0), (0.0, b, 0.0)]
+    assert [leg.attach for leg in pm2().legs] == [(-c, 0.0, 0.0), (c, 0.0, 0.0), (0.0, e, 0.0)]
+
+
+@pytest.mark.parametrize('mode', ['above', 'below'])
+def test_the_home_height_centres_the_sliders_in_the_stroke(mode):
+    from conftest import skewed_mechanism
+    from prs3_ros.kinematics import Mechanism
+
+    skewed = skewed_mechanism()
+    heads = [
+        pm1(mode=mode),
+        pm2(mode=mode),
+        Mechanism(legs=skewed.legs, stroke=skewed.stroke, tilt_max=skewed.tilt_max, mode=mode),
+    ]
+    for head in heads:
+        lo, hi = head.stroke
+        d = head.inverse(*head.home)
+        assert 0.5 * (d.max() + d.min()) == pytest.approx(0.5 * (lo + hi), abs=1e-14)
+        joint_above = head.home_z > d.mean()
+        assert joint_above == (mode == 'above')
+
+
+# ---------------------------------------------------------------- the general parasitic solvers
+def leg_plane_residuals(mech, psi, theta, z, x, y, phi):
+    """Each attach point's distance from its leg plane, from scipy's rotation."""
+    rot = platform_rotation(psi, theta, phi)
+    p = np.array([x, y, z])
+    return [
+        float(np.dot(p + rot @ np.asarray(leg.attach) - np.asarray(leg.base), leg.normal))
+        for leg in mech.legs
+    ]
+
+
+def test_the_general_parasitic_solve_puts_every_attach_point_in_its_leg_plane():
+    from conftest import skewed_mechanism
+
+    mech = skewed_mechanism()
+    rng = np.random.default_rng(9)
+    psi, theta = rng.uniform(-0.4, 0.4, (2, 40))
+    z = mech.home_z + rng.uniform(-0.02, 0.02, 40)
+    xs, ys, phis = mech.parasitic(psi, theta, z)  # the array solver
+    for k in range(40):
+        one = mech.parasitic_scalar(psi[k], theta[k], z[k])  # the scalar one
+        for x, y, phi in (one, (xs[k], ys[k], phis[k])):
+            res = leg_plane_residuals(mech, psi[k], theta[k], z[k], x, y, phi)
+            assert max(map(abs, res)) < 1e-13
+
+
+def test_the_general_parasitic_solve_says_why_it_fails(monkeypatch):
+    from conftest import skewed_mechanism
+    from prs3_ros import kinematics
+
+    mech = skewed_mechanism()
+    with pytest.raises(ConvergenceError) as err:
+        mech._parasitic_newton(0.3, -0.2, mech.home_z, max_iterations=1)
+    e = err.value
+    assert (e.reason, e.iterations) == ('max_iterations', 1) and 1e-14 < e.residual < 1.0
+    assert str(e) == (
+        'parasitic solve did not converge at psi=0.3 rad, theta=-0.2 rad '
+        f'(residual {e.residual:.3g} m)'
+    )
+    with pytest.raises(ConvergenceError) as err:
+        mech._parasitic_newton(0.3, -0.2, math.nan)
+    assert err.value.reason == 'diverged' and math.isnan(err.value.residual)
+    assert err.value.iterations == 50
+    monkeypatch.setattr(kinematics, '_solve3', lambda a, b: None)
+    with pytest.raises(ConvergenceError) as err:
+        mech._parasitic_newton(0.3, -0.2, mech.home_z)
+    e = err.value
+    assert (e.reason, e.iterations) == ('singular', 0) and e.residual > 0.0
+    assert str(e) == 'parasitic solve: singular leg-plane Jacobian'
+
+
+def test_the_array_solver_marks_the_poses_it_cannot_solve():
+    from conftest import skewed_mechanism
+
+    mech = skewed_mechanism()
+    z = mech.home_z
+    x, y, phi = mech._parasitic_newton_array(
+        np.array([0.1, 0.2]), np.array([0.0, 0.1]), np.array([z, math.nan])
+    )
+    assert np.isfinite([x[0], y[0], phi[0]]).all() and np.isnan([x[1], y[1], phi[1]]).all()
+    x, y, phi = mech._parasitic_newton_array(0.2, 0.1, z, max_iterations=1)
+    assert np.isnan([x, y, phi]).all()  # one step does not reach 1e-10
+    x, y, phi = mech._parasitic_newton_array(0.2, 0.1, z, max_iterations=3)
+    assert max(map(abs, leg_plane_residuals(mech, 0.2, 0.1, z, x, y, phi))) < 1e-10
