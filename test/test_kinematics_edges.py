@@ -379,6 +379,8 @@ def test_legs_are_checked_and_kept_as_float_tuples():
     assert leg.rail == pytest.approx((0.6, 0.8, 0.0), abs=1e-15)
     leg = Leg(**{**good, 'normal': (1.0000005, 0.0, 0.0)})
     assert leg.normal == (1.0, 0.0, 0.0)
+    with pytest.raises(ValueError):  # not numbers at all: still a ValueError
+        Leg(**{**good, 'base': ('a', 'b', 'c')})
     for field in ('base', 'attach'):
         with pytest.raises(ValueError) as err:
             Leg(**{**good, field: (0.0, 0.0)})
