@@ -119,10 +119,18 @@ def test_a_slider_outside_the_stroke_is_named_with_its_position(side):
     assert err.value.leg == over + 1 and str(err.value).startswith(f'leg {over + 1} slider ')
 
 
-def test_a_spherical_joint_beyond_its_cone_is_named_with_its_angle():
-    """The angle between the link and the platform normal, computed here."""
+@pytest.mark.parametrize('head', ['pm1', 'skewed'])
+def test_a_spherical_joint_beyond_its_cone_is_named_with_its_angle(head):
+    """The angle between the link and the platform normal, computed here (tilted rails too)."""
+    from conftest import skewed_mechanism
+    from prs3_ros.kinematics import Mechanism
+
     psi, theta = 0.25, -0.1
-    free = pm1()
+    free = pm1() if head == 'pm1' else skewed_mechanism()
+
+    def with_cone(cone):
+        return Mechanism(legs=free.legs, stroke=free.stroke, tilt_max=free.tilt_max, cone_max=cone)
+
     z = free.home_z
     d = free.inverse(psi, theta, z)
     x, y, phi = free.parasitic_scalar(psi, theta, z)
@@ -135,7 +143,7 @@ def test_a_spherical_joint_beyond_its_cone_is_named_with_its_angle():
     worst = int(np.argmax(angles))
     first = next(i for i, a in enumerate(angles) if a > angles[worst] - 1e-3)
     cone = angles[worst] - 1e-3
-    mech = pm1(cone_max=cone)
+    mech = with_cone(cone)
     with pytest.raises(WorkspaceError) as err:
         mech.inverse(psi, theta, z)
     e = err.value
@@ -144,7 +152,7 @@ def test_a_spherical_joint_beyond_its_cone_is_named_with_its_angle():
     assert str(e) == (
         f'leg {first + 1} spherical joint at {e.value:.6g} rad beyond cone {cone:.6g} rad'
     )
-    pm1(cone_max=angles[worst] + 1e-9).inverse(psi, theta, z)  # just inside: accepted
+    with_cone(angles[worst] + 1e-9).inverse(psi, theta, z)  # just inside: accepted
 
 
 # ---------------------------------------------------------------- tool axis
@@ -214,6 +222,8 @@ def test_the_batch_marks_each_pose_as_the_scalar_inverse_decides():
     exact = pm1(stroke=(float(d.min()), float(d.max())))
     status = exact.inverse_batch(np.array([0.2]), np.array([0.1]), np.array([mech.home_z])).status
     assert status[0] == Status.OK
+    d = mech.inverse(0.2, 0.1, mech.home_z)  # and the scalar path with its own sliders
+    pm1(stroke=(float(d.min()), float(d.max()))).inverse(0.2, 0.1, mech.home_z)
 
 
 # ---------------------------------------------------------------- parasitic motion
@@ -270,7 +280,8 @@ def test_forward_reports_its_residual_and_the_jacobian_it_stepped_with():
     for _ in range(20):
         psi, theta = rng.uniform(-0.3, 0.3, 2)
         d = mech.inverse(psi, theta, mech.home_z)
-        res = mech.forward_solve(d, None)
+        res = mech.forward_solve(d, None)  # from the home pose
+        assert (res.psi, res.theta, res.z) == pytest.approx((psi, theta, mech.home_z), abs=1e-10)
         back = mech.inverse(res.psi, res.theta, res.z)
         assert res.residual_m == pytest.approx(np.abs(back - d).max(), abs=1e-16)
         assert res.residual_m <= 1e-12
@@ -526,6 +537,8 @@ def test_the_array_solver_marks_the_poses_it_cannot_solve():
         np.array([0.1, 0.2]), np.array([0.0, 0.1]), np.array([z, math.nan])
     )
     assert np.isfinite([x[0], y[0], phi[0]]).all() and np.isnan([x[1], y[1], phi[1]]).all()
+    empty = mech.parasitic(np.zeros(0), np.zeros(0), np.zeros(0))  # a batch of no poses
+    assert [v.shape for v in empty] == [(0,), (0,), (0,)]
     x, y, phi = mech._parasitic_newton_array(0.2, 0.1, z, max_iterations=1)
     assert np.isnan([x, y, phi]).all()  # one step does not reach 1e-10
     x, y, phi = mech._parasitic_newton_array(0.2, 0.1, z, max_iterations=3)
