@@ -818,20 +818,21 @@ class Mechanism:
         # the converged one. One step then costs one evaluation with the Jacobian, one without.
         with_jacobian = True
         for it in range(max_iterations + 1):
+            if not (
+                math.isfinite(psi)
+                and math.isfinite(theta)
+                and math.isfinite(z)
+                and abs(psi) < 1.5
+                and abs(theta) < 1.5
+            ):
+                raise ConvergenceError(
+                    f'forward kinematics diverged after {it} iterations for d={(d0, d1, d2)} '
+                    '(iterate left the workspace)',
+                    reason='diverged',
+                    iterations=it,
+                    residual=err,
+                )
             try:
-                if not (
-                    math.isfinite(psi)
-                    and math.isfinite(theta)
-                    and math.isfinite(z)
-                    and abs(psi) < 1.5
-                    and abs(theta) < 1.5
-                ):
-                    raise ConvergenceError(
-                        'iterate left the workspace',
-                        reason='diverged',
-                        iterations=it,
-                        residual=err,
-                    )
                 kin = self._kinematics(psi, theta, z, jacobian=with_jacobian, check=False)
                 (e0, e1, e2), par = kin[0], kin[1]
                 if with_jacobian:
