@@ -346,7 +346,7 @@ def test_the_condition_number_below_100_needs_no_svd(monkeypatch):
             if sv[0] / sv[-1] < 90.0:
                 cases.append((jac, sv[0] / sv[-1]))
     assert len(cases) > 100
-    isotropic = np.diag([mech.characteristic_length, mech.characteristic_length, 1.0]) * 0.3
+    isotropic = np.diag([mech.characteristic_length, mech.characteristic_length, 1.0]) * 0.5
     monkeypatch.setattr(kinematics.np.linalg, 'svd', None)  # any use of it fails
     for jac, expected in cases:
         assert expected < 100.0
@@ -388,8 +388,8 @@ def test_legs_are_checked_and_kept_as_float_tuples():
     leg = Leg(**{**good, **tilted})
     assert leg.base == (0.1, 0.2, 0.3) and type(leg.length) is float and leg.length == 1.0
     assert leg.rail == pytest.approx((0.6, 0.8, 0.0), abs=1e-15)
-    leg = Leg(**{**good, 'normal': (1.0000005, 0.0, 0.0)})
-    assert leg.normal == (1.0, 0.0, 0.0)
+    leg = Leg(**{**good, 'normal': (1.0000005, 0.0, 0.0), 'rail': (0.0, 0.0, 1.0000005)})
+    assert leg.normal == (1.0, 0.0, 0.0) and leg.rail == (0.0, 0.0, 1.0)
     with pytest.raises(ValueError):  # not numbers at all: still a ValueError
         Leg(**{**good, 'base': ('a', 'b', 'c')})
     for field in ('base', 'attach'):
@@ -466,6 +466,7 @@ def test_the_home_height_centres_the_sliders_in_the_stroke(mode):
     skewed = skewed_mechanism()
     heads = [
         pm1(mode=mode),
+        pm1(mode=mode, stroke=(0.149, 0.151)),  # the first guess of the search is outside it
         pm2(mode=mode),
         Mechanism(legs=skewed.legs, stroke=skewed.stroke, tilt_max=skewed.tilt_max, mode=mode),
     ]
