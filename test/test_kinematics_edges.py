@@ -272,6 +272,17 @@ def test_forward_refusals_and_failures_say_what_happened():
     for seed in ((0.0, 1.6, mech.home_z), (0.0, 0.0, math.nan)):
         with pytest.raises(ConvergenceError, match='iterate left the workspace'):
             mech.forward_solve(d, seed)
+    # an iterate where a link cannot reach: diverged, with that reason in the message
+    short = pm1(leg_length=0.0451)
+    d = short.inverse(0.0, 0.0, short.home_z)
+    with pytest.raises(ConvergenceError) as err:
+        short.forward_solve(d, (0.8, 0.0, short.home_z))
+    e = err.value
+    assert (e.reason, e.iterations, e.residual) == ('diverged', 0, math.inf)
+    assert str(e) == (
+        f'forward kinematics diverged after 0 iterations for d={tuple(float(v) for v in d)} '
+        '(leg 3 link cannot reach)'  # psi 0.8 swings leg 3's joint away from its rail
+    )
 
 
 def test_forward_reports_its_residual_and_the_jacobian_it_stepped_with():
@@ -461,10 +472,24 @@ def test_the_paper_presets_and_what_they_pass_on():
 @pytest.mark.parametrize('mode', ['above', 'below'])
 def test_the_home_height_centres_the_sliders_in_the_stroke(mode):
     from conftest import skewed_mechanism
-    from prs3_ros.kinematics import Mechanism
+    from prs3_ros.kinematics import Leg, Mechanism
 
     skewed = skewed_mechanism()
+    inward = []  # rails leaning 45 degrees inwards: the first guess is out of the links' reach
+    for deg in (210.0, 330.0, 90.0):
+        c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
+        rail = np.array([-c, -s, 1.0]) / math.sqrt(2.0)
+        inward.append(
+            Leg(
+                base=(0.125 * c, 0.125 * s, 0.0),
+                rail=tuple(rail),
+                normal=(-s, c, 0.0),
+                attach=(0.08 * c, 0.08 * s, 0.0),
+                length=0.2,
+            )
+        )
     heads = [
+        Mechanism(legs=tuple(inward), stroke=(0.105, 0.195), mode=mode),
         pm1(mode=mode),
         pm1(mode=mode, stroke=(0.149, 0.151)),  # the first guess of the search is outside it
         pm2(mode=mode),
@@ -474,8 +499,12 @@ def test_the_home_height_centres_the_sliders_in_the_stroke(mode):
         lo, hi = head.stroke
         d = head.inverse(*head.home)
         assert 0.5 * (d.max() + d.min()) == pytest.approx(0.5 * (lo + hi), abs=1e-14)
-        joint_above = head.home_z > d.mean()
-        assert joint_above == (mode == 'above')
+        joints = joint_positions(head, *head.home)
+        along = [
+            float(np.dot(j - (np.asarray(leg.base) + di * np.asarray(leg.rail)), leg.rail))
+            for leg, di, j in zip(head.legs, d, joints)
+        ]
+        assert all((a > 0.0) == (mode == 'above') for a in along)
 
 
 # ---------------------------------------------------------------- the general parasitic solvers
