@@ -475,26 +475,33 @@ def test_the_home_height_centres_the_sliders_in_the_stroke(mode):
     from prs3_ros.kinematics import Leg, Mechanism
 
     skewed = skewed_mechanism()
-    inward = []  # rails leaning 45 degrees inwards: the first guess is out of the links' reach
-    for deg in (210.0, 330.0, 90.0):
-        c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
-        rail = np.array([-c, -s, 1.0]) / math.sqrt(2.0)
-        inward.append(
-            Leg(
-                base=(0.125 * c, 0.125 * s, 0.0),
-                rail=tuple(rail),
-                normal=(-s, c, 0.0),
-                attach=(0.08 * c, 0.08 * s, 0.0),
-                length=0.2,
+
+    def leaning(lean):  # rails leaning 45 degrees: the first guess is out of the links' reach
+        legs = []
+        for deg in (210.0, 330.0, 90.0):
+            c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
+            legs.append(
+                Leg(
+                    base=(0.125 * c, 0.125 * s, 0.0),
+                    rail=tuple(np.array([lean * c, lean * s, 1.0]) / math.sqrt(2.0)),
+                    normal=(-s, c, 0.0),
+                    attach=(0.08 * c, 0.08 * s, 0.0),
+                    length=0.2,
+                )
             )
-        )
-    heads = [
-        Mechanism(legs=tuple(inward), stroke=(0.105, 0.195), mode=mode),
-        pm1(mode=mode),
-        pm1(mode=mode, stroke=(0.149, 0.151)),  # the first guess of the search is outside it
-        pm2(mode=mode),
-        Mechanism(legs=skewed.legs, stroke=skewed.stroke, tilt_max=skewed.tilt_max, mode=mode),
-    ]
+        return Mechanism(legs=tuple(legs), stroke=(0.105, 0.195), mode=mode)
+
+    # inwards the home is below the first guess in both modes; outwards (below) above it
+    heads = (
+        [leaning(-1.0)]
+        + ([leaning(1.0)] if mode == 'below' else [])
+        + [
+            pm1(mode=mode),
+            pm1(mode=mode, stroke=(0.149, 0.151)),  # the first guess of the search is outside it
+            pm2(mode=mode),
+            Mechanism(legs=skewed.legs, stroke=skewed.stroke, tilt_max=skewed.tilt_max, mode=mode),
+        ]
+    )
     for head in heads:
         lo, hi = head.stroke
         d = head.inverse(*head.home)

@@ -273,12 +273,16 @@ def test_the_stroke_tolerance_is_1e_12_inclusive_at_both_ends():
     assert err.value.reason == 'stroke' and err.value.leg == 1
 
 
-def test_stroke_refusals_use_the_given_joint_names_and_labels():
+def test_stroke_refusals_use_the_given_joint_names_labels_and_units():
     traj = new(names=('X', 'Y', 'Z'), bound_labels=('x travel', 'y travel', 'z travel'))
     with pytest.raises(PlanError) as err:
         traj.plan((0.15, 0.2, 0.15))
     assert str(err.value).startswith('Y trajectory reaches 0.2 m above y travel max 0.195 m')
     assert err.value.leg == 2 and err.value.bound == 0.195
+    traj = new(names=('a', 'b', 'tilt'), bound_labels=('s',) * 3, units=('m', 'm', 'rad'))
+    with pytest.raises(PlanError) as err:
+        traj.plan((0.15, 0.15, 0.1))
+    assert str(err.value).startswith('tilt trajectory reaches 0.1 rad below s min 0.105 rad')
 
 
 def test_hold_stops_on_the_plan_and_targets_where_it_ends():
