@@ -610,10 +610,10 @@ def test_a_stream_that_stalls_right_after_it_is_engaged_ends_from_the_commanded_
     for _ in range(5):
         ctl.step(now)
         now += DT
-    ctl.submit(*circle(0.31), stamp_s=0.01)  # the second: tracking engages from this state
+    engaged = ctl.trajectory.state  # the commanded state of the last cycle
+    assert max(map(abs, engaged.velocity)) > 1e-4 and max(map(abs, engaged.acceleration)) > 1e-4
+    ctl.submit(*circle(0.31), stamp_s=0.01)  # the second: tracking engages from that state
     assert ctl.tracker.active
-    engaged = ctl.trajectory.state
-    assert max(map(abs, engaged.velocity)) > 1e-4
     out = ctl.step(now + 0.2)  # the stream has ended: plan to its last setpoint from there
     reference = SliderTrajectory(LIMITS, MECH.stroke, cycle_time_s=DT, start=engaged.position)
     reference.reset(engaged.position, engaged.velocity, engaged.acceleration)
