@@ -886,17 +886,18 @@ class Mechanism:
     def _compute_home_z(self) -> float:
         mid = 0.5 * (self.stroke[0] + self.stroke[1])
         # d_i(z) is smooth and monotonic near home; Newton on the mid-span with a finite secant.
-        start = mid + max(leg.length for leg in self.legs) * (
-            1.0 if self.mode == 'above' else -1.0
-        )
+        # A joint is at most a link length from its slider (at mid-stroke at home: no higher than
+        # mid for bases in the base plane): the home lies below mid + L when the joints are above
+        # the sliders, above mid - L when below. Where the links cannot reach the first guess
+        # (tilted rails), step inwards.
+        sign = 1.0 if self.mode == 'above' else -1.0
+        start = mid + sign * max(leg.length for leg in self.legs)
         z = start
         for k in range(60):
             try:
                 d, _ = self._kinematics(0.0, 0.0, z, jacobian=False, check=False)
             except ConvergenceError:
-                # out of the links' reach there (tilted rails): look on both sides of the first
-                # guess, 10 mm further each time
-                z = start + 0.01 * (k // 2 + 1) * (1.0 if k % 2 == 0 else -1.0)
+                z = start - sign * 0.01 * (k + 1)
                 continue
             f = 0.5 * (max(d) + min(d)) - mid
             if abs(f) < 1e-15:
