@@ -134,6 +134,10 @@ def run(
             finally:
                 executor.remove_node(node)
                 executor.shutdown()
+                # the C++ EventsExecutor lets go of the node's handles only when it is destroyed:
+                # with it alive, destroy_node() could wait for them forever, holding the GIL (seen
+                # in prs3_mock_cnc under full CPU load: launch then had to SIGTERM it)
+                del executor
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -290,7 +290,7 @@ class Probe:
             for _, pos, vel in tail
         )
 
-    def call(self, srv_type, name: str, request, timeout: float = 10.0):
+    def call(self, srv_type, name: str, request, timeout: float = 30.0):
         """Call a service and return its response (AssertionError when it does not answer)."""
         client = self.node.create_client(srv_type, name)
         try:
@@ -304,12 +304,12 @@ class Probe:
         finally:
             self.node.destroy_client(client)
 
-    def set_param(self, node: str, name: str, value, timeout: float = 10.0):
+    def set_param(self, node: str, name: str, value, timeout: float = 30.0):
         """Set one parameter of ``node`` (its full name); return the SetParametersResult."""
         req = SetParameters.Request(parameters=[ParameterMsg(name=name, value=param_value(value))])
         return self.call(SetParameters, f'{node}/set_parameters', req, timeout).results[0]
 
-    def get_param(self, node: str, name: str, timeout: float = 10.0):
+    def get_param(self, node: str, name: str, timeout: float = 30.0):
         """Return one parameter of ``node`` as a Python value."""
         req = GetParameters.Request(names=[name])
         return parameter_value_to_python(

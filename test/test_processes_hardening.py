@@ -122,10 +122,11 @@ def test_defects_6_and_7_namespaced_heads_get_their_files_and_integers_are_doubl
     )
     probe = Probe(domain)
     try:
-        assert probe.get_param('/head1/prs3_kinematics', 'axes', timeout=20.0) == 'head_xy'
+        # the first answer waits for the node to start (a minute with every core busy)
+        assert probe.get_param('/head1/prs3_kinematics', 'axes', timeout=60.0) == 'head_xy'
         tilt = probe.get_param('/head1/prs3_kinematics', 'limits.tilt_max_rad')
         assert tilt == pytest.approx([math.radians(30.0)] * 2)  # the file's, not the built-in 60
-        assert probe.get_param('/head2/prs3_kinematics', 'mechanism.preset', 20.0) == 'pm2'
+        assert probe.get_param('/head2/prs3_kinematics', 'mechanism.preset', 60.0) == 'pm2'
         rate = probe.get_param('/head2/prs3_kinematics', 'control_rate_hz')
         assert rate == 250.0 and isinstance(rate, float)
         # at runtime too, as `ros2 param set /head2/prs3_kinematics control_rate_hz 200` sends it
