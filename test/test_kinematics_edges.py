@@ -260,29 +260,25 @@ def test_forward_refusals_and_failures_say_what_happened():
             f'forward kinematics did not converge in {cap} iterations '
             f'(residual {e.residual:.3g} m)'
         )
-    # a seed far outside the tilt range: the first iterate has left the workspace
-    with pytest.raises(ConvergenceError) as err:
-        mech.forward_solve(d, (1.6, 0.0, mech.home_z))
-    e = err.value
-    assert (e.reason, e.iterations, e.residual) == ('diverged', 0, math.inf)
-    assert str(e) == (
-        f'forward kinematics diverged after 0 iterations for d={tuple(float(v) for v in d)} '
-        '(iterate left the workspace)'
-    )
+    # the first iterate outside the tilt range, or where a link cannot reach: diverged at once
+    short = pm1(leg_length=0.0451)
+    d_short = short.inverse(0.0, 0.0, short.home_z)
+    for head, sliders, seed, why in (
+        (mech, d, (1.6, 0.0, mech.home_z), 'iterate left the workspace'),
+        # psi 0.8 swings leg 3's joint away from its rail
+        (short, d_short, (0.8, 0.0, short.home_z), 'leg 3 link cannot reach'),
+    ):
+        with pytest.raises(ConvergenceError) as err:
+            head.forward_solve(sliders, seed)
+        e = err.value
+        assert (e.reason, e.iterations, e.residual) == ('diverged', 0, math.inf)
+        assert str(e) == (
+            'forward kinematics diverged after 0 iterations for '
+            f'd={tuple(float(v) for v in sliders)} ({why})'
+        )
     for seed in ((0.0, 1.6, mech.home_z), (0.0, 0.0, math.nan)):
         with pytest.raises(ConvergenceError, match='iterate left the workspace'):
             mech.forward_solve(d, seed)
-    # an iterate where a link cannot reach: diverged, with that reason in the message
-    short = pm1(leg_length=0.0451)
-    d = short.inverse(0.0, 0.0, short.home_z)
-    with pytest.raises(ConvergenceError) as err:
-        short.forward_solve(d, (0.8, 0.0, short.home_z))
-    e = err.value
-    assert (e.reason, e.iterations, e.residual) == ('diverged', 0, math.inf)
-    assert str(e) == (
-        f'forward kinematics diverged after 0 iterations for d={tuple(float(v) for v in d)} '
-        '(leg 3 link cannot reach)'  # psi 0.8 swings leg 3's joint away from its rail
-    )
 
 
 def test_forward_reports_its_residual_and_the_jacobian_it_stepped_with():
