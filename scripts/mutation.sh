@@ -3,9 +3,9 @@
 # in-process tests named for it, in a copy of the tree (the working tree stays untouched).
 #   bash scripts/mutation.sh                  # kinematics trajectory controller five_axis tcp ...
 #   bash scripts/mutation.sh tcp kinematics   # some modules
-# Prints per module the mutants killed, the survivors scripts/mutation_equivalent.txt explains as
-# equivalent (each with its reason) and the rest, and writes every survivor's diff to
-# mutation-report/<module>.txt (the rest first marked "survived").
+# Prints per module the mutants killed, the survivors scripts/mutation_equivalent.txt explains (as
+# equivalent, speed only or inside the margin, each with its reason) and the rest, and writes every
+# survivor's diff to mutation-report/<module>.txt (the unexplained ones marked "survived").
 here="$(cd "$(dirname "$0")" && pwd)"
 source "$here/env.sh"
 python -m pip install -q "mutmut>=3.8,<4"
@@ -33,7 +33,7 @@ for m in "${modules[@]}"; do
     printf '\n[mutmut]\nsource_paths=prs3_ros/\nonly_mutate=prs3_ros/%s.py\n' "$m"
     printf 'pytest_add_cli_args_test_selection=\n'
     for t in ${TESTS[$m]}; do printf '    %s\n' "$t"; done
-    printf 'also_copy=\n    config/\n    README.md\n'
+    printf 'also_copy=\n    config/\n'
   } >> "$tree/setup.cfg"
   start=$(date +%s)
   (cd "$tree" && mutmut run > "$report/$m.log" 2>&1; mutmut export-cicd-stats > /dev/null 2>&1;

@@ -21,9 +21,9 @@ Run by scripts/mutation.sh inside the module's mutmut tree, after ``mutmut run``
 
 A ledger entry names the function and the change (``original => mutated``, the ``-`` and ``+``
 lines of ``mutmut show``) and says why the mutant cannot change a result, so it matches that
-mutant wherever mutmut's numbering puts it. The report lists every survivor with its diff,
-equivalent or not; the printed line counts them, and names ledger entries that matched nothing
-(stale after a code change).
+mutant wherever mutmut's numbering puts it. The report lists every survivor with its diff and
+its reason, or "survived" where the ledger has none; the printed line counts each kind, and names
+ledger entries that matched nothing (stale after a code change).
 """
 
 import json
@@ -82,7 +82,8 @@ def main() -> None:
 
     ledger = read_ledger(ledger_path, module)
     used = set()
-    survivors, equivalent = [], []
+    survivors = []
+    kinds = dict.fromkeys(KINDS, 0)
     with open(results_path, encoding='utf-8') as f:
         rows = [line.strip().rsplit(': ', 1) for line in f if ': ' in line]
     with open(report_path, 'w', encoding='utf-8') as out:
@@ -97,15 +98,12 @@ def main() -> None:
                 out.write(f'# {name}: {status}\n{diff}\n\n')
             else:
                 used.add(key)
-                equivalent.append((name, key))
+                kinds[why.split(':', 1)[0]] += 1
                 out.write(f'# {name}: {why}\n{diff}\n\n')
     with open(stats_path, encoding='utf-8') as f:
         s = json.load(f)
     total = s['total'] - s['skipped']
     killed = s['killed'] + s['timeout'] + s['segfault']
-    kinds = dict.fromkeys(KINDS, 0)
-    for name, key in equivalent:
-        kinds[ledger[key].split(':', 1)[0]] += 1
     print(
         f'{module:12} {total:5d} mutants: {killed:5d} killed, '
         + ', '.join(f'{n} {kind}' for kind, n in kinds.items())
