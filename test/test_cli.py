@@ -40,6 +40,18 @@ CONFIG = REPO / 'config' / 'pm1.yaml'
 NODE = '/prs3_kinematics'
 
 
+def run_ros2(domain, args, timeout):
+    """Run ``ros2 args`` once on the test's domain, from the repository; return the process."""
+    return subprocess.run(
+        [ROS2, *args],
+        env=ros_env(domain),
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
 def ros2(domain, *args, timeout=60.0, check=True, within_s=60.0):
     """
     Run ``ros2 args`` on the test's domain; return its stdout.
@@ -49,14 +61,7 @@ def ros2(domain, *args, timeout=60.0, check=True, within_s=60.0):
     """
     deadline = time.monotonic() + within_s
     while True:
-        proc = subprocess.run(
-            [ROS2, *args],
-            env=ros_env(domain),
-            cwd=REPO,
-            capture_output=True,
-            text=True,
-            timeout=timeout,
-        )
+        proc = run_ros2(domain, args, timeout)
         if 'Node not found' not in proc.stderr or time.monotonic() > deadline:
             break
         time.sleep(0.5)
@@ -73,14 +78,7 @@ def ros2_retry(domain, *args, within_s=90.0):
     """
     deadline = time.monotonic() + within_s
     while time.monotonic() < deadline:
-        proc = subprocess.run(
-            [ROS2, *args],
-            env=ros_env(domain),
-            cwd=REPO,
-            capture_output=True,
-            text=True,
-            timeout=60,
-        )
+        proc = run_ros2(domain, args, 60.0)
         if proc.returncode == 0:
             return proc.stdout
         time.sleep(0.5)
