@@ -26,25 +26,22 @@ lifecycle services (``ros2 lifecycle set /prs3_kinematics configure``):
   default, as the plain node does); the head's topics are lifecycle publishers, silent otherwise;
 * **deactivate**: a moving head first brakes to rest within its limits, its stop published, then
   the commands stop; goals are refused until activated again;
-* **cleanup** destroys what configure built; **shutdown** from any state.
+* **cleanup** destroys what configure built; **shutdown** from any state (from active, a moving
+  head brakes to rest first, as for deactivate; so it does on SIGINT and SIGTERM).
 """
 
 from __future__ import annotations
 
 import sys
-import time
 
 from rclpy.lifecycle import LifecycleNodeMixin, LifecycleState, TransitionCallbackReturn
 
 from .config import build_settings, ConfigError
 from .controller import MeasurementRejected
-from .node import Prs3Node, RUNNING, WAITING
+from .node import Prs3Node, RUNNING, stop_motion, WAITING
 from .runtime import run
 
 __all__ = ['Prs3LifecycleNode', 'main']
-
-#: A deactivation waits at most this long for the head to brake to rest (s).
-DEACTIVATE_BRAKE_TIMEOUT_S = 5.0
 
 
 class Prs3LifecycleNode(LifecycleNodeMixin, Prs3Node):
@@ -102,14 +99,7 @@ class Prs3LifecycleNode(LifecycleNodeMixin, Prs3Node):
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Brake to rest within the limits (publishing the stop), then stop commanding."""
-        if self._commanding and self.mode == RUNNING and self.controller.moving:
-            self.controller.hold('deactivate')
-            period = 1.0 / self._settings.control_rate_hz
-            end = time.monotonic() + DEACTIVATE_BRAKE_TIMEOUT_S
-            while self.controller.moving and time.monotonic() < end:
-                started = time.monotonic()
-                self._on_cycle()
-                time.sleep(max(0.0, period - (time.monotonic() - started)))
+        self.brake_to_rest('deactivate')
         self._commanding = False
         self.get_logger().info('inactive: commands stopped')
         return super().on_deactivate(state)
@@ -121,7 +111,8 @@ class Prs3LifecycleNode(LifecycleNodeMixin, Prs3Node):
         return super().on_cleanup(state)
 
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
-        """Stop commanding and destroy what configure built, from any state."""
+        """Brake a moving head to rest (from active), stop commanding, destroy what was built."""
+        self.brake_to_rest('shutdown')
         self._commanding = False
         if self._built:
             self._teardown()
@@ -138,7 +129,7 @@ class Prs3LifecycleNode(LifecycleNodeMixin, Prs3Node):
 def main(args: list[str] | None = None) -> int:
     """Run ``prs3_lifecycle_node``; exit code 0 on SIGINT/SIGTERM, 2 for refused start-up."""
     argv = sys.argv[1:] if args is None else list(args)
-    return run('prs3_lifecycle_node', argv, Prs3LifecycleNode)
+    return run('prs3_lifecycle_node', argv, Prs3LifecycleNode, on_stop=stop_motion)
 
 
 if __name__ == '__main__':

@@ -94,6 +94,9 @@ DIAGNOSTICS_SOON_NS = 10_000_000
 LOOP_DIAGNOSTICS_EVERY = 10
 #: The timing statistics the control loop's status reports.
 TIMING_STATS = ('compute', 'period', 'diagnostics', 'markers')
+#: A brake to rest before the commands stop (deactivate, shutdown, SIGINT/SIGTERM) is cut after
+#: this long (s); from the limits of the configs it takes about 0.15 s.
+BRAKE_TIMEOUT_S = 2.0
 
 WAITING, RUNNING, CONFLICT = 'waiting for joint_states', 'running', 'command conflict'
 
@@ -167,6 +170,9 @@ class Prs3Node(Node):
 
     def _teardown(self) -> None:
         """Destroy what :meth:`_build` created: the node is as after ``configure=False``."""
+        # first: a timer event the executor queued before the timer was destroyed then finds
+        # nothing to do (it would publish on a destroyed publisher)
+        self._built = False
         if self._pub_command is not None:
             self._entities.append(self._pub_command)
             self._pub_command = None
@@ -178,7 +184,6 @@ class Prs3Node(Node):
             self._destroy(entity)
         self._entities = []
         self._timer = None
-        self._built = False
 
     def _destroy(self, entity) -> None:
         for kind, destroy in (
@@ -568,6 +573,34 @@ class Prs3Node(Node):
             return None
         return m[0]
 
+    def brake_to_rest(self, reason: str, timeout_s: float = BRAKE_TIMEOUT_S) -> bool:
+        """
+        Brake a moving head to rest within its limits, publishing every cycle of the stop.
+
+        For every way the commands stop (deactivate, shutdown, SIGINT/SIGTERM): a drive that
+        keeps the last command then holds a position at rest, not one it was passing at speed.
+        Runs the cycles itself, at the control period, for at most ``timeout_s`` (a WARN when
+        cut). The head holds afterwards (goals refused until resume). Returns True at rest.
+        """
+        if not (self._built and self._commanding and self.mode == RUNNING):
+            return True
+        if not self.controller.moving:
+            return True
+        self.controller.hold(reason)
+        self.get_logger().info(f'{reason}: braking to rest')
+        period = 1.0 / self._settings.control_rate_hz
+        end = time.monotonic() + timeout_s
+        while self.controller.moving and time.monotonic() < end and self.context.ok():
+            started = time.monotonic()
+            self._on_cycle()
+            time.sleep(max(0.0, period - (time.monotonic() - started)))
+        if self.controller.moving:
+            self.get_logger().warning(
+                f'{reason}: still moving after {timeout_s:g} s of braking; commands stop now'
+            )
+            return False
+        return True
+
     # ------------------------------------------------------------------ services
     def _on_hold(self, request, response):
         self.controller.hold('hold service')
@@ -649,7 +682,7 @@ class Prs3Node(Node):
     # ------------------------------------------------------------------ the cycle
     def _on_cycle(self) -> None:
         """One control cycle; then, in the time left, what may wait (conflicts, /diagnostics)."""
-        if not self.context.ok():  # shutting down: the publishers are gone
+        if not self._built or not self.context.ok():  # torn down or shutting down
             return
         started = time.perf_counter()
         last = self._last_start
@@ -1057,7 +1090,12 @@ class Prs3Node(Node):
 def main(args: list[str] | None = None) -> int:
     """Run ``prs3_node``; exit code 0 on SIGINT/SIGTERM, 2 for a refused configuration."""
     argv = sys.argv[1:] if args is None else list(args)
-    return run('prs3_node', argv, Prs3Node)
+    return run('prs3_node', argv, Prs3Node, on_stop=stop_motion)
+
+
+def stop_motion(node: Prs3Node) -> None:
+    """After SIGINT/SIGTERM: brake a moving head to rest before the node goes."""
+    node.brake_to_rest('SIGINT/SIGTERM')
 
 
 if __name__ == '__main__':

@@ -83,6 +83,7 @@ def run(
     *,
     until: Callable | None = None,
     spin: Callable | None = None,
+    on_stop: Callable | None = None,
 ) -> int:
     """
     Run an executable's node until SIGINT, SIGTERM or ``until(node)``; return the exit code.
@@ -94,6 +95,8 @@ def run(
     :param until: polled between callbacks; True ends the loop.
     :param spin: ``spin(node, stop)`` replaces the default loop (``stop`` is the
         ``threading.Event`` the signals set); it must return soon after ``stop`` is set.
+    :param on_stop: ``on_stop(node)`` runs after SIGINT/SIGTERM ended the loop, before the node
+        is destroyed, with rclpy still up (the head node brakes to rest there).
     """
     import rclpy
     from rclpy.executors import ExternalShutdownException
@@ -138,6 +141,8 @@ def run(
                 # with it alive, destroy_node() could wait for them forever, holding the GIL (seen
                 # in prs3_mock_cnc under full CPU load: launch then had to SIGTERM it)
                 del executor
+        if on_stop is not None and stop.is_set() and rclpy.ok():
+            on_stop(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -14,6 +14,8 @@
 
 """The managed node over DDS, driven through the real lifecycle services."""
 
+import signal
+
 from lifecycle_msgs.msg import State, Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 from prs3_ros.config import load_parameters, mechanism_from_params, motion_limits_from_params
@@ -97,3 +99,73 @@ def test_commands_only_while_active_and_a_deactivation_brakes_first(tmp_path):
         probe.close()
         code = stop(proc)
     assert code == 0, log.read_text()[-3000:]
+
+
+def _move_then(probe, what) -> list:
+    """Send a large step goal, wait until the head moves fast, do ``what()``; return commands."""
+    probe.goal_pub.publish(pose_goal_msg(0.25, -0.2, MECH.home_z, frame_id='prs3_base'))
+    probe.wait_for(lambda: max(map(abs, probe.joints[-1][2])) > 0.02, 20.0, 'the head moving')
+    what()
+    with probe.lock:
+        return list(probe.joints)
+
+
+def test_a_shutdown_from_active_brakes_a_moving_head_to_rest(tmp_path):
+    domain = domain_id(28)
+    log = tmp_path / 'node.log'
+    proc = start_head('prs3_ros.lifecycle_node', CONFIG, domain, log)
+    probe = Probe(domain, poses=False)
+    try:
+        probe.wait_for(
+            lambda: any(
+                n == f'{NODE}/get_state' for n, _ in probe.node.get_service_names_and_types()
+            ),
+            30.0,
+            'the lifecycle services',
+        )
+        assert transition(probe, Transition.TRANSITION_CONFIGURE)
+        assert transition(probe, Transition.TRANSITION_ACTIVATE)
+        probe.wait_for(lambda: len(probe.joints) > 20, 20.0, 'commands once active')
+        joints = _move_then(
+            probe, lambda: assert_transition(probe, Transition.TRANSITION_ACTIVE_SHUTDOWN)
+        )
+        assert state(probe) == State.PRIMARY_STATE_FINALIZED
+        assert max(map(abs, joints[-1][2])) == 0.0, joints[-1]
+        assert_command_limits(joints, LIMITS, [MECH.stroke] * 3)
+    finally:
+        probe.close()
+        code = stop(proc)
+    text = log.read_text()
+    assert code == 0, text[-3000:]
+    assert 'Traceback' not in text and 'FATAL' not in text, text[-3000:]
+
+
+def assert_transition(probe, transition_id) -> None:
+    assert transition(probe, transition_id)
+
+
+def test_sigint_and_sigterm_brake_a_moving_head_before_the_node_exits(tmp_path):
+    """What a drive sees when the node is stopped mid-move: a stop within the limits, at rest."""
+    for k, sig in enumerate((signal.SIGINT, signal.SIGTERM)):
+        domain = domain_id(29 + k)
+        log = tmp_path / f'node_{k}.log'
+        proc = start_head('prs3_ros.node', CONFIG, domain, log)
+        probe = Probe(domain, poses=False)
+        try:
+            probe.wait_connected(30.0)
+            _move_then(probe, lambda: proc.send_signal(sig))
+            code = proc.wait(timeout=30.0)
+            # what was published before the exit still arrives: a stop at rest, or the test fails
+            probe.wait_for(
+                lambda: max(map(abs, probe.joints[-1][2])) == 0.0, 10.0, 'a command at rest'
+            )
+            with probe.lock:
+                joints = list(probe.joints)
+        finally:
+            probe.close()
+            stop(proc)
+        text = log.read_text()
+        assert code == 0, text[-3000:]
+        assert 'braking to rest' in text, text[-3000:]
+        assert max(map(abs, joints[-1][2])) == 0.0, (sig, joints[-1])
+        assert_command_limits(joints, LIMITS, [MECH.stroke] * 3)
