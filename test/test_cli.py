@@ -219,3 +219,46 @@ def test_ros2_launch_with_the_mock_runs_and_stops_cleanly(tmp_path, managed):
     text = (tmp_path / 'launch.log').read_text()
     assert code == 0, text[-3000:]
     assert 'process has died' not in text, text[-3000:]
+
+
+def launch_once(domain, *arguments, timeout=120.0):
+    """Run ``ros2 launch prs3_ros spindle_head.launch.py arguments`` to its end; return it."""
+    return subprocess.run(
+        [ROS2, 'launch', 'prs3_ros', 'spindle_head.launch.py', *arguments],
+        env=ros_env(domain),
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+@pytest.mark.skipif(LAUNCH_MISSING is not None, reason=str(LAUNCH_MISSING))
+def test_ros2_launch_refuses_a_config_it_cannot_use_before_starting_anything(tmp_path):
+    """launch_ros only warns on a missing file: the node would move on PM I's defaults."""
+    domain = domain_id(32)
+    wrong_section = tmp_path / 'other_node.yaml'
+    wrong_section.write_text('/**/another_node:\n  ros__parameters:\n    a: 1\n')
+    not_yaml = tmp_path / 'broken.yaml'
+    not_yaml.write_text('/**/prs3_kinematics:\n  ros__parameters: [1,\n')
+    for path, words in (
+        (tmp_path / 'does_not_exist.yaml', 'No such file'),
+        (not_yaml, 'not valid YAML'),
+        (wrong_section, 'has no section for prs3_kinematics'),
+    ):
+        proc = launch_once(domain, f'config:={path}', 'mock:=true')
+        text = proc.stdout + proc.stderr
+        assert proc.returncode != 0, text
+        assert 'refused, nothing started' in text and words in text, text
+        assert 'process started' not in text, text
+
+
+@pytest.mark.skipif(LAUNCH_MISSING is not None, reason=str(LAUNCH_MISSING))
+def test_ros2_launch_ends_with_an_error_when_the_node_refuses_its_configuration(tmp_path):
+    domain = domain_id(33)
+    config = tmp_path / 'typo.yaml'
+    config.write_text('/**/prs3_kinematics:\n  ros__parameters:\n    control_rate_hs: 100.0\n')
+    proc = launch_once(domain, f'config:={config}', 'mock:=true')
+    text = proc.stdout + proc.stderr
+    assert proc.returncode == 1, text
+    assert "did you mean 'control_rate_hz'?" in text, text
+    assert 'exited with code 2' in text, text
