@@ -39,7 +39,7 @@ KINDS = ('equivalent', 'speed only', 'inside the margin')
 
 def function_of(name: str, module: str) -> str:
     """``prs3_ros.tcp.xǁMachineǁforward__mutmut_5`` -> ``Machine.forward``."""
-    body = name[len(f'prs3_ros.{module}.') :]
+    body = name.removeprefix(f'prs3_ros.{module}.')
     body = re.sub(r'__mutmut_\d+$', '', body)
     if body.startswith('xǁ'):
         cls, _, meth = body[2:].partition('ǁ')

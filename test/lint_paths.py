@@ -17,12 +17,17 @@
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-LINTED = [REPO / name for name in ('prs3_ros', 'test', 'launch', 'bench', 'setup.py')]
+#: Folders that hold no source of ours: venvs, build and test output, mutation trees.
+SKIPPED = {'build', 'install', 'log', 'figures', 'mutants', 'mutation-report', 'node_modules'}
 
 
 def python_files() -> list[Path]:
-    """Return every Python file the linters check, sorted."""
-    files = []
-    for path in LINTED:
-        files.extend(sorted(path.rglob('*.py')) if path.is_dir() else [path])
-    return files
+    """Return every Python file of the repository, sorted (none in hidden or output folders)."""
+    return sorted(
+        path
+        for path in REPO.rglob('*.py')
+        if not any(
+            part.startswith('.') or part in SKIPPED or part.endswith('.egg-info')
+            for part in path.relative_to(REPO).parts[:-1]
+        )
+    )

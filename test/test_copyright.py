@@ -22,7 +22,7 @@ a copyright line and the Apache-2.0 header that package.xml and LICENSE declare.
 
 import re
 
-from lint_paths import LINTED, python_files, REPO
+from lint_paths import python_files, REPO
 import pytest
 
 APACHE_HEADER = (
@@ -78,4 +78,4 @@ def test_license_file_and_package_xml_agree():
 @pytest.mark.linter
 def test_ament_copyright():
     main = pytest.importorskip('ament_copyright.main').main
-    assert main(argv=[str(p) for p in LINTED]) == 0, 'Found errors'
+    assert main(argv=[str(p) for p in python_files()]) == 0, 'Found errors'

@@ -14,7 +14,7 @@
 
 """ROS's flake8 configuration (ament_flake8) over the package, tests, launch files, benches."""
 
-from lint_paths import LINTED
+from lint_paths import python_files
 import pytest
 
 
@@ -24,5 +24,5 @@ def test_flake8():
     main_with_errors = pytest.importorskip('ament_flake8.main').main_with_errors
     pytest.importorskip('flake8_quotes')  # ament_flake8's plugins come with rosdep, not pip
     pytest.importorskip('flake8_import_order')
-    rc, errors = main_with_errors(argv=[str(p) for p in LINTED])
+    rc, errors = main_with_errors(argv=[str(p) for p in python_files()])
     assert rc == 0, f'{len(errors)} code style errors / warnings:\n' + '\n'.join(errors)

@@ -14,7 +14,7 @@
 
 """Docstrings checked with ROS's pep257 convention (ament_pep257)."""
 
-from lint_paths import LINTED
+from lint_paths import python_files
 import pytest
 
 
@@ -22,5 +22,5 @@ import pytest
 @pytest.mark.pep257
 def test_pep257():
     main = pytest.importorskip('ament_pep257.main').main
-    rc = main(argv=[str(p) for p in LINTED])
+    rc = main(argv=[str(p) for p in python_files()])
     assert rc == 0, 'Found code style errors / warnings (printed above)'
