@@ -42,7 +42,15 @@ from ruckig import (
 from .config import MotionLimits
 from .kinematics import LimitError
 
-__all__ = ['PlanError', 'SliderState', 'SliderTrajectory', 'calculate', 'check_plannable']
+__all__ = [
+    'Extremum',
+    'PlanError',
+    'SliderState',
+    'SliderTrajectory',
+    'calculate',
+    'check_plannable',
+    'position_extrema',
+]
 
 #: Displacement, velocity and acceleration below which a joint counts as already at its target
 #: (SI).
@@ -109,6 +117,86 @@ def _calculate_once(otg: Ruckig, inp: InputParameter, dofs: int) -> Trajectory:
     if not math.isfinite(trajectory.duration):
         raise PlanError('ruckig returned a plan of non-finite duration', reason='ruckig')
     return trajectory
+
+
+@dataclass(frozen=True)
+class Extremum:
+    """The lowest and highest position of one joint along a plan, and when (s from its start)."""
+
+    lowest: float
+    t_lowest: float
+    highest: float
+    t_highest: float
+
+
+def position_extrema(
+    trajectory: Trajectory, *, velocity_interface: bool = False
+) -> list[Extremum]:
+    """
+    Return each joint's exact position range along a ruckig plan, from its jerk profiles.
+
+    ``velocity_interface``: the plan was made with ``ControlInterface.Velocity`` (its profiles
+    then end at their last phase's position; a position plan ends exactly on its target).
+
+    Not ruckig's own ``Trajectory.position_extrema``: community ruckig 0.19 gets it wrong for
+    plans from a moving state (pantor/ruckig #215, open; fixed in Pro only). On random plans of
+    the sliders from random velocities and accelerations it reported a range too narrow by up to
+    2.8 mm for a third of the joints (a plan overshooting the stroke passed the check), and for a
+    velocity-controlled stop a minimum of 0 (every stop near the stroke failed it). Here every
+    phase (the brake and acceleration pre-phases too) is a cubic ``p + v t + a t^2/2 + j t^3/6``
+    whose extremes lie at its ends or where its velocity is zero: exact to rounding.
+    """
+    out = []
+    for profile in trajectory.profiles[0]:  # state-to-state plans have one section
+        first = profile.brake.p[0] if profile.brake.duration > 0.0 else profile.p[0]
+        found = [first, 0.0, first, 0.0]
+        start = 0.0
+        for part in (profile.brake, profile.accel):  # each ends where the next part starts
+            if part.duration > 0.0:
+                for k in range(2):
+                    start = _cubic_extrema(
+                        part.p[k], part.v[k], part.a[k], part.j[k], part.t[k], start, found
+                    )
+        for k in range(7):
+            start = _cubic_extrema(
+                profile.p[k], profile.v[k], profile.a[k], profile.j[k], profile.t[k], start, found
+            )
+        # where the plan ends: a position plan's target (its last phase may end ulps off it);
+        # a velocity plan leaves pf unset
+        _note(profile.p[7] if velocity_interface else profile.pf, start, found)
+        end = trajectory.duration  # the phases' sum may exceed it by rounding
+        out.append(Extremum(found[0], min(found[1], end), found[2], min(found[3], end)))
+    return out
+
+
+def _note(x: float, t: float, found: list) -> None:
+    if x < found[0]:
+        found[0], found[1] = x, t
+    if x > found[2]:
+        found[2], found[3] = x, t
+
+
+#: A velocity zero this close to a phase's end (s) is that end, whose state ruckig stores exactly.
+_PHASE_END_S = 1e-9
+
+
+def _cubic_extrema(p: float, v: float, a: float, j: float, duration: float, start, found):
+    """Widen ``found`` by one phase (its start and its inner extremes); return its end time."""
+    if duration <= 0.0:
+        return start
+    _note(p, start, found)
+    times = []
+    if j != 0.0:  # where v + a t + j t^2 / 2 = 0
+        disc = a * a - 2.0 * j * v
+        if disc >= 0.0:
+            root = math.sqrt(disc)
+            times += [(-a + root) / j, (-a - root) / j]
+    elif a != 0.0:
+        times.append(-v / a)
+    for t in times:
+        if _PHASE_END_S < t < duration - _PHASE_END_S:
+            _note(p + t * (v + t * (0.5 * a + t * j / 6.0)), start + t, found)
+    return start + duration
 
 
 def check_plannable(limits: MotionLimits, bounds) -> None:
@@ -251,25 +339,25 @@ class SliderTrajectory:
         return calculate(self._otg, inp, self.dofs)
 
     def _check_stroke(self, trajectory: Trajectory) -> None:
-        for i, ext in enumerate(trajectory.position_extrema):
+        for i, ext in enumerate(position_extrema(trajectory)):
             lo, hi = self.bounds[i]
             label, unit = self.bound_labels[i], self.units[i]
-            if ext.min < lo - 1e-12:
+            if ext.lowest < lo - 1e-12:
                 raise PlanError(
-                    f'{self.names[i]} trajectory reaches {ext.min:.6g} {unit} below {label} min '
-                    f'{lo:.6g} {unit} (overshoot at t = {ext.t_min:.3f} s)',
+                    f'{self.names[i]} trajectory reaches {ext.lowest:.6g} {unit} below '
+                    f'{label} min {lo:.6g} {unit} (overshoot at t = {ext.t_lowest:.3f} s)',
                     reason='stroke',
                     leg=i + 1,
-                    value=ext.min,
+                    value=ext.lowest,
                     bound=lo,
                 )
-            if ext.max > hi + 1e-12:
+            if ext.highest > hi + 1e-12:
                 raise PlanError(
-                    f'{self.names[i]} trajectory reaches {ext.max:.6g} {unit} above {label} max '
-                    f'{hi:.6g} {unit} (overshoot at t = {ext.t_max:.3f} s)',
+                    f'{self.names[i]} trajectory reaches {ext.highest:.6g} {unit} above '
+                    f'{label} max {hi:.6g} {unit} (overshoot at t = {ext.t_highest:.3f} s)',
                     reason='stroke',
                     leg=i + 1,
-                    value=ext.max,
+                    value=ext.highest,
                     bound=hi,
                 )
 

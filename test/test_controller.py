@@ -176,8 +176,7 @@ def test_an_overshoot_of_micrometres_is_refused(side):
         inp.max_acceleration = [LIMITS.max_acceleration[k]]
         inp.max_jerk = [LIMITS.max_jerk[k]]
         assert otg.calculate(inp, traj) == Result.Working
-        ext = traj.position_extrema[0]
-        return ext.max if side > 0 else ext.min
+        return traj.at_time(traj.duration)[0][0]  # from 0 at constant sign of velocity
 
     stop = [stopping_distance(k) for k in range(3)]
     # the goal: all sliders 0.5 mm inside the end (zero tilt: every slider at the same place)

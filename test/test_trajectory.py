@@ -21,6 +21,7 @@ sample arithmetic.
 """
 
 import math
+import random
 
 from prs3_ros import trajectory as trajectory_module
 from prs3_ros.config import MotionLimits
@@ -28,11 +29,12 @@ from prs3_ros.trajectory import (
     calculate,
     check_plannable,
     PlanError,
+    position_extrema,
     SliderState,
     SliderTrajectory,
 )
 import pytest
-from ruckig import InputParameter, Result, Ruckig, Trajectory
+from ruckig import ControlInterface, InputParameter, Result, Ruckig, Synchronization, Trajectory
 
 LIMITS = MotionLimits((0.1,) * 3, (1.0,) * 3, (20.0,) * 3)
 STROKE = (0.105, 0.195)
@@ -265,9 +267,9 @@ def test_a_joint_at_its_target_to_the_snap_tolerance_is_put_there_without_motion
 def test_the_stroke_tolerance_is_1e_12_inclusive_at_both_ends():
     # lo - 1e-12 and hi + 1e-12 are exactly 0.0 and 2e-12 here, and so is each plan's extremum
     traj = new(bounds=(1e-12, 0.1), start=(0.01,) * 3)
-    assert min(e.min for e in traj.preview((0.0,) * 3).position_extrema) == 0.0
+    assert min(e.lowest for e in position_extrema(traj.preview((0.0,) * 3))) == 0.0
     traj = new(bounds=(-0.1, 1e-12), start=(0.0,) * 3)
-    assert max(e.max for e in traj.preview((2e-12,) * 3).position_extrema) == 2e-12
+    assert max(e.highest for e in position_extrema(traj.preview((2e-12,) * 3))) == 2e-12
     with pytest.raises(PlanError) as err:
         traj.preview((4e-12, 0.0, 0.0))
     assert err.value.reason == 'stroke' and err.value.leg == 1
@@ -339,3 +341,70 @@ def test_sample_covers_the_rest_of_the_plan_or_the_horizon():
     # less than a period left: one sample, at the end
     traj.step(rest - 0.004)
     assert [t for t, _ in traj.sample(0.01)] == [pytest.approx(0.004, abs=1e-12)]
+
+
+# ---------------------------------------------------------------- position extrema
+def random_plan(rng, interface, sync):
+    """Return a 3-joint ruckig plan from a random moving state inside the stroke."""
+    otg, inp = Ruckig(3), InputParameter(3)
+    inp.synchronization = sync
+    inp.current_position = [rng.uniform(*STROKE) for _ in range(3)]
+    inp.current_velocity = [rng.uniform(-0.1, 0.1) for _ in range(3)]
+    inp.current_acceleration = [rng.uniform(-1.0, 1.0) for _ in range(3)]
+    if interface == 'velocity':
+        inp.control_interface = ControlInterface.Velocity
+        inp.target_velocity = [0.0] * 3
+    else:
+        inp.target_position = [rng.uniform(*STROKE) for _ in range(3)]
+    inp.max_velocity, inp.max_acceleration, inp.max_jerk = [0.1] * 3, [1.0] * 3, [20.0] * 3
+    return calculate(otg, inp, 3)
+
+
+@pytest.mark.parametrize('interface', ['position', 'velocity'])
+@pytest.mark.parametrize('sync', [Synchronization.Time, Synchronization.Phase, Synchronization.No])
+def test_position_extrema_hold_every_point_of_the_plan_and_are_reached(interface, sync):
+    """Every sampled position lies in the range, and each end of the range is a real point."""
+    rng = random.Random(17)
+    for _ in range(60):
+        traj = random_plan(rng, interface, sync)
+        extrema = position_extrema(traj, velocity_interface=interface == 'velocity')
+        samples = [traj.at_time(traj.duration * k / 400)[0] for k in range(401)]
+        for i, ext in enumerate(extrema):
+            assert ext.lowest <= min(p[i] for p in samples) + 1e-15
+            assert ext.highest >= max(p[i] for p in samples) - 1e-15
+            assert 0.0 <= ext.t_lowest <= traj.duration and 0.0 <= ext.t_highest <= traj.duration
+            assert traj.at_time(ext.t_lowest)[0][i] == pytest.approx(ext.lowest, abs=1e-12)
+            assert traj.at_time(ext.t_highest)[0][i] == pytest.approx(ext.highest, abs=1e-12)
+
+
+def test_ruckigs_own_extrema_are_wrong_where_ours_are_exact():
+    """Why the stroke checks do not use Trajectory.position_extrema (pantor/ruckig #215)."""
+    otg, inp = Ruckig(3), InputParameter(3)
+    inp.current_position = [0.173, 0.174, 0.189]
+    inp.current_velocity = [0.02, 0.07, 0.1]
+    inp.target_position = [0.150, 0.144, 0.148]
+    inp.max_velocity, inp.max_acceleration, inp.max_jerk = [0.1] * 3, [1.0] * 3, [20.0] * 3
+    traj = calculate(otg, inp, 3)
+    peak = max(traj.at_time(traj.duration * k / 20000)[0][2] for k in range(20001))
+    assert traj.position_extrema[2].max < 0.1936  # ruckig's: inside a 0.195 m stroke
+    assert peak > 0.1963  # the plan: 1.4 mm beyond it
+    assert position_extrema(traj)[2].highest == pytest.approx(peak, abs=1e-9)
+    # a velocity-controlled stop from 0.15 m: ruckig says its minimum is 0
+    stop, trajectory = InputParameter(1), Trajectory(1)
+    stop.control_interface = ControlInterface.Velocity
+    stop.current_position, stop.current_velocity = [0.15], [0.05]
+    stop.target_velocity = [0.0]
+    stop.max_velocity, stop.max_acceleration, stop.max_jerk = [0.1], [1.0], [20.0]
+    assert Ruckig(1).calculate(stop, trajectory) == Result.Working
+    assert trajectory.position_extrema[0].min == 0.0
+    assert position_extrema(trajectory, velocity_interface=True)[0].lowest == 0.15
+
+
+def test_a_plan_ruckig_calls_inside_the_stroke_but_that_overshoots_it_is_refused():
+    traj = new(start=(0.173, 0.174, 0.189))
+    traj.reset((0.173, 0.174, 0.189), velocity=(0.02, 0.07, 0.1))
+    with pytest.raises(PlanError) as err:
+        traj.plan((0.150, 0.144, 0.148))
+    assert err.value.reason == 'stroke' and err.value.leg == 3
+    assert err.value.value == pytest.approx(0.1963958, abs=1e-6)
+    assert not traj.moving  # nothing started
