@@ -170,7 +170,9 @@ class ControllerBase:
         if tracking not in ('stream', 'point'):
             raise ValueError(f"tracking must be 'stream' or 'point', got {tracking!r}")
         self.tracking = tracking
-        self.tracker = StreamTracker(limits, bounds, cycle_time_s=cycle_time_s, settings=stream)
+        self.tracker = StreamTracker(
+            limits, bounds, cycle_time_s=cycle_time_s, settings=stream, names=self.joints.names
+        )
         self._final_target: tuple[float, ...] | None = None
         self._clock = 0.0
         self._clock_given: float | None = None  # the last time a caller gave
@@ -268,6 +270,9 @@ class ControllerBase:
             'stream_extrapolation_age_s': (now - ref.newest_t) if ref.newest is not None else 0.0,
             'stream_steps': t.steps,
             'stream_brakes': t.brakes,
+            'stream_brakes_limits': t.brake_causes['limits'],
+            'stream_brakes_stroke': t.brake_causes['stroke'],
+            'stream_last_brake': '' if t.last_brake is None else ': '.join(t.last_brake),
             'stream_ends': t.stream_ends,
             'stream_fallbacks': t.fallbacks,
         }

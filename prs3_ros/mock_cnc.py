@@ -23,6 +23,10 @@ Patterns (all SI units), each goal stamped with the time its tilt belongs to:
   ``--period-s``), starting from rest over ``--ramp-s`` as a CNC's interpolator would.
 * ``random``: a random walk inside the reachable workspace (checked with the kinematics), seeded.
 
+A CNC program moves to where a contour starts before it follows it: so does the mock. Its first
+goal is the pattern's start, alone; the pattern begins ``--approach-s`` later, from rest there
+(``0``: at once, for a head already at the start; the step pattern has no approach).
+
 With a head_xy configuration (``axes: head_xy``) the goals are tool-tip goals on ``tool_goal`` in
 the machine frame: the tip held at ``--tip`` (default: under the head at home) while the tool axis
 follows the pattern, the classic RTCP check. With ``--malformed-every N`` every N-th message is
@@ -90,6 +94,22 @@ def random_walk(
         yield psi, theta
 
 
+def pattern_start(args: argparse.Namespace) -> tuple[float, float]:
+    """Return the tilt a circle or random pattern starts at (where the mock's approach goes)."""
+    if args.pattern == 'circle':
+        return circle(0.0, args.amplitude_rad, args.period_s, args.ramp_s)
+    return 0.0, 0.0  # the random walk starts at zero tilt
+
+
+def pattern_value(
+    args: argparse.Namespace, t: float, walk: Iterator[tuple[float, float]]
+) -> tuple[float, float]:
+    """Return the circle's tilt at pattern time ``t`` (s), or the random walk's next one."""
+    if args.pattern == 'circle':
+        return circle(t, args.amplitude_rad, args.period_s, args.ramp_s)
+    return next(walk)
+
+
 def malformed(kind: str, good: PoseStamped, mech: Mechanism) -> PoseStamped:
     """Return a broken copy of ``good`` of the named kind."""
     msg = PoseStamped()
@@ -150,6 +170,7 @@ class MockCnc(Node):
         )
         self.sent = 0
         self.t0 = None
+        self.approach_until = None  # clock time the pattern starts at, once the approach is sent
         self.walk = random_walk(mech, seed=args.seed, step_rad=args.step_rad, z=self.z)
         period = args.hold_s if args.pattern == 'step' else 1.0 / args.rate_hz
         self.timer = self.create_timer(period, self.tick)
@@ -157,25 +178,34 @@ class MockCnc(Node):
 
     def tick(self) -> None:
         now = self.get_clock().now()
+        a = self.args
         if self.t0 is None:
-            if self.pub.get_subscription_count() < self.args.wait_for_subscriber:
+            if self.pub.get_subscription_count() < a.wait_for_subscriber:
                 return
+            if a.pattern != 'step' and a.approach_s > 0.0:
+                if self.approach_until is None:  # the pattern's start, alone, planned to rest
+                    self.approach_until = now.nanoseconds + round(a.approach_s * 1e9)
+                    self._publish(*pattern_start(a), now)
+                    return
+                if now.nanoseconds < self.approach_until:
+                    return
             self.t0 = now
         t = (now - self.t0).nanoseconds * 1e-9
-        if self.args.duration_s > 0 and t > self.args.duration_s:
+        if a.duration_s > 0 and t > a.duration_s:
             self.done = True
             return
-        a = self.args
         if a.pattern == 'step':
             sign = -1.0 if self.sent % 2 else 1.0
             psi, theta = sign * a.psi, sign * a.theta
             if a.once and self.sent:
                 self.done = True
                 return
-        elif a.pattern == 'circle':
-            psi, theta = circle(t, a.amplitude_rad, a.period_s, a.ramp_s)
         else:
-            psi, theta = next(self.walk)
+            psi, theta = pattern_value(a, t, self.walk)
+        self._publish(psi, theta, now)
+
+    def _publish(self, psi: float, theta: float, now) -> None:
+        a = self.args
         if self.machine is not None:
             msg = pose_msg(
                 self.tip,
@@ -226,6 +256,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar=('X', 'Y', 'Z'),
         help='head_xy: tool tip to hold in the machine frame [m]',
+    )
+    p.add_argument(
+        '--approach-s',
+        type=float,
+        default=1.0,
+        help='circle, random: the first goal is the start, alone; the pattern begins this much '
+        'later, from rest there (0: at once)',
     )
     p.add_argument('--hold-s', type=float, default=2.0, help='time between step goals [s]')
     p.add_argument('--once', action='store_true', help='step: send one goal only')

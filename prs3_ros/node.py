@@ -1023,18 +1023,18 @@ class Prs3Node(Node):
         values.update(ctl.stream_status((now_ns - self._t0_ns) * 1e-9))
         values['stamp_fallbacks'] = self.stamp_fallbacks
         brakes = ctl.tracker.brakes
+        cause, why = ctl.tracker.last_brake or ('', '')
+        braked = (
+            f'stream braked, {why} ({brakes} times)'
+            if cause == 'limits'
+            else f'stream braked to stay inside the stroke, {why} ({brakes} times): without '
+            'look-ahead a stream running into the stroke end is stopped short'
+        )
         if brakes != self._last_brakes:
             self._last_brakes, self._brake_seen_at = brakes, now
-            self.get_logger().warning(
-                f'stream braked ({brakes} so far): it would not have stopped inside the stroke',
-                throttle_duration_sec=1.0,
-            )
+            self.get_logger().warning(braked, throttle_duration_sec=1.0)
         if now - self._brake_seen_at < REJECTION_HOLD_S and level == DiagnosticStatus.OK:
-            level = DiagnosticStatus.WARN
-            message = (
-                f'stream braked to stay inside the stroke ({brakes} times): without '
-                'look-ahead a stream running into the stroke end is stopped short'
-            )
+            level, message = DiagnosticStatus.WARN, braked
         stamp = self._stamp_problem
         if (
             stamp is not None

@@ -58,7 +58,13 @@ from typing import Sequence
 from ruckig import ControlInterface, InputParameter, Ruckig, Synchronization
 
 from .config import MotionLimits
-from .trajectory import calculate, PlanError, SliderState, SliderTrajectory
+from .trajectory import (
+    calculate,
+    PlanError,
+    position_extrema,
+    SliderState,
+    SliderTrajectory,
+)
 
 __all__ = ['StreamReference', 'StreamSettings', 'StreamTracker']
 
@@ -69,6 +75,11 @@ LINEAR_JERK_FRACTION = 0.5
 #: Setpoint noise may move the commanded jerk by at most this fraction of the jerk limit (one
 #: standard error's worth): it caps the loop's bandwidth and the jerk estimate's gain.
 NOISE_JERK_FRACTION = 0.03
+#: The noise cap never takes the loop's bandwidth below this (Hz; below ``bandwidth_hz`` where
+#: that is lower): a slower loop no longer pulls the command back onto the stream. On the mock's
+#: random walk (4 mrad a goal) the cap had reached 0.2 Hz and the head drifted 46 mm off the
+#: stream, to the stroke; at 1 Hz it stays within 12 mm of it, in every limit.
+MIN_LOOP_BANDWIDTH_HZ = 1.0
 
 
 @dataclass(frozen=True)
@@ -345,6 +356,7 @@ class StreamTracker:
     :param bounds: per-joint ``(min, max)`` the head must always be able to stop inside.
     :param cycle_time_s: the control period: the commanded motion advances by it each step.
     :param settings: the stream parameters.
+    :param names: the joints' names, for what :attr:`last_brake` says.
     """
 
     def __init__(
@@ -354,8 +366,14 @@ class StreamTracker:
         *,
         cycle_time_s: float,
         settings: StreamSettings | None = None,
+        names: Sequence[str] | None = None,
     ) -> None:
         self.dofs = limits.dofs
+        self.names = (
+            tuple(names)
+            if names is not None
+            else tuple(f'joint {i + 1}' for i in range(self.dofs))
+        )
         self.settings = settings or StreamSettings()
         self.reference = StreamReference(
             self.dofs,
@@ -385,6 +403,12 @@ class StreamTracker:
         self.state: SliderState | None = None
         self.steps = 0
         self.brakes = 0
+        #: brakes by cause: ``'limits'`` (no command within the velocity, acceleration and jerk
+        #: limits follows the reference) and ``'stroke'`` (the head could not stop inside a bound)
+        self.brake_causes = {'limits': 0, 'stroke': 0}
+        #: ``(cause, what failed)`` of the latest brake, None before one
+        self.last_brake: tuple[str, str] | None = None
+        self._why = ''  # what made the latest candidate fail
         self.stream_ends = 0
         self.fallbacks = 0
         self.linear_cycles = 0
@@ -460,7 +484,7 @@ class StreamTracker:
 
         The largest ``w`` (bisection, on ``w^3 s0 + 3 w^2 s1 + 3 w s2``, the jerk the linear law
         answers one standard error of the fit with) that keeps that jerk within
-        :data:`NOISE_JERK_FRACTION` of the limit.
+        :data:`NOISE_JERK_FRACTION` of the limit, but not below :data:`MIN_LOOP_BANDWIDTH_HZ`.
         """
         w_max = 2.0 * math.pi * self.settings.bandwidth_hz
         out = []
@@ -477,7 +501,7 @@ class StreamTracker:
             for _ in range(30):
                 mid = 0.5 * (lo + hi)
                 lo, hi = (mid, hi) if jerk(mid) <= target else (lo, mid)
-            out.append(max(lo, 1e-3 * w_max))
+            out.append(max(lo, min(w_max, 2.0 * math.pi * MIN_LOOP_BANDWIDTH_HZ)))
         return out
 
     def engage(self, state: SliderState, t: float | None = None) -> None:
@@ -530,8 +554,13 @@ class StreamTracker:
             candidate = self._track(now - k * dt - self.settings.delay_s, candidate, dt)
             if candidate is None:
                 break
-        if candidate is None or not self._stoppable(candidate):
+        cause = 'limits' if candidate is None else None
+        if cause is None and not self._stoppable(candidate):
+            cause = 'stroke'
+        if cause is not None:
             self.brakes += 1
+            self.brake_causes[cause] += 1
+            self.last_brake = (cause, self._why)
             self._brake.reset(s.position, s.velocity, s.acceleration)
             self._brake.hold()
             candidate = self._brake.step(elapsed)
@@ -645,12 +674,17 @@ class StreamTracker:
         inp.max_jerk = list(lim.max_jerk)
         try:
             pos, vel, acc = calculate(self._otg, inp, self.dofs).at_time(dt)
-        except PlanError:
+        except PlanError as exc:
+            self._why = f'no plan towards the stream: {exc}'
             return None
-        for v, a, v_max, a_max, j_max in zip(
-            vel, acc, lim.max_velocity, lim.max_acceleration, lim.max_jerk
+        for name, v, a, v_max, a_max, j_max in zip(
+            self.names, vel, acc, lim.max_velocity, lim.max_acceleration, lim.max_jerk
         ):
             if not viable(v, a, v_max, a_max, j_max):  # ruckig keeps a viable state viable
+                self._why = (
+                    f'{name} cannot follow the stream within its limits (velocity {v:.4g} of '
+                    f'{v_max:.4g}, acceleration {a:.4g} of {a_max:.4g})'
+                )
                 return None
         return SliderState(tuple(pos), tuple(vel), tuple(acc))
 
@@ -664,6 +698,7 @@ class StreamTracker:
             peak = v + a * a / (2.0 * j)  # a bound on the stop's distance, cheap
             reach = peak * (abs(a) / j + peak / amax + amax / j)
             if not lo <= s.position[i] <= hi:
+                self._why = f'{self.names[i]} at {s.position[i]:.6g} outside [{lo:.6g}, {hi:.6g}]'
                 return False
             if s.position[i] - reach < lo or s.position[i] + reach > hi:
                 near = True
@@ -675,9 +710,16 @@ class StreamTracker:
         stop.current_acceleration = list(s.acceleration)
         try:
             plan = calculate(self._otg, stop, self.dofs)
-        except PlanError:
+        except PlanError as exc:
+            self._why = f'no stop could be planned: {exc}'
             return False
-        return all(
-            lo <= ext.min and ext.max <= hi
-            for ext, (lo, hi) in zip(plan.position_extrema, self.bounds)
-        )
+        for name, ext, (lo, hi) in zip(
+            self.names, position_extrema(plan, velocity_interface=True), self.bounds
+        ):
+            if not (lo <= ext.lowest and ext.highest <= hi):
+                self._why = (
+                    f'{name} would stop at {ext.lowest if ext.lowest < lo else ext.highest:.6g}, '
+                    f'outside [{lo:.6g}, {hi:.6g}]'
+                )
+                return False
+        return True

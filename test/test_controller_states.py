@@ -72,6 +72,9 @@ def test_stream_status_of_an_idle_controller():
         'stream_extrapolation_age_s': 0.0,
         'stream_steps': 0,
         'stream_brakes': 0,
+        'stream_brakes_limits': 0,
+        'stream_brakes_stroke': 0,
+        'stream_last_brake': '',
         'stream_ends': 0,
         'stream_fallbacks': 0,
     }
@@ -582,7 +585,12 @@ def test_a_stream_that_runs_into_the_stroke_brakes_once_and_stays_inside():
             now += DT
         t += 0.01
     assert max(positions) <= hi
-    assert ctl.stream_status()['stream_brakes'] == 1
+    status = ctl.stream_status()
+    assert status['stream_brakes'] == 1 and status['stream_brakes_stroke'] == 1
+    cause, why = ctl.tracker.last_brake
+    # the fastest stop from the candidate would have passed the top of the stroke
+    assert cause == 'stroke' and why.startswith('leg ') and 'would stop at 0.195' in why, why
+    assert why.endswith(f'outside [{MECH.stroke[0]:.6g}, {hi:.6g}]')
     out = settle(ctl)
     assert out.state.position == pytest.approx((hi - 1e-4,) * 3, abs=1e-12)
 

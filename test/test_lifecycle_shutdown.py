@@ -112,9 +112,7 @@ def one_round(domain: int) -> tuple[list, list, bool]:
                 )
             )
             time.sleep(0.005)
-            return bool(errors) or (
-                len(commands) > 50 and max(map(abs, commands[-1][2])) > 0.01
-            )
+            return bool(errors) or (len(commands) > 50 and max(map(abs, commands[-1][2])) > 0.01)
 
         wait(streamed_and_moving, 30.0, 'the head moving with the stream')
         success = change(Transition.TRANSITION_ACTIVE_SHUTDOWN)
@@ -147,4 +145,5 @@ def test_a_shutdown_from_active_while_moving_brakes_to_rest_and_never_fails():
         assert max(map(abs, commands[-1][2])) == 0.0, f'round {k}: {commands[-1]}'
         moving = [i for i, c in enumerate(commands) if max(map(abs, c[2])) > 0.01]
         assert moving and moving[-1] < len(commands) - 1
-        assert_command_limits(commands[moving[0]:], LIMITS, [MECH.stroke] * 3)
+        first = moving[0]
+        assert_command_limits(commands[first:], LIMITS, [MECH.stroke] * 3)
