@@ -24,6 +24,11 @@ platform). Errors are the max over 500 random held-out poses inside the measured
 the tilt range) and 200 beyond it (90-100 %), of the forward kinematics (Mechanism.forward_solve)
 of the calibrated and of the nominal head against the as-built one at the same slider readings.
 Time: the fit, and as a ratio to one sweep of Mechanism.forward_solve over the 60 samples.
+
+Blunders (PM I, pose): the same set-up with a 1 mm blunder placed in one fit sample and one
+validation sample (the default split, validation fraction 0.2): the lines each split flags, the
+validation error without and with its blunder, and the calibrated head against the as-built one
+for the Cauchy fit and for plain least squares.
 """
 
 from __future__ import annotations
@@ -75,6 +80,27 @@ def run(name, nominal, kind, seed):
     return out
 
 
+def run_blunders(nominal, seed):
+    rng = np.random.default_rng(seed)
+    _, truth = cal.perturbed(nominal, rng)
+    plan = cal.plan(nominal, 60, seed=seed)
+    samples = cal.measure(truth, plan.d, rng)
+    train_i, val_i = cal.split(len(samples), 0.2, seed=0)
+    placed = [int(train_i[seed % len(train_i)]), int(val_i[seed % len(val_i)])]
+    for k in placed:
+        direction = rng.normal(size=3)
+        samples.position[k] += 1e-3 * direction / np.linalg.norm(direction)
+    poses = cal.workspace(nominal, 500, rng, tilt_fraction=(0.0, 0.9))
+    d = np.array([nominal.inverse(*p) for p in poses])
+    out = {'placed': [int(samples.lines[k]) for k in placed]}
+    for loss in ('cauchy', 'linear'):
+        result = cal.fit(nominal, samples, loss=loss, validation_fraction=0.2, seed=0)
+        out[loss] = cal.prediction_errors(result.mechanism, truth, d, guesses=poses)[0]
+        if loss == 'cauchy':
+            out['fit'] = result
+    return out
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     p.add_argument('--seeds', type=int, default=3)
@@ -107,6 +133,25 @@ def main() -> int:
                     f' {r["plan_s"]:.1f} | {r["fit_s"]:.2f} |'
                     f' {r["fit_sweeps"]:.0f} |'
                 )
+    print()
+    print(
+        '| PM I, 1 mm blunders | placed on lines (fit, validation) | flagged: fit / validation '
+        '| validation without blunders, RMS / max um | with them | calibrated vs as-built max um '
+        '| plain least squares |'
+    )
+    print('|---|---|---|---|---|---|---|')
+    for seed in range(1, args.seeds + 1):
+        r = run_blunders(heads[0][1], seed)
+        head = r['fit'].headline()
+        clean, raw = head['calibrated'], head['calibrated_all']
+        print(
+            f'| seed {seed} | {r["placed"][0]}, {r["placed"][1]} |'
+            f' {r["fit"].outliers} / {r["fit"].validation_outliers} |'
+            f' {clean["position_rms_m"] * 1e6:.2f} / {clean["position_max_m"] * 1e6:.2f}'
+            f' ({head["samples"]} of {head["samples"] + head["excluded"]}) |'
+            f' {raw["position_rms_m"] * 1e6:.1f} / {raw["position_max_m"] * 1e6:.1f} |'
+            f' {r["cauchy"] * 1e6:.2f} | {r["linear"] * 1e6:.1f} |'
+        )
     return 0
 
 

@@ -12,16 +12,11 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-r"""
-``prs3-calibrate``: identify the as-built head from measurements (see :mod:`prs3_ros.calibration`).
+"""
+The ``prs3-calibrate`` command: identify the as-built head from measurements.
 
-    prs3-calibrate plan --config config/pm1.yaml --count 60 --out poses.csv
-    prs3-calibrate simulate --config config/pm1.yaml --poses poses.csv --out samples.csv \\
-        --truth-out as_built.yaml                     # a synthetic as-built head, to try it
-    prs3-calibrate fit samples.csv --config config/pm1.yaml --out calibrated.yaml
-    prs3-calibrate compare calibrated.yaml as_built.yaml   # two heads' poses, 500 random poses
-
-Exit code 0, or 2 with a one-line reason for a bad file or option.
+The method is :mod:`prs3_ros.calibration`'s; this module reads and writes the files and formats
+the reports. ``prs3-calibrate --help`` shows :data:`DESCRIPTION`, plain text.
 """
 
 from __future__ import annotations
@@ -47,6 +42,21 @@ from .config import (
 )
 
 EXIT_BAD_INPUT = 2
+
+#: What ``prs3-calibrate --help`` says before the commands (plain text: argparse prints it as is).
+DESCRIPTION = """\
+Identify the as-built head from measurements and write a config the node loads unchanged.
+
+  prs3-calibrate plan --config config/pm1.yaml --count 60 --out poses.csv
+  prs3-calibrate simulate --config config/pm1.yaml --poses poses.csv --out samples.csv \\
+      --truth-out as_built.yaml                  # a synthetic as-built head, to try it
+  prs3-calibrate fit samples.csv --config config/pm1.yaml --out calibrated.yaml
+  prs3-calibrate compare calibrated.yaml as_built.yaml   # two heads' poses, 500 random poses
+
+The fit screens both the fit and the validation samples for blunders and reports them by line;
+its headline is the validation error without them. Exit code 0, or 2 with a one-line reason for
+a bad file or option.
+"""
 
 
 def _unflatten(flat: Mapping[str, Any]) -> dict:
@@ -111,32 +121,96 @@ def _um(v: float) -> str:
     return f'{v * 1e6:9.2f}'
 
 
+_QUANTITIES = (('position', 'm', 'um'), ('angle', 'rad', 'urad'), ('tip', 'm', 'um'))
+
+
+def _figures(block: Mapping[str, Any]) -> str:
+    """Return 'position 8.21 / 12.42 um, angle ...' (RMS / max) of an error block."""
+    return ', '.join(
+        f'{what} {block[f"{what}_rms_{unit}"] * 1e6:.2f} / '
+        f'{block[f"{what}_max_{unit}"] * 1e6:.2f} {shown}'
+        for what, unit, shown in _QUANTITIES
+        if f'{what}_rms_{unit}' in block
+    )
+
+
+def _lines(lines: Sequence[int]) -> str:
+    return ('line ' if len(lines) == 1 else 'lines ') + ', '.join(str(v) for v in lines)
+
+
+def format_headline(result: cal.Fit) -> list[str]:
+    """
+    Return the lines to judge a fit by: the blunders of both splits, the headline, warnings.
+
+    The headline is the validation error without the validation blunders, the number excluded
+    beside it and the figure with them after it (the fit split's, said so, without validation).
+    """
+    head = result.headline()
+    train, val = result.train, result.validation
+    limit = result.threshold * result.residual_scale
+    rule = (
+        f'blunders (RMS residual beyond {result.threshold:g} residual scales = '
+        f'{limit:.2f} x the stated noise)'
+    )
+    parts = [
+        f'fit {train["excluded"]} of {train["samples"]}'
+        + (f' ({_lines(train["excluded_lines"])})' if train['excluded'] else '')
+    ]
+    if val:
+        parts.append(
+            f'validation {val["excluded"]} of {val["samples"]}'
+            + (f' ({_lines(val["excluded_lines"])})' if val['excluded'] else '')
+        )
+    out = [f'{rule}: ' + ', '.join(parts)]
+    name = head['split'] if head['split'] == 'validation' else 'fit (no validation split)'
+    total = head['samples'] + head['excluded']
+    if head['excluded'] == 0:
+        counted = f'{total} samples, none excluded'
+    else:
+        noun = 'blunder' if head['excluded'] == 1 else 'blunders'
+        counted = (
+            f'{head["samples"]} of {total} samples, {head["excluded"]} {noun} excluded: '
+            f'{_lines(head["excluded_lines"])}'
+        )
+    if head['calibrated'] is None:
+        out.append(f'{name} ({counted}): no sample left to judge the fit by')
+    else:
+        out.append(f'{name} error ({counted}): {_figures(head["calibrated"])} (RMS / max)')
+    if head['excluded']:
+        with_them = 'it' if head['excluded'] == 1 else 'them'
+        out.append(f'  with {with_them}: {_figures(head["calibrated_all"])}')
+    out.extend(f'WARN: {w}' for w in result.warnings)
+    return out
+
+
 def format_fit(result: cal.Fit, samples: int) -> str:
     rep = result.report()
     lines = []
     n_val = len(result.validation_lines)
     lines.append(
         f'{samples} samples: {samples - n_val} fitted, {n_val} for validation; loss '
-        f'{result.loss}, {len(result.outliers)} outlier(s)'
-        + (f' on line(s) {result.outliers}' if result.outliers else '')
-        + f'; {result.iterations} iterations, {result.seconds:.2f} s'
+        f'{result.loss}; {result.iterations} iterations, {result.seconds:.2f} s'
     )
-    lines.append('errors (um, urad)               nominal RMS / max        calibrated RMS / max')
-    parts = [('fit', rep['train'], ''), ('validation', rep['validation'], '')]
-    if 'calibrated_inliers' in rep['train']:
-        parts.insert(1, ('fit, inliers', rep['train'], '_inliers'))
-    for label, block, suffix in parts:
+    lines.extend(format_headline(result))
+    lines.append(f'{"errors (um, urad)":36}{"nominal RMS / max":>20}{"calibrated RMS / max":>24}')
+    parts = [('fit', rep['train']), ('validation', rep['validation'])]
+    for name, block in parts:
         if not block:
             continue
-        for what, unit in (('position', 'm'), ('angle', 'rad'), ('tip', 'm')):
-            if f'{what}_rms_{unit}' not in block['nominal']:
-                continue
+        rows = [('', 'all')]
+        if block['excluded'] and block['calibrated_inliers'] is not None:
+            rows.append(('_inliers', 'no blunders'))
+        for suffix, which in rows:
+            label = f'{name}, {which}' if len(rows) > 1 else name
             a, b = block['nominal' + suffix], block['calibrated' + suffix]
-            lines.append(
-                f'  {label:13} {what:9}'
-                f'{_um(a[f"{what}_rms_{unit}"])} /{_um(a[f"{what}_max_{unit}"])}    '
-                f'{_um(b[f"{what}_rms_{unit}"])} /{_um(b[f"{what}_max_{unit}"])}'
-            )
+            for what, unit, _ in _QUANTITIES:
+                if f'{what}_rms_{unit}' not in a:
+                    continue
+                lines.append(
+                    f'  {label:24} {what:9}'
+                    f'{_um(a[f"{what}_rms_{unit}"])} /{_um(a[f"{what}_max_{unit}"])}    '
+                    f'{_um(b[f"{what}_rms_{unit}"])} /{_um(b[f"{what}_max_{unit}"])}'
+                )
     lines.append(
         f'identifiable combinations: {result.identifiable} of {cal.N_PARAMS} '
         f'(angles scaled by {result.model.length_scale * 1e3:.1f} mm/rad)'
@@ -165,6 +239,7 @@ def cmd_fit(args) -> int:
         max_std_m=args.max_std_m,
         validation_fraction=args.validation_fraction,
         seed=args.seed,
+        max_excluded_fraction=args.max_excluded_fraction,
     )
     if args.out:
         write_config(
@@ -220,10 +295,13 @@ def cmd_simulate(args) -> int:
     noise = cal.Noise(args.sigma_position_m, args.sigma_angle_rad)
     tool = _tool(args, settings) if args.tip else None
     samples = cal.measure(truth, d, rng, noise=noise, tool=tool)
+    spoiled = {}
     for k in rng.choice(len(d), min(args.outliers, len(d)), replace=False):
-        (samples.position if samples.is_pose[k] else samples.tip)[k] += 1e-3 * rng.normal(size=3)
+        blunder = 1e-3 * rng.normal(size=3)
+        (samples.position if samples.is_pose[k] else samples.tip)[k] += blunder
+        # the line write_samples gives sample k (the header is line 1)
+        spoiled[int(samples.lines[k])] = float(np.linalg.norm(blunder))
     cal.write_samples(args.out, samples)
-    print(f'wrote {args.out}: {len(d)} samples of a synthetic as-built head')
     if args.truth_out:
         write_config(
             args.config,
@@ -232,6 +310,25 @@ def cmd_simulate(args) -> int:
             f'synthetic as-built head of {args.config}\n'
             f'(prs3-calibrate simulate, seed {args.seed})',
         )
+    lines = sorted(spoiled)
+    if args.json:
+        report = {
+            'out': args.out,
+            'truth_out': args.truth_out,
+            'samples': len(d),
+            'kind': 'tip' if args.tip else 'pose',
+            'seed': args.seed,
+            'noise': {'position_m': noise.position_m, 'angle_rad': noise.angle_rad},
+            'outlier_lines': lines,
+            'outlier_size_m': [spoiled[v] for v in lines],
+        }
+        print(json.dumps(report, indent=2))
+        return 0
+    print(f'wrote {args.out}: {len(d)} samples of a synthetic as-built head')
+    if lines:
+        sizes = ', '.join(f'{v} ({spoiled[v] * 1e3:.2f} mm)' for v in lines)
+        print(f'  blunders added on {len(lines)} line(s): {sizes}')
+    if args.truth_out:
         print(f'wrote {args.truth_out}')
     return 0
 
@@ -263,7 +360,7 @@ def cmd_compare(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog='prs3-calibrate',
-        description=__doc__,
+        description=DESCRIPTION,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     sub = p.add_subparsers(dest='command', required=True)
@@ -288,7 +385,10 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument('--out', help='calibrated parameter YAML to write')
     f.add_argument('--loss', choices=cal.LOSSES, default='cauchy', help='robust loss')
     f.add_argument(
-        '--threshold', type=float, default=3.0, help='robust loss threshold [residual scales]'
+        '--threshold',
+        type=float,
+        default=3.0,
+        help='robust loss threshold, and the blunder criterion of both splits [residual scales]',
     )
     f.add_argument(
         '--max-std-m',
@@ -298,6 +398,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     f.add_argument(
         '--validation-fraction', type=float, default=0.2, help='samples left out of the fit'
+    )
+    f.add_argument(
+        '--max-excluded-fraction',
+        type=float,
+        default=0.1,
+        help='warn when more than this share of the fit or the validation samples are blunders',
     )
     f.set_defaults(run=cmd_fit)
 

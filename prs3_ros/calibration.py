@@ -47,7 +47,10 @@ for the singular value decomposition of the identification Jacobian; a combinati
 deviation exceeds ``max_std_m`` is not identifiable from the data and is held at nominal, not
 fitted to noise. The forward kinematics here is a vectorised Newton solve of the six leg
 constraints over all samples at once; the derivatives of the pose with respect to the parameters
-follow from the implicit function theorem.
+follow from the implicit function theorem. The samples left out for validation are screened for
+blunders with the fitted model by the fit's own criterion, so a bad measurement there is reported
+by its line and excluded from the headline figure (:meth:`Fit.headline`) rather than read as a
+failed fit; :attr:`Fit.warnings` says when so many are excluded that it is not to be trusted.
 """
 
 from __future__ import annotations
@@ -614,10 +617,36 @@ class Fit:
     tool: np.ndarray | None
     train_lines: list[int] = field(default_factory=list)
     validation_lines: list[int] = field(default_factory=list)
+    #: validation samples the fitted model puts beyond the fit's own blunder criterion (lines)
+    validation_outliers: list[int] = field(default_factory=list)
+    #: the largest share of either split that may be excluded before :attr:`warnings` objects
+    max_excluded_fraction: float = 0.1
+    #: a sample is a blunder beyond this many residual scales
+    threshold: float = 3.0
+    #: reasons not to trust the fit (one sentence each); empty when none
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def mechanism(self) -> Mechanism:
         return self.model.mechanism(self.params)
+
+    def headline(self) -> dict:
+        """
+        Return the figure to judge the calibration by, and what it leaves out.
+
+        The validation split's calibrated errors without its blunders (``calibrated``; ``None``
+        when every sample is one), with every sample (``calibrated_all``), the count and lines
+        excluded; the fit split's when there is no validation split (``split`` says which).
+        """
+        name, block = ('validation', self.validation) if self.validation else ('fit', self.train)
+        return {
+            'split': name,
+            'samples': block['samples'] - block['excluded'],
+            'excluded': block['excluded'],
+            'excluded_lines': block['excluded_lines'],
+            'calibrated': block['calibrated_inliers'],
+            'calibrated_all': block['calibrated'],
+        }
 
     def report(self) -> dict:
         """Return a JSON-ready report."""
@@ -639,6 +668,11 @@ class Fit:
             'iterations': self.iterations,
             'loss': self.loss,
             'outlier_lines': self.outliers,
+            'validation_outlier_lines': self.validation_outliers,
+            'blunder_threshold': self.threshold,
+            'max_excluded_fraction': self.max_excluded_fraction,
+            'warnings': self.warnings,
+            'headline': self.headline(),
             'residual_scale': self.residual_scale,
             'variance_factor': self.variance_factor,
             'train': self.train,
@@ -725,6 +759,7 @@ def fit(
     validation_fraction: float = 0.0,
     seed: int = 0,
     max_iterations: int = 50,
+    max_excluded_fraction: float = 0.1,
 ) -> Fit:
     """
     Identify the as-built head from ``samples``, starting from ``nominal``.
@@ -736,10 +771,19 @@ def fit(
     :param max_std_m: a parameter combination whose standard deviation (scaled: angles times
         the head's characteristic length) is larger is held at nominal.
     :param validation_fraction: share of the samples left out of the fit and reported apart.
+        The validation samples are screened for blunders with the fitted model and the fit's
+        own criterion (RMS residual beyond ``threshold`` residual scales, noise units): the
+        report has their figures with every sample and without the blunders, and the lines.
+    :param max_excluded_fraction: more blunders than this share of the fit or of the
+        validation samples puts a sentence in :attr:`Fit.warnings`.
     """
     start = time.perf_counter()
     if loss not in LOSSES:
         raise CalibrationError(f'loss must be one of {LOSSES}, got {loss!r}')
+    if not 0.0 <= max_excluded_fraction <= 1.0:
+        raise CalibrationError(
+            f'the largest excluded fraction must lie in [0, 1], got {max_excluded_fraction}'
+        )
     tool_v = None if tool is None else np.asarray(tool, float).reshape(3)
     if (~samples.is_pose).any() and tool_v is None:
         raise CalibrationError('tip samples need the tool offset (--tool-offset X Y Z)')
@@ -805,26 +849,24 @@ def fit(
                 'combination': {PARAM_NAMES[t]: float(v[t]) for t in top if abs(v[t]) > 0.05},
             }
         )
-    outliers = [int(train.lines[i]) for i in np.flatnonzero(e > threshold * res_scale)]
-    q_nominal_train = q0[train_i]
-    report_train = {
-        'nominal': errors(train, q_nominal_train, tool_v),
-        'calibrated': errors(train, q, tool_v),
-    }
-    inliers = e <= threshold * res_scale
-    if not inliers.all() and inliers.any():
-        report_train['nominal_inliers'] = errors(
-            train.subset(inliers), q_nominal_train[inliers], tool_v
-        )
-        report_train['calibrated_inliers'] = errors(train.subset(inliers), q[inliers], tool_v)
+    # one blunder criterion for both splits: a sample whose RMS residual (noise units) under the
+    # fitted model exceeds threshold times the fit's robust residual scale
+    limit = threshold * res_scale
+    inliers = e <= limit
+    outliers = [int(v) for v in train.lines[~inliers]]
+    report_train = _split_report(train, q0[train_i], q, inliers, tool_v)
     report_val = None
+    val_outliers: list[int] = []
     if len(val_i):
         val = samples.subset(val_i)
         q_val = solve_poses(model.geometry(p), val.d, q0[val_i])
-        report_val = {
-            'nominal': errors(val, q0[val_i], tool_v),
-            'calibrated': errors(val, q_val, tool_v),
-        }
+        val_inliers = _sample_rms(val, residuals(val, q_val, tool_v, noise)) <= limit
+        val_outliers = [int(v) for v in val.lines[~val_inliers]]
+        report_val = _split_report(val, q0[val_i], q_val, val_inliers, tool_v)
+    warnings = _exclusion_warnings(
+        (('fit', len(train), len(outliers)), ('validation', len(val_i), len(val_outliers))),
+        max_excluded_fraction,
+    )
     return Fit(
         model=model,
         params=p,
@@ -845,7 +887,63 @@ def fit(
         tool=tool_v,
         train_lines=[int(v) for v in train.lines],
         validation_lines=[int(v) for v in samples.lines[val_i]],
+        validation_outliers=val_outliers,
+        max_excluded_fraction=max_excluded_fraction,
+        threshold=threshold,
+        warnings=warnings,
     )
+
+
+def _split_report(
+    part: Samples, q_nominal: np.ndarray, q: np.ndarray, inliers: np.ndarray, tool
+) -> dict:
+    """
+    Error statistics of one split: every sample, and without the blunders (``*_inliers``).
+
+    ``excluded_lines`` names the blunders; the ``*_inliers`` blocks are ``None`` when every
+    sample of the split is one.
+    """
+    out = {
+        'samples': int(len(part)),
+        'excluded': int((~inliers).sum()),
+        'excluded_lines': [int(v) for v in part.lines[~inliers]],
+        'nominal': errors(part, q_nominal, tool),
+        'calibrated': errors(part, q, tool),
+        'nominal_inliers': None,
+        'calibrated_inliers': None,
+    }
+    if inliers.any():
+        kept = part.subset(inliers)
+        out['nominal_inliers'] = errors(kept, q_nominal[inliers], tool)
+        out['calibrated_inliers'] = errors(kept, q[inliers], tool)
+    return out
+
+
+def _exclusion_warnings(splits, max_fraction: float) -> list[str]:
+    """
+    Say when a split lost more than ``max_fraction`` of its samples as blunders.
+
+    A redescending loss makes a model or set-up error (a wrong tool offset, thermal drift, a
+    head the model does not describe) look like many blunders, and the figures without them look
+    good: past this share the fit is not called good. ``splits``: (name, samples, excluded).
+    """
+    out = []
+    for name, count, excluded in splits:
+        if count == 0 or excluded == 0:
+            continue
+        share = excluded / count
+        if excluded == count:
+            out.append(
+                f'every {name} sample ({count}) is beyond the blunder threshold: the fitted '
+                'model does not describe these measurements'
+            )
+        elif share > max_fraction:
+            out.append(
+                f'{excluded} of {count} {name} samples ({100 * share:.0f} %) excluded as '
+                f'blunders, more than {100 * max_fraction:.0f} %: the {name} figures without them '
+                'may hide a bad fit; find what spoiled them before trusting this calibration'
+            )
+    return out
 
 
 # -------------------------------------------------------------------------- synthetic heads

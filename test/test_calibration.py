@@ -193,6 +193,103 @@ def test_validation_split_reports_poses_not_used_for_the_fit(plans):
     assert val['nominal']['position_rms_m'] > 10 * val['calibrated']['position_rms_m']
 
 
+def true_position_errors(truth, samples, index):
+    """Return the distance of each measured platform origin from the as-built head's own pose."""
+    out = []
+    for k in index:
+        res = truth.forward_solve(samples.d[k], None)
+        out.append(math.dist(samples.position[k], (res.x, res.y, res.z)))
+    return np.array(out)
+
+
+def rms(values):
+    return float(np.sqrt(np.mean(np.square(values))))
+
+
+def test_blunders_in_both_splits_are_flagged_by_line_and_excluded_from_the_headline(plans):
+    """Issue 16 item 9: a blunder in the validation split is a blunder, not a failed fit."""
+    rng = np.random.default_rng(21)
+    _, truth = cal.perturbed(PM1, rng)
+    noise = cal.Noise()
+    samples = cal.measure(truth, plans['pm1'].d, rng, noise=noise)
+    # the split is a seeded permutation: place one blunder in each part of seed 0's split
+    train_i, val_i = cal.split(len(samples), 0.2, seed=0)
+    k_fit, k_val = int(train_i[7]), int(val_i[3])
+    samples.position[k_fit] += (0.8e-3, -0.3e-3, 0.0)
+    samples.position[k_val] += (0.0, 0.6e-3, 1.0e-3)
+    line_fit, line_val = int(samples.lines[k_fit]), int(samples.lines[k_val])
+    result = cal.fit(PM1, samples, noise=noise, validation_fraction=0.2, seed=0)
+    assert result.validation_lines == [int(samples.lines[k]) for k in val_i]
+    assert result.outliers == [line_fit]
+    assert result.validation_outliers == [line_val]
+    assert result.warnings == []  # 1 of 48 and 1 of 12: no reason to distrust the fit
+    # the figures against the as-built head's own forward kinematics (Mechanism.forward_solve)
+    clean = [k for k in val_i if k != k_val]
+    noise_rms = rms(true_position_errors(truth, samples, clean))  # what a perfect fit would show
+    spoiled = float(true_position_errors(truth, samples, [k_val])[0])
+    head = result.headline()
+    assert head['split'] == 'validation'
+    assert (head['samples'], head['excluded'], head['excluded_lines']) == (11, 1, [line_val])
+    got = head['calibrated']['position_rms_m']
+    assert got < 3 * math.sqrt(3) * noise.position_m  # a few noise sigmas (3-D distance)
+    assert abs(got - noise_rms) < noise.position_m, (got, noise_rms)
+    assert head['calibrated']['position_max_m'] < 5 * math.sqrt(3) * noise.position_m
+    # the raw figure, still reported, is the blunder's
+    raw = head['calibrated_all']
+    assert raw == result.validation['calibrated']
+    assert abs(raw['position_max_m'] - spoiled) < 3 * noise.position_m, (raw, spoiled)
+    expected_raw_rms = math.sqrt((11 * noise_rms**2 + spoiled**2) / 12)
+    assert raw['position_rms_m'] == pytest.approx(expected_raw_rms, rel=0.02)
+    assert raw['position_rms_m'] > 30 * got
+    # the report says the same, headline first, the count beside the figure, the raw after it
+    rep = result.report()
+    assert rep['outlier_lines'] == [line_fit] and rep['validation_outlier_lines'] == [line_val]
+    assert rep['validation']['excluded_lines'] == [line_val]
+    assert rep['train']['excluded_lines'] == [line_fit]
+    assert json.loads(json.dumps(rep))['headline']['excluded_lines'] == [line_val]
+    text = cli.format_fit(result, len(samples)).splitlines()
+    assert f'fit 1 of 48 (line {line_fit}), validation 1 of 12 (line {line_val})' in text[1]
+    assert text[2].startswith(
+        f'validation error (11 of 12 samples, 1 blunder excluded: line {line_val}): '
+        f'position {got * 1e6:.2f} / '
+    )
+    assert text[3].startswith(f'  with it: position {raw["position_rms_m"] * 1e6:.2f} / ')
+    assert not any(t.startswith('WARN') for t in text)
+
+
+def test_a_large_share_of_blunders_is_not_called_a_good_fit(plans):
+    rng = np.random.default_rng(22)
+    _, truth = cal.perturbed(PM1, rng)
+    samples = cal.measure(truth, plans['pm1'].d, rng)
+    _, val_i = cal.split(len(samples), 0.2, seed=0)
+    for k in val_i[:4]:  # a third of the validation split
+        samples.position[k] += (0.0, 0.0, 1e-3)
+    result = cal.fit(PM1, samples, validation_fraction=0.2, seed=0)
+    assert result.validation_outliers == sorted(int(samples.lines[k]) for k in val_i[:4])
+    assert result.outliers == []
+    assert len(result.warnings) == 1
+    assert '4 of 12 validation samples (33 %)' in result.warnings[0]
+    assert result.report()['warnings'] == result.warnings
+    text = cli.format_fit(result, len(samples))
+    assert f'WARN: {result.warnings[0]}' in text.splitlines()
+    # a looser limit accepts it; a limit outside [0, 1] is refused
+    assert cal.fit(PM1, samples, validation_fraction=0.2, max_excluded_fraction=0.5).warnings == []
+    with pytest.raises(cal.CalibrationError, match='excluded fraction'):
+        cal.fit(PM1, samples, max_excluded_fraction=1.5)
+
+
+def test_a_fit_without_validation_split_says_its_headline_is_the_fit(plans):
+    rng = np.random.default_rng(23)
+    _, truth = cal.perturbed(PM1, rng)
+    samples = cal.measure(truth, plans['pm1'].d, rng)
+    samples.position[10] += (1e-3, 0.0, 0.0)
+    result = cal.fit(PM1, samples)
+    head = result.headline()
+    assert head['split'] == 'fit' and head['excluded_lines'] == [int(samples.lines[10])]
+    assert result.validation is None and result.validation_outliers == []
+    assert 'fit (no validation split) error (59 of 60 samples' in cli.format_fit(result, 60)
+
+
 def test_vectorised_forward_kinematics_and_sensitivity_against_references():
     """Check the fit's solver against Mechanism.forward_solve, its derivative by differences."""
     rng = np.random.default_rng(1)
@@ -282,6 +379,36 @@ def test_mixed_pose_and_tip_samples_round_trip_through_csv(tmp_path):
     np.testing.assert_allclose(back.rotation[:3], poses.rotation, atol=1e-15)
     np.testing.assert_array_equal(back.tip[3:], tips.tip)
     assert list(back.lines) == [2, 3, 4, 5, 6, 7]
+
+
+def test_simulate_names_the_lines_it_spoiled(plans, tmp_path, capsys):
+    config = str(REPO / 'config' / 'pm1.yaml')
+    poses, samples_csv, truth_yaml = tmp_path / 'p.csv', tmp_path / 's.csv', tmp_path / 't.yaml'
+    cal.write_plan(poses, plans['pm1'])
+    args = ['simulate', '--config', config, '--poses', str(poses), '--out', str(samples_csv),
+            '--truth-out', str(truth_yaml), '--outliers', '3', '--seed', '4']  # fmt: skip
+    assert cli.main([*args, '--json']) == 0
+    report = json.loads(capsys.readouterr().out)
+    # the spoiled lines, found independently: measured minus the as-built head's own pose
+    truth = mechanism_from_params(load_parameters(truth_yaml))
+    samples = cal.read_samples(samples_csv, PM1)
+    err = true_position_errors(truth, samples, range(len(samples)))
+    spoiled = [int(v) for v in samples.lines[err > 50 * 5e-6]]
+    assert len(spoiled) == 3
+    assert report['outlier_lines'] == spoiled
+    sizes = dict(zip(samples.lines.tolist(), err))
+    for line, size in zip(report['outlier_lines'], report['outlier_size_m']):
+        assert abs(size - sizes[line]) < 30e-6  # the blunder, give or take the noise
+    assert report['samples'] == len(samples) and report['out'] == str(samples_csv)
+    # the text report says the same lines
+    assert cli.main(args) == 0
+    out = capsys.readouterr().out
+    assert f'blunders added on 3 line(s): {spoiled[0]} (' in out
+    assert all(f' {line} (' in out for line in spoiled)
+    # and the fit finds each of them, in whichever split it fell
+    assert cli.main(['fit', str(samples_csv), '--config', config, '--json']) == 0
+    fit = json.loads(capsys.readouterr().out)
+    assert sorted(fit['outlier_lines'] + fit['validation_outlier_lines']) == spoiled
 
 
 def test_the_command_end_to_end_and_the_config_loads_in_the_node(tmp_path, capsys):
