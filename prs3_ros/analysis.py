@@ -37,6 +37,29 @@ RANGES_DEG = (60, 45, 30, 15, 10, 5)
 _KEYS = (('x_max_mm', 0, 1e3), ('y_max_mm', 1, 1e3), ('phi_max_deg', 2, 180.0 / math.pi))
 
 
+def fmt(value: float, spec: str = '') -> str:
+    """
+    Format ``value`` with ``spec`` (as :func:`format`), never as a negative zero.
+
+    A value that rounds to zero at the requested precision (-0.0, -1e-17, -0.0004 with ``.3f``)
+    is written as ``0`` is (``0.000``), with the same width and alignment.
+    """
+    text = format(value, spec)
+    if '-' in text:
+        try:
+            zero = float(text) == 0.0
+        except ValueError:  # not a plain number (e.g. a '%' spec): as it is
+            zero = False
+        if zero:
+            return format(0.0, spec)
+    return text
+
+
+def _pair(values: Sequence[float], spec: str, brackets: str) -> str:
+    """Return two numbers as ``(a, b)`` (or with other ``brackets``), each through :func:`fmt`."""
+    return f'{brackets[0]}{fmt(values[0], spec)}, {fmt(values[1], spec)}{brackets[1]}'
+
+
 def paper_mechanism(kind: str, size_m: float) -> Mechanism:
     """
     Build PM I with platform circumradius ``r = size_m``, or PM II with ``e = size_m``.
@@ -133,7 +156,8 @@ def _format_table(table: dict[str, Any]) -> str:
     name = {'pm1': 'PM I (Table 3)', 'pm2': 'PM II (Table 5)'}[table['mechanism']]
     size = 'r' if table['mechanism'] == 'pm1' else 'e'
     lines = [
-        f'{name}, {size} = {table["size_mm"]:g} mm, grid step {table["step_deg"]:g} deg',
+        f'{name}, {size} = {fmt(table["size_mm"], "g")} mm, '
+        f'grid step {fmt(table["step_deg"], "g")} deg',
         f'{"range":>8} | {"x_max_mm":>10} {"y_max_mm":>10} {"phi_max_deg":>11} | exact maxima '
         '(continuous square)',
     ]
@@ -141,17 +165,18 @@ def _format_table(table: dict[str, Any]) -> str:
     for row in table['rows']:
         g, e = row['grid'], row['exact']
         lines.append(
-            f'+-{row["range_deg"]:>3} deg | {g["x_max_mm"]:10.4f} {g["y_max_mm"]:10.4f} '
-            f'{g["phi_max_deg"]:11.4f} | x {e["x_max_mm"]:.4f} at {tuple(e["x_argmax_deg"])}, '
-            f'y {e["y_max_mm"]:.4f}, phi {e["phi_max_deg"]:.4f}'
+            f'+-{row["range_deg"]:>3} deg | {fmt(g["x_max_mm"], "10.4f")} '
+            f'{fmt(g["y_max_mm"], "10.4f")} {fmt(g["phi_max_deg"], "11.4f")} | '
+            f'x {fmt(e["x_max_mm"], ".4f")} at {_pair(e["x_argmax_deg"], "g", "()")}, '
+            f'y {fmt(e["y_max_mm"], ".4f")}, phi {fmt(e["phi_max_deg"], ".4f")}'
         )
         for key, _, _ in _KEYS:
             if round(e[key], 4) != round(g[key], 4):
                 arg = e[key.replace('_max_', '_argmax_').rsplit('_', 1)[0] + '_deg']
                 notes.append(
-                    f'  +-{row["range_deg"]} deg: the grid maximum {key} = {g[key]:.4f} misses '
-                    f'the true maximum {e[key]:.4f} at (psi, theta) = '
-                    f'({arg[0]:.3f}, {arg[1]:.3f}) deg, between grid points'
+                    f'  +-{row["range_deg"]} deg: the grid maximum {key} = '
+                    f'{fmt(g[key], ".4f")} misses the true maximum {fmt(e[key], ".4f")} at '
+                    f'(psi, theta) = {_pair(arg, ".3f", "()")} deg, between grid points'
                 )
     if notes:
         lines.append("Where the grid (and so the paper's table) is below the true maximum:")
@@ -324,14 +349,14 @@ def write_workspace_png(report: dict[str, Any], path: str | Path) -> Path:
         [-sq, -sq, sq, sq, -sq],
         'w--',
         lw=1.2,
-        label=f'square +-{sq:g} deg',
+        label=f'square +-{fmt(sq, "g")} deg',
     )
     ax.legend(loc='upper right')
     ax.set_xlabel('psi [deg]')
     ax.set_ylabel('theta [deg]')
     ax.set_title(
-        f'{report["mechanism"]} workspace at z = {report["z_m"] * 1e3:.2f} mm '
-        f'({report["reachable_fraction"] * 100:.1f} % reachable)'
+        f'{report["mechanism"]} workspace at z = {fmt(report["z_m"] * 1e3, ".2f")} mm '
+        f'({fmt(report["reachable_fraction"] * 100, ".1f")} % reachable)'
     )
     ax.set_aspect('equal')
     fig.savefig(path, dpi=110)
@@ -349,43 +374,75 @@ def write_head_png(mech: Mechanism, poses_deg, path: str | Path, tool=(0.0, 0.0,
     Draw the head in each pose (3-D, one panel each) from the marker geometry; return the path.
 
     Each pose is solved as the node does it (inverse, then forward kinematics of those sliders),
-    and drawn with :func:`prs3_ros.markers.head_geometry`, as the RViz markers are.
+    and drawn with :func:`prs3_ros.markers.head_geometry`, as the RViz markers are. One legend
+    names the parts for every panel.
     """
+    from matplotlib.ticker import MultipleLocator
+
     from .markers import head_geometry
 
-    plt = _pyplot()
-    fig = plt.figure(figsize=(4.0 * len(poses_deg), 4.8), constrained_layout=True)
-    for k, (psi_deg, theta_deg) in enumerate(poses_deg):
+    mm = 1e3
+    drawn = []
+    for psi_deg, theta_deg in poses_deg:  # solve every pose before drawing any
         psi, theta, z = math.radians(psi_deg), math.radians(theta_deg), mech.home_z
         d = mech.inverse(psi, theta, z)
         res = mech.forward_solve(d, (psi, theta, z))
-        g = head_geometry(mech, d, (res.psi, res.theta, res.z, res.x, res.y, res.phi), tool)
-        ax = fig.add_subplot(1, len(poses_deg), k + 1, projection='3d')
-        mm = 1e3
-        for seg in g.rails:
-            ax.plot(*(seg.T * mm), color='0.6', lw=2)
-        for seg in g.links:
-            ax.plot(*(seg.T * mm), color='tab:orange', lw=2.5)
-        ax.scatter(*(g.sliders.T * mm), color='tab:blue', s=40, marker='s')
-        ax.scatter(*(g.joints.T * mm), color='tab:red', s=30)
+        pose = (res.psi, res.theta, res.z, res.x, res.y, res.phi)
+        drawn.append((psi_deg, theta_deg, res, head_geometry(mech, d, pose, tool)))
+    plt = _pyplot()
+    count = len(drawn)
+    fig = plt.figure(figsize=(4.4 * count, 5.6))
+    for k, (psi_deg, theta_deg, res, g) in enumerate(drawn):
+        ax = fig.add_subplot(1, count, k + 1, projection='3d')
+        for j, seg in enumerate(g.rails):
+            ax.plot(*(seg.T * mm), color='0.6', lw=2, label='rails' if j == 0 else None)
+        for j, seg in enumerate(g.links):
+            ax.plot(*(seg.T * mm), color='tab:orange', lw=2.5, label='links' if j == 0 else None)
+        ax.scatter(*(g.sliders.T * mm), color='tab:blue', s=40, marker='s', label='sliders')
+        ax.scatter(*(g.joints.T * mm), color='tab:red', s=30, label='spherical joints')
         tri = np.vstack([g.joints, g.joints[:1]]) * mm
-        ax.plot(*tri.T, color='tab:green', lw=2)
+        ax.plot(*tri.T, color='tab:green', lw=2, label='platform')
         ax.plot_trisurf(*(g.joints.T * mm), color='tab:green', alpha=0.35)
         base = np.vstack([g.rail_origins, g.rail_origins[:1]]) * mm
-        ax.plot(*base.T, color='0.4', lw=1.5)
-        ax.plot(*(np.vstack([g.centre, g.tool_tip]).T * mm), color='k', lw=3)
+        ax.plot(*base.T, color='0.4', lw=1.5, label='base (rail origins)')
+        ax.plot(*(np.vstack([g.centre, g.tool_tip]).T * mm), color='k', lw=3, label='tool')
         arrow = g.offset[0] + 10.0 * (g.offset[1] - g.offset[0])
-        ax.plot(*(np.vstack([g.offset[0], arrow]).T * mm), color='m', lw=2)
+        ax.plot(
+            *(np.vstack([g.offset[0], arrow]).T * mm),
+            color='m',
+            lw=2,
+            label='parasitic offset (x10)',
+        )
         ax.set_title(
-            f'{mech.name}: psi {psi_deg:g}, theta {theta_deg:g} deg\n'
-            f'x {res.x * mm:.2f} mm, y {res.y * mm:.2f} mm, phi {math.degrees(res.phi):.3f} deg',
+            f'{mech.name}: psi {fmt(psi_deg, "g")}, theta {fmt(theta_deg, "g")} deg\n'
+            f'x {fmt(res.x * mm, ".2f")} mm, y {fmt(res.y * mm, ".2f")} mm, '
+            f'phi {fmt(math.degrees(res.phi), ".3f")} deg',
             fontsize=9,
         )
-        ax.set_xlabel('x [mm]')
-        ax.set_ylabel('y [mm]')
-        ax.set_zlabel('z [mm]')
-        ax.set_box_aspect((1, 1, 1.1))
+        for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+            axis.set_major_locator(MultipleLocator(100.0))
+        ax.set_xlabel('x [mm]', labelpad=8)
+        ax.set_ylabel('y [mm]', labelpad=8)
+        ax.set_zlabel('z [mm]', labelpad=12)
+        ax.tick_params(axis='z', pad=6)
+        # true proportions (the box follows the parts' extent), zoomed out so that the tick
+        # labels and the z label stay inside the panel
+        points = (
+            np.vstack([g.rails.reshape(-1, 3), g.rail_origins, g.joints, g.tool_tip, arrow]) * mm
+        )
+        lo, hi = points.min(axis=0) - 15.0, points.max(axis=0) + 15.0
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+        ax.set_zlim(lo[2], hi[2])
+        ax.set_box_aspect(tuple(hi - lo), zoom=0.85)
         ax.view_init(elev=18, azim=-60)
+        if k == 0:
+            handles, labels = ax.get_legend_handles_labels()
+    # one row of eight under three panels or more, two rows of four under fewer
+    columns = len(labels) if count >= 3 else (len(labels) + 1) // 2
+    rows = -(-len(labels) // columns)
+    fig.legend(handles, labels, loc='lower center', ncol=columns, frameon=False, fontsize=9)
+    fig.subplots_adjust(left=0.0, right=1.0, bottom=0.06 + 0.04 * rows, top=0.9, wspace=0.0)
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return Path(path)
@@ -436,9 +493,37 @@ def tcp_error_table(machine, tilts_deg=TCP_TILTS_DEG) -> list[dict[str, float]]:
     return rows
 
 
+def format_tcp_table(machine, rows: Sequence[dict[str, float]]) -> str:
+    """Return the text table of :func:`tcp_error_table` rows (mm; no negative zeros)."""
+    t = machine.tool_offset
+    lines = [
+        f'{machine.head.name}, tool tip at '
+        f'({fmt(t[0] * 1e3, "g")}, {fmt(t[1] * 1e3, "g")}, {fmt(t[2] * 1e3, "g")}) mm '
+        'in the platform frame; tip errors in mm',
+        f'{"psi":>6} {"theta":>6} | {"par. x":>8} {"par. y":>8} {"lever":>8} | '
+        f'{"no comp.":>9} {"lever only":>10} {"prs3_ros":>9}',
+    ]
+    for r in rows:
+        lines.append(
+            f'{fmt(r["psi_deg"], "6g")} {fmt(r["theta_deg"], "6g")} | '
+            f'{fmt(r["parasitic_x_mm"], "8.3f")} {fmt(r["parasitic_y_mm"], "8.3f")} '
+            f'{fmt(r["lever_mm"], "8.3f")} | {fmt(r["error_uncompensated_mm"], "9.3f")} '
+            f'{fmt(r["error_lever_only_mm"], "10.3f")} {fmt(r["error_compensated_mm"], "9.1e")}'
+        )
+    return '\n'.join(lines)
+
+
 # ---------------------------------------------------------------------- CLI
+#: What ``prs3-analyze --help`` says before the commands (plain text: argparse prints it as is).
+DESCRIPTION = (
+    "Reproduce the paper's parasitic-motion tables and figures, map the workspace, draw the "
+    'head and tabulate the five-axis tip error. Output compared with the paper is in its units, '
+    'with the unit in the key (x_max_mm, phi_max_deg); everything else is SI.'
+)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog='prs3-analyze', description=__doc__)
+    parser = argparse.ArgumentParser(prog='prs3-analyze', description=DESCRIPTION)
     sub = parser.add_subparsers(dest='command', required=True)
     t = sub.add_parser('table', help='reproduce Table 3 (pm1) or Table 5 (pm2)')
     t.add_argument('--mechanism', choices=('pm1', 'pm2'), required=True)
@@ -448,11 +533,17 @@ def build_parser() -> argparse.ArgumentParser:
     )
     t.add_argument('--json', action='store_true', help='print JSON instead of text')
     p = sub.add_parser('plot', help="write PNG figures like the paper's Figures 5-9, 16-17")
-    p.add_argument('--out-dir', default='figures')
+    p.add_argument(
+        '--out-dir',
+        default='figures',
+        help='folder for the PNG files, made if missing (default: %(default)s)',
+    )
     w = sub.add_parser('workspace', help='reachable tilt region of a configured mechanism')
     w.add_argument('--config', required=True, help='parameter YAML, e.g. config/pm1.yaml')
     w.add_argument('--z-m', type=float, default=None, help='platform height [m] (default: home)')
-    w.add_argument('--step-deg', type=float, default=0.5)
+    w.add_argument(
+        '--step-deg', type=float, default=0.5, help='tilt grid step [deg] (default: %(default)s)'
+    )
     w.add_argument(
         '--range-deg',
         type=float,
@@ -472,7 +563,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar=('PSI_DEG', 'THETA_DEG'),
         help='a pose to draw (repeat; default: four poses)',
     )
-    h.add_argument('--png', default='head_poses.png')
+    h.add_argument('--png', default='head_poses.png', help='output PNG (default: %(default)s)')
     c = sub.add_parser('tcp', help='tool-tip error with and without five-axis compensation')
     c.add_argument(
         '--config', default=None, help='parameter YAML (default: config/pm1_xy.yaml values)'
@@ -507,23 +598,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             if args.json:
                 print(json.dumps(rows, indent=2))
             else:
-                t = machine.tool_offset
-                print(
-                    f'{machine.head.name}, tool tip at '
-                    f'({t[0] * 1e3:g}, {t[1] * 1e3:g}, {t[2] * 1e3:g}) mm '
-                    'in the platform frame; tip errors in mm'
-                )
-                print(
-                    f'{"psi":>6} {"theta":>6} | {"par. x":>8} {"par. y":>8} {"lever":>8} | '
-                    f'{"no comp.":>9} {"lever only":>10} {"prs3_ros":>9}'
-                )
-                for r in rows:
-                    print(
-                        f'{r["psi_deg"]:6g} {r["theta_deg"]:6g} | {r["parasitic_x_mm"]:8.3f} '
-                        f'{r["parasitic_y_mm"]:8.3f} {r["lever_mm"]:8.3f} | '
-                        f'{r["error_uncompensated_mm"]:9.3f} '
-                        f'{r["error_lever_only_mm"]:10.3f} {r["error_compensated_mm"]:9.1e}'
-                    )
+                print(format_tcp_table(machine, rows))
         else:
             mech = mechanism_from_params(load_parameters(args.config))
             if args.range_deg is not None:
@@ -542,16 +617,21 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(json.dumps(public, indent=2))
             else:
                 print(
-                    f'{mech.name} at z = {z:.6f} m (home {mech.home_z:.6f} m), '
-                    f'step {args.step_deg:g} deg'
+                    f'{mech.name} at z = {fmt(z, ".6f")} m (home {fmt(mech.home_z, ".6f")} m), '
+                    f'step {fmt(args.step_deg, "g")} deg'
                 )
                 print(
-                    f'  reachable: {public["reachable_fraction"] * 100:.1f} % '
+                    f'  reachable: {fmt(public["reachable_fraction"] * 100, ".1f")} % '
                     'of the tilt-limit square'
                 )
-                print(f'  largest square of tilts reachable: +-{public["square_tilt_deg"]:g} deg')
-                print(f'  psi extent at theta = 0: {public["psi_extent_deg_at_theta0"]} deg')
-                print(f'  theta extent at psi = 0: {public["theta_extent_deg_at_psi0"]} deg')
+                print(
+                    '  largest square of tilts reachable: '
+                    f'+-{fmt(public["square_tilt_deg"], "g")} deg'
+                )
+                psi_extent = _pair(public['psi_extent_deg_at_theta0'], 'g', '[]')
+                theta_extent = _pair(public['theta_extent_deg_at_psi0'], 'g', '[]')
+                print(f'  psi extent at theta = 0: {psi_extent} deg')
+                print(f'  theta extent at psi = 0: {theta_extent} deg')
                 print(f'  status counts: {public["status_counts"]}')
                 print(f'  map: {png}')
     except (ValueError, OSError) as exc:
