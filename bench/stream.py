@@ -45,8 +45,8 @@ sys.path[:0] = [str(REPO)]
 
 from prs3_ros.config import build_settings, load_parameters  # noqa: E402
 from prs3_ros.controller import SpindleHeadController  # noqa: E402
+from prs3_ros.datatypes import StreamSettings  # noqa: E402
 from prs3_ros.five_axis import FiveAxisController  # noqa: E402
-from prs3_ros.tracking import StreamSettings  # noqa: E402
 
 DT = 0.002  # control period (500 Hz)
 TOOL_MM = 120.0  # tool length the tilt errors are scaled to

@@ -30,8 +30,9 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .config import load_parameters, machine_from_params, mechanism_from_params
+from .config import machine_from_params, mechanism_from_params
 from .kinematics import Mechanism, pm1, pm2, Status
+from .parameters import load_parameters
 
 RANGES_DEG = (60, 45, 30, 15, 10, 5)
 _KEYS = (('x_max_mm', 0, 1e3), ('y_max_mm', 1, 1e3), ('phi_max_deg', 2, 180.0 / math.pi))

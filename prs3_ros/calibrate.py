@@ -31,15 +31,8 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from . import calibration as cal
-from .config import (
-    build_settings,
-    ConfigError,
-    flatten,
-    load_parameters,
-    mechanism_from_params,
-    NODE_NAME,
-    read_parameter_file,
-)
+from .config import build_settings, mechanism_from_params
+from .parameters import ConfigError, flatten, load_parameters, NODE_NAME, read_parameter_file
 
 EXIT_BAD_INPUT = 2
 

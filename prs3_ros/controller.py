@@ -13,25 +13,30 @@
 # limitations under the License.
 
 """
-The spindle-head control step without ROS.
+The spindle-head control step without ROS, and what every controller shares.
 
 Goal checking, compensated inverse kinematics, ruckig slider motion, and forward kinematics of the
-commanded sliders every cycle.
+commanded sliders every cycle (:class:`SpindleHeadController`); goal bookkeeping, hold and resume,
+measured states, the one place a new configuration waits until the head is at rest, and the last
+check of every cycle's output (:class:`ControllerBase`, which the five-axis controller shares).
 
-The node (:mod:`prs3_ros.node`) only converts messages and calls this class, so everything here is
-testable and measurable without DDS.
+The node (:mod:`prs3_ros.node`) only converts messages and calls these classes, so everything here
+is testable and measurable without DDS.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 import math
-from typing import Sequence
+from typing import Sequence, TYPE_CHECKING
 
-from .config import MotionLimits
+from .datatypes import MotionLimits, SliderState, StreamSettings
 from .kinematics import ConvergenceError, LimitError, Mechanism, WorkspaceError
-from .tracking import MAX_LATE_PERIODS, StreamSettings, StreamTracker
-from .trajectory import PlanError, SliderState, SliderTrajectory
+from .tracking import MAX_LATE_PERIODS, StreamTracker
+from .trajectory import PlanError, SliderTrajectory
+
+if TYPE_CHECKING:  # for annotations only: the configuration is built above this layer
+    from .config import Settings
 
 __all__ = [
     'ControllerBase',
@@ -94,8 +99,10 @@ class ControllerBase:
 
     A subclass provides ``joints`` (the :class:`SliderTrajectory` whose state is the commanded
     joints), ``trajectory`` (the planner driving now), ``_brake()`` (decelerate within the
-    limits), ``_solve_measured(position)`` (the pose of measured joints, or an exception) and
-    ``_reset_to(position, pose)``.
+    limits), ``_solve_measured(position)`` (the pose of measured joints, or an exception),
+    ``_reset_to(position, pose)``, and for a new configuration ``from_settings(settings)``,
+    ``_configuration_of(settings)`` (the arguments of its ``configuration_problem`` and
+    ``_configure_now``) and those two.
     """
 
     def __init__(self) -> None:
@@ -112,6 +119,13 @@ class ControllerBase:
         self.held = False
         self.goal_target: tuple[float, ...] | None = None
         self.pending_reason: str | None = None
+        #: a staged configuration: (configuration arguments, new cycle time or None)
+        self._pending: tuple[tuple, float | None] | None = None
+        self.configurations_applied = 0
+        self.refused_while_held = 0  # goals refused because the head held
+        #: cycles the last check refused (:meth:`check_output`)
+        self.non_finite_cycles = 0
+        self.out_of_bounds_cycles = 0
         self._joints_drive = False  # five-axis tool interpolation: the joint planner drives
 
     # ------------------------------------------------------------------ goals
@@ -149,6 +163,7 @@ class ControllerBase:
 
     def _check_accepting(self) -> None:
         if self.held:
+            self.refused_while_held += 1
             raise self._reject(
                 f'the head holds ({self.last_hold_reason}): call resume first', limit='held'
             )
@@ -277,6 +292,103 @@ class ControllerBase:
             'stream_fallbacks': t.fallbacks,
         }
 
+    # ------------------------------------------------------------------ configuration
+    @classmethod
+    def from_settings(cls, settings: Settings, *, start: Sequence[float] | None = None):
+        """Build the controller ``settings`` describe (``start``: the joints, else home)."""
+        raise NotImplementedError
+
+    def _configuration_of(self, settings: Settings) -> tuple:
+        raise NotImplementedError
+
+    def settings_problem(self, settings: Settings) -> str | None:
+        """Say why ``settings`` cannot apply where the joints are (now, at the move's end)."""
+        return self.configuration_problem(*self._configuration_of(settings))
+
+    def apply_settings(self, settings: Settings) -> bool:
+        """
+        Take a new configuration; return True when all of it applied at once.
+
+        ``tracking`` and ``stream.*`` apply now (:meth:`set_tracking` is safe at once). The
+        geometry, the limits, the interpolation and the control period (``control_rate_hz``) are
+        staged: they apply at the start of a cycle at rest with the joints inside the new bounds
+        (ruckig would otherwise brake 'as fast as possible' to new limits); until then
+        :attr:`pending_reason` says what they wait for.
+        """
+        self.set_tracking(settings.tracking, settings.stream)
+        self._pending = (self._configuration_of(settings), 1.0 / settings.control_rate_hz)
+        return self._apply_pending()
+
+    def configure(self, *configuration) -> bool:
+        """
+        Stage a new configuration (``configuration_problem``'s arguments); True when applied now.
+
+        As :meth:`apply_settings`, without touching the tracking or the control period.
+        """
+        self._check_configuration(*configuration)
+        self._pending = (tuple(configuration), None)
+        return self._apply_pending()
+
+    def _check_configuration(self, *configuration) -> None:
+        """Raise ``ValueError`` for a configuration that is malformed in itself."""
+
+    @property
+    def pending_configuration(self) -> bool:
+        """Tell whether a staged configuration waits (see :attr:`pending_reason`)."""
+        return self._pending is not None
+
+    def _apply_pending(self) -> bool:
+        """Apply the staged configuration if it can apply now (one is staged)."""
+        if self.moving:
+            self.pending_reason = 'waiting for the head to come to rest'
+            return False
+        configuration, cycle_time_s = self._pending
+        problem = self.configuration_problem(*configuration)
+        if problem is not None:
+            self.pending_reason = problem
+            return False
+        self._pending = None
+        self.pending_reason = None
+        self._configure_now(*configuration)
+        if cycle_time_s is not None:
+            self.set_cycle_time(cycle_time_s)
+        self.configurations_applied += 1
+        return True
+
+    @property
+    def cycle_time_s(self) -> float:
+        """Return the control period the joints advance by (s)."""
+        return self.joints.cycle_time_s
+
+    # ------------------------------------------------------------------ the output's last check
+    def check_output(self, out) -> bool:
+        """
+        Tell whether a cycle's output may be published; the last line of defence.
+
+        Nothing non-finite (commanded joints, their velocities, the pose) and no joint outside
+        its bounds (to 1e-9) is published. The plans are checked before they start, so this never
+        fires in normal operation; when it does it is counted, a joint outside its bounds makes
+        the head brake, and the caller repeats the last valid cycle.
+        """
+        values = out.state.position + out.state.velocity
+        values += (out.psi, out.theta, out.z, out.x, out.y, out.phi)
+        if not math.isfinite(math.fsum(values)):
+            self.non_finite_cycles += 1
+            return False
+        for value, (lo, hi) in zip(out.state.position, self.joints.bounds):
+            if not lo - 1e-9 <= value <= hi + 1e-9:
+                self.out_of_bounds_cycles += 1
+                self.hold(f'commanded {value:.9g} m outside [{lo:.9g}, {hi:.9g}] m')
+                return False
+        return True
+
+    def condition_number(self, out) -> float:
+        """Return the singularity measure at a cycle's pose (its last forward solve's Jacobian)."""
+        jac = self.last_jacobian  # the last cycle's, one Newton step from its pose at most
+        if jac is not None:
+            return self.mechanism.condition_of(jac)
+        return self.mechanism.condition_number(out.psi, out.theta, out.z)
+
     # ------------------------------------------------------------------ hold and resume
     def hold(self, reason: str = 'hold requested') -> None:
         """Decelerate to rest within the limits and refuse goals until :meth:`resume`."""
@@ -291,8 +403,29 @@ class ControllerBase:
         self.goal_target = None
 
     def resume(self) -> None:
-        """Accept goals again after :meth:`hold`."""
+        """Accept goals again after :meth:`hold` or :meth:`home`."""
         self.held = False
+
+    def home(self) -> tuple[float, ...]:
+        """
+        Move to the home pose and hold there: goals are refused until :meth:`resume`.
+
+        A pause, as MoveIt Servo's: a stream being followed ends (its next setpoint would take
+        the head straight back), the head is planned home from where it is, within its limits,
+        and the stream's setpoints are refused, counted, until resume; the stream then joins
+        from home as any stream joins. Allowed while the head holds. Returns the home joints;
+        :class:`GoalRejected` (the head keeps what it did) when home cannot be planned.
+        """
+        held, reason = self.held, self.last_hold_reason
+        self.held = False
+        try:
+            target = self._plan_home()
+        except GoalRejected:
+            self.held, self.last_hold_reason = held, reason
+            raise
+        self.held = True
+        self.last_hold_reason = 'home: goals refused until resume'
+        return target
 
     # ------------------------------------------------------------------ measured states
     def check_measured(self, position: Sequence[float], *, solve: bool = True):
@@ -431,9 +564,25 @@ class SpindleHeadController(ControllerBase):
             start=self.home_joints() if start is None else start,
         )
         self._setup_stream(limits, [mechanism.stroke] * 3, cycle_time_s, tracking, stream)
-        self._pending: tuple[Mechanism, MotionLimits] | None = None
         self._pose = self._solve_pose(self.trajectory.state.position, None)
         self._previous_pose = self._pose
+
+    @classmethod
+    def from_settings(
+        cls, settings: Settings, *, start: Sequence[float] | None = None
+    ) -> SpindleHeadController:
+        """Build the head controller ``settings`` describe (``axes: head``)."""
+        return cls(
+            settings.mechanism,
+            settings.limits,
+            cycle_time_s=1.0 / settings.control_rate_hz,
+            start=start,
+            tracking=settings.tracking,
+            stream=settings.stream,
+        )
+
+    def _configuration_of(self, settings: Settings) -> tuple:
+        return settings.mechanism, settings.limits
 
     @property
     def joints(self) -> SliderTrajectory:
@@ -483,8 +632,7 @@ class SpindleHeadController(ControllerBase):
         self._accepted(target)
         return target
 
-    def home(self) -> tuple[float, float, float]:
-        """Move to the home pose (a goal like any other; refused while held)."""
+    def _plan_home(self) -> tuple[float, float, float]:
         return self.submit(*self.mechanism.home)
 
     # ------------------------------------------------------------------ configuration
@@ -512,29 +660,8 @@ class SpindleHeadController(ControllerBase):
                 return f'the sliders {label} are no pose of the new mechanism: {exc}'
         return None
 
-    def configure(self, mechanism: Mechanism, limits: MotionLimits) -> bool:
-        """
-        Stage a new mechanism and limits; return True when applied at once.
-
-        They take effect at the start of a cycle while the head is at rest (never mid-motion:
-        ruckig would otherwise brake 'as fast as possible' to the new limits) and the sliders
-        are inside the new stroke; until then :attr:`pending_reason` says what it waits for.
-        """
-        self._pending = (mechanism, limits)
-        return self._apply_pending()
-
-    def _apply_pending(self) -> bool:
-        """Apply the staged configuration if it can apply now (one is staged)."""
-        if self.moving:
-            self.pending_reason = 'waiting for the head to come to rest'
-            return False
-        mechanism, limits = self._pending
-        problem = self.configuration_problem(mechanism, limits)
-        if problem is not None:
-            self.pending_reason = problem
-            return False
-        self._pending = None
-        self.pending_reason = None
+    def _configure_now(self, mechanism: Mechanism, limits: MotionLimits) -> None:
+        """Take a new mechanism and limits (at rest, inside the new stroke: checked before)."""
         self.mechanism = mechanism
         self.limits = limits
         self.trajectory.set_limits(limits, mechanism.stroke)
@@ -542,12 +669,6 @@ class SpindleHeadController(ControllerBase):
         self._pose = self._previous_pose = self._solve_pose(
             self.trajectory.state.position, self._pose[:3]
         )
-        return True
-
-    @property
-    def pending_configuration(self) -> bool:
-        """Tell whether a staged configuration waits (see :attr:`pending_reason`)."""
-        return self._pending is not None
 
     # ------------------------------------------------------------------ the cycle
     def _solve_pose(self, position, guess):

@@ -15,6 +15,10 @@
 """
 The one place that turns ROS messages into plain values and back.
 
+Goals and measured states in, every cycle's commands and poses out (:class:`CycleMessages`, built
+once and filled in place), statuses into ``/diagnostics`` (:class:`DiagnosticsMessage`), the
+parameter schema into ROS parameter descriptors, markers and trajectories.
+
 Pose goals: the tilt ``(psi, theta)`` comes from the tool axis, the third column of the orientation
 ``T = Ry(theta) Rx(psi) Rz(phi)``, which is ``(sin(theta) cos(psi), -sin(psi), cos(theta)
 cos(psi))`` whatever phi is; the height from ``position.z``. ``position.x``, ``position.y`` and the
@@ -24,21 +28,30 @@ values there are ignored: the node publishes what they will be on ``parasitic_of
 
 from __future__ import annotations
 
+import array
 import math
 from typing import Sequence
 
 from builtin_interfaces.msg import Duration as DurationMsg
+from builtin_interfaces.msg import Time as TimeMsg
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, PoseStamped
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
+from .datatypes import SliderState
 from .kinematics import Mechanism, rotation, tilt_from_axis, WorkspaceError
-from .trajectory import SliderState
+from .parameters import ParamSpec
+from .status import Status
 
 __all__ = [
+    'CycleMessages',
+    'DiagnosticsMessage',
     'InvalidMessage',
+    'parameter_descriptor',
     'goal_from_pose',
     'quaternion_from_angles',
     'tool_goal_from_pose',
@@ -374,3 +387,131 @@ def marker_array_msg(geometry, *, frame_id: str, stamp, offset_scale: float = 10
         m.points = _points(points[ns])
         out.markers.append(m)
     return out
+
+
+def set_stamp(stamp: TimeMsg, ns: int) -> None:
+    """Write nanoseconds of the node's clock into a ``builtin_interfaces/Time`` in place."""
+    stamp.sec, stamp.nanosec = divmod(ns, 1_000_000_000)
+
+
+class CycleMessages:
+    """
+    The messages every control cycle publishes, built once; each cycle only writes numbers.
+
+    Every header shares one stamp object (filled in place per cycle), names and frames are set
+    here, and the position and velocity arrays are the messages' own ``array('d')``, overwritten
+    element by element: no message, list or array is allocated per cycle.
+
+    :ivar joints: ``joint_commands`` (JointState: positions and velocities).
+    :ivar offset: ``parasitic_offset`` (x, y, z = 0 and the rotation phi about Z).
+    :ivar pose: ``platform_pose``; :ivar tcp: ``tcp_pose`` (the tip, in the machine frame).
+    :ivar commands: the ros2_control ``Float64MultiArray`` of the positions.
+    """
+
+    def __init__(
+        self, joint_names: Sequence[str], *, base_frame: str, machine_frame: str
+    ) -> None:
+        self.stamp = stamp = TimeMsg()
+        n = len(joint_names)
+        joints = JointState()
+        joints.header.stamp, joints.header.frame_id = stamp, base_frame
+        joints.name = list(joint_names)
+        joints.position = array.array('d', [0.0] * n)
+        joints.velocity = array.array('d', [0.0] * n)
+        self.joints = joints
+        self.offset = offset_msg(0.0, 0.0, 0.0, frame_id=base_frame, stamp=stamp)
+        self.pose = pose_msg(
+            (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), frame_id=base_frame, stamp=stamp
+        )
+        self.tcp = pose_msg(
+            (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), frame_id=machine_frame, stamp=stamp
+        )
+        self.commands = float64_array_msg(joint_names, [0.0] * n)
+        self.commands.data = array.array('d', [0.0] * n)
+
+    def fill(self, out, stamp_ns: int, *, commands: bool = False) -> None:
+        """
+        Write one cycle's output (a controller's ``CycleOutput`` or ``FiveAxisOutput``).
+
+        The joints, the offset and the platform pose always; ``commands`` the ros2_control
+        array too; the tip where the output has one (five-axis).
+        """
+        set_stamp(self.stamp, stamp_ns)
+        state = out.state
+        position, velocity = self.joints.position, self.joints.velocity
+        for i, v in enumerate(state.position):
+            position[i] = v
+        for i, v in enumerate(state.velocity):
+            velocity[i] = v
+        half = 0.5 * out.phi
+        offset = self.offset.pose
+        offset.position.x, offset.position.y = out.x, out.y
+        offset.orientation.z, offset.orientation.w = math.sin(half), math.cos(half)
+        q = quaternion_from_angles(out.psi, out.theta, out.phi)
+        pose = self.pose.pose
+        pose.position.x, pose.position.y, pose.position.z = out.x, out.y, out.z
+        o = pose.orientation
+        o.x, o.y, o.z, o.w = q
+        if commands:
+            data = self.commands.data
+            for i, v in enumerate(state.position):
+                data[i] = v
+        tip = getattr(out, 'tip', None)
+        if tip is not None:
+            tcp = self.tcp.pose
+            tcp.position.x, tcp.position.y, tcp.position.z = tip
+            o = tcp.orientation
+            o.x, o.y, o.z, o.w = q
+
+
+#: ``diagnostic_msgs/DiagnosticStatus`` levels by :mod:`prs3_ros.status`'s numbers.
+_LEVELS = (DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR)
+
+
+class DiagnosticsMessage:
+    """
+    One status in a ``DiagnosticArray``, reused: each publication only rewrites it.
+
+    :param name: the status's name (``/head1/prs3_kinematics: spindle head``).
+    :param hardware_id: what it is about (the node's full name).
+    """
+
+    def __init__(self, name: str, hardware_id: str) -> None:
+        self.status = DiagnosticStatus(name=name, hardware_id=hardware_id)
+        self.msg = DiagnosticArray(status=[self.status])
+        self._pairs: dict[str, KeyValue] = {}
+
+    def fill(self, status: Status, stamp_ns: int) -> DiagnosticArray:
+        """Copy a :class:`~prs3_ros.status.Status` in (one KeyValue per key, reused)."""
+        msg = self.status
+        msg.level, msg.message = _LEVELS[status.level], status.message
+        values = []
+        for key, value in status.values.items():
+            kv = self._pairs.get(key)
+            if kv is None:
+                kv = self._pairs[key] = KeyValue(key=key)
+            kv.value = value
+            values.append(kv)
+        msg.values = values
+        set_stamp(self.msg.header.stamp, stamp_ns)
+        return self.msg
+
+
+def parameter_descriptor(spec: ParamSpec) -> ParameterDescriptor:
+    """Return the ROS parameter descriptor of a schema entry (description, range, read-only)."""
+    desc = ParameterDescriptor(description=spec.description, read_only=spec.read_only)
+    constraints = []
+    if spec.choices:
+        constraints.append('one of: ' + ', '.join(spec.choices))
+    if spec.bounds is not None:
+        lo, hi = spec.bounds
+        if spec.kind == 'float':
+            desc.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
+        elif spec.kind == 'int':
+            desc.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+        else:
+            constraints.append(f'each value in [{lo:g}, {hi:g}]')
+    if spec.count is not None:
+        constraints.append(f'{spec.count} values')
+    desc.additional_constraints = '; '.join(constraints)
+    return desc

@@ -28,14 +28,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
-from typing import Sequence
+from typing import Sequence, TYPE_CHECKING
 
-from .config import MotionLimits
 from .controller import bounds_violation, ControllerBase, near_limit_notes
+from .datatypes import MotionLimits, SliderState, StreamSettings
 from .kinematics import ConvergenceError, WorkspaceError
-from .tcp import Machine
-from .tracking import StreamSettings
-from .trajectory import PlanError, SliderState, SliderTrajectory
+from .machine import Machine
+from .trajectory import PlanError, SliderTrajectory
+
+if TYPE_CHECKING:  # for annotations only: the configuration is built above this layer
+    from .config import Settings
 
 __all__ = ['FiveAxisController', 'FiveAxisOutput', 'JOINTS', 'TOOL_COORDINATES']
 
@@ -168,7 +170,24 @@ class FiveAxisController(ControllerBase):
         self._sync_tool()
         self._move: tuple | None = None  # (start tip, goal tip)
         self._deviation = 0.0
-        self._pending: tuple | None = None
+
+    @classmethod
+    def from_settings(
+        cls, settings: Settings, *, start: Sequence[float] | None = None
+    ) -> FiveAxisController:
+        """Build the five-axis controller ``settings`` describe (``axes: head_xy``)."""
+        return cls(
+            settings.machine,
+            *settings.five_axis_limits,
+            cycle_time_s=1.0 / settings.control_rate_hz,
+            interpolation=settings.interpolation,
+            start=start,
+            tracking=settings.tracking,
+            stream=settings.stream,
+        )
+
+    def _configuration_of(self, settings: Settings) -> tuple:
+        return (settings.machine, *settings.five_axis_limits, settings.interpolation)
 
     def _sync_tool(self) -> None:
         """Put the (idle) tool-space planner where the joints are, at rest."""
@@ -247,8 +266,8 @@ class FiveAxisController(ControllerBase):
         )
         return xy + machine.head.inverse_tuple(*machine.head.home)
 
-    def home(self) -> tuple[float, ...]:
-        """Move to :meth:`home_joints` (a tip goal like any other; refused while held)."""
+    def _plan_home(self) -> tuple[float, ...]:
+        """Plan the tip to where :meth:`home_joints` put it, the tool vertical."""
         return self.submit(self.machine.forward(self.home_joints()).tip, 0.0, 0.0)
 
     def _start_move(self, goal_tip) -> None:
@@ -371,47 +390,23 @@ class FiveAxisController(ControllerBase):
                 return f'the joints {label} are no pose of the new head: {exc}'
         return None
 
-    def configure(
+    def _check_configuration(self, machine, joint_limits, tool_limits, interpolation) -> None:
+        self._check_interpolation(interpolation)
+
+    def _configure_now(
         self,
         machine: Machine,
         joint_limits: MotionLimits,
         tool_limits: MotionLimits,
         interpolation: str,
-    ) -> bool:
-        """
-        Stage new settings; return True when applied at once.
-
-        Applied at the start of a cycle once the head is at rest with its joints inside the new
-        bounds; until then :attr:`pending_reason` says what it waits for.
-        """
-        self._check_interpolation(interpolation)
-        self._pending = (machine, joint_limits, tool_limits, interpolation)
-        return self._apply_pending()
-
-    @property
-    def pending_configuration(self) -> bool:
-        """Tell whether a staged configuration waits (see :attr:`pending_reason`)."""
-        return self._pending is not None
-
-    def _apply_pending(self) -> bool:
-        """Apply the staged configuration if it can apply now (one is staged)."""
-        if self.trajectory.moving:
-            self.pending_reason = 'waiting for the head to come to rest'
-            return False
-        problem = self.configuration_problem(*self._pending)
-        if problem is not None:
-            self.pending_reason = problem
-            return False
-        machine, joint_limits, tool_limits, interpolation = self._pending
-        self._pending = None
-        self.pending_reason = None
+    ) -> None:
+        """Take a new machine, limits and interpolation (at rest, inside the new bounds)."""
         self.machine, self.joint_limits, self.tool_limits = machine, joint_limits, tool_limits
         self.interpolation = interpolation
         self.joints.set_limits(joint_limits, machine.bounds)
         self.tool.set_limits(tool_limits, self._tool_bounds())
         self.tracker.set_limits(joint_limits, machine.bounds)
         self._reset_to(self._out.state.position, self._solve_measured(self._out.state.position))
-        return True
 
     def set_cycle_time(self, cycle_time_s: float) -> None:
         """Use a new control period from the next cycle on."""

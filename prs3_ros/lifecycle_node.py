@@ -36,9 +36,10 @@ import sys
 
 from rclpy.lifecycle import LifecycleNodeMixin, LifecycleState, TransitionCallbackReturn
 
-from .config import build_settings, ConfigError
+from .config import build_settings
 from .controller import MeasurementRejected
 from .node import Prs3Node, RUNNING, stop_motion, WAITING
+from .parameters import ConfigError
 from .runtime import run
 
 __all__ = ['Prs3LifecycleNode', 'main']

@@ -46,9 +46,10 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from .config import ConfigError, load_parameters, machine_from_params, mechanism_from_params
+from .config import machine_from_params, mechanism_from_params
 from .conversions import pose_goal_msg, pose_msg, quaternion_from_angles
 from .kinematics import Mechanism, WorkspaceError
+from .parameters import ConfigError, DEFAULTS, load_parameters
 from .runtime import EXIT_CONFIG, run, split_ros_args
 
 MALFORMED_KINDS = ('nan', 'inf', 'zero_quaternion', 'wrong_frame', 'tilt', 'unreachable_z')
@@ -156,6 +157,7 @@ class MockCnc(Node):
         self.mech = mech
         self.machine = machine
         self.machine_frame = machine_frame
+        self.frame = args.frame if args.frame is not None else DEFAULTS['base_frame']
         self.z = mech.home_z if args.z is None else args.z
         if machine is not None:
             self.tip = (
@@ -215,7 +217,7 @@ class MockCnc(Node):
             )
         else:
             msg = pose_goal_msg(
-                psi, theta, self.z, frame_id=a.frame, stamp=now.to_msg(), mechanism=self.mech
+                psi, theta, self.z, frame_id=self.frame, stamp=now.to_msg(), mechanism=self.mech
             )
         self.sent += 1
         if a.malformed_every and self.sent % a.malformed_every == 0:
@@ -234,7 +236,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         '--config', default=None, help='parameter YAML of the head (default: PM I defaults)'
     )
-    p.add_argument('--frame', default='prs3_base')
+    p.add_argument(
+        '--frame', default=None, help="pose goals' frame (default: the config's base_frame)"
+    )
+    p.add_argument(
+        '--machine-frame',
+        default=None,
+        help="head_xy: tool goals' frame (default: the config's machine_frame)",
+    )
     p.add_argument(
         '--rate-hz', type=float, default=200.0, help='goals per second (circle, random)'
     )
@@ -302,7 +311,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ConfigError as exc:
         print(f'prs3_mock_cnc: error: {exc}', file=sys.stderr)
         return EXIT_CONFIG
-    frame = str(params.get('machine_frame', 'prs3_machine'))
+    if args.frame is None:
+        args.frame = str(params.get('base_frame', DEFAULTS['base_frame']))
+    frame = args.machine_frame or str(params.get('machine_frame', DEFAULTS['machine_frame']))
     return run(
         'prs3_mock_cnc',
         ros_args,

@@ -33,13 +33,8 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
-from .config import (
-    ConfigError,
-    DEFAULTS,
-    load_parameters,
-    machine_from_params,
-    mechanism_from_params,
-)
+from .config import machine_from_params, mechanism_from_params
+from .parameters import ConfigError, DEFAULTS, load_parameters
 from .runtime import EXIT_CONFIG, run, split_ros_args
 
 

@@ -37,8 +37,8 @@ import gc
 import sys
 from typing import Callable, Sequence
 
-from .config import ConfigError, read_parameter_file
-from .entry import catch_signals
+from .parameters import ConfigError, read_parameter_file
+from .signals import catch_signals
 
 __all__ = ['EXIT_CONFIG', 'check_params_files', 'make_executor', 'run', 'split_ros_args']
 

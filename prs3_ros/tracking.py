@@ -50,23 +50,16 @@ joints' units (metres).
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass
 import math
 import statistics
 from typing import Sequence
 
 from ruckig import ControlInterface, InputParameter, Ruckig, Synchronization
 
-from .config import MotionLimits
-from .trajectory import (
-    calculate,
-    PlanError,
-    position_extrema,
-    SliderState,
-    SliderTrajectory,
-)
+from .datatypes import MotionLimits, SliderState, StreamSettings
+from .trajectory import calculate, PlanError, position_extrema, SliderTrajectory
 
-__all__ = ['StreamReference', 'StreamSettings', 'StreamTracker']
+__all__ = ['StreamReference', 'StreamTracker', 'viable']
 
 #: A cycle later than this many periods advances the stream by this many only (a pause).
 MAX_LATE_PERIODS = 25.0
@@ -80,57 +73,6 @@ NOISE_JERK_FRACTION = 0.03
 #: random walk (4 mrad a goal) the cap had reached 0.2 Hz and the head drifted 46 mm off the
 #: stream, to the stroke; at 1 Hz it stays within 12 mm of it, in every limit.
 MIN_LOOP_BANDWIDTH_HZ = 1.0
-
-
-@dataclass(frozen=True)
-class StreamSettings:
-    """
-    How a stream is followed (seconds, metres, hertz).
-
-    :param fit_window_s: setpoints stamped this long before the newest one enter the fit (at least
-        the last three are always used).
-    :param max_fit_window_s: where the setpoints are noisy the window grows, up to this, until
-        the fitted acceleration is precise enough for the full bandwidth.
-    :param delay_s: the reference is evaluated this long in the past (0: no delay; a delay of a
-        period or two interpolates instead of extrapolating, at the cost of that much lag).
-    :param timeout_s: a stream without a setpoint for this long has ended (as MoveIt Servo's
-        incoming command timeout): until then it is extrapolated, so a shorter hole (a late CNC
-        cycle, a DDS hiccup) is bridged on the stream's own path; a setpoint after it starts a
-        new stream. Longer than the stream's period; the cost is the overshoot of a stream that
-        stops without decelerating (speed times this, plus the stop).
-    :param step_threshold_m: a setpoint further than this from the stream's prediction, in any
-        joint, is a step: planned rest-to-rest, and a new stream starts at it.
-    :param bandwidth_hz: bandwidth of the small-error correction and of the jerk estimate: higher
-        follows each fit more tightly, lower rejects setpoint noise better (0: always ruckig).
-    """
-
-    fit_window_s: float = 0.03
-    max_fit_window_s: float = 0.1
-    delay_s: float = 0.0
-    timeout_s: float = 0.1
-    step_threshold_m: float = 1e-3
-    bandwidth_hz: float = 30.0
-    jerk_bandwidth_hz: float = 2.0
-
-    def __post_init__(self) -> None:
-        for name in (
-            'fit_window_s',
-            'max_fit_window_s',
-            'timeout_s',
-            'step_threshold_m',
-        ):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f'{name} must be positive, got {value!r}')
-        for name in ('delay_s', 'bandwidth_hz', 'jerk_bandwidth_hz'):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0.0):
-                raise ValueError(f'{name} must be >= 0, got {value!r}')
-        if self.max_fit_window_s < self.fit_window_s:
-            raise ValueError(
-                f'max_fit_window_s ({self.max_fit_window_s}) must be >= fit_window_s '
-                f'({self.fit_window_s})'
-            )
 
 
 class StreamReference:

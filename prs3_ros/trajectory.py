@@ -39,7 +39,7 @@ from ruckig import (
     Trajectory,
 )
 
-from .config import MotionLimits
+from .datatypes import MotionLimits, SliderState
 from .kinematics import LimitError
 
 __all__ = [
@@ -226,15 +226,6 @@ def check_plannable(limits: MotionLimits, bounds) -> None:
         raise ValueError(f'ruckig cannot plan with these limits: {exc}') from None
     if duration > 3600.0:
         raise ValueError(f'a full-stroke move would take {duration:.3g} s: limits too small')
-
-
-@dataclass(frozen=True)
-class SliderState:
-    """Commanded joint state: positions (m), velocities (m/s), accelerations (m/s^2), per joint."""
-
-    position: tuple[float, ...]
-    velocity: tuple[float, ...]
-    acceleration: tuple[float, ...]
 
 
 class SliderTrajectory:

@@ -41,7 +41,7 @@ python -m prs3_ros.mock_cnc --config "$config" --pattern "$pattern" --rate-hz 20
   --period-s 4 --malformed-every 400 --wait-for-subscriber > "$logdir/mock_cnc.log" 2>&1 &
 pids[mock_cnc]=$!
 echo "one line every 0.2 s: commanded sliders, their velocities, parasitic x/y/phi the CNC must subtract, /diagnostics"
-python -m prs3_ros.monitor --every 100 --duration-s "$seconds" &
+python -m prs3_ros.echo --every 100 --duration-s "$seconds" &
 monitor=$!
 # the first process to end decides: the monitor at the end of the run, or a failure
 while true; do

@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Mutation testing (mutmut 3) of the ROS-free modules, one module at a time, each against the
 # in-process tests named for it, in a copy of the tree (the working tree stays untouched).
-#   bash scripts/mutation.sh                  # kinematics trajectory controller five_axis tcp ...
-#   bash scripts/mutation.sh tcp kinematics   # some modules
+#   bash scripts/mutation.sh                  # kinematics trajectory controller five_axis machine ...
+#   bash scripts/mutation.sh machine kinematics   # some modules
 # Prints per module the mutants killed, the survivors scripts/mutation_equivalent.txt explains (as
 # equivalent, speed only or inside the margin, each with its reason) and the rest, and writes every
 # survivor's diff to mutation-report/<module>.txt (the unexplained ones marked "survived").
@@ -14,14 +14,14 @@ declare -A TESTS=(
   [trajectory]="test/test_trajectory.py test/test_controller.py test/test_five_axis.py"
   [controller]="test/test_controller.py test/test_controller_states.py test/test_five_axis_states.py"
   [five_axis]="test/test_five_axis.py test/test_five_axis_states.py"
-  [tcp]="test/test_tcp.py test/test_five_axis.py"
+  [machine]="test/test_tcp.py test/test_five_axis.py"
   [tracking]="test/test_tracking.py"
   [calibration]="test/test_calibration.py"
   [markers]="test/test_markers.py"
   [timing]="test/test_realtime.py"
 )
 modules=("$@")
-[ ${#modules[@]} -gt 0 ] || modules=(kinematics trajectory controller five_axis tcp tracking)
+[ ${#modules[@]} -gt 0 ] || modules=(kinematics trajectory controller five_axis machine tracking)
 report="$PWD/mutation-report"
 mkdir -p "$report"
 for m in "${modules[@]}"; do

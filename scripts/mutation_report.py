@@ -38,7 +38,7 @@ KINDS = ('equivalent', 'speed only', 'inside the margin')
 
 
 def function_of(name: str, module: str) -> str:
-    """``prs3_ros.tcp.xǁMachineǁforward__mutmut_5`` -> ``Machine.forward``."""
+    """``prs3_ros.machine.xǁMachineǁforward__mutmut_5`` -> ``Machine.forward``."""
     body = name.removeprefix(f'prs3_ros.{module}.')
     body = re.sub(r'__mutmut_\d+$', '', body)
     if body.startswith('xǁ'):

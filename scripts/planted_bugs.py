@@ -44,7 +44,7 @@ BUGS = {
         ['test/test_tcp.py'],
     ),
     'tool_inverse_x_off_0_12_mm': (
-        'prs3_ros/tcp.py',
+        'prs3_ros/machine.py',
         '        return (pose[0], pose[1]) + d, pose',
         '        return (pose[0] + 1.2e-4, pose[1]) + d, pose',
         ['test/test_five_axis.py'],
@@ -75,12 +75,12 @@ BUGS = {
     ),
     'stroke_check_1_mm_slack': (
         'prs3_ros/trajectory.py',
-        '            if ext.max > hi + 1e-12:',
-        '            if ext.max > hi + 1e-3:',
+        '            if ext.highest > hi + 1e-12:',
+        '            if ext.highest > hi + 1e-3:',
         ['test/test_controller.py'],
     ),
     'non_finite_guard_ignores_sliders': (
-        'prs3_ros/node.py',
+        'prs3_ros/controller.py',
         '        values = out.state.position + out.state.velocity\n        values += (out.psi',
         '        values = ()\n        values += (out.psi',
         ['test/test_node.py'],

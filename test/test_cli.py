@@ -130,7 +130,8 @@ def check_echo_param_and_services(domain):
     assert '250.0' in out
     out = ros2(domain, 'param', 'describe', NODE, 'stream.timeout_s')
     assert 'Min value: 0.001' in out and '[s]' in out
-    # hold: goals refused until resume; home moves home
+    # hold: goals refused until resume; home moves home, held (a pause: a stream's next
+    # setpoint would otherwise take the head back), and resume accepts goals again
     out = ros2(domain, 'service', 'call', f'{NODE}/hold', 'std_srvs/srv/Trigger')
     assert 'success=True' in out
     ros2(
@@ -145,17 +146,15 @@ def check_echo_param_and_services(domain):
         goal_yaml(0.1),
     )
     out = ros2(domain, 'service', 'call', f'{NODE}/home', 'std_srvs/srv/Trigger')
-    assert 'success=False' in out and 'call resume first' in out
-    out = ros2(domain, 'service', 'call', f'{NODE}/resume', 'std_srvs/srv/Trigger')
-    assert 'success=True' in out
-    out = ros2(domain, 'service', 'call', f'{NODE}/home', 'std_srvs/srv/Trigger')
-    assert 'success=True' in out
+    assert 'success=True' in out and 'moving home' in out
     # in_position is latched: each echo gets the last value at once; true once home is reached
     latched = ('--qos-durability', 'transient_local', '--qos-reliability', 'reliable')
     for _ in range(20):
         if echo_once(domain, '/in_position', 'std_msgs/msg/Bool', *latched)['data'] is True:
             break
     assert echo_once(domain, '/in_position', 'std_msgs/msg/Bool', *latched)['data'] is True
+    out = ros2(domain, 'service', 'call', f'{NODE}/resume', 'std_srvs/srv/Trigger')
+    assert 'success=True' in out
 
 
 def test_lifecycle_set_drives_the_managed_node(tmp_path):

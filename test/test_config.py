@@ -17,8 +17,8 @@
 import math
 from pathlib import Path
 
-from prs3_ros.config import (
-    build_settings,
+from prs3_ros.config import build_settings
+from prs3_ros.parameters import (
     coerce,
     ConfigError,
     DEFAULTS,

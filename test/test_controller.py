@@ -17,8 +17,8 @@
 import math
 
 import numpy as np
-from prs3_ros.config import MotionLimits
 from prs3_ros.controller import GoalRejected, MeasurementRejected, SpindleHeadController
+from prs3_ros.datatypes import MotionLimits
 from prs3_ros.kinematics import pm1, pm2
 from prs3_ros.trajectory import PlanError, SliderTrajectory
 import pytest

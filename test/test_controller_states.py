@@ -23,15 +23,14 @@ import math
 
 from conftest import settle
 import numpy as np
-from prs3_ros.config import MotionLimits
 from prs3_ros.controller import (
     bounds_violation,
     GoalRejected,
     MeasurementRejected,
     SpindleHeadController,
 )
+from prs3_ros.datatypes import MotionLimits, StreamSettings
 from prs3_ros.kinematics import pm1
-from prs3_ros.tracking import StreamSettings
 import pytest
 
 LIMITS = MotionLimits((0.1,) * 3, (1.0,) * 3, (20.0,) * 3)

@@ -39,16 +39,23 @@ APACHE_HEADER = (
 
 
 def header_problem(text: str) -> str | None:
-    """Return what is wrong with a file's leading comment block, or None when it is right."""
+    """
+    Return what is wrong with a file's leading comment block, or None when it is right.
+
+    A first ``#!`` line (a script LinuxCNC or the shell runs directly) comes before the block.
+    """
     lines = []
-    for line in text.splitlines():
+    rows = text.splitlines()
+    if rows and rows[0].startswith('#!'):
+        rows = rows[1:]
+    for line in rows:
         if not line.startswith('#'):
             break
         lines.append(line.lstrip('#').strip())
     if not lines or not re.fullmatch(r'Copyright \d{4}(-\d{4})? \S.*', lines[0]):
         return 'no copyright line first'
     body = [line for line in lines[1:] if line]
-    if tuple(body[: len(APACHE_HEADER)]) != APACHE_HEADER:
+    if tuple(body[0:len(APACHE_HEADER)]) != APACHE_HEADER:
         return 'no Apache-2.0 license header after the copyright line'
     return None
 

@@ -22,11 +22,11 @@ every joint inside its limits.
 import math
 
 import numpy as np
-from prs3_ros.config import MotionLimits
 from prs3_ros.controller import GoalRejected, MeasurementRejected
+from prs3_ros.datatypes import MotionLimits
 from prs3_ros.five_axis import FiveAxisController
 from prs3_ros.kinematics import pm1, pm2
-from prs3_ros.tcp import Machine
+from prs3_ros.machine import Machine
 import pytest
 from references import central_velocity, segment_distance
 

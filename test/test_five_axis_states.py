@@ -23,12 +23,11 @@ import math
 
 from conftest import settle
 import numpy as np
-from prs3_ros.config import MotionLimits
 from prs3_ros.controller import GoalRejected
+from prs3_ros.datatypes import MotionLimits, StreamSettings
 from prs3_ros.five_axis import FiveAxisController
 from prs3_ros.kinematics import ConvergenceError, Mechanism, pm1
-from prs3_ros.tcp import Machine
-from prs3_ros.tracking import StreamSettings
+from prs3_ros.machine import Machine
 from prs3_ros.trajectory import PlanError
 import pytest
 from test_five_axis import DT, JOINT, machine, run, tip_at_home, TOOL

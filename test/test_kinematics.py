@@ -46,7 +46,7 @@ def constraint_residuals(mech, psi, theta, z):
 def test_import_does_not_pull_rclpy():
     code = (
         'import sys, prs3_ros.kinematics, prs3_ros.config, prs3_ros.analysis, '
-        'prs3_ros.trajectory, prs3_ros.controller, prs3_ros.tcp, prs3_ros.five_axis; '
+        'prs3_ros.trajectory, prs3_ros.controller, prs3_ros.machine, prs3_ros.five_axis; '
         "assert 'rclpy' not in sys.modules, 'rclpy imported'; print('clean')"
     )
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, check=True)

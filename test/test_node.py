@@ -41,12 +41,12 @@ def moving(node):
     home_z = node.controller.mechanism.home_z
     node._on_goal(pose_goal_msg(0.2, -0.1, home_z, frame_id='prs3_base'))
     cycles(node, 50)
-    assert max(map(abs, node._joints_msg.velocity)) > 1e-3
+    assert max(map(abs, node._messages.joints.velocity)) > 1e-3
 
 
 def test_a_non_finite_cycle_is_never_published(node):
     moving(node)
-    good = list(node._joints_msg.position)
+    good = list(node._messages.joints.position)
     real_step = node.controller.step
 
     def broken(**kw):
@@ -55,11 +55,11 @@ def test_a_non_finite_cycle_is_never_published(node):
 
     node.controller.step = broken
     cycles(node)
-    assert node.non_finite_cycles == 1
-    assert list(node._joints_msg.position) == good
+    assert node.controller.non_finite_cycles == 1
+    assert list(node._messages.joints.position) == good
     assert all(
         math.isfinite(v)
-        for v in (node._offset_msg.pose.position.x, node._pose_msg.pose.position.x)
+        for v in (node._messages.offset.pose.position.x, node._messages.pose.pose.position.x)
     )
 
 
@@ -68,7 +68,7 @@ def test_a_non_finite_slider_command_is_never_published(node, field):
     from prs3_ros.trajectory import SliderState
 
     moving(node)
-    good = list(getattr(node._joints_msg, field))
+    good = list(getattr(node._messages.joints, field))
     real_step = node.controller.step
 
     def broken(**kw):
@@ -81,8 +81,8 @@ def test_a_non_finite_slider_command_is_never_published(node, field):
 
     node.controller.step = broken
     cycles(node)
-    assert node.non_finite_cycles == 1
-    assert list(getattr(node._joints_msg, field)) == good
+    assert node.controller.non_finite_cycles == 1
+    assert list(getattr(node._messages.joints, field)) == good
 
 
 def test_goals_are_converted_and_delegated(node):
@@ -99,7 +99,7 @@ def test_goals_are_converted_and_delegated(node):
     for _ in range(400):
         cycles(node)
     target = node.controller.mechanism.inverse(0.1, -0.05, node.controller.mechanism.home_z)
-    assert max(abs(a - b) for a, b in zip(node._joints_msg.position, target)) < 1e-9
+    assert max(abs(a - b) for a, b in zip(node._messages.joints.position, target)) < 1e-9
 
 
 def test_parameter_changes_validated_and_staged(node):
@@ -107,14 +107,26 @@ def test_parameter_changes_validated_and_staged(node):
     assert not bad.successful and 'distinct' in bad.reason
     bad = node.set_parameters([Parameter('axes', value='head_xy')])[0]
     assert not bad.successful
+    # at rest: applied between two cycles
     ok = node.set_parameters([Parameter('limits.stroke_m', value=[0.1, 0.2])])[0]
     assert ok.successful
-    assert node.controller.mechanism.stroke == (
-        0.105,
-        0.195,
-    )  # not mid-computation: at the next cycle
+    assert node.controller.mechanism.stroke == (0.1, 0.2)
+    # moving: staged until the head is at rest, the reason and /diagnostics agree
+    node._on_goal(pose_goal_msg(0.2, -0.1, node.controller.mechanism.home_z, frame_id='prs3_base'))
+    cycles(node, 20)
+    assert node.controller.moving
+    ok = node.set_parameters([Parameter('limits.stroke_m', value=[0.104, 0.196])])[0]
+    assert ok.successful
     cycles(node)
     assert node.controller.mechanism.stroke == (0.1, 0.2)
+    status = node.diagnostics_msg().status[0]
+    values = {kv.key: kv.value for kv in status.values}
+    assert values['pending_parameters'] == 'waiting for the head to come to rest'
+    while node.controller.moving:
+        cycles(node)
+    cycles(node)
+    assert node.controller.mechanism.stroke == (0.104, 0.196)
+    assert 'pending_parameters' not in {kv.key for kv in node.diagnostics_msg().status[0].values}
 
 
 def test_ruckig_failure_holds_and_diagnostics_say_why(node):
@@ -146,7 +158,7 @@ def test_ruckig_failure_holds_and_diagnostics_say_why(node):
     for _ in range(500):
         cycles(node)
     assert (
-        max(map(abs, node._joints_msg.velocity)) == 0.0
+        max(map(abs, node._messages.joints.velocity)) == 0.0
     )  # held: at rest, not at the refused goal
 
 
@@ -208,7 +220,7 @@ def test_markers_show_the_commanded_sliders_at_their_rate(node):
     _, last = seen[-1]
     sliders = next(m for m in last.markers if m.ns == 'sliders')
     mech = node.controller.mechanism
-    commanded = list(node._joints_msg.position)
+    commanded = list(node._messages.joints.position)
     for leg, d, p in zip(mech.legs, commanded, sliders.points):
         # the markers are of a cycle at most two periods old: at rest, exactly the command
         expected = [b + d * u for b, u in zip(leg.base, leg.rail)]

@@ -19,6 +19,7 @@ The node runs in process with a private Context and the test drives its cycles, 
 deterministic. Defect numbers refer to the hardening issue.
 """
 
+from diagnostic_msgs.msg import DiagnosticStatus
 from node_harness import cycles, make_node
 from prs3_ros.config import ConfigError
 from prs3_ros.conversions import pose_goal_msg
@@ -44,7 +45,7 @@ def goal(node, psi, theta, dz=0.0):
 
 
 def commanded(node):
-    return tuple(node._joints_msg.position)
+    return tuple(node._messages.joints.position)
 
 
 def status(node):
@@ -195,6 +196,35 @@ def test_defect_7_unknown_parameters_are_refused_at_start(context):
         make_node(context, control_rate_hz='fast')
 
 
+def test_an_unknown_name_at_runtime_is_refused_with_the_nearest_known_one(node):
+    """The name rclpy refused with only 'Invalid access to undeclared parameter(s): []'."""
+    from prs3_ros.node import UnknownParameter
+
+    with pytest.raises(UnknownParameter) as err:
+        node.set_parameters([Parameter('control_rate_hs', value=100.0)])
+    assert str(err.value).startswith(
+        "unknown parameter 'control_rate_hs' (did you mean 'control_rate_hz'?); known: "
+    )
+    assert node.get_parameter('control_rate_hz').value == 500.0
+
+
+def test_a_fit_window_range_upside_down_is_one_refusal_at_start_up_and_at_runtime(context, node):
+    """It raised TypeError (a ConfigError without its parameter): a traceback, exit 1."""
+    words = 'stream.max_fit_window_s (0.02 s) must be at least stream.fit_window_s (0.03 s)'
+    with pytest.raises(ConfigError) as err:
+        make_node(context, **{'stream.max_fit_window_s': 0.02})
+    assert str(err.value).startswith(words)
+    assert err.value.parameter == 'stream.max_fit_window_s'
+    result = node.set_parameters([Parameter('stream.max_fit_window_s', value=0.02)])[0]
+    assert not result.successful and result.reason.startswith(words), result.reason
+    both = [
+        Parameter('stream.fit_window_s', value=0.01),
+        Parameter('stream.max_fit_window_s', value=0.02),
+    ]
+    assert node.set_parameters_atomically(both).successful  # together they are valid
+    assert node.controller.tracker.settings.max_fit_window_s == 0.02
+
+
 def test_read_only_parameters_cannot_change_at_runtime(node):
     for name, value in (('axes', 'head_xy'), ('start_from', 'joint_states')):
         assert not node.set_parameters([Parameter(name, value=value)])[0].successful
@@ -207,22 +237,30 @@ def call(node, handler):
 def test_hold_brakes_within_limits_refuses_goals_until_resume(node):
     goal(node, 0.25, -0.1)
     cycles(node, 60)
-    assert max(map(abs, node._joints_msg.velocity)) > 0.01
+    assert max(map(abs, node._messages.joints.velocity)) > 0.01
     assert call(node, node._on_hold).success
     cycles(node, 300)
-    assert max(map(abs, node._joints_msg.velocity)) == 0.0
+    assert max(map(abs, node._messages.joints.velocity)) == 0.0
     stopped = commanded(node)
     goal(node, 0.0, 0.0)
     assert node.controller.last_rejection.limit == 'held'
     cycles(node, 10)
     assert commanded(node) == stopped
-    assert not call(node, node._on_home).success
-    assert call(node, node._on_resume).success
+    assert node.controller.refused_while_held == 1
+    status = node.diagnostics_msg().status[0]
+    assert status.level == DiagnosticStatus.WARN  # refused while held: expected, not an ERROR
+    assert status.message == 'holding: hold service (1 goals refused while held)'
+    # home while held moves home and keeps holding: goals refused until resume
     assert call(node, node._on_home).success
     cycles(node, 600)
     home = node.controller.home_joints()
     assert max(abs(a - b) for a, b in zip(commanded(node), home)) < 1e-9
     assert node._in_position is True
+    goal(node, 0.1, 0.0)
+    assert node.controller.last_rejection.limit == 'held'
+    assert call(node, node._on_resume).success
+    goal(node, 0.1, 0.0)
+    assert node.controller.last_rejection is None and node.controller.goals_accepted == 3
 
 
 def test_in_position_is_latched_and_follows_the_goal(node):

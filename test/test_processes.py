@@ -138,6 +138,8 @@ def test_circle_sweep_from_mock_cnc_is_followed_without_stopping(head, tmp_path)
             '2.0',
             '--duration-s',
             '4.0',
+            '--approach-s',
+            '0',  # the test has put the head at the start
             '--wait-for-subscriber',
             '2',
         ],  # the node and this probe: the stream must not start before the node hears it
@@ -294,6 +296,9 @@ def test_parameters_invalid_refused_valid_applied(head):
     assert not res.successful and 'stroke' in res.reason
     res = _set(probe, 'limits.max_velocity_m_s', [0.02, -1.0, 0.02])
     assert not res.successful and 'max_velocity' in res.reason
+    res = _set(probe, 'control_rate_hs', 100.0)  # what ros2 param set answers
+    assert not res.successful
+    assert "unknown parameter 'control_rate_hs' (did you mean 'control_rate_hz'?)" in res.reason
     got = probe.call(
         GetParameters,
         '/prs3_kinematics/get_parameters',

@@ -186,6 +186,8 @@ def test_rtcp_mock_stream_holds_the_tip_while_the_head_sweeps(head_xy, tmp_path)
             '3.0',
             '--duration-s',
             '3.0',
+            '--approach-s',
+            '0',  # the test has put the head at the start
             '--wait-for-subscriber',
         ],
         domain,

@@ -29,6 +29,7 @@ import sys
 import time
 import warnings
 
+from diagnostic_msgs.msg import DiagnosticArray
 from prs3_ros.config import load_parameters, mechanism_from_params
 from prs3_ros.conversions import pose_goal_msg
 import pytest
@@ -121,6 +122,13 @@ def test_defects_6_and_7_namespaced_heads_get_their_files_and_integers_are_doubl
         tmp_path / 'head2.log',
     )
     probe = Probe(domain)
+    names = set()  # the statuses on /diagnostics: each head's own, by its full name
+    probe.node.create_subscription(
+        DiagnosticArray,
+        '/diagnostics',
+        lambda msg: names.update((s.name, s.hardware_id) for s in msg.status),
+        100,
+    )
     try:
         # the first answer waits for the node to start (a minute with every core busy)
         assert probe.get_param('/head1/prs3_kinematics', 'axes', timeout=60.0) == 'head_xy'
@@ -132,6 +140,13 @@ def test_defects_6_and_7_namespaced_heads_get_their_files_and_integers_are_doubl
         # at runtime too, as `ros2 param set /head2/prs3_kinematics control_rate_hz 200` sends it
         assert probe.set_param('/head2/prs3_kinematics', 'control_rate_hz', 200).successful
         assert probe.get_param('/head2/prs3_kinematics', 'control_rate_hz') == 200.0
+        expected = {
+            (f'/{ns}/prs3_kinematics: {what}', f'/{ns}/prs3_kinematics')
+            for ns in ('head1', 'head2')
+            for what in ('spindle head', 'control loop')
+        }
+        probe.wait_for(lambda: expected <= names, 60.0, f'the statuses {sorted(expected)}')
+        assert {n for n, _ in names if 'prs3_kinematics' in n} == {n for n, _ in expected}
     finally:
         probe.close()
         assert stop(head1) == 0, (tmp_path / 'head1.log').read_text()

@@ -83,6 +83,8 @@ def follow(probe, domain, tmp_path, mode: str):
             str(PERIOD),
             '--duration-s',
             '3.0',
+            '--approach-s',
+            '0',  # the test has put the head at the start
             '--wait-for-subscriber',
             '2',
         ],  # the node and this probe

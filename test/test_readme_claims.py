@@ -144,7 +144,7 @@ def test_runtime_changes_of_rates_and_the_command_topic(context):
 
 
 def test_prs3_echo_prints_the_commanded_sliders_and_the_parasitic_offset(context):
-    from prs3_ros.monitor import Monitor
+    from prs3_ros.echo import Monitor
 
     node = Monitor(2, context=context)
     try:

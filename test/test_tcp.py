@@ -19,7 +19,7 @@ import math
 from conftest import skewed_mechanism
 import numpy as np
 from prs3_ros.kinematics import pm1, pm2, rotation, tilt_from_axis, WorkspaceError
-from prs3_ros.tcp import Machine
+from prs3_ros.machine import Machine
 import pytest
 from references import platform_rotation
 

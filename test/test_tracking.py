@@ -26,8 +26,9 @@ import random
 import numpy as np
 from prs3_ros.config import build_settings, load_parameters
 from prs3_ros.controller import SpindleHeadController
+from prs3_ros.datatypes import StreamSettings
 from prs3_ros.five_axis import FiveAxisController
-from prs3_ros.tracking import StreamReference, StreamSettings
+from prs3_ros.tracking import StreamReference
 import pytest
 from ros_probe import REPO
 

@@ -24,7 +24,7 @@ import math
 import random
 
 from prs3_ros import trajectory as trajectory_module
-from prs3_ros.config import MotionLimits
+from prs3_ros.datatypes import MotionLimits
 from prs3_ros.trajectory import (
     calculate,
     check_plannable,
