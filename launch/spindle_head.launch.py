@@ -25,7 +25,9 @@ The spindle-head node, optionally with the mock CNC command stream and a mock dr
 Arguments: config (parameter YAML, default the installed config/pm1.yaml; its '/**/prs3_kinematics'
 key reaches the node in any namespace), namespace (default none), mock (true|false: start
 prs3_mock_drive, which publishes joint_states as a drive would, and prs3_mock_cnc), mock_drive
-(true: the mock drive alone, for goals sent by hand), mock_pattern (step|circle|random),
+(true: the mock drive alone, for goals sent by hand), frame_prefix (prepended to the config's
+base_frame and machine_frame, e.g. head1/, so two heads' poses and markers stay apart in RViz
+and TF), mock_pattern (step|circle|random),
 mock_rate_hz, mock_malformed_every (0 = never), managed (true: the lifecycle node
 prs3_lifecycle_node, unconfigured until `ros2 lifecycle set /prs3_kinematics configure` and
 `activate`), rviz (true: RViz with the package's rviz/prs3.rviz, the head's markers).
@@ -49,16 +51,15 @@ class LaunchRefused(RuntimeError):
     """A launch that must not go on (ros2 launch prints it and exits 1)."""
 
 
-def checked_config(path: str, namespace: str) -> str:
-    """Return ``path`` if it is a parameter file with a section for the node; else refuse."""
-    from prs3_ros.config import ConfigError, load_parameters
+def checked_config(path: str, namespace: str) -> dict:
+    """Return the node's parameters in ``path`` if it is a usable parameter file; else refuse."""
+    from prs3_ros.parameters import ConfigError, load_parameters
 
     namespace = namespace.strip('/')
     try:
-        load_parameters(path, namespace=f'/{namespace}' if namespace else '')
+        return load_parameters(path, namespace=f'/{namespace}' if namespace else '')
     except ConfigError as exc:
         raise LaunchRefused(f'config:={path} refused, nothing started: {exc}') from None
-    return path
 
 
 def _failed(event, context) -> None:
@@ -81,8 +82,16 @@ def _setup(context):
             raise LaunchRefused(f'{name}:={arg(name)}: expected true or false')
         return value in ('true', '1')
 
+    from prs3_ros.parameters import DEFAULTS
+
     namespace = arg('namespace')
-    config = checked_config(os.path.abspath(os.path.expanduser(arg('config'))), namespace)
+    config = os.path.abspath(os.path.expanduser(arg('config')))
+    params = checked_config(config, namespace)
+    prefix = arg('frame_prefix')
+    frames = {
+        name: prefix + str(params.get(name, DEFAULTS[name]))
+        for name in ('base_frame', 'machine_frame')
+    }
     managed = yes('managed')
     ours = []
     head = (LifecycleNode if managed else Node)(
@@ -90,7 +99,7 @@ def _setup(context):
         executable='prs3_lifecycle_node' if managed else 'prs3_node',
         name='prs3_kinematics',
         namespace=namespace,
-        parameters=[config],
+        parameters=[config, frames] if prefix else [config],
         output='screen',
         emulate_tty=True,
     )
@@ -123,6 +132,10 @@ def _setup(context):
                     arg('mock_rate_hz'),
                     '--malformed-every',
                     arg('mock_malformed_every'),
+                    '--frame',
+                    frames['base_frame'],
+                    '--machine-frame',
+                    frames['machine_frame'],
                     '--wait-for-subscriber',
                 ],
             )
@@ -153,6 +166,7 @@ def generate_launch_description():
     arguments = (
         ('config', os.path.join(share, 'config', 'pm1.yaml'), 'parameter YAML'),
         ('namespace', '', 'namespace of the head'),
+        ('frame_prefix', '', "prepended to the config's frames (e.g. head1/)"),
         ('mock', 'false', 'start prs3_mock_drive and prs3_mock_cnc too'),
         ('mock_drive', 'false', 'start prs3_mock_drive alone (goals by hand)'),
         ('mock_pattern', 'circle', 'step | circle | random'),
