@@ -44,9 +44,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from builtin_interfaces.msg import Time as TimeMsg  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
 from geometry_msgs.msg import PoseStamped  # noqa: E402
-from prs3_ros.entry import catch_signals  # noqa: E402
 from prs3_ros.realtime import make_realtime  # noqa: E402
 from prs3_ros.runtime import make_executor  # noqa: E402
+from prs3_ros.signals import catch_signals  # noqa: E402
 from prs3_ros.timing import RingStats  # noqa: E402
 import rclpy  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402

@@ -199,24 +199,34 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
-def stream_goals(probe, mech, stop_event) -> None:
-    """Publish a stamped 200 Hz circle of pose goals until ``stop_event`` (the CNC's stream)."""
+def stream_goals(probe, mech, stop_event, goal_rate_hz: float = 200.0) -> None:
+    """Publish a stamped circle of pose goals until ``stop_event`` (the CNC's stream)."""
     k = 0
     t0 = time.monotonic()
+    msg = pose_goal_msg(0.0, 0.0, mech.home_z, frame_id='prs3_base')
     while not stop_event.is_set():
-        msg = pose_goal_msg(*circle_goal(k, 200.0, mech.home_z), frame_id='prs3_base')
+        psi, theta, _ = circle_goal(k, goal_rate_hz, mech.home_z)
+        pose_goal_msg(psi, theta, mech.home_z, frame_id='prs3_base', out=msg)
         msg.header.stamp = probe.node.get_clock().now().to_msg()
         probe.goal_pub.publish(msg)
         k += 1
-        time.sleep(max(0.0, t0 + k / 200.0 - time.monotonic()))
+        time.sleep(max(0.0, t0 + k / goal_rate_hz - time.monotonic()))
 
 
-def over_dds(target: str, rate_hz: float, seconds: float, priority: int, loop='events-timer'):
+def over_dds(
+    target: str,
+    rate_hz: float,
+    seconds: float,
+    priority: int,
+    loop='events-timer',
+    goal_rate_hz: float = 200.0,
+):
     """
     Run ``target`` (``node`` or ``floor``) as its own process; measure it from here.
 
     This process is the one subscriber (joint_commands, parasitic_offset, platform_pose,
-    /diagnostics) and the CNC (a stamped 200 Hz circle on pose_goal). Returns the figures.
+    /diagnostics) and the CNC (a stamped circle on pose_goal at ``goal_rate_hz``). Returns the
+    figures.
     """
     mech = mechanism_from_params(load_parameters(CONFIG))
     domain = domain_id(41 + int(rate_hz) % 50 + (7 if target == 'floor' else 0))
@@ -230,7 +240,9 @@ def over_dds(target: str, rate_hz: float, seconds: float, priority: int, loop='e
         proc = start('bench.floor_node', args, domain, log)
     probe = Probe(domain)
     stop_goals = threading.Event()
-    cnc = threading.Thread(target=stream_goals, args=(probe, mech, stop_goals), daemon=True)
+    cnc = threading.Thread(
+        target=stream_goals, args=(probe, mech, stop_goals, goal_rate_hz), daemon=True
+    )
     try:
         probe.wait_connected()
         cnc.start()
@@ -262,6 +274,100 @@ def over_dds(target: str, rate_hz: float, seconds: float, priority: int, loop='e
         'diag_p99': float(own['diagnostics_p99_us']) if 'diagnostics_p99_us' in own else None,
         'realtime': own.get('realtime', 'floor'),
     }
+
+
+def flood(rate_hz: float, goal_rate_hz: float, seconds: float) -> dict:
+    """
+    Send valid random goals at ``goal_rate_hz`` for ``seconds`` into a node at ``rate_hz``.
+
+    Each goal is a step (a tilt up to 0.2 rad anywhere in the square, stamped as sent): what a
+    misbehaving controller's burst looks like. Measured by the node's joint_commands stamps: how
+    many cycles ran during the flood against the rate, the longest period, whether the head came
+    to rest exactly on the last goal sent; the node's own count of goals it took and dropped.
+    """
+    import random
+
+    params = load_parameters(CONFIG)
+    mech = mechanism_from_params(params)
+    domain = domain_id(20 + int(rate_hz) % 10)
+    log = Path(tempfile.mkdtemp()) / 'node.log'
+    args = ['--ros-args', '--params-file', str(CONFIG), '-p', f'control_rate_hz:={rate_hz}']
+    proc = start('prs3_ros.node', args + ['-p', 'start_from:=home'], domain, log)
+    probe = Probe(domain, poses=False)
+    rng = random.Random(7)
+    try:
+        probe.wait_connected()
+        time.sleep(0.5)
+        msg = pose_goal_msg(0.0, 0.0, mech.home_z, frame_id='prs3_base')
+        sent = 0
+        last = None
+        t0 = time.monotonic()
+        start_ns = probe.node.get_clock().now().nanoseconds
+        while time.monotonic() - t0 < seconds:
+            goal = (rng.uniform(-0.2, 0.2), rng.uniform(-0.2, 0.2), mech.home_z)
+            pose_goal_msg(*goal, frame_id='prs3_base', out=msg)
+            msg.header.stamp = probe.node.get_clock().now().to_msg()
+            probe.goal_pub.publish(msg)
+            last = goal
+            sent += 1
+            time.sleep(max(0.0, t0 + sent / goal_rate_hz - time.monotonic()))
+        end_ns = probe.node.get_clock().now().nanoseconds
+        target = mech.inverse(*last)
+        probe.wait_for(lambda: probe.settled(target, tol=1e-9), 30.0, 'the last goal, at rest')
+        time.sleep(1.5)  # the loop status of after the flood
+        with probe.lock:
+            joints = list(probe.joints)
+            diags = list(probe.loop_diagnostics)
+            head = list(probe.diagnostics)
+    finally:
+        probe.close()
+        code = stop(proc)
+    if code != 0:
+        raise RuntimeError(f'node exited {code}: {log.read_text()[-2000:]}')
+    stamps = np.array([j[0] for j in joints if start_ns <= j[0] <= end_ns], dtype=np.int64)
+    gaps = np.diff(stamps) * 1e-9
+    loop = diags[-1][3] if diags else {}
+    values = head[-1][3] if head else {}
+    return {
+        'sent': sent,
+        'sent_rate': sent / seconds,
+        'cycles': len(stamps),
+        'expected': (end_ns - start_ns) * 1e-9 * rate_hz,
+        'longest_periods': float(gaps.max() * rate_hz) if gaps.size else float('nan'),
+        'reached': True,
+        'taken': loop.get('goals_taken', values.get('goals_accepted', '?')),
+        'dropped': loop.get('goals_dropped', '?'),
+        'superseded': loop.get('goals_superseded', '?'),
+    }
+
+
+def flood_report(rate_hz: float, goal_rate_hz: float, seconds: float) -> None:
+    r = flood(rate_hz, goal_rate_hz, seconds)
+    print(
+        f'  {r["sent"]} goals in {seconds:g} s ({r["sent_rate"]:.0f}/s) into {rate_hz:g} Hz: '
+        f'{r["cycles"]} cycles of {r["expected"]:.0f} '
+        f'({100 * r["cycles"] / r["expected"]:.1f} %), '
+        f'longest period {r["longest_periods"]:.2f} periods, at rest on the last goal; '
+        f'goals taken {r["taken"]}, superseded {r["superseded"]}, dropped {r["dropped"]}'
+    )
+
+
+def stream_1k(seconds: float) -> None:
+    """Measure a 1 kHz goal stream (LinuxCNC's servo rate) into 1 kHz control, with the floor."""
+    priorities = [0, 80] if realtime_allowed() else [0]
+    for prio in priorities:
+        floor = over_dds('floor', 1000.0, seconds, prio, goal_rate_hz=1000.0)
+        node = over_dds('node', 1000.0, seconds, prio, goal_rate_hz=1000.0)
+        label = f'SCHED_FIFO {prio}' if prio else 'normal scheduling'
+        print(f'\n  -- 1 kHz goals, 1 kHz control, {label}')
+        print(row('floor', floor, 1000.0))
+        print(row('node', node, 1000.0))
+        print(
+            f'  node/floor: compute p50 {node["compute_p50"] / floor["compute_p50"]:.2f}, '
+            f'CPU {node["cpu"] / floor["cpu"]:.2f}; '
+            f'late {100 * node["late"] / node["cycles"]:.2f} % '
+            f'against {100 * floor["late"] / floor["cycles"]:.2f} %'
+        )
 
 
 def latency(rate_hz: float, seconds: float) -> None:
@@ -364,7 +470,8 @@ def main() -> int:
     parser.add_argument('--cycles', type=int, default=5000)
     parser.add_argument('--seconds', type=float, default=8.0, help='DDS part: seconds per run')
     parser.add_argument(
-        '--only', choices=('in-process', 'five-axis', 'floor', 'executors', 'latency')
+        '--only',
+        choices=('in-process', 'five-axis', 'floor', 'executors', 'latency', 'flood', 'stream1k'),
     )
     args = parser.parse_args()
     print(
@@ -395,6 +502,13 @@ def main() -> int:
     if args.only in (None, 'executors'):
         print(f'\n== executors: the floor at 1 kHz, {args.seconds:g} s each')
         executors(args.seconds)
+    if args.only in (None, 'flood'):
+        print('\n== a flood of valid step goals over DDS, 5 kHz for 2 s into 500 Hz control')
+        for _ in range(3):
+            flood_report(500.0, 5000.0, 2.0)
+    if args.only in (None, 'stream1k'):
+        print(f'\n== a 1 kHz goal stream over DDS, {args.seconds:g} s each')
+        stream_1k(args.seconds)
     if args.only in (None, 'latency'):
         print('\n== latency over DDS, step goals')
         for rate in (500.0, 1000.0):

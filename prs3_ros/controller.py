@@ -123,6 +123,7 @@ class ControllerBase:
         self._pending: tuple[tuple, float | None] | None = None
         self.configurations_applied = 0
         self.refused_while_held = 0  # goals refused because the head held
+        self.goals_superseded = 0  # accepted goals a newer one replaced before any cycle ran
         #: cycles the last check refused (:meth:`check_output`)
         self.non_finite_cycles = 0
         self.out_of_bounds_cycles = 0
@@ -173,6 +174,77 @@ class ControllerBase:
         self.last_rejection = None
         self.goal_target = tuple(target)
 
+    def submit_many(self, goals: Sequence[tuple[tuple, float | None]]) -> list:
+        """
+        Take the goals that arrived since the last cycle, oldest first: ``[(goal, stamp_s)]``.
+
+        Returns per goal its joint targets, or the :class:`GoalRejected` that refused it. The
+        result is that of submitting them one by one (no cycle runs in between), for a fraction
+        of the work: every goal is checked and offered to the stream tracker in order, but of
+        the goals to be planned to rest only the newest is planned (each would replace the one
+        before it before any cycle ran), and none that a later stream sample supersedes. Should
+        the newest plan fail, the one before it is tried, as one by one it would have stood;
+        not after a ruckig failure, which makes the head brake (as it would one by one). Those
+        not planned count in :attr:`goals_superseded`.
+        """
+        results: list = [None] * len(goals)
+        deferred = []  # (index, target, context) of the goals to be planned to rest
+        for i, (goal, stamp_s) in enumerate(goals):
+            try:
+                self._check_accepting()
+                target, context = self._goal_target(*goal)
+            except GoalRejected as exc:
+                results[i] = exc
+                continue
+            if self._offer(stamp_s, target):
+                self._tracked_goal(context)
+                self._supersede(deferred, results)
+                deferred = []
+                self._accepted(target)
+                results[i] = target
+            else:
+                deferred.append((i, target, context))
+        while deferred:
+            i, target, context = deferred.pop()
+            try:
+                self._plan_goal(target, context)
+            except GoalRejected as exc:
+                results[i] = exc
+                if exc.limit == 'ruckig':  # the head brakes: nothing older is planned (one by
+                    self._supersede(deferred, results)  # one they were, and braked on)
+                    break
+                continue
+            self._final_target = None
+            self._supersede(deferred, results)
+            self._accepted(target)
+            results[i] = target
+            break
+        return results
+
+    def _supersede(self, deferred, results) -> None:
+        """Count deferred goals as accepted and superseded (a newer one was planned)."""
+        for j, target, _ in deferred:
+            self.goals_accepted += 1
+            self.goals_superseded += 1
+            results[j] = target
+
+    def _submit_one(self, goal: tuple, stamp_s: float | None):
+        result = self.submit_many([(goal, stamp_s)])[0]
+        if isinstance(result, GoalRejected):
+            raise result
+        return result
+
+    def _goal_target(self, *goal) -> tuple[tuple[float, ...], object]:
+        """Check a goal and solve it: ``(joint targets, what planning it needs)``."""
+        raise NotImplementedError
+
+    def _plan_goal(self, target, context) -> None:
+        """Plan the joints to ``target`` at rest; GoalRejected when it cannot be."""
+        raise NotImplementedError
+
+    def _tracked_goal(self, context) -> None:
+        """Note a goal the stream tracker took (nothing to plan)."""
+
     # ------------------------------------------------------------------ streams
     def _setup_stream(
         self,
@@ -202,20 +274,35 @@ class ControllerBase:
         """
         Return True when the stream tracker takes the goal, False when it is to be planned.
 
-        In ``tracking: point``, or without a stamp, every goal is planned rest-to-rest.
+        In ``tracking: point``, or without a stamp, every goal is planned rest-to-rest. A
+        stationary stream's goal is planned as ``point`` would plan it, except where the head
+        rests on it exactly already: that plan would be the state itself (a CNC streams its
+        setpoints at rest too, at its servo rate), so True, and nothing to plan.
         """
         if self.tracking != 'stream' or stamp_s is None:
             self.tracker.active = False
             return False
-        was_tracking = self.tracker.active
-        if not self.tracker.offer(stamp_s, target):
-            return False
+        tracker = self.tracker
+        was_tracking = tracker.active
+        if not tracker.offer(stamp_s, target):
+            return self._resting_on(target)
         if not was_tracking:
             state = self.joints.state
-            self.tracker.engage(state, self._clock_given)  # the state is that cycle's
+            tracker.engage(state, self._clock_given)  # the state is that cycle's
             self.joints.reset(state.position, state.velocity, state.acceleration)
         self._final_target = None
         return True
+
+    def _resting_on(self, target: Sequence[float]) -> bool:
+        """Tell whether the head is at rest exactly on ``target`` with nothing planned."""
+        if self.moving:
+            return False
+        state = self.joints.state
+        return (
+            state.position == tuple(target)
+            and not any(state.velocity)
+            and not any(state.acceleration)
+        )
 
     def _stream_state(self, now_s: float) -> SliderState | None:
         """Advance the stream tracker; return its command, or None when it does not drive."""
@@ -229,6 +316,8 @@ class ControllerBase:
             self._plan_joints(self.tracker.reference.newest)
             return None
         self.joints.adopt(s)
+        if not self.tracker.active:  # settled at rest where the stream stopped
+            self._joints_drive = True  # the joints hold it (a tool-space planner syncs at rest)
         return s
 
     def set_tracking(self, tracking: str, stream: StreamSettings) -> None:
@@ -618,19 +707,19 @@ class SpindleHeadController(ControllerBase):
         reason otherwise; the running motion then continues unchanged. A ruckig failure makes the
         head brake to rest.
         """
-        self._check_accepting()
+        return self._submit_one((psi, theta, z), stamp_s)
+
+    def _goal_target(self, psi: float, theta: float, z: float):
         try:
-            target = self.mechanism.inverse_tuple(psi, theta, z)
+            return self.mechanism.inverse_tuple(psi, theta, z), None
         except WorkspaceError as exc:
             raise self._rejected_limit(exc) from None
-        if not self._offer(stamp_s, target):
-            try:
-                self.trajectory.plan(target)
-            except PlanError as exc:
-                raise self._rejected_plan(exc, self.trajectory) from None
-            self._final_target = None
-        self._accepted(target)
-        return target
+
+    def _plan_goal(self, target, context) -> None:
+        try:
+            self.trajectory.plan(target)
+        except PlanError as exc:
+            raise self._rejected_plan(exc, self.trajectory) from None
 
     def _plan_home(self) -> tuple[float, float, float]:
         return self.submit(*self.mechanism.home)

@@ -206,9 +206,10 @@ def pose_goal_msg(
     frame_id: str = 'prs3_base',
     stamp=None,
     mechanism: Mechanism | None = None,
+    out: PoseStamped | None = None,
 ) -> PoseStamped:
     """
-    Build a pose goal for the node from ``(psi, theta, z)`` (radians, metres).
+    Build a pose goal for the node from ``(psi, theta, z)`` (radians, metres); fill ``out``.
 
     Without ``mechanism`` the orientation is ``Ry(theta) Rx(psi)`` and x = y = 0; with it, the
     message is the platform's true pose: the parasitic ``x, y, phi`` filled in (the node reads only
@@ -222,6 +223,7 @@ def pose_goal_msg(
         quaternion_from_matrix(rotation(psi, theta, phi)),
         frame_id=frame_id,
         stamp=stamp,
+        out=out,
     )
 
 

@@ -225,7 +225,9 @@ class FiveAxisController(ControllerBase):
         Returns the joint targets ``(X, Y, d1, d2, d3)``; raises :class:`GoalRejected` with the
         reason (the running motion continues unchanged).
         """
-        self._check_accepting()
+        return self._submit_one((tip, psi, theta), stamp_s)
+
+    def _goal_target(self, tip: Sequence[float], psi: float, theta: float):
         tip = tuple(float(v) for v in tip)
         try:
             target = self.machine.inverse(tip, psi, theta)
@@ -233,11 +235,15 @@ class FiveAxisController(ControllerBase):
             raise self._rejected_limit(exc) from None
         except ConvergenceError as exc:
             raise self._reject(str(exc), limit='reach') from None
-        moving_in_joints = self.tracker.active or self._joints_drive
-        if self._offer(stamp_s, target):
-            self._move = None  # a stream has no straight line between goals to measure against
-            self._accepted(target)
-            return target
+        # whether the joints, not a tool-space plan, know where the head is: decided before the
+        # stream tracker sees the goal, as the plan is made from that state
+        return target, (tip, float(psi), float(theta), self.tracker.active or self._joints_drive)
+
+    def _tracked_goal(self, context) -> None:
+        self._move = None  # a stream has no straight line between goals to measure against
+
+    def _plan_goal(self, target, context) -> None:
+        tip, psi, theta, moving_in_joints = context
         try:
             if self.interpolation == 'joint':
                 self.joints.plan(target)
@@ -245,17 +251,14 @@ class FiveAxisController(ControllerBase):
                 self.joints.plan(target)
                 self._joints_drive = True
             else:
-                self._plan_tool(tip, float(psi), float(theta))
+                self._plan_tool(tip, psi, theta)
         except PlanError as exc:
             raise self._rejected_plan(exc, self.trajectory) from None
         except WorkspaceError as exc:
             raise self._rejected_limit(
                 exc, prefix='the straight tool path leaves the workspace: '
             ) from None
-        self._final_target = None
         self._start_move(tip)
-        self._accepted(target)
-        return target
 
     def home_joints(self) -> tuple[float, ...]:
         """Return the home joints: X, Y at 0 (or mid-travel) and the head at its home pose."""

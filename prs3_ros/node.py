@@ -62,6 +62,7 @@ from . import conversions as conv
 from .config import build_settings, Settings
 from .controller import GoalRejected, MeasurementRejected, SpindleHeadController
 from .five_axis import FiveAxisController
+from .inbox import GoalInbox
 from .kinematics import SINGULARITY_CONDITION_THRESHOLD
 from .markers import head_geometry
 from .parameters import coerce, ConfigError, PARAMETERS, unknown_message, unknown_parameters
@@ -81,10 +82,12 @@ DIAGNOSTICS_SOON_NS = 10_000_000
 #: The control loop's status goes out with every this-many head statuses (1 Hz at 10 Hz).
 LOOP_DIAGNOSTICS_EVERY = 10
 #: The timing statistics the control loop's status reports.
-TIMING_STATS = ('compute', 'period', 'diagnostics', 'markers')
+TIMING_STATS = ('compute', 'goals', 'period', 'diagnostics', 'markers')
 #: A brake to rest before the commands stop (deactivate, shutdown, SIGINT/SIGTERM) is cut after
 #: this long (s); from the limits of the configs it takes about 0.15 s.
 BRAKE_TIMEOUT_S = 2.0
+#: Most goals one cycle takes (a 5 kHz flood brings 10 a cycle at 500 Hz); older ones are dropped.
+GOALS_PER_CYCLE = 16
 #: Parameters whose change waits until the head is at rest; every other applies at once.
 AT_REST_PREFIXES = ('mechanism.', 'limits.', 'machine.', 'interpolation', 'control_rate_hz')
 
@@ -190,6 +193,8 @@ class Prs3Node(Node):
         self._t0_ns = self._now_ns()
         self._cycle_s = 0.0  # node-clock seconds of the last cycle
         self._stamps = GoalStamps(tolerance_s=settings.stamp_tolerance_s)
+        self._inbox = GoalInbox(per_cycle=GOALS_PER_CYCLE)
+        self._goal_cost = RingStats(2000)  # taking in one cycle's goals (s)
         self._last_brakes = 0
         self._brake_seen_at = -1e300
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -434,44 +439,68 @@ class Prs3Node(Node):
 
     # ------------------------------------------------------------------ goals
     def _on_goal(self, msg: PoseStamped) -> None:
-        self._handle(msg, tool=False)
+        """Take a pose goal in (constant time: the next cycle works it off)."""
+        self._inbox.put((msg, False, self._now_ns()))
 
     def _on_tool_goal(self, msg: PoseStamped) -> None:
-        self._handle(msg, tool=True)
+        """Take a tool goal in (constant time: the next cycle works it off)."""
+        self._inbox.put((msg, True, self._now_ns()))
 
-    def _handle(self, msg: PoseStamped, *, tool: bool) -> None:
-        """Convert a goal and hand it to the controller; a refusal goes to /diagnostics."""
-        try:
-            if tool != self.five_axis:
-                raise conv.InvalidMessage(
-                    "tool_goal needs axes 'head_xy' (the X/Y axes compensate the tip)"
-                    if tool
-                    else "axes is 'head_xy': send tool-tip goals on tool_goal",
-                    limit='axes',
-                )
-            if not self._commanding:
-                raise conv.InvalidMessage(
-                    'inactive (managed node): activate it to command', limit='inactive'
-                )
-            if self.mode == CONFLICT:
-                raise conv.InvalidMessage(f'{self.mode}: {self._conflict}', limit='conflict')
-            if self.mode == WAITING:
-                topic = self.resolve_topic_name('joint_states')
-                raise conv.InvalidMessage(
-                    f'no command yet: {self.mode} on {topic}', limit='waiting'
-                )
-            if tool:
-                goal = conv.tool_goal_from_pose(msg, machine_frame=self._settings.machine_frame)
+    def _take_goals(self) -> None:
+        """
+        Work off the goals since the last cycle: convert, check, hand them to the controller.
+
+        All at once (:meth:`~prs3_ros.controller.ControllerBase.submit_many`: a goal planned to
+        rest supersedes the ones before it, a stream's setpoints all feed its fit); a flood is
+        thinned to the newest :data:`GOALS_PER_CYCLE`, counted, with a WARN.
+        """
+        items = self._inbox.take()
+        if self._inbox.last_dropped:
+            self.get_logger().warning(
+                f'goal flood: {self._inbox.last_dropped} goals dropped in one cycle (the newest '
+                f'{GOALS_PER_CYCLE} taken; {self._inbox.dropped} so far)',
+                throttle_duration_sec=1.0,
+            )
+        goals = []
+        for msg, tool, arrival_ns in items:
+            try:
+                goals.append((self._convert(msg, tool=tool), self._goal_time(msg, arrival_ns)))
+            except conv.InvalidMessage as exc:
+                self._rejected(self.controller.reject(str(exc), limit=exc.limit))
+        if not goals:
+            return
+        accepted = False
+        for result in self.controller.submit_many(goals):
+            if isinstance(result, GoalRejected):
+                self._rejected(result)
             else:
-                goal = conv.goal_from_pose(msg, base_frame=self._settings.base_frame)
-            self.controller.submit(*goal, stamp_s=self._goal_time(msg))
-        except conv.InvalidMessage as exc:
-            self._rejected(self.controller.reject(str(exc), limit=exc.limit))
-            return
-        except GoalRejected as exc:
-            self._rejected(exc)
-            return
-        self._publish_trajectory()
+                accepted = True
+        if accepted:
+            self._publish_trajectory()
+
+    def _convert(self, msg: PoseStamped, *, tool: bool) -> tuple:
+        """Return a goal's values for the controller; InvalidMessage says why it cannot be one."""
+        if tool != self.five_axis:
+            raise conv.InvalidMessage(
+                "tool_goal needs axes 'head_xy' (the X/Y axes compensate the tip)"
+                if tool
+                else "axes is 'head_xy': send tool-tip goals on tool_goal",
+                limit='axes',
+            )
+        if not self._commanding:
+            raise conv.InvalidMessage(
+                'inactive (managed node): activate it to command', limit='inactive'
+            )
+        if self.mode == CONFLICT:
+            raise conv.InvalidMessage(f'{self.mode}: {self._conflict}', limit='conflict')
+        if self.mode == WAITING:
+            topic = self.resolve_topic_name('joint_states')
+            raise conv.InvalidMessage(
+                f'no command yet: {self.mode} on {topic}', limit='waiting'
+            )
+        if tool:
+            return conv.tool_goal_from_pose(msg, machine_frame=self._settings.machine_frame)
+        return conv.goal_from_pose(msg, base_frame=self._settings.base_frame)
 
     def _now_ns(self) -> int:
         """Read the node's clock (ROS time, or sim time): the one place the node reads it."""
@@ -482,17 +511,15 @@ class Prs3Node(Node):
         ns = self._now_ns() if stamp_ns is None else stamp_ns
         return (ns - self._t0_ns) * 1e-9
 
-    def _goal_time(self, msg: PoseStamped) -> float:
+    def _goal_time(self, msg: PoseStamped, arrival_ns: int) -> float:
         """Return a goal's time on the node's clock: its stamp, or its arrival where that fails."""
         stamp = msg.header.stamp
         given = None
         if stamp.sec or stamp.nanosec:
             given = self._clock_s(stamp.sec * 1_000_000_000 + stamp.nanosec)
-        t, problem = self._stamps.time_of(given, self._clock_s())
+        t, problem = self._stamps.time_of(given, self._clock_s(arrival_ns))
         if problem is not None:
-            self.get_logger().warning(
-                f'goal stamp {problem}: using its arrival time', throttle_duration_sec=1.0
-            )
+            self.get_logger().warning(f'goal stamp {problem}', throttle_duration_sec=1.0)
         return t
 
     def _publish_trajectory(self) -> None:
@@ -661,6 +688,9 @@ class Prs3Node(Node):
         now_ns = self._now_ns()  # one clock read: the controller's time, stamps, diagnostics
         self._cycle_s = now_s = (now_ns - self._t0_ns) * 1e-9
         ctl = self.controller
+        if len(self._inbox):
+            self._take_goals()
+            self._goal_cost.add(time.perf_counter() - started)
         if self.mode == RUNNING and self._commanding:
             out = ctl.step(now_s=now_s)
             if not ctl.check_output(out):
@@ -793,13 +823,21 @@ class Prs3Node(Node):
 
     def timing(self, which: tuple[str, ...] = TIMING_STATS) -> dict[str, float]:
         """
-        Return per-cycle compute time, period and /diagnostics slice cost, last samples (us).
+        Return the loop's figures: goals taken in and dropped, per-cycle costs (us).
 
         ``which``: the statistics to compute (each is a partition of up to 2000 samples).
         """
-        out: dict[str, float] = {'missed_cycles': self.missed_cycles}
+        inbox = self._inbox
+        out: dict[str, float] = {
+            'missed_cycles': self.missed_cycles,
+            'goals_received': inbox.received,
+            'goals_taken': inbox.taken,
+            'goals_dropped': inbox.dropped,
+            'goals_superseded': self.controller.goals_superseded,
+        }
         stats = {
             'compute': self._compute,
+            'goals': self._goal_cost,
             'period': self._period,
             'diagnostics': self._diag_cost,
             'markers': self._marker_cost,
@@ -880,6 +918,10 @@ class Prs3Node(Node):
             stream=ctl.stream_status(now),
             stamp_fallbacks=self._stamps.fallbacks,
             stamp_problem=None if stamp is None else Refusal(*stamp),
+            stamps_corrected=self._stamps.corrected,
+            stamp_clock=None
+            if self._stamps.offset_s is None
+            else (self._stamps.offset_s, self._stamps.drift_ppm),
             brake=None
             if tracker.last_brake is None
             else (tracker.brakes, *tracker.last_brake, self._brake_seen_at),

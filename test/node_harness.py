@@ -48,3 +48,9 @@ def cycles(node: Prs3Node, count: int = 1) -> None:
     for _ in range(count):
         node.sim_clock.ns += period_ns
         node._on_cycle()
+
+
+def deliver(node: Prs3Node, msg, *, tool: bool = False) -> None:
+    """Hand a goal to the node as its subscription does, and take it in as the next cycle does."""
+    (node._on_tool_goal if tool else node._on_goal)(msg)
+    node._take_goals()

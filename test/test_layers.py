@@ -38,11 +38,12 @@ LEAVES = {
     'timing',
     'realtime',
     'status',
-    'stamps',
     'clock_sync',
+    'inbox',
 }
 #: Modules usable without ROS (numpy, ruckig, the standard library).
 ROS_FREE = LEAVES | {
+    'stamps',
     'trajectory',
     'tracking',
     'machine',

@@ -17,7 +17,7 @@
 import dataclasses
 import math
 
-from node_harness import cycles, make_node
+from node_harness import cycles, deliver, make_node
 from prs3_ros.conversions import pose_goal_msg, pose_msg, quaternion_from_angles
 import pytest
 import rclpy
@@ -39,7 +39,7 @@ def node():
 def moving(node):
     """Start a move and run into it: a repeated position then differs from a new one."""
     home_z = node.controller.mechanism.home_z
-    node._on_goal(pose_goal_msg(0.2, -0.1, home_z, frame_id='prs3_base'))
+    deliver(node, pose_goal_msg(0.2, -0.1, home_z, frame_id='prs3_base'))
     cycles(node, 50)
     assert max(map(abs, node._messages.joints.velocity)) > 1e-3
 
@@ -86,13 +86,15 @@ def test_a_non_finite_slider_command_is_never_published(node, field):
 
 
 def test_goals_are_converted_and_delegated(node):
-    node._on_goal(
-        pose_goal_msg(0.1, -0.05, node.controller.mechanism.home_z, frame_id='prs3_base')
+    deliver(
+        node, pose_goal_msg(0.1, -0.05, node.controller.mechanism.home_z, frame_id='prs3_base')
     )
     assert node.controller.goals_accepted == 1
-    node._on_goal(pose_goal_msg(0.1, -0.05, 5.0, frame_id='prs3_base'))
-    node._on_tool_goal(
-        pose_msg((0, 0, 0.2), quaternion_from_angles(0, 0, 0), frame_id='prs3_machine')
+    deliver(node, pose_goal_msg(0.1, -0.05, 5.0, frame_id='prs3_base'))
+    deliver(
+        node,
+        pose_msg((0, 0, 0.2), quaternion_from_angles(0, 0, 0), frame_id='prs3_machine'),
+        tool=True,
     )
     assert node.controller.goals_rejected == 2
     assert node.controller.last_rejection.limit == 'axes'
@@ -112,7 +114,7 @@ def test_parameter_changes_validated_and_staged(node):
     assert ok.successful
     assert node.controller.mechanism.stroke == (0.1, 0.2)
     # moving: staged until the head is at rest, the reason and /diagnostics agree
-    node._on_goal(pose_goal_msg(0.2, -0.1, node.controller.mechanism.home_z, frame_id='prs3_base'))
+    deliver(node, pose_goal_msg(0.2, -0.1, node.controller.mechanism.home_z, frame_id='prs3_base'))
     cycles(node, 20)
     assert node.controller.moving
     ok = node.set_parameters([Parameter('limits.stroke_m', value=[0.104, 0.196])])[0]
@@ -133,7 +135,7 @@ def test_ruckig_failure_holds_and_diagnostics_say_why(node):
     from ruckig import RuckigError
 
     home_z = node.controller.mechanism.home_z
-    node._on_goal(pose_goal_msg(0.2, 0.0, home_z, frame_id='prs3_base'))
+    deliver(node, pose_goal_msg(0.2, 0.0, home_z, frame_id='prs3_base'))
     for _ in range(50):
         cycles(node)
     planner = node.controller.trajectory
@@ -149,7 +151,7 @@ def test_ruckig_failure_holds_and_diagnostics_say_why(node):
             return real.calculate(inp, traj)
 
     planner._otg = FailTwice()
-    node._on_goal(pose_goal_msg(-0.2, 0.0, home_z, frame_id='prs3_base'))
+    deliver(node, pose_goal_msg(-0.2, 0.0, home_z, frame_id='prs3_base'))
     status = node.diagnostics_msg().status[0]
     values = {kv.key: kv.value for kv in status.values}
     assert status.level == b'\x02' or status.level == 2
@@ -188,7 +190,7 @@ def test_diagnostics_keep_their_rate_through_a_flood_of_bad_goals(node):
     bad = pose_goal_msg(0.1, 0.0, 5.0, frame_id='prs3_base')  # unreachable height
     for _ in range(1000):  # 2 s at 500 Hz, five bad goals per cycle
         for _ in range(5):
-            node._on_goal(bad)
+            deliver(node, bad)
         cycles(node)
     times = [t for t, _ in diags]
     gaps = [(b - a) * 1e-9 for a, b in zip(times, times[1:])]
@@ -213,7 +215,7 @@ def test_markers_show_the_commanded_sliders_at_their_rate(node):
             seen.append((node.sim_clock.ns, msg))
 
     node._pub_markers = Recorder()
-    node._on_goal(pose_goal_msg(0.2, -0.1, node.controller.mechanism.home_z, frame_id='prs3_base'))
+    deliver(node, pose_goal_msg(0.2, -0.1, node.controller.mechanism.home_z, frame_id='prs3_base'))
     for _ in range(500):  # 1 s at 500 Hz
         cycles(node)
     assert 9 <= len(seen) <= 11  # 10 Hz

@@ -20,7 +20,7 @@ deterministic. Defect numbers refer to the hardening issue.
 """
 
 from diagnostic_msgs.msg import DiagnosticStatus
-from node_harness import cycles, make_node
+from node_harness import cycles, deliver, make_node
 from prs3_ros.config import ConfigError
 from prs3_ros.conversions import pose_goal_msg
 from prs3_ros.node import RUNNING, WAITING
@@ -41,7 +41,7 @@ def node(context):
 
 def goal(node, psi, theta, dz=0.0):
     mech = node.controller.mechanism
-    node._on_goal(pose_goal_msg(psi, theta, mech.home_z + dz, frame_id='prs3_base'))
+    deliver(node, pose_goal_msg(psi, theta, mech.home_z + dz, frame_id='prs3_base'))
 
 
 def commanded(node):

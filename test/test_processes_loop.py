@@ -98,3 +98,63 @@ def test_the_per_cycle_topics_take_their_qos_from_parameters(tmp_path):
         assert stop(proc) == 0, log.read_text()[-2000:]
     assert joints.reliability == ReliabilityPolicy.BEST_EFFORT
     assert pose.reliability == ReliabilityPolicy.RELIABLE  # the default: ros2_control's
+
+
+def test_a_goal_flood_never_stalls_the_loop_and_the_last_goal_is_reached(tmp_path):
+    """
+    Bursts of valid step goals faster than any cycle can plan them, over DDS.
+
+    What holds on a loaded 2-core machine too: the node's own cycle counter keeps advancing at a
+    good part of the rate through the flood (goals once queued in front of the timer and stalled
+    it for 0.6 s), it counts the goals it dropped, every command is finite, and the head comes
+    to rest exactly on the last goal sent. The tight figures are bench/node.py's.
+    """
+    import math
+    import random
+    import time
+
+    from prs3_ros.config import load_parameters, mechanism_from_params
+    from prs3_ros.conversions import pose_goal_msg
+
+    mech = mechanism_from_params(load_parameters(CONFIG))
+    proc, probe, log = run_node(tmp_path, 26)
+    rng = random.Random(5)
+    try:
+        probe.wait_connected()
+        probe.wait_for(lambda: probe.loop_diagnostics, 20.0, 'the control loop status')
+
+        def loop_value(key):
+            with probe.lock:
+                return int(float(probe.loop_diagnostics[-1][3][key]))
+
+        cycles_before, stamp_before = loop_value('cycles'), probe.loop_diagnostics[-1][4]
+        msg = pose_goal_msg(0.0, 0.0, mech.home_z, frame_id='prs3_base')
+        last = None
+        for burst in range(40):  # bursts of 250: more than a cycle takes, more than DDS queues
+            for _ in range(250):
+                last = (rng.uniform(-0.2, 0.2), rng.uniform(-0.2, 0.2), mech.home_z)
+                pose_goal_msg(*last, frame_id='prs3_base', out=msg)
+                msg.header.stamp = probe.node.get_clock().now().to_msg()
+                probe.goal_pub.publish(msg)
+            time.sleep(0.01)
+        target = mech.inverse(*last)
+        probe.wait_for(lambda: probe.settled(target, tol=1e-9), 60.0, 'the last goal, at rest')
+        seen = probe.loop_diagnostics[-1][4]
+        probe.wait_for(
+            lambda: probe.loop_diagnostics[-1][4] > seen, 20.0, 'a loop status after the flood'
+        )
+        with probe.lock:
+            loop = probe.loop_diagnostics[-1]
+            joints = list(probe.joints)
+    finally:
+        probe.close()
+        assert stop(proc) == 0, log.read_text()[-2000:]
+    values = loop[3]
+    elapsed_s = (loop[4] - stamp_before) * 1e-9  # by the node's own stamps
+    ran = int(values['cycles']) - cycles_before
+    assert ran > 0.3 * 500.0 * elapsed_s, (ran, elapsed_s)  # no stall: it kept cycling
+    assert int(values['goals_dropped']) > 0 and int(values['goals_superseded']) > 0
+    assert int(values['goals_taken']) + int(values['goals_dropped']) == int(
+        values['goals_received']
+    )
+    assert all(math.isfinite(v) for j in joints for v in j[1] + j[2])

@@ -1,0 +1,219 @@
+# Copyright 2026 prs3_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Goals taken in by the control cycle: the bounded inbox, the batch submission, the thinning.
+
+The batch (``submit_many``) must command exactly what submitting the same goals one by one
+would (no cycle runs in between): checked against a twin controller fed one goal at a time,
+bit for bit, over random mixes of steps, stream setpoints, unreachable goals and plans that fail
+on the stroke. Deterministic, in process.
+"""
+
+import math
+import random
+
+from node_harness import cycles, make_node
+from prs3_ros.config import build_settings, load_parameters
+from prs3_ros.controller import GoalRejected, SpindleHeadController
+from prs3_ros.conversions import pose_goal_msg
+from prs3_ros.five_axis import FiveAxisController
+from prs3_ros.inbox import GoalInbox
+import pytest
+from ros_probe import REPO
+
+
+# ---------------------------------------------------------------- the inbox
+def test_the_inbox_hands_over_everything_oldest_first_when_within_its_budget():
+    box = GoalInbox(per_cycle=4, capacity=8)
+    for k in range(3):
+        box.put(k)
+    assert len(box) == 3 and box.take() == [0, 1, 2] and len(box) == 0
+    assert (box.received, box.taken, box.dropped, box.last_dropped) == (3, 3, 0, 0)
+    assert box.take() == [] and box.last_dropped == 0
+
+
+def test_a_flood_is_thinned_to_the_newest_and_every_drop_counted():
+    box = GoalInbox(per_cycle=4, capacity=8)
+    for k in range(6):
+        box.put(k)
+    assert box.take() == [2, 3, 4, 5] and box.last_dropped == 2
+    for k in range(6, 20):  # more than the buffer holds: it lost the oldest already
+        box.put(k)
+    assert box.take() == [16, 17, 18, 19] and box.last_dropped == 10
+    assert (box.received, box.taken, box.dropped) == (20, 8, 12)
+    assert box.received == box.taken + box.dropped  # nothing is left for a later cycle
+
+
+def test_an_inbox_needs_a_budget_it_can_hold():
+    with pytest.raises(ValueError):
+        GoalInbox(per_cycle=0)
+    with pytest.raises(ValueError):
+        GoalInbox(per_cycle=9, capacity=8)
+
+
+# ---------------------------------------------------------------- the batch, against one by one
+def head_controller():
+    s = build_settings(load_parameters(REPO / 'config' / 'pm1.yaml'))
+    return SpindleHeadController.from_settings(s)
+
+
+def five_axis_controller():
+    s = build_settings(load_parameters(REPO / 'config' / 'pm1_xy.yaml'))
+    return FiveAxisController.from_settings(s)
+
+
+def random_batch(rng, ctl, t, five_axis):
+    """Goals one cycle may bring: stream setpoints near a path, steps, unreachable ones."""
+    goals = []
+    for _ in range(rng.randint(1, 6)):
+        kind = rng.random()
+        t += rng.uniform(1e-4, 1e-3)
+        if kind < 0.5:  # a stream sample on a slow circle
+            psi, theta = 0.1 * math.sin(t), 0.1 * math.cos(t)
+        elif kind < 0.85:  # a step anywhere
+            psi, theta = rng.uniform(-0.25, 0.25), rng.uniform(-0.25, 0.25)
+        else:  # beyond the tilt limits: refused
+            psi, theta = 0.8, 0.0
+        stamp = t if rng.random() < 0.8 else None
+        if five_axis:
+            tip = ctl.machine.forward(ctl.home_joints()).tip
+            goals.append(((tip, psi, theta), stamp))
+        else:
+            goals.append(((psi, theta, ctl.mechanism.home_z), stamp))
+    return goals, t
+
+
+@pytest.mark.parametrize(
+    'make, five_axis', [(head_controller, False), (five_axis_controller, True)]
+)
+def test_a_batch_commands_exactly_what_the_goals_one_by_one_would(make, five_axis):
+    rng = random.Random(11)
+    batch, single = make(), make()
+    t = 0.0
+    for cycle in range(600):
+        now = cycle * batch.cycle_time_s
+        if rng.random() < 0.3:
+            goals, t = random_batch(rng, batch, max(t, now), five_axis)
+            results = batch.submit_many(goals)
+            for (goal, stamp), result in zip(goals, results):
+                try:
+                    expected = single.submit(*goal, stamp_s=stamp)
+                except GoalRejected as exc:
+                    assert isinstance(result, GoalRejected) and str(result) == str(exc)
+                    continue
+                assert result == expected
+        a, b = batch.step(now), single.step(now)
+        assert a.state == b.state, cycle  # bit for bit
+        assert (a.psi, a.theta, a.z) == (b.psi, b.theta, b.z)
+    assert batch.goals_accepted == single.goals_accepted
+    assert batch.goals_rejected == single.goals_rejected
+    assert batch.goals_superseded > 50  # plans it did not have to make
+    assert single.goals_superseded == 0
+
+
+def test_only_the_newest_of_several_step_goals_is_planned():
+    ctl = head_controller()
+    planned = []
+    real = ctl.trajectory.plan
+
+    def counting(target):
+        planned.append(tuple(target))
+        return real(target)
+
+    ctl.trajectory.plan = counting
+    z = ctl.mechanism.home_z
+    goals = [((0.05 * k, -0.02 * k, z), None) for k in range(1, 6)]
+    results = ctl.submit_many(goals)
+    assert planned == [ctl.mechanism.inverse_tuple(0.25, -0.1, z)]
+    assert results[:4] == [ctl.mechanism.inverse_tuple(*g[0]) for g in goals[:4]]
+    assert ctl.goals_superseded == 4 and ctl.goals_accepted == 5
+
+
+def failing_plans(ctl, fail_at, reason):
+    """Make the plan to ``fail_at`` fail with ``reason``, as ruckig or the stroke check would."""
+    from prs3_ros.trajectory import PlanError
+
+    real = ctl.trajectory.plan
+
+    def plan(target):
+        if tuple(target) == fail_at:
+            raise PlanError(f'{reason} (injected)', reason=reason)
+        return real(target)
+
+    ctl.trajectory.plan = plan
+
+
+def test_when_the_newest_plan_fails_the_one_before_it_stands():
+    ctl = head_controller()
+    z = ctl.mechanism.home_z
+    older, newest = (0.1, 0.0, z), (0.2, 0.0, z)
+    failing_plans(ctl, ctl.mechanism.inverse_tuple(*newest), 'stroke')
+    results = ctl.submit_many([(older, None), (newest, None)])
+    assert isinstance(results[1], GoalRejected) and results[1].limit == 'trajectory_stroke'
+    assert results[0] == ctl.mechanism.inverse_tuple(*older)
+    assert ctl.trajectory.target == results[0] and not ctl.held
+
+
+def test_after_a_ruckig_failure_the_head_brakes_and_nothing_older_is_planned():
+    ctl = head_controller()
+    z = ctl.mechanism.home_z
+    ctl.submit(0.2, 0.1, z)
+    for _ in range(40):
+        ctl.step()
+    state = ctl.trajectory.state
+    moving = state.velocity
+    failing_plans(ctl, ctl.mechanism.inverse_tuple(0.0, -0.2, z), 'ruckig')
+    older = ctl.mechanism.inverse_tuple(0.1, 0.0, z)
+    results = ctl.submit_many([((0.1, 0.0, z), None), ((0.0, -0.2, z), None)])
+    assert results[0] == older and ctl.goals_superseded == 1  # accepted, as one by one
+    assert isinstance(results[1], GoalRejected) and results[1].limit == 'ruckig'
+    assert max(map(abs, moving)) > 0.01 and ctl.last_hold_reason.startswith('ruckig')
+    # the brake: the fastest stop from where it was, not a plan to the older goal
+    twin = head_controller().trajectory
+    twin.reset(state.position, state.velocity, state.acceleration)
+    stop = twin.stop_plan()
+    assert ctl.trajectory.target == tuple(stop.at_time(stop.duration)[0]) != older
+
+
+# ---------------------------------------------------------------- through the node
+def test_a_flood_between_two_cycles_is_thinned_and_the_newest_goal_reached(context):
+    node = make_node(context)
+    try:
+        z = node.controller.mechanism.home_z
+        rng = random.Random(3)
+        goals = [(rng.uniform(-0.2, 0.2), rng.uniform(-0.2, 0.2), z) for _ in range(40)]
+        for k, goal in enumerate(goals):  # all before one cycle: a burst of a misbehaving CNC
+            msg = pose_goal_msg(*goal, frame_id='prs3_base')
+            stamp = node.sim_clock.ns + k * 10_000
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+            node._on_goal(msg)
+        cycles(node)
+        timing = node.timing(())
+        assert (timing['goals_received'], timing['goals_taken']) == (40, 16)
+        assert timing['goals_dropped'] == 24  # the 24 oldest: never worked off later
+        assert timing['goals_superseded'] == 15  # of the 16 taken only the newest planned
+        assert node.controller.trajectory.target == node.controller.mechanism.inverse_tuple(
+            *goals[-1]
+        )
+        for _ in range(2000):
+            cycles(node)
+            if not node.controller.moving:
+                break
+        target = node.controller.mechanism.inverse_tuple(*goals[-1])
+        assert tuple(node._messages.joints.position) == pytest.approx(target, abs=1e-12)
+        assert list(node._messages.joints.velocity) == [0.0] * 3
+        assert len(node._inbox) == 0 and node.timing(())['goals_taken'] == 16
+    finally:
+        node.destroy_node()
