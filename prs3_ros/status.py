@@ -90,7 +90,9 @@ class HeadSnapshot:
     :param measured: the last valid measured joints if fresh, else None.
     :param stream: the stream tracker's figures (``controller.stream_status``).
     :param stamp_fallbacks: goal stamps replaced by their arrival time so far.
-    :param stamp_problem: the latest such stamp: what was wrong and when.
+    :param stamp_problem: the latest stamp not used as it was: what was wrong and when.
+    :param stamps_corrected: goal stamps mapped from another clock so far.
+    :param stamp_clock: that clock's learned ``(offset s, drift ppm)`` against the node's.
     :param brake: the latest stream brake: ``(count so far, cause, what failed, when)``.
     :param pending_reason: what staged parameters wait for, None when none are staged.
     :param five_axis: the five-axis figures (interpolation, tip, moves, line deviation, tool
@@ -115,6 +117,8 @@ class HeadSnapshot:
     stream: Mapping[str, Any] = field(default_factory=dict)
     stamp_fallbacks: int = 0
     stamp_problem: Refusal | None = None
+    stamps_corrected: int = 0
+    stamp_clock: tuple[float, float] | None = None
     brake: tuple[int, str, str, float] | None = None
     pending_reason: str | None = None
     five_axis: Mapping[str, Any] | None = None
@@ -169,6 +173,10 @@ def head_status(snap: HeadSnapshot) -> Status:
             )
     values.update({k: str(v) for k, v in snap.stream.items()})
     values['stamp_fallbacks'] = str(snap.stamp_fallbacks)
+    values['stamps_corrected'] = str(snap.stamps_corrected)
+    if snap.stamp_clock is not None:
+        values['stamp_clock_offset_s'] = f'{snap.stamp_clock[0]:.6f}'
+        values['stamp_clock_drift_ppm'] = f'{snap.stamp_clock[1]:.2f}'
     if snap.brake is not None and snap.now_s - snap.brake[3] < REFUSAL_HOLD_S and level == OK:
         count, cause, why, _ = snap.brake
         level = WARN
@@ -179,7 +187,7 @@ def head_status(snap: HeadSnapshot) -> Status:
             'look-ahead a stream running into the stroke end is stopped short'
         )
     if _recent(snap.stamp_problem, snap.now_s) and level == OK:
-        level, message = WARN, f'goal stamp {snap.stamp_problem.reason}: arrival time used'
+        level, message = WARN, f'goal stamp {snap.stamp_problem.reason}'
     if snap.pending_reason is not None:
         values['pending_parameters'] = snap.pending_reason
         if level == OK:

@@ -1,0 +1,145 @@
+# Copyright 2026 prs3_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Goal stamps on the node's clock (prs3_ros.stamps), alone and through the node.
+
+Each stream is built here with a known clock: its stamps, the true node-clock time each setpoint
+belongs to, and arrivals later than that by a latency floor plus jitter. What the node may do is
+judged against those known times.
+"""
+
+import math
+import random
+
+from node_harness import cycles, deliver, make_node
+from prs3_ros.conversions import pose_goal_msg
+from prs3_ros.stamps import GoalStamps
+import pytest
+
+TOL = 0.5
+FLOOR, JITTER = 3e-4, 2e-3  # latency: 0.3 ms at least, up to 2 ms more
+
+
+def stream(count, *, offset_s=0.0, drift=0.0, period_s=1e-3, seed=1, start_s=100.0):
+    """Yield ``(stamp, true node time, arrival)``: stamps on a clock ``offset_s`` off, drifting."""
+    rng = random.Random(seed)
+    for k in range(count):
+        true = start_s + k * period_s
+        stamp = (true - offset_s) / (1.0 + drift)  # the other clock's reading at that time
+        yield stamp, true, true + FLOOR + rng.uniform(0.0, JITTER)
+
+
+def test_stamps_within_the_tolerance_are_used_as_they_are():
+    g = GoalStamps(tolerance_s=TOL)
+    for stamp, true, arrival in stream(2000):
+        t, problem = g.time_of(stamp, arrival)
+        assert t == stamp and problem is None
+    assert (g.fallbacks, g.corrected, g.foreign, g.offset_s) == (0, 0, False, None)
+
+
+@pytest.mark.parametrize('side', [-1.0, 1.0])
+def test_the_tolerance_holds_on_both_sides(side):
+    """A stamp exactly tol from its arrival is the node's clock; a hair further is another."""
+    g = GoalStamps(tolerance_s=0.25)  # a power of two: arrival + side * 0.25 is exact
+    t, problem = g.time_of(10.0 + side * 0.25, 10.0)
+    assert t == 10.0 + side * 0.25 and problem is None and not g.foreign
+    g = GoalStamps(tolerance_s=0.25)
+    t, problem = g.time_of(10.0 + side * (0.25 + 1e-9), 10.0)
+    assert g.foreign and t == 10.0  # not yet learned: its arrival
+    assert problem == f'{side * (0.25 + 1e-9):+.3f} s from its arrival: arrival time used'
+    assert g.fallbacks == 1
+
+
+def test_a_zero_stamp_takes_its_arrival_later_than_the_previous_goal():
+    g = GoalStamps(tolerance_s=TOL)
+    assert g.time_of(5.0, 5.001) == (5.0, None)
+    t, problem = g.time_of(None, 4.0)  # arrived "before" the last goal's time
+    assert t == 5.0 + 1e-6 and problem == 'zero: arrival time used'
+    t, problem = g.time_of(None, 6.0)
+    assert t == 6.0 and g.fallbacks == 2 and g.last_problem == (problem, 6.0)
+
+
+@pytest.mark.parametrize('back', [0.0, -0.098])
+def test_a_stamp_not_later_than_the_previous_is_replaced_and_the_next_one_is_not(back):
+    """Only the bad stamp: one replaced stamp once made every later one look 'not later'."""
+    g = GoalStamps(tolerance_s=TOL)
+    assert g.time_of(10.0, 10.0005)[0] == 10.0
+    t, problem = g.time_of(10.0 + back, 10.0015)
+    assert t == 10.0015 and problem == (
+        f'not later than the previous goal ({back:+.6f} s): arrival time used'
+    )
+    assert g.time_of(10.002, 10.0025) == (10.002, None)  # the stream's own clock again
+    assert g.fallbacks == 1
+
+
+@pytest.mark.parametrize('offset_s, drift', [(5.0, 0.0), (-5.0, 50e-6), (0.7, -80e-6)])
+def test_a_stream_on_another_clock_is_mapped_onto_the_nodes(offset_s, drift):
+    """
+    Stamps 5 s ahead, 5 s behind (a CNC on another host), or 0.7 s off (a lagging sample clock).
+
+    After the estimate settles every goal's time is its true time plus the latency floor, to
+    the floor's own spread: no arrival-time jitter, no cascade of fallbacks, always increasing.
+    """
+    g = GoalStamps(tolerance_s=TOL)
+    times, errors = [], []
+    for k, (stamp, true, arrival) in enumerate(stream(6000, offset_s=offset_s, drift=drift)):
+        t, _ = g.time_of(stamp, arrival)
+        times.append(t)
+        if k >= 1000:  # one second to settle and find the drift
+            errors.append(t - true)
+    assert g.foreign and g.corrected > 4900
+    assert g.fallbacks < 200  # arrival times only while the estimate settled
+    assert all(b > a for a, b in zip(times, times[1:]))
+    assert FLOOR - 1e-4 < min(errors) and max(errors) < FLOOR + 2e-4, (min(errors), max(errors))
+    assert g.offset_s == pytest.approx(offset_s + FLOOR, abs=3e-4 + abs(drift) * 110.0)
+    assert g.drift_ppm == pytest.approx(drift * 1e6, abs=15.0)
+
+
+def test_back_on_the_nodes_clock_the_stamps_are_used_as_they_are_again():
+    g = GoalStamps(tolerance_s=TOL)
+    for stamp, _, arrival in stream(3000, offset_s=3.0):
+        g.time_of(stamp, arrival)
+    assert g.foreign
+    # the CNC's host syncs its clock: its stamps jump onto the node's
+    for stamp, true, arrival in stream(3000, start_s=103.5):
+        t, _ = g.time_of(stamp, arrival)
+    assert not g.foreign and t == stamp
+
+
+def test_a_stream_stamped_on_another_clock_is_tracked_through_the_node(context):
+    """Stamps 5 s in the future: tracked as a stream, the offset on /diagnostics."""
+    node = make_node(context)
+    try:
+        home_z = node.controller.mechanism.home_z
+        period = node._period_ns
+        for k in range(1500):  # 3 s at 500 Hz, a goal every other cycle (250 Hz)
+            if k % 2 == 0:
+                t = k * period * 1e-9
+                msg = pose_goal_msg(
+                    0.05 * math.sin(t), 0.05 * (1.0 - math.cos(t)), home_z, frame_id='prs3_base'
+                )
+                stamp_ns = node.sim_clock.ns + 5_000_000_000
+                msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+                deliver(node, msg)
+            cycles(node)
+        values = {kv.key: kv.value for kv in node.diagnostics_msg().status[0].values}
+        assert values['stream_active'] == 'True'
+        assert int(values['stamps_corrected']) > 600
+        assert int(values['stamp_fallbacks']) < 60  # only while the estimate settled
+        # the sim clock has no latency: the stamps are exactly 5 s ahead
+        assert float(values['stamp_clock_offset_s']) == pytest.approx(-5.0, abs=1e-6)
+        assert float(values['stamp_clock_drift_ppm']) == pytest.approx(0.0, abs=1.0)
+    finally:
+        node.destroy_node()
