@@ -16,7 +16,8 @@
 ``prs3_echo``: a compact live view of the head's compensated joint commands and parasitic offsets.
 
 One line every ``--every`` control cycles: the commanded sliders (mm), their velocities (mm/s), the
-predicted parasitic x, y (um) and phi (mrad), and the /diagnostics level. A stand-in for
+predicted parasitic x, y (um) and phi (mrad), the goals refused so far, and the head's
+/diagnostics level with its whole message (and the control loop's, when it warns). A stand-in for
 ``ros2 topic echo`` on machines without ros2cli.
 """
 
@@ -49,6 +50,9 @@ class Monitor(Node):
         self.offset = None
         self.level = '-'
         self.reason = ''
+        self.refused = None  # goals the head refused so far (its /diagnostics)
+        self.loop = ''  # the control loop's warning, if any
+        self.first: float | None = None  # when the first joint command came (monotonic s)
         qos = QoSProfile(depth=10)
         self.create_subscription(JointState, 'joint_commands', self.on_joints, qos)
         self.create_subscription(PoseStamped, 'parasitic_offset', self.on_offset, qos)
@@ -64,10 +68,19 @@ class Monitor(Node):
                 if isinstance(status.level, int)
                 else int.from_bytes(status.level, 'little')
             )
-            self.level = LEVELS.get(level, str(level))
-            self.reason = status.message if level else ''
+            text = f'{LEVELS.get(level, str(level))}: {status.message}' if level else 'OK'
+            if status.name.endswith(': control loop'):
+                self.loop = '' if not level else f'loop {text}'
+            elif status.name.endswith(': spindle head'):
+                self.level = LEVELS.get(level, str(level))
+                self.reason = status.message if level else ''
+                for kv in status.values:
+                    if kv.key == 'goals_rejected':
+                        self.refused = kv.value
 
     def on_joints(self, msg: JointState) -> None:
+        if self.first is None:
+            self.first = time.monotonic()
         self.count += 1
         if self.count % self.every:
             return
@@ -82,9 +95,13 @@ class Monitor(Node):
                 f' | parasitic x {p.x * 1e6:8.1f} um y {p.y * 1e6:8.1f} um '
                 f'phi {phi * 1e3:7.3f} mrad'
             )
+        if self.refused is not None:
+            line += f' | refused {self.refused}'
         line += f' | {self.level}'
-        if self.reason:
-            line += f': {self.reason[:70]}'
+        if self.reason:  # whole: a cut message says less than none
+            line += f': {self.reason}'
+        if self.loop:
+            line += f' | {self.loop}'
         print(line, flush=True)
 
 
@@ -96,16 +113,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         '--every', type=int, default=50, help='print one line every N joint commands'
     )
     parser.add_argument(
-        '--duration-s', type=float, default=0.0, help='stop after this long (0 = never)'
+        '--duration-s',
+        type=float,
+        default=0.0,
+        help='stop this long after the first joint command (0 = never)',
     )
     args = parser.parse_args(own)
-    end = time.monotonic() + args.duration_s if args.duration_s > 0 else math.inf
-    return run(
-        'prs3_echo',
-        ros_args,
-        lambda: Monitor(max(1, args.every)),
-        until=lambda node: time.monotonic() >= end,
-    )
+
+    def done(node: Monitor) -> bool:
+        return args.duration_s > 0 and (
+            node.first is not None and time.monotonic() >= node.first + args.duration_s
+        )
+
+    return run('prs3_echo', ros_args, lambda: Monitor(max(1, args.every)), until=done)
 
 
 if __name__ == '__main__':

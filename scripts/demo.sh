@@ -8,7 +8,8 @@ source "$(dirname "$0")/env.sh"
 seconds="${1:-20}"
 config="${2:-config/pm1.yaml}"
 pattern="${3:-circle}"
-logdir="$(mktemp -d)"
+logdir="$(mktemp -d -t prs3-demo.XXXXXX)"
+keep_logs=0
 names=(node mock_drive mock_cnc)
 declare -A pids=()
 # Background jobs of a script ignore SIGINT until they install their own handler, so a process
@@ -20,8 +21,10 @@ cleanup() {
     [ "$alive" = 0 ] && break; sleep 0.1
   done
   for p in "${pids[@]}" ${monitor:-}; do kill -KILL "$p" 2>/dev/null || true; done
+  if [ "$keep_logs" = 1 ]; then echo "prs3 demo: logs kept in $logdir" >&2; else rm -rf "$logdir"; fi
 }
 failed() {  # report every process that has died, with its own last words
+  keep_logs=1
   sleep 0.5
   for name in "${names[@]}"; do
     if ! kill -0 "${pids[$name]}" 2>/dev/null; then
@@ -32,7 +35,9 @@ failed() {  # report every process that has died, with its own last words
 }
 trap cleanup EXIT
 trap 'exit 130' INT TERM
-echo "prs3 demo: $config, mock CNC pattern '$pattern', ROS_DOMAIN_ID=$ROS_DOMAIN_ID (localhost only); logs in $logdir"
+echo "prs3 demo: $config, mock CNC pattern '$pattern', ROS_DOMAIN_ID=$ROS_DOMAIN_ID (localhost only)"
+echo "the mock CNC breaks every 400th goal on purpose (NaN, a wrong frame, an unreachable tilt...): the"
+echo "node refuses each with its reason on /diagnostics ('refused N' counts them) and keeps moving"
 python -m prs3_ros.node --ros-args --params-file "$config" > "$logdir/node.log" 2>&1 &
 pids[node]=$!
 python -m prs3_ros.mock_drive --config "$config" > "$logdir/mock_drive.log" 2>&1 &
@@ -40,7 +45,8 @@ pids[mock_drive]=$!
 python -m prs3_ros.mock_cnc --config "$config" --pattern "$pattern" --rate-hz 200 --amplitude-rad 0.2 \
   --period-s 4 --malformed-every 400 --wait-for-subscriber > "$logdir/mock_cnc.log" 2>&1 &
 pids[mock_cnc]=$!
-echo "one line every 0.2 s: commanded sliders, their velocities, parasitic x/y/phi the CNC must subtract, /diagnostics"
+echo "one line every 0.2 s: commanded sliders, their velocities, parasitic x/y/phi the CNC must subtract,"
+echo "goals refused so far, /diagnostics (a loaded machine may show 'loop WARN: ... cycles late')"
 python -m prs3_ros.echo --every 100 --duration-s "$seconds" &
 monitor=$!
 # the first process to end decides: the monitor at the end of the run, or a failure

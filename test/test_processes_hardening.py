@@ -251,7 +251,7 @@ def test_defect_8_two_heads_on_one_command_topic_stop_and_say_so(tmp_path):
 
 
 def test_defect_9_the_demo_fails_loudly(tmp_path):
-    env = dict(ros_env(domain_id(75)), PRS3_VENV=sys.prefix)
+    env = dict(ros_env(domain_id(75)), PRS3_VENV=sys.prefix, TMPDIR=str(tmp_path))
     demo = ['bash', str(REPO / 'scripts' / 'demo.sh')]
     for args, expected in (
         (['5', 'config/nope.yaml'], 'cannot read parameter file config/nope'),
@@ -262,11 +262,15 @@ def test_defect_9_the_demo_fails_loudly(tmp_path):
         )
         assert proc.returncode != 0, proc.stdout + proc.stderr
         assert expected in proc.stdout + proc.stderr, proc.stdout + proc.stderr
+        assert 'logs kept in' in proc.stderr  # where to look, kept
+    kept = sorted(tmp_path.glob('prs3-demo.*'))
     proc = subprocess.run(
         demo + ['4'], env=env, cwd=REPO, capture_output=True, text=True, timeout=120
     )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert 'd[mm]' in proc.stdout and 'parasitic x' in proc.stdout, proc.stdout
+    assert 'breaks every 400th goal on purpose' in proc.stdout and 'refused ' in proc.stdout
+    assert sorted(tmp_path.glob('prs3-demo.*')) == kept  # a run that ends well leaves nothing
 
 
 EXECUTABLES = {

@@ -20,7 +20,7 @@ import math
 from pathlib import Path
 import re
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from node_harness import cycles, make_node
 import numpy as np
 from prs3_ros import node as node_module
@@ -153,8 +153,22 @@ def test_prs3_echo_prints_the_commanded_sliders_and_the_parasitic_offset(context
         )
         node.on_offset(offset)
         diag = DiagnosticArray()
-        st = DiagnosticStatus(level=DiagnosticStatus.WARN, message='goal rejected: tilt')
-        diag.status.append(st)
+        reason = (
+            'goal rejected: tilt psi 0.723598776 rad beyond limit 0.523598776 rad (the limit '
+            'a user needs to read whole)'
+        )
+        st = DiagnosticStatus(
+            name='/head1/prs3_kinematics: spindle head',
+            level=DiagnosticStatus.WARN,
+            message=reason,
+        )
+        st.values = [KeyValue(key='goals_rejected', value='3')]
+        loop = DiagnosticStatus(
+            name='/head1/prs3_kinematics: control loop',
+            level=DiagnosticStatus.WARN,
+            message='198 of the last 2000 cycles late (> 1.5 periods): see realtime_priority',
+        )
+        diag.status = [st, loop]
         node.on_diag(diag)
         out = io.StringIO()
         with contextlib.redirect_stdout(out):
@@ -169,7 +183,12 @@ def test_prs3_echo_prints_the_commanded_sliders_and_the_parasitic_offset(context
         assert 'd[mm]  135.989  163.433  151.030' in line
         assert 'v[mm/s]    9.81   15.40  -25.35' in line
         assert 'parasitic x    130.5 um y    792.8 um phi  -1.631 mrad' in line
-        assert line.endswith('WARN: goal rejected: tilt')
+        # the whole message (it was cut at 70 characters, mid-word), the refusals counted, and
+        # the loop's own warning apart from the head's
+        assert line.endswith(
+            f'| refused 3 | WARN: {reason} | loop WARN: 198 of the last 2000 cycles late '
+            '(> 1.5 periods): see realtime_priority'
+        ), line
     finally:
         node.destroy_node()
 
