@@ -33,6 +33,8 @@
   <exec_depend>launch_ros</exec_depend>
   <!-- rviz:=true in the launch file -->
   <exec_depend>rviz2</exec_depend>
+  <!-- prs3_linuxcnc and linuxcnc.launch.py: LinuxCNC 2.9 (apt: linuxcnc-uspace; no rosdep key),
+       optional: without it they refuse with the reason and their tests skip -->
 
   <test_depend>ament_copyright</test_depend>
   <test_depend>ament_flake8</test_depend>

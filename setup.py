@@ -12,7 +12,7 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""ament_python shell: the package, its index marker, package.xml, config/, launch/, rviz/."""
+"""ament_python shell: the package, its index, package.xml, config/, launch/, rviz/, linuxcnc/."""
 
 from glob import glob
 
@@ -31,6 +31,20 @@ setup(
         ('share/' + package_name + '/config', glob('config/*.yaml')),
         ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
         ('share/' + package_name + '/rviz', glob('rviz/*.rviz')),
+        (
+            'share/' + package_name + '/linuxcnc',
+            [
+                'linuxcnc/' + name
+                for name in (
+                    'prs3_head.ini',
+                    'prs3_sampler.hal',
+                    'prs3_head.tbl',
+                    'run_program.py',
+                    'eoffset_feeder.py',
+                )
+            ],
+        ),
+        ('share/' + package_name + '/linuxcnc/programs', glob('linuxcnc/programs/*.ngc')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
@@ -50,6 +64,7 @@ setup(
             'prs3_echo = prs3_ros.entry:prs3_echo',
             'prs3_mock_drive = prs3_ros.entry:prs3_mock_drive',
             'prs3_lifecycle_node = prs3_ros.entry:prs3_lifecycle_node',
+            'prs3_linuxcnc = prs3_ros.entry:prs3_linuxcnc',
         ],
     },
 )

@@ -62,3 +62,11 @@ def prs3_lifecycle_node() -> int:
     from .lifecycle_node import main
 
     return main()
+
+
+def prs3_linuxcnc() -> int:
+    """Run ``prs3_linuxcnc``."""
+    catch_signals()
+    from .linuxcnc_bridge import main
+
+    return main()

@@ -1,0 +1,493 @@
+# Copyright 2026 prs3_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The whole LinuxCNC chain over DDS, with LinuxCNC running short programs (skipped without it).
+
+Without LinuxCNC too: a recording replayed into ``prs3_linuxcnc --stdin`` at its recorded pace,
+the comparison the bridge's summary makes (:func:`tracking_errors`) on made-up poses, and the
+refusals of bad arguments.
+
+LinuxCNC runs a program, the bridge streams its servo samples, the node follows them, a mock
+drive closes the loop.
+
+Everything is judged by stamps, never by wall-clock timing: the goals the bridge published
+(its record: stamped on the sample clock, the node's clock) against the node's stamped
+``platform_pose`` or ``tcp_pose``, and the joint commands' velocities and accelerations over
+their stamps. Where the machine stalled the processes (a loaded machine; a VM throttled by its
+host stalls every process, real-time ones too, for 100 ms), the error is the stall's, not the
+chain's: a watcher process records them (:class:`StallWatch`), and poses from a stall's
+start to 0.5 s after its end do not count, nor those after a hole in the goal stream itself (the
+bridge dropped late samples, as in test_processes_stream.py) or in the node's poses (it ran
+late). The limits, the samples and the
+stream's end are checked everywhere.
+"""
+
+import gzip
+import math
+import re
+import subprocess
+import sys
+
+from geometry_msgs.msg import PoseStamped
+import numpy as np
+from prs3_ros.config import (
+    five_axis_limits_from_params,
+    load_parameters,
+    machine_from_params,
+    mechanism_from_params,
+    motion_limits_from_params,
+)
+from prs3_ros.conversions import tilt_from_quaternion
+from prs3_ros.linuxcnc_bridge import linuxcnc_missing, tracking_errors
+import pytest
+from ros_probe import (
+    assert_command_limits,
+    domain_id,
+    Probe,
+    REPO,
+    ros_env,
+    stamp_ns,
+    start,
+    stop,
+)
+
+MISSING = linuxcnc_missing()
+needs_linuxcnc = pytest.mark.skipif(MISSING is not None, reason=str(MISSING))
+
+DATA = REPO / 'test' / 'data' / 'linuxcnc'
+#: A goal stamp gap beyond this is a hole in the stream (the servo period is 1 ms).
+HOLE_NS = 3_000_000
+#: Bounds that hold on a loaded 2-core machine, on the poses left after the stalls: most poses
+#: (90 %) close, none far (a wrong axis, sign or unit is far everywhere). The bench measures the
+#: real figures (about 1e-3 rad at the programs' transitions with a free CPU).
+TILT_P90_RAD = 2.0e-3
+TILT_MAX_RAD = 5.0e-2
+TIP_P90_M = 2.0e-4
+TIP_MAX_M = 1.0e-2
+
+
+#: Poses this long after a stall or a hole do not count (the node's stream re-engages).
+SETTLE_NS = 500_000_000
+
+
+class StallWatch:
+    """
+    Record the windows in which the machine stalled its processes.
+
+    A process of its own (so this one's callbacks and GIL do not count) sleeps 1 ms at a time; a
+    wake-up more than ``threshold_s`` late is a stall, kept as ``(start, end)`` in ns of the
+    system clock (ROS time: the stamps' clock). A loaded machine stalls processes now and then;
+    a VM whose host throttles it stalls them all at once, real-time ones too. ``prefix`` runs it
+    under another scheduling (``['chrt', '-f', '90']``: only stalls of the whole machine count).
+    """
+
+    CODE = (
+        'import sys, time\n'
+        'threshold = int(float(sys.argv[1]) * 1e9)\n'
+        'last = time.time_ns()\n'
+        'while True:\n'
+        '    time.sleep(0.001)\n'
+        '    now = time.time_ns()\n'
+        '    if now - last > threshold:\n'
+        '        print(last, now, flush=True)\n'
+        '    last = now\n'
+    )
+
+    def __init__(self, threshold_s: float = 0.02, prefix: tuple = ()) -> None:
+        self._proc = subprocess.Popen(
+            [*prefix, sys.executable, '-c', self.CODE, str(threshold_s)],
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        self.windows: list[tuple[int, int]] = []
+
+    def close(self) -> list[tuple[int, int]]:
+        """Stop watching; return the stalls seen."""
+        if self._proc.returncode is not None:
+            return list(self.windows)
+        self._proc.terminate()
+        out, _ = self._proc.communicate(timeout=10)
+        self.windows = [tuple(int(v) for v in line.split()) for line in out.splitlines()]
+        return list(self.windows)
+
+
+class ChainProbe(Probe):
+    """A probe that records the node's joint commands and its pose (platform or tool tip)."""
+
+    def __init__(self, domain: int, pose_topic: str) -> None:
+        super().__init__(domain, poses=False)
+        self.pose_list: list[tuple[int, tuple]] = []  # (stamp, (psi, theta, x, y, z))
+        self.node.create_subscription(PoseStamped, pose_topic, self._on_pose_msg, 1000)
+
+    def _on_pose_msg(self, msg: PoseStamped) -> None:
+        p, q = msg.pose.position, msg.pose.orientation
+        value = (*tilt_from_quaternion(q.x, q.y, q.z, q.w), p.x, p.y, p.z)
+        with self.lock:
+            self.pose_list.append((stamp_ns(msg.header.stamp), value))
+
+
+def run_chain(tmp_path, config, program, offset):
+    """
+    Run node, drive and bridge (LinuxCNC with ``program``) and a probe.
+
+    Returns ``(probe, bridge log, parameters, goals, stalls)``: ``goals`` are what the bridge
+    published, from its record, ``[(stamp_ns, (psi, theta, x, y, z))]`` (head mode: x = y = 0,
+    z the height; head_xy: the tip), the reference the node's poses are judged against; ``stalls``
+    the windows in which this process was stalled.
+    """
+    domain = domain_id(offset)
+    params = load_parameters(config)
+    head_xy = params.get('axes') == 'head_xy'
+    node = start(
+        'prs3_ros.node',
+        ['--ros-args', '--params-file', str(config)],
+        domain,
+        tmp_path / 'node.log',
+    )
+    drive = start('prs3_ros.mock_drive', ['--config', str(config)], domain, tmp_path / 'drive.log')
+    probe = ChainProbe(domain, 'tcp_pose' if head_xy else 'platform_pose')
+    watch = StallWatch()
+    bridge_log, record = tmp_path / 'bridge.log', tmp_path / 'record.npz'
+    try:
+        bridge = start(
+            'prs3_ros.linuxcnc_bridge',
+            ['--config', str(config), '--program', str(program), '--record', str(record)],
+            domain,
+            bridge_log,
+        )
+        try:
+            code = bridge.wait(timeout=900)  # it may wait for another LinuxCNC run first
+        finally:
+            stop(bridge)
+        log = bridge_log.read_text()
+        assert code == 0, (
+            f'the bridge exited with {code}:\n{log[-3000:]}\n'
+            + ((tmp_path / 'node.log').read_text()[-2000:])
+        )
+        data = np.load(record)
+        sent = data['sample_published'] == 1
+        stamps = data['sample_stamp_ns'][sent]
+        if head_xy:
+            columns = ('psi', 'theta', 'tip_x', 'tip_y', 'tip_z')
+        else:
+            columns = ('psi', 'theta', 'z', 'z', 'z')
+        values = np.stack([data[f'sample_{c}'][sent] for c in columns], axis=1)
+        if not head_xy:
+            values[:, 2:4] = 0.0
+        goals = [(int(t), tuple(v)) for t, v in zip(stamps, values)]
+        # the stream has ended: the node brings the head to rest on its last goal
+        probe.wait_for(
+            lambda: probe.joints and probe.joints[-1][0] > goals[-1][0] + 500_000_000,
+            30.0,
+            'joint commands 0.5 s past the last goal',
+        )
+        return probe, log, params, goals, watch.close()
+    finally:
+        watch.close()
+        probe.close()
+        for proc, name in ((node, 'node'), (drive, 'drive')):
+            assert stop(proc) == 0, (tmp_path / f'{name}.log').read_text()[-3000:]
+
+
+def holes(stamps):
+    """Return ``(start, end)`` of every hole in a goal stream's stamps (ns)."""
+    s = np.asarray(stamps, dtype=np.int64)
+    gap = np.diff(s)
+    return [(a, b) for a, b, g in zip(s[:-1], s[1:], gap) if g > HOLE_NS]
+
+
+def compare(goals, poses, stalls):
+    """
+    Return ``(tilt errors, tip errors, poses excluded)`` of poses against the goals' stamps.
+
+    Poses from a stall's or a hole's start to :data:`SETTLE_NS` after its end are excluded: holes
+    in the goal stream, stalls of this process, and gaps over 20 ms between the poses heard (the
+    node's cycles ran late: a starved node is the machine's, its throughput another test's).
+    """
+    g = sorted(goals)
+    gs = np.array([s for s, _ in g], dtype=np.int64)
+    gv = np.array([v for _, v in g])
+    ps = np.array(sorted(t for t, _ in poses), dtype=np.int64)
+    late = [(a, b) for a, b in zip(ps[:-1], ps[1:]) if b - a > 20_000_000]
+    excluded = [(a - 5_000_000, b + SETTLE_NS) for a, b in holes(gs) + list(stalls) + late]
+    t0 = gs[0]
+    tilt, tip, skipped = [], [], 0
+    for stamp, value in poses:
+        if not gs[0] <= stamp <= gs[-1]:
+            continue
+        if any(a <= stamp <= b for a, b in excluded):
+            skipped += 1
+            continue
+        t = (stamp - t0) * 1e-9
+        ref = [np.interp(t, (gs - t0) * 1e-9, gv[:, k]) for k in range(5)]
+        tilt.append(math.hypot(value[0] - ref[0], value[1] - ref[1]))
+        tip.append(math.dist(value[2:], ref[2:]))
+    return np.array(tilt), np.array(tip), skipped
+
+
+def judgeable(tilt, skipped, stalls):
+    """Skip the error bounds when the machine stalled this run too often to judge it."""
+    if len(tilt) < 200:
+        pytest.skip(
+            f'the machine stalled this run {len(stalls)} times: {len(tilt)} poses left to judge '
+            f'the tracking error by ({skipped} excluded)'
+        )
+
+
+def check_summary(log, program):
+    """Check the bridge's summary line: every sample, none lost, most of them published."""
+    found = re.search(
+        rf'prs3_linuxcnc: {re.escape(program.name)}: (\d+) samples, (\d+) lost, (\d+) published '
+        r'\((\d+) backlog, (\d+) before the clock anchored, (\d+) late, (\d+) stamped before '
+        r'the last published: not published\); '
+        r'tilt error max (\S+) rad',
+        log,
+    )
+    assert found, log[-3000:]
+    samples, lost, published, backlog, unanchored, late, back = (
+        int(v) for v in found.groups()[:7]
+    )
+    assert lost == 0
+    assert samples > 3000  # a program of seconds at 1 kHz
+    assert published + backlog + unanchored + late + back == samples
+    assert published > samples / 2
+    return published
+
+
+@needs_linuxcnc
+def test_a_head_program_runs_through_the_whole_chain(tmp_path):
+    config = REPO / 'config' / 'pm1.yaml'
+    program = DATA / 'chain_head.ngc'
+    probe, log, params, goals, stalls = run_chain(tmp_path, config, program, 44)
+    assert check_summary(log, program) == len(goals)
+    mech = mechanism_from_params(params)
+    limits = motion_limits_from_params(params)
+    stamps = [s for s, _ in goals]
+    assert np.all(np.diff(stamps) > 0)
+    # the limits and the stroke, every command, by stamps
+    assert_command_limits(probe.joints, limits, [mech.stroke] * 3)
+    # at rest on the program's last setpoint (A0 B0 Z0: the home)
+    psi, theta, _, _, z = goals[-1][1]
+    assert (psi, theta, z) == pytest.approx((0.0, 0.0, mech.home_z), abs=1e-9)
+    target = mech.inverse(psi, theta, z)
+    probe.wait_for(lambda: probe.settled(target, tol=1e-9), 10.0, 'the head at rest on the end')
+    # the tracking error against LinuxCNC's own setpoints at the poses' stamps (x, y are the
+    # parasitic motion, not an error here: only the height counts)
+    poses = [(t, (v[0], v[1], 0.0, 0.0, v[4])) for t, v in probe.pose_list]
+    tilt, height, skipped = compare(goals, poses, stalls)
+    judgeable(tilt, skipped, stalls)
+    assert np.percentile(tilt, 90) < TILT_P90_RAD and tilt.max() < TILT_MAX_RAD
+    assert np.percentile(height, 90) < TIP_P90_M and height.max() < TIP_MAX_M
+
+
+@needs_linuxcnc
+def test_a_five_axis_program_holds_the_tip_through_the_whole_chain(tmp_path):
+    config = REPO / 'config' / 'pm1_xy.yaml'
+    program = DATA / 'chain_xy.ngc'
+    probe, log, params, goals, stalls = run_chain(tmp_path, config, program, 45)
+    assert check_summary(log, program) == len(goals)
+    machine = machine_from_params(params)
+    joint_limits, _ = five_axis_limits_from_params(params)
+    assert_command_limits(probe.joints, joint_limits, machine.bounds)
+    # the tip held at X10 Y-5 Z0 while the tool axis swings: one tip for every tilted goal
+    tilted = {
+        tuple(round(v, 9) for v in value[2:])
+        for _, value in goals
+        if abs(value[0]) + abs(value[1]) > 1e-6
+    }
+    assert len(tilted) == 1 and next(iter(tilted))[:2] == pytest.approx((0.010, -0.005))
+    psi, theta, *tip = goals[-1][1]
+    assert (psi, theta) == pytest.approx((0.0, 0.0), abs=1e-9)
+    target = machine.inverse(tuple(tip), psi, theta)
+    probe.wait_for(lambda: probe.settled(target, tol=1e-9), 10.0, 'the head at rest on the end')
+    tilt, tip_error, skipped = compare(goals, list(probe.pose_list), stalls)
+    judgeable(tilt, skipped, stalls)
+    assert np.percentile(tilt, 90) < TILT_P90_RAD and tilt.max() < TILT_MAX_RAD
+    assert np.percentile(tip_error, 90) < TIP_P90_M and tip_error.max() < TIP_MAX_M
+
+
+@needs_linuxcnc
+def test_a_program_linuxcnc_refuses_fails_the_bridge_with_the_reason(tmp_path):
+    program = tmp_path / 'too_far.ngc'
+    program.write_text('G21 G90\nG1 A45 F600\nM2\n')  # beyond A's +-30 deg
+    config = REPO / 'config' / 'pm1.yaml'
+    domain = domain_id(46)
+    node = start(
+        'prs3_ros.node', ['--ros-args', '--params-file', str(config)], domain, tmp_path / 'n.log'
+    )
+    drive = start('prs3_ros.mock_drive', ['--config', str(config)], domain, tmp_path / 'd.log')
+    try:
+        bridge = start(
+            'prs3_ros.linuxcnc_bridge',
+            ['--config', str(config), '--program', str(program)],
+            domain,
+            tmp_path / 'b.log',
+        )
+        try:
+            code = bridge.wait(timeout=900)
+        finally:
+            stop(bridge)
+    finally:
+        stop(node)
+        stop(drive)
+    log = (tmp_path / 'b.log').read_text()
+    assert code == 1, log[-3000:]
+    assert re.search(
+        r'prs3_linuxcnc: error: LinuxCNC failed \(exit code 1\): run_program: '
+        r'error: .*limit',
+        log,
+    ), log[-3000:]
+
+
+# ---------------------------------------------------------------------- without LinuxCNC
+def test_tracking_errors_compare_at_the_stamps_and_skip_outside_the_samples():
+    stamps = np.arange(0, 1_000_000_001, 1_000_000, dtype=np.int64) + 5_000_000_000
+    t = (stamps - stamps[0]) * 1e-9
+    samples = {
+        'stamp_ns': stamps,
+        'psi': 0.1 * t,
+        'theta': -0.05 * t,
+        'z': 0.3 + 0.0 * t,
+        'X': 0.0 * t,
+        'Y': 0.0 * t,
+    }
+    # poses at stamps between the samples, and some outside them: the head exactly on the
+    # interpolated setpoint but 1e-3 rad off in psi, its platform 2e-4 m off in x
+    p_ns = np.array([stamps[0] - 10_000_000, *(stamps[:-1] + 500_000), stamps[-1] + 1], np.int64)
+    tp = (p_ns - stamps[0]) * 1e-9
+    psi, theta = 0.1 * tp + 1e-3, -0.05 * tp
+    axis = np.stack(
+        [np.sin(theta) * np.cos(psi), -np.sin(psi), np.cos(theta) * np.cos(psi)], axis=1
+    )
+    poses = {
+        'stamp_ns': p_ns,
+        'x': np.full(len(tp), 2e-4),
+        'y': np.zeros(len(tp)),
+        'z': np.full(len(tp), 0.3),
+        'ax': axis[:, 0],
+        'ay': axis[:, 1],
+        'az': axis[:, 2],
+    }
+    out = tracking_errors(samples, poses, head_xy=False, tool_length_m=0.12)
+    assert out['poses_compared'] == len(stamps) - 1  # the two outside are skipped
+    assert out['tilt_max_rad'] == pytest.approx(1e-3, rel=1e-6)
+    assert out['tilt_rms_rad'] == pytest.approx(1e-3, rel=1e-6)
+    # the tip: 2e-4 m of parasitic x left, and 1e-3 rad at 120 mm mostly along y
+    assert 1.2e-4 < out['tip_max_m'] < 2e-4 + 1.2e-4
+    assert out['xy_residual_max_m'] == pytest.approx(2e-4)
+    # an external offset that cancels the parasitic x leaves the tilt's part alone
+    samples.update(X=np.full(len(t), -2e-4), eoffset_x=np.full(len(t), -2e-4))
+    samples['eoffset_y'] = np.zeros(len(t))
+    out = tracking_errors(samples, poses, head_xy=False, tool_length_m=0.12)
+    assert out['xy_residual_max_m'] == pytest.approx(0.0, abs=1e-15)
+    assert out['tip_max_m'] == pytest.approx(0.12 * 1e-3, rel=1e-2)
+
+
+def test_bad_arguments_are_one_line_and_exit_code_2(tmp_path):
+    def bridge(*args):
+        return subprocess.run(
+            [sys.executable, '-m', 'prs3_ros.linuxcnc_bridge', *args],
+            capture_output=True,
+            text=True,
+            cwd=REPO,
+            timeout=60,
+        )
+
+    missing = bridge('--program', str(tmp_path / 'none.ngc'))
+    assert missing.returncode == 2
+    assert 'none.ngc: not a readable file' in missing.stderr
+    xy = bridge('--config', str(REPO / 'config' / 'pm1_xy.yaml'), '--stdin', '--compensate')
+    assert xy.returncode == 2 and "--compensate is for axes 'head'" in xy.stderr
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('/**/prs3_kinematics:\n  ros__parameters:\n    control_rate_hs: 500.0\n')
+    typo = bridge('--config', str(bad), '--stdin')
+    assert typo.returncode == 2 and 'control_rate_hz' in typo.stderr
+
+
+PACER = """
+import gzip, sys, time
+rows = [r.rstrip('\\n').split('\\t', 1) for r in gzip.open(sys.argv[1], 'rt')]
+t0, w0 = float(rows[0][0]), time.monotonic()
+out = sys.stdout
+for arrival, line in rows:
+    wait = w0 + float(arrival) - t0 - time.monotonic()
+    if wait > 0:
+        out.flush()
+        time.sleep(wait)
+    out.write(line + '\\n')
+out.flush()
+"""
+
+
+def test_a_recording_on_stdin_is_streamed_to_the_node_and_summarised(tmp_path):
+    # what halsampler printed for lines.ngc, at the pace it arrived (a backlog burst, then ten
+    # lines every 10 ms): the node follows it, the bridge ends with the input and its summary
+    config = REPO / 'config' / 'pm1.yaml'
+    domain = domain_id(48)
+    node = start(
+        'prs3_ros.node', ['--ros-args', '--params-file', str(config)], domain, tmp_path / 'n.log'
+    )
+    drive = start('prs3_ros.mock_drive', ['--config', str(config)], domain, tmp_path / 'd.log')
+    probe = ChainProbe(domain, 'platform_pose')
+    try:
+        probe.wait_for(lambda: len(probe.pose_list) > 10, 60.0, 'the node commanding')
+        record = tmp_path / 'record.npz'
+        pacer = subprocess.Popen(
+            [sys.executable, '-c', PACER, str(DATA / 'lines.txt.gz')], stdout=subprocess.PIPE
+        )
+        with open(tmp_path / 'b.log', 'w') as log:
+            bridge = subprocess.Popen(
+                [
+                    sys.executable,
+                    '-m',
+                    'prs3_ros.linuxcnc_bridge',
+                    '--stdin',
+                    '--config',
+                    str(config),
+                    '--record',
+                    str(record),
+                ],
+                stdin=pacer.stdout,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                env=ros_env(domain),
+                cwd=REPO,
+            )
+            pacer.stdout.close()
+            code = bridge.wait(timeout=120)
+        pacer.wait(timeout=10)
+    finally:
+        probe.close()
+        stop(node)
+        stop(drive)
+    text = (tmp_path / 'b.log').read_text()
+    assert code == 0, text[-3000:]
+    lines = len(gzip.open(DATA / 'lines.txt.gz', 'rt').readlines())
+    found = re.search(
+        r'prs3_linuxcnc: stdin: (\d+) samples, 0 lost, (\d+) published \((\d+) backlog', text
+    )
+    assert found, text[-2000:]
+    samples, published, backlog = (int(v) for v in found.groups())
+    assert samples == lines
+    # the recording's reader attached 1.5 s late (about 1600 samples of backlog); a loaded
+    # machine that delays the replay makes its catching up look like more
+    assert 1000 < backlog < lines / 2
+    data = np.load(record)
+    sent = data['sample_stamp_ns'][data['sample_published'] == 1]
+    assert len(sent) == published > lines / 3
+    assert np.all(np.diff(sent) > 0)
+    # the stamps are on the sample clock: one servo period apart, within the clock's drift
+    # (ClockSyncSettings.max_drift) and slew (max_slew) allowances, 1e-3 each
+    assert np.median(np.diff(sent)) == pytest.approx(1_000_000, rel=2.5e-3)
