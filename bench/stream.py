@@ -25,7 +25,9 @@ setpoint; the circle with 10 % of the setpoints dropped and +-30 % jitter on the
 error is the commanded tilt (forward kinematics of the commanded sliders) against the stream's true
 tilt at the same instant. Five-axis: an RTCP circle (tip held, tool axis circling) with
 config/pm1_xy.yaml, the tip error being the forward kinematics of the commanded joints against the
-held tip.
+held tip. Last, the cost of a 1 kHz setpoint stream: ``controller.submit`` per setpoint and the
+controller step per cycle, against the scalar inverse kinematics in the same run; LinuxCNC's
+programs replayed in full: ``python bench/replay.py``.
 """
 
 from __future__ import annotations
@@ -108,10 +110,13 @@ def run_head(mode: str, stream: Stream, duration_s: float):
     goals = iter(stream.goals)
     pending = next(goals, None)
     rec = {'t': [], 'q': [], 'v': [], 'a': [], 'tilt': [], 'cost': []}
+    submit = []
     for k in range(1, int(round(duration_s / DT)) + 1):
         t = k * DT
         while pending is not None and pending[0] <= t:
+            t0 = time.perf_counter()
             ctl.submit(pending[1], pending[2], MECH.home_z, stamp_s=pending[0])
+            submit.append(time.perf_counter() - t0)
             pending = next(goals, None)
         t0 = time.perf_counter()
         out = ctl.step(now_s=t)
@@ -122,6 +127,7 @@ def run_head(mode: str, stream: Stream, duration_s: float):
         rec['a'].append(out.state.acceleration)
         rec['tilt'].append((out.psi, out.theta))
     out = {k: np.array(v) for k, v in rec.items()}
+    out['submit'] = np.array(submit)
     out['tracker'] = ctl.tracker
     return out
 
@@ -294,6 +300,43 @@ def rtcp(rate: float) -> None:
             )
 
 
+def setpoint_cost() -> None:
+    """
+    Print the per-setpoint and per-cycle cost of a 1 kHz stream (LinuxCNC's rate), 500 Hz control.
+
+    ``controller.submit`` of each setpoint (checks, inverse kinematics, the stream fit) and the
+    controller step, against the bare scalar inverse kinematics in the same run (this machine's
+    speed); the stream is the circle, then LinuxCNC's recorded lines program (bench/replay.py).
+    """
+    print('\n== per-setpoint cost: 1 kHz setpoint streams, 500 Hz control')
+    ik = []
+    for _ in range(5000):
+        t0 = time.perf_counter()
+        MECH.inverse_tuple(0.1, -0.05, MECH.home_z)
+        ik.append(time.perf_counter() - t0)
+    ik_p50 = float(np.percentile(ik, 50) * 1e6)
+    print(f'  baseline: scalar inverse kinematics p50 {ik_p50:.1f} us')
+    for mode in ('stream', 'point'):
+        rec = run_head(mode, Stream(circle, 1000.0, 4.0), 4.0)
+        sub = rec['submit'] * 1e6
+        p50, p99 = cost_us(rec)
+        print(
+            f'  circle {mode:6s}: submit p50 {np.percentile(sub, 50):6.1f} us p99 '
+            f'{np.percentile(sub, 99):6.1f} us ({np.percentile(sub, 50) / ik_p50:4.1f}x the '
+            f'inverse), step p50 {p50:5.1f} us p99 {p99:5.1f} us'
+        )
+    sys.path.insert(0, str(REPO / 'bench'))
+    import replay
+
+    r = replay.replay('lines', timing=True)
+    sub, st = r.submit_s * 1e6, r.step_s * 1e6
+    print(
+        f'  LinuxCNC lines stream: submit p50 {np.percentile(sub, 50):6.1f} us p99 '
+        f'{np.percentile(sub, 99):6.1f} us ({np.percentile(sub, 50) / ik_p50:4.1f}x), step p50 '
+        f'{np.percentile(st, 50):5.1f} us p99 {np.percentile(st, 99):5.1f} us'
+    )
+
+
 def plot(path: Path, by_rate: dict) -> None:
     import matplotlib
 
@@ -381,6 +424,7 @@ def main() -> int:
     print('\n== five-axis RTCP circle (tip held, tool axis on a 0.075 rad circle)')
     for rate in (100.0, 500.0):
         rtcp(rate)
+    setpoint_cost()
     if args.plot is not None:
         plot(args.plot, by_rate)
     return 0

@@ -288,6 +288,11 @@ class ControllerBase:
             return self._resting_on(target)
         if not was_tracking:
             state = self.joints.state
+            if self.joints.moving and not tracker.stoppable(state):
+                # a plan running near a bound is the one continuation known to stay inside it
+                # (its fastest stop from here would not): plan this goal as point would, and
+                # follow the stream from a state the head can stop inside its bounds from
+                return False
             tracker.engage(state, self._clock_given)  # the state is that cycle's
             self.joints.reset(state.position, state.velocity, state.acceleration)
         self._final_target = None

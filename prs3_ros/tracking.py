@@ -23,25 +23,44 @@ commanded joints follow it.
   within ``fit_window_s`` of the newest one, when a setpoint arrives, and estimates the stream's
   jerk from how the fitted acceleration moves from fit to fit (smoothed at ``bandwidth_hz``). Any
   cycle evaluates position, velocity and acceleration at its own time, extrapolating with that
-  jerk past the newest setpoint.
+  jerk past the newest setpoint. The stream is piecewise: a CNC that limits acceleration, not
+  jerk (LinuxCNC 2.9), steps its acceleration within one servo period at every segment's start
+  and end, and a window fitted across such a *kink* lagged it by the window's length (a start
+  from rest took 20 ms to show a tenth of its acceleration, a stop read as noise grew the window
+  to 0.1 s and the head ran on at 10 mm/s). A setpoint the fit did not expect by more than the
+  setpoint noise and the jerk limit explain is a kink: the fit starts afresh from the path and
+  velocity at the setpoint before it, so the new acceleration is known from the next setpoint on.
+  Three equal setpoints are a stop: a stationary piece starts at the first. The fit is kept as
+  running sums (each setpoint costs the same whatever the window holds).
 * :class:`StreamTracker` commands, every cycle, the reference plus a correction of the error
   (commanded minus reference), in the reference's moving frame. Small errors, the ones setpoint
   noise and each new fit make, get a linear law: critically damped feedback at ``bandwidth_hz``
   on top of the reference's jerk. A time-optimal law (what a ruckig plan to zero error is) would
   answer them with bang-bang jerk, and sampled once a cycle it turns setpoint noise into chatter.
-  Large errors (a stream joined from rest, a late cycle caught up) get the first cycle of a ruckig
-  plan of the error to zero, with the velocity and acceleration limits shifted by the reference's
-  own and the jerk limit less the reference's jerk, so the commanded joints stay within every
-  limit. A candidate still beyond a limit (possible only where the reference itself is not
-  feasible) falls back to a plan in the joints' own frame, and one from which the head could not
-  stop inside its bounds is replaced by the fastest stop.
+  Large errors (a stream joined from rest, a late cycle caught up, an acceleration step) get the
+  first cycle of a ruckig plan of the error to zero, with the velocity and acceleration limits
+  shifted by the reference's own and the jerk limit less the reference's jerk, so the commanded
+  joints stay within every limit. At an acceleration step ``da`` that plan lags the stream by
+  ``2 da^3 / (3 j^2)`` at most, which no jerk-limited follower that learns of the step when it
+  comes avoids (its acceleration rises no faster than ``j t``: the velocity has caught up at
+  ``t = 2 da / j``, when the lag peaks). A candidate still beyond a limit (possible only where the
+  reference itself is not feasible) falls back to a plan in the joints' own frame, and one from
+  which the head could not stop inside its bounds is replaced by the fastest stop.
+* ``stream.delay_s`` (``d``) makes the reference the stream averaged over ``2 d`` around ``now -
+  d``: every setpoint of that window is known, so an acceleration step becomes a ramp that starts
+  ``d`` before it, which the head follows without the lag (with ``d >= da / (2 j)``) and off the
+  path by ``da d^2 / 6`` at most. The head then runs ``d`` behind the stream: harmless where every
+  joint is the node's (five-axis), not where a CNC drives other axes alongside.
 * What is not a stream sample is left to the caller's rest-to-rest plan, so it behaves exactly as
-  ``point``: a stream's first setpoint, a stationary stream, and a *step* (a setpoint further than
-  ``step_threshold_m`` from where the stream was going). A stream that stops is extrapolated for
-  ``timeout_s`` (a hole in the stream shorter than that is bridged); then the caller brings the
-  head to rest exactly on the last setpoint, and a setpoint after that starts a new stream.
-  Without look-ahead a stream that stops without decelerating overshoots: by its speed times
-  ``timeout_s``, plus the stopping distance.
+  ``point``: a stream's first setpoint, a stationary stream (one that never moved since it began),
+  and a *step* (a setpoint further than ``step_threshold_m`` from where the stream was going). A
+  stream that stops while it is followed (a CNC's exact stop or dwell: it goes on streaming the
+  setpoint) is followed to rest, put there exactly, and left at rest until it moves again, when
+  it is followed again from there: neither re-planned nor a new stream. A stream without
+  setpoints is extrapolated for ``timeout_s`` (a hole in the stream shorter than that is
+  bridged); then the caller brings the head to rest exactly on the last setpoint, and a setpoint
+  after that starts a new stream. Without look-ahead a stream that stops without decelerating
+  overshoots: by its speed times ``timeout_s``, plus the stopping distance.
 
 Times are seconds on one clock (the node's: ROS time, sim time where used); positions in the
 joints' units (metres).
@@ -73,21 +92,83 @@ NOISE_JERK_FRACTION = 0.03
 #: random walk (4 mrad a goal) the cap had reached 0.2 Hz and the head drifted 46 mm off the
 #: stream, to the stroke; at 1 Hz it stays within 12 mm of it, in every limit.
 MIN_LOOP_BANDWIDTH_HZ = 1.0
+#: With a delay, the averaged stream's jerk is followed up to this fraction of the jerk limit
+#: (the rest of the limit corrects the error that a steeper stream leaves).
+FEASIBLE_JERK_FRACTION = 0.8
+#: Relative rounding :func:`viable` allows on the limits: a plan that meets the velocity limit
+#: exactly (acceleration zero as the velocity reaches it) is viable; 1e-17 over it was not, and
+#: the head braked at the limit for nothing.
+VIABLE_ROUNDING = 1e-12
+#: A command this close to a stationary stream (m, m/s, m/s^2) has settled there: it is put
+#: exactly on it, at rest (the step in acceleration is a jerk of SETTLE_ACCEL / period at most).
+SETTLE_POSITION = 1e-12
+SETTLE_VELOCITY = 1e-9
+SETTLE_ACCEL = 1e-6
+#: A setpoint this many standard deviations of the setpoint noise from the reference's prediction
+#: (and further than ``kink_jerk`` could take it over the gap) is a kink.
+KINK_SIGMAS = 8.0
+#: A setpoint this many standard deviations off (and beyond the kink jerk's reach) is suspect:
+#: where the next is a kink, the kink began at the first of the suspects in a row before it (as
+#: many as KINK_BACKTRACK), and the new piece is fitted freely from there. A step in the
+#: acceleration a at a sample deviates by a gap^2 / 2, then 4, 9 times that: under setpoint
+#: noise (or a fit's model error) it becomes a kink a setpoint or two late.
+KINK_SUSPECT_SIGMAS = 3.0
+KINK_BACKTRACK = 3
+#: The tracker's kink jerk: this fraction of each joint's jerk limit; and the largest
+#: acceleration a kink is continued to: this many times the acceleration limit.
+KINK_JERK_FRACTION = 1.0
+KINK_ACCEL_FACTOR = 2.0
+#: The setpoint noise is learnt as a moving average (this gain) of the innovations' size, each
+#: clipped at NOISE_CLIP times the average: the few large innovations of a transition raise it
+#: by a fifth each at most, so they do not mask the next one as noise, while a stream made of
+#: them (noise after all) raises it until they are not kinks any more.
+NOISE_GAIN = 0.05
+NOISE_CLIP = 2.0
+#: That clipped mean of |innovation| is this many standard deviations of Gaussian noise.
+NOISE_MEAN_ABS = 0.74
+#: Gain of the moving average of the fit's residuals that is the setpoint noise estimate.
+RESIDUAL_GAIN = 0.2
+#: The variance of the prediction of a fit restarted at a kink, in setpoint variances.
+KINK_LEVERAGE = 16.0
+#: Most past pieces of a stream kept (for evaluations in the past: ``stream.delay_s``), and
+#: how much longer than twice the delay they are kept (s).
+HISTORY_PIECES = 32
+HISTORY_MARGIN_S = 0.05
+#: This many equal setpoints in a row are a stop: a stationary piece of the stream starts there.
+STILL_SAMPLES = 3
+#: Kinks are looked for once the noise has been learnt from this many setpoints of a stream.
+KINK_MIN_SAMPLES = 8
 
 
 class StreamReference:
     """
-    Per-joint quadratic fit of the recent stamped setpoints, with a smoothed jerk estimate.
+    Per-joint piecewise-quadratic fit of the recent stamped setpoints, and a smoothed jerk.
 
-    :meth:`add` refits (a 3x3 normal-equation solve shared by all joints) a quadratic to the
-    setpoints less the cubic term of the current jerk estimate, then updates the estimate from the
-    change of the fitted acceleration; :meth:`evaluate` is a cubic evaluation. Fitted on
-    differences from the newest setpoint, so a stationary stream has exactly zero velocity,
-    acceleration and jerk.
+    Each :meth:`add` first compares the setpoint with where the reference said it would be (the
+    *innovation*). A deviation beyond both :data:`KINK_SIGMAS` standard deviations of the setpoint
+    noise (learnt from the innovations) and what the jerk limit ``kink_jerk`` could do over the
+    gap (``kink_jerk gap^3 / 6``) is a *kink*: the stream's acceleration changed faster than a
+    jerk-limited head could follow, as a CNC that limits acceleration, not jerk, does at every
+    segment's start and end. The fit then restarts at the setpoint before it, with the position
+    and velocity the old fit had there and the acceleration the new setpoint says (the stream's
+    path is continuous there, its acceleration is not); from the third setpoint on the new piece
+    it is a free fit again. Without kinks (``kink_jerk`` infinite, the default) every setpoint of
+    the last ``fit_window_s`` is fitted.
+
+    The fit is a least-squares quadratic (a 3x3 normal-equation solve shared by all joints) of
+    the setpoints of the current piece stamped within ``fit_window_s`` of the newest one (at least
+    the newest three), less the cubic term of the current jerk estimate; the estimate follows the
+    change of the fitted acceleration from fit to fit (smoothed at ``bandwidth_hz``). The normal
+    equations are kept as running sums over the window (a setpoint added, the oldest dropped),
+    relative to an origin re-set to the newest setpoint whenever the oldest fitted one is
+    younger, so each setpoint costs the same whatever the window holds. A stationary stretch
+    (every fitted setpoint alike) has exactly zero velocity, acceleration and jerk.
+    :meth:`evaluate` is a cubic evaluation at any time.
 
     :param dofs: number of joints.
     :param window_s: the fit window (s).
     :param bandwidth_hz: smoothing of the jerk estimate (0: no jerk estimate).
+    :param max_window_s: the window grows up to this where setpoints are noisy.
     :param capacity: most setpoints kept.
     """
 
@@ -98,164 +179,681 @@ class StreamReference:
         window_s: float,
         bandwidth_hz: float = 0.0,
         max_window_s: float | None = None,
-        capacity: int = 64,
+        capacity: int = 128,
     ) -> None:
         self.dofs = dofs
         self.window_s = window_s
         self.max_window_s = max_window_s
+        self.capacity = max(4, int(capacity))
         self.fit_window_now = window_s  # the window in use: longer where setpoints are noisy
         #: the acceleration standard error the window is lengthened to reach [m/s^2]
         self.acceleration_target: list[float] = [math.inf] * dofs
+        #: per joint: the jerk whose one-gap effect a setpoint must exceed to be a kink (inf: no
+        #: kinks; the tracker sets the jerk limit)
+        self.kink_jerk: list[float] = [math.inf] * dofs
+        #: per joint: the largest acceleration a kink may step to and still be continued from
+        #: the path and velocity before it (the tracker sets twice the acceleration limit)
+        self.kink_accel: list[float] = [math.inf] * dofs
         self.bandwidth_hz = bandwidth_hz
-        self._samples: deque[tuple[float, tuple[float, ...]]] = deque(maxlen=capacity)
-        # per joint (c0, c1, c2) of c0 + c1 tau + c2 tau^2 / 2 + jerk tau^3 / 6, tau = t - newest_t
+        self._times: deque[float] = deque()
+        self._values: deque[tuple[float, ...]] = deque()
+        #: per joint (c0, c1, c2) of c0 + c1 tau + c2 tau^2 / 2 + jerk tau^3 / 6, tau = t - newest
         self._coef: list[tuple[float, float, float]] = []
         self._raw: list[tuple[float, float, float]] = []  # the quadratic fit, uncorrected
-        self._quadratic = False  # whether _raw is a quadratic (three setpoints or more)
-        self._sigma = [0.0] * dofs  # setpoint noise per joint, from the fit's residuals
-        #: per joint: standard errors of the fitted position, velocity and acceleration
-        self.standard_errors: list[tuple[float, float, float]] = [(0.0, 0.0, 0.0)] * dofs
+        self._sigma = [0.0] * dofs  # setpoint noise (standard deviation) per joint
+        self._noise = [0.0] * dofs  # per joint: the clipped mean innovation (NOISE_MEAN_ABS)
+        #: the standard errors of the fitted position, velocity, acceleration per unit noise
+        self._se_factors = (0.0, 0.0, 0.0)
         #: per joint: the largest jerk estimate gain setpoint noise allows (1 = none limits it)
         self.jerk_gain_cap: list[float] = [1.0] * dofs
         self.jerk_noise_limit: list[float] = [math.inf] * dofs  # jerk noise allowed [m/s^3]
         self.jerk: list[float] = [0.0] * dofs
         self.newest_t = -math.inf
         self.newest: tuple[float, ...] | None = None
-        self.period_s: float | None = None  # median spacing of the recent setpoints
+        self.kinks = 0  # kinks found since the reference was made
+        self._learnt = 0  # innovations the noise estimate has learnt from
+        self._suspect = False  # the newest setpoint deviated, if less than a kink does
+        self._suspects = 0  # such setpoints in a row, up to the newest
+        #: how long past pieces are kept, for evaluations in the past (s)
+        self.history_s = 0.0
+        #: the pieces before the current one, oldest first: (start, coefficients, jerk, time
+        #: the coefficients are about); each is valid until the next one's start
+        self._history: deque[tuple[float, list, list, float]] = deque()
+        self._clear()
 
-    def reset(self, t: float, q: Sequence[float]) -> None:
-        """Start over with one setpoint."""
-        self._samples.clear()
-        self.fit_window_now = self.window_s
-        self.jerk = [0.0] * self.dofs
+    def _clear(self) -> None:
+        self._times.clear()
+        self._values.clear()
+        self._history.clear()
         self._coef = []
         self._raw = []
+        self.jerk = [0.0] * self.dofs
+        self._fit_n = 0  # the fit holds the newest _fit_n setpoints
+        self._piece_n = 0  # setpoints since the current piece began (its first one included)
+        self._still = 0  # setpoints equal to the newest, it included
+        self._suspects = 0
+        self._kind = 'none'  # the fit: 'point', 'line', 'kink' (continued), 'few', 'free'
+        self._stationary = True  # the fit says: no velocity, no acceleration
+        self._inv = None  # the inverse normal matrix of the last 'free' or 'few' fit
+        self._origin_t = 0.0
+        self._origin_q = (0.0,) * self.dofs
+        self._s = [0.0] * 6  # sum of u^k, u = t - origin_t, k = 0..5
+        self._r = [0.0] * (3 * self.dofs)  # per joint: sum of d u^k (k = 0..2), d = q - origin_q
+
+    def reset(self, t: float, q: Sequence[float]) -> None:
+        """Start over with one setpoint (what the noise estimate learnt stays)."""
+        self._clear()
+        self.fit_window_now = self.window_s
+        q = tuple(map(float, q))
+        self._origin_t, self._origin_q = float(t), q  # the sums are about it
         self.add(t, q)
 
-    def add(self, t: float, q: Sequence[float]) -> None:
-        """Add a setpoint stamped ``t`` (it must be later than the newest) and refit."""
-        q = tuple(float(v) for v in q)
-        previous_t, previous = self.newest_t, self._raw if self._quadratic else None
-        self._samples.append((float(t), q))
-        self.newest_t, self.newest = float(t), q
-        beta = self._fit()
-        gap = self.newest_t - previous_t
-        if previous and self._quadratic and self.bandwidth_hz > 0.0 and gap > 0.0:
+    def __len__(self) -> int:
+        return len(self._times)
+
+    @property
+    def period_s(self) -> float | None:
+        """Return the median spacing of the setpoints kept (None with fewer than two)."""
+        times = self._times
+        if len(times) < 2:
+            return None
+        return statistics.median(b - a for a, b in zip(times, list(times)[1:]))
+
+    @property
+    def stationary(self) -> bool:
+        """Tell whether the fitted setpoints are all one value (no velocity, no acceleration)."""
+        return self._stationary
+
+    # ------------------------------------------------------------------ running sums
+    def _sums_add(self, t: float, q: Sequence[float], sign: float) -> None:
+        u = t - self._origin_t
+        u2 = u * u
+        s = self._s
+        s[0] += sign
+        s[1] += sign * u
+        s[2] += sign * u2
+        s[3] += sign * u2 * u
+        s[4] += sign * u2 * u2
+        s[5] += sign * u2 * u2 * u
+        r = self._r
+        for i, (v, o) in enumerate(zip(q, self._origin_q)):
+            d = sign * (v - o)
+            k = 3 * i
+            r[k] += d
+            r[k + 1] += d * u
+            r[k + 2] += d * u2
+
+    def _rebuild(self) -> None:
+        """Re-set the origin to the newest setpoint and sum the fitted setpoints afresh."""
+        times, values = self._times, self._values
+        origin_t = self._origin_t = times[-1]
+        origin_q = self._origin_q = values[-1]
+        s0 = s1 = s2 = s3 = s4 = s5 = 0.0
+        r = [0.0] * (3 * self.dofs)
+        n = len(times)
+        for k in range(n - self._fit_n, n):
+            u = times[k] - origin_t
+            u2 = u * u
+            s0 += 1.0
+            s1 += u
+            s2 += u2
+            s3 += u2 * u
+            s4 += u2 * u2
+            s5 += u2 * u2 * u
+            j = 0
+            for v, o in zip(values[k], origin_q):
+                d = v - o
+                r[j] += d
+                r[j + 1] += d * u
+                r[j + 2] += d * u2
+                j += 3
+        self._s = [s0, s1, s2, s3, s4, s5]
+        self._r = r
+
+    def _set_fit(self, count: int) -> None:
+        """Make the fit hold the newest ``count`` setpoints (adding and dropping from the sums)."""
+        times, values = self._times, self._values
+        n = len(times)
+        while self._fit_n > count:
+            k = n - self._fit_n
+            self._sums_add(times[k], values[k], -1.0)
+            self._fit_n -= 1
+        while self._fit_n < count:
+            self._fit_n += 1
+            k = n - self._fit_n
+            self._sums_add(times[k], values[k], 1.0)
+
+    # ------------------------------------------------------------------ a setpoint
+    def predict(self, t: float) -> list[float]:
+        """Return the current piece's positions at time ``t`` (the prediction of a setpoint)."""
+        tau = t - self.newest_t
+        return [
+            c0 + tau * (c1 + tau * (0.5 * c2 + tau * j / 6.0))
+            for (c0, c1, c2), j in zip(self._coef, self.jerk)
+        ]
+
+    def add(self, t: float, q: Sequence[float], predicted: Sequence[float] | None = None) -> None:
+        """
+        Add a setpoint stamped ``t`` (it must be later than the newest) and refit.
+
+        ``predicted``: :meth:`predict` at ``t``, where the caller has it already.
+        """
+        if type(q) is not tuple:
+            q = tuple(map(float, q))
+        t = float(t)
+        gap = t - self.newest_t
+        kind = self._kind
+        kink = False
+        self._suspect = False
+        if (kind == 'free' or kind == 'kink') and gap > 0.0:
+            kink = self._innovation(t, q, gap, predicted)
+        if not kink:  # how many setpoints in a row have deviated, up to this one
+            self._suspects = self._suspects + 1 if self._suspect else 0
+        if kind == 'free' and not kink and q != self.newest and self._slide(t, q, gap):
+            return
+        previous = self._raw if kind == 'free' else None
+        before = self._coef
+        times, values = self._times, self._values
+        piece_before = self._piece_n
+        if len(times) >= self.capacity:  # the oldest goes; out of the fit first
+            if self._fit_n >= len(times):
+                self._set_fit(len(times) - 1)
+            times.popleft()
+            values.popleft()
+        times.append(t)
+        values.append(q)
+        self._still = self._still + 1 if q == self.newest else 1
+        self.newest_t, self.newest = t, q
+        # the new setpoint into the sums (inline: the per-setpoint path)
+        u = t - self._origin_t
+        u2 = u * u
+        s = self._s
+        s[0] += 1.0
+        s[1] += u
+        s[2] += u2
+        s[3] += u2 * u
+        s[4] += u2 * u2
+        s[5] += u2 * u2 * u
+        r = self._r
+        k = 0
+        for v, o in zip(q, self._origin_q):
+            d = v - o
+            r[k] += d
+            r[k + 1] += d * u
+            r[k + 2] += d * u2
+            k += 3
+        self._fit_n += 1
+        jerk_before = self.jerk
+        self._piece_n += 1
+        new_piece = True
+        back = 0  # setpoints before the kink's that already deviated: it began there
+        if kink:
+            back = min(self._suspects, KINK_BACKTRACK, max(0, self._piece_n - 3))
+            self._suspects = 0
+            self.kinks += 1
+            self.jerk = [0.0] * self.dofs
+            # the new piece starts at the setpoint before the first that deviated
+            self._piece_n = 2 + back
+            if back:
+                kink = False  # three setpoints or more on the new piece: a free fit of them
+        elif self._still == STILL_SAMPLES and self._piece_n > STILL_SAMPLES:
+            self.kinks += 1  # a stop: a stationary piece starts at the first of them
+            self._piece_n = STILL_SAMPLES
+        else:
+            new_piece = False
+        if new_piece and self.history_s > 0.0:
+            # the piece that ends: from its first setpoint (before this one came)
+            start = times[-min(piece_before, len(times) - 1) - 1] if piece_before else t - gap
+            history = self._history
+            history.append((start, before, jerk_before, t - gap))
+            while history and (
+                len(history) > HISTORY_PIECES
+                or (len(history) > 1 and history[1][0] < t - self.history_s)
+            ):
+                history.popleft()
+        if kink and kind == 'free' and self._continuable(q, gap, before):
+            self._continue(q, gap, before)
+            return
+        beta = self._fit(t, q, kink)
+        jerk = self.jerk
+        if (
+            previous is not None
+            and self._kind == 'free'
+            and self._piece_n > self._fit_n  # the window is full: no kink inside
+            and self.bandwidth_hz > 0.0
+        ):
             # The raw fit's acceleration is biased by a constant for a constant jerk, so its
             # change measures the jerk without feeding the correction back into the estimate.
             # Noise in that change (sqrt(2) standard errors over the gap) limits the gain, so
             # the estimate's own noise stays below jerk_noise_limit.
             alpha = min(1.0, 2.0 * math.pi * self.bandwidth_hz * gap)
-            jerk = []
-            for j, c, p, se, limit in zip(
-                self.jerk, self._raw, previous, self.standard_errors, self.jerk_noise_limit
+            noise_k = math.sqrt(2.0) * self._se_factors[2] / gap
+            updated = []
+            for j, c, p, sg, limit in zip(
+                jerk, self._raw, previous, self._sigma, self.jerk_noise_limit
             ):
-                noise = math.sqrt(2.0) * se[2] / gap
-                a = alpha if noise <= limit else min(alpha, 2.0 * (limit / noise) ** 2)
-                jerk.append(j + a * ((c[2] - p[2]) / gap - j))
-            self.jerk = jerk
-        # a quadratic fitted to a stream with jerk reports the acceleration near the window's
-        # middle, not at its end; taking the jerk's own projection out puts it at the end
-        self._coef = [
-            (c0 - j * beta[0], c1 - j * beta[1], c2 - j * beta[2])
-            for (c0, c1, c2), j in zip(self._raw, self.jerk)
+                noise = noise_k * sg
+                gain = alpha if noise <= limit else min(alpha, 2.0 * (limit / noise) ** 2)
+                updated.append(j + gain * ((c[2] - p[2]) / gap - j))
+            self.jerk = jerk = updated
+        if beta is None:
+            self._coef = self._raw
+        else:
+            # a quadratic fitted to a stream with jerk reports the acceleration near the
+            # window's middle, not at its end; taking the jerk's own projection out puts it at
+            # the end
+            b0, b1, b2 = beta
+            self._coef = [
+                (c0 - j * b0, c1 - j * b1, c2 - j * b2) for (c0, c1, c2), j in zip(self._raw, jerk)
+            ]
+        if self._fit_n > 3 and (self._kind == 'free' or self._kind == 'few'):
+            self._learn_residuals(q, self._coef, self._se_factors[0] ** 2)
+
+    def _slide(self, t: float, q: tuple[float, ...], gap: float) -> bool:
+        """
+        Take a moving setpoint into a free fit whose window slides; False where it does not.
+
+        The per-setpoint path, in one pass: the window gains the new setpoint and drops its
+        oldest where that left it (one at most; anything else is left to the general path,
+        which gives the same fit), without re-centring the sums. Returns False, having changed
+        nothing, where the general path is needed.
+        """
+        times, values = self._times, self._values
+        n = len(times)
+        count = self._fit_n  # before the new setpoint
+        if count < 3 or count > self._piece_n or count >= n:
+            return False
+        oldest = t - self.fit_window_now
+        k_old = n - count  # the oldest fitted setpoint
+        origin_t = self._origin_t
+        drop = count >= 3 and times[k_old] < oldest
+        if drop:
+            if count > 3 and times[k_old + 1] < oldest:
+                return False  # more than one to drop
+            if origin_t < times[k_old + 1]:
+                return False  # the origin leaves the window: re-centre
+        else:
+            if k_old > 0 and count < self._piece_n and times[k_old - 1] >= oldest:
+                return False  # the window grew into the piece's older setpoints
+            if origin_t < times[k_old]:
+                return False
+        if n >= self.capacity:  # the oldest kept goes (it is not in the fit: count < n)
+            times.popleft()
+            values.popleft()
+            k_old -= 1
+        times.append(t)
+        values.append(q)
+        self._still = 1
+        self.newest_t, self.newest = t, q
+        self._piece_n += 1
+        s0, s1, s2, s3, s4, s5 = self._s
+        u = t - origin_t
+        u2 = u * u
+        s0 += 1.0
+        s1 += u
+        s2 += u2
+        s3 += u2 * u
+        s4 += u2 * u2
+        s5 += u2 * u2 * u
+        if drop:
+            old_q = values[k_old]
+            w = times[k_old] - origin_t
+            w2 = w * w
+            s0 -= 1.0
+            s1 -= w
+            s2 -= w2
+            s3 -= w2 * w
+            s4 -= w2 * w2
+            s5 -= w2 * w2 * w
+        else:
+            count += 1
+        self._fit_n = count
+        self._s = [s0, s1, s2, s3, s4, s5]
+        # the normal equations of d = a + b u + c u^2 / 2, inverted (symmetric: six values)
+        n02, n12, n22 = 0.5 * s2, 0.5 * s3, 0.25 * s4
+        ca, cb, cc = s2 * n22 - n12 * n12, n02 * n12 - s1 * n22, s1 * n12 - n02 * s2
+        det = s0 * ca + s1 * cb + n02 * cc
+        if det == 0.0:
+            raise ZeroDivisionError('degenerate setpoint times')
+        f = 1.0 / det
+        i00, i01, i02 = ca * f, cb * f, cc * f
+        i11 = (s0 * n22 - n02 * n02) * f
+        i12 = (s1 * n02 - s0 * n12) * f
+        i22 = (s0 * s2 - s1 * s1) * f
+        self._inv = (i00, i01, i02, i11, i12, i22)
+        sh = u  # the fit's origin to the newest setpoint
+        hsh = 0.5 * sh
+        v00 = i00 + sh * (2.0 * i01 + sh * (i11 + i02 + sh * (i12 + 0.25 * sh * i22)))
+        v11 = i11 + sh * (2.0 * i12 + sh * i22)
+        f2 = math.sqrt(i22) if i22 > 0.0 else 0.0
+        self._se_factors = (
+            math.sqrt(v00) if v00 > 0.0 else 0.0,
+            math.sqrt(v11) if v11 > 0.0 else 0.0,
+            f2,
+        )
+        # the fit of g = tau^3 / 6 (tau = u - sh): the jerk's bias on the coefficients
+        m = sh * sh
+        g0 = (s3 - 3.0 * sh * s2 + 3.0 * m * s1 - m * sh * s0) / 6.0
+        g1 = (s4 - 3.0 * sh * s3 + 3.0 * m * s2 - m * sh * s1) / 6.0
+        g2 = (s5 - 3.0 * sh * s4 + 3.0 * m * s3 - m * sh * s2) / 12.0
+        ga = i00 * g0 + i01 * g1 + i02 * g2
+        gb = i01 * g0 + i11 * g1 + i12 * g2
+        b2 = i02 * g0 + i12 * g1 + i22 * g2
+        b0, b1 = ga + sh * (gb + hsh * b2), gb + sh * b2
+        learn_jerk = self.bandwidth_hz > 0.0 and self._piece_n > count
+        if learn_jerk:
+            alpha = min(1.0, 2.0 * math.pi * self.bandwidth_hz * gap)
+            noise_k = math.sqrt(2.0) * f2 / gap
+        r = self._r
+        raw, coef, jerk = [], [], []
+        if not drop:
+            old_q, w, w2 = q, 0.0, 0.0  # nothing leaves: a zero weight
+        learn_jerk = learn_jerk and gap > 0.0
+        worst = 0.0  # the largest ratio of an acceleration standard error to its target
+        k = 0
+        for v, old, o, p, j, sg, limit, target in zip(
+            q,
+            old_q,
+            self._origin_q,
+            self._raw,
+            self.jerk,
+            self._sigma,
+            self.jerk_noise_limit,
+            self.acceleration_target,
+        ):
+            d = v - o
+            e = old - o if drop else 0.0
+            r0 = r[k] + d - e
+            r1 = r[k + 1] + d * u - e * w
+            r2 = r[k + 2] + d * u2 - e * w2
+            r[k] = r0
+            r[k + 1] = r1
+            r[k + 2] = r2
+            k += 3
+            r2 *= 0.5
+            a = i00 * r0 + i01 * r1 + i02 * r2
+            b = i01 * r0 + i11 * r1 + i12 * r2
+            c = i02 * r0 + i12 * r1 + i22 * r2
+            c0 = o + a + sh * (b + hsh * c)
+            c1 = b + sh * c
+            raw.append((c0, c1, c))
+            ratio = sg * f2 / target
+            if ratio > worst:
+                worst = ratio
+            if learn_jerk:
+                # The raw fit's acceleration is biased by a constant for a constant jerk, so
+                # its change measures the jerk without feeding the correction back into the
+                # estimate. Noise in that change (sqrt(2) standard errors over the gap) limits
+                # the gain, so the estimate's own noise stays below jerk_noise_limit.
+                noise = noise_k * sg
+                gain = alpha if noise <= limit else min(alpha, 2.0 * (limit / noise) ** 2)
+                j += gain * ((c - p[2]) / gap - j)
+            jerk.append(j)
+            # a quadratic fitted to a stream with jerk reports the acceleration near the
+            # window's middle, not at its end; taking the jerk's own projection out puts it at
+            # the end
+            coef.append((c0 - j * b0, c1 - j * b1, c - j * b2))
+        self._raw, self._coef, self.jerk = raw, coef, jerk
+        self._stationary = False
+        if count > 3:
+            self._learn_residuals(q, coef, v00)
+            if self.max_window_s:
+                self._adapt_window(worst)
+        return True
+
+    def _learn_residuals(self, q: tuple[float, ...], coef, v00: float) -> None:
+        """
+        Learn the setpoint noise from the newest setpoint's residual of the fit (with the jerk).
+
+        A least-squares residual at a point of leverage ``h`` has the variance ``(1 - h)``
+        setpoint variances (``h``: ``v00``, the fitted position's variance there); a moving
+        average of the residuals so scaled is the noise the standard errors, the loop's bandwidth
+        and the jerk estimate's gain answer to. (The innovations, which also carry how far the
+        fit's model misses a smooth stream ahead of it, set the kink threshold instead.)
+        """
+        free = 1.0 - v00
+        if free <= 1e-9:
+            return
+        k = 1.0 / math.sqrt(free)
+        self._sigma = [
+            (1.0 - RESIDUAL_GAIN) * s + RESIDUAL_GAIN * abs(v - c[0]) * k
+            for s, v, c in zip(self._sigma, q, coef)
         ]
 
-    def __len__(self) -> int:
-        return len(self._samples)
+    def _innovation(self, t: float, q: tuple[float, ...], gap: float, predicted) -> bool:
+        """Learn the noise from the setpoint's deviation from the prediction; True for a kink."""
+        inv = self._inv
+        if inv is not None:  # the prediction's variance, in setpoint variances (its leverage)
+            u = t - self._origin_t
+            x2 = 0.5 * u * u
+            h = (
+                inv[0]
+                + u * (u * inv[3] + 2.0 * (inv[1] + x2 * inv[4]))
+                + x2 * (x2 * inv[5] + 2.0 * inv[2])
+            )
+            h1 = 1.0 + (h if h > 0.0 else 0.0)
+        else:
+            h1 = 1.0 + KINK_LEVERAGE
+        root = math.sqrt(h1)
+        if predicted is None:
+            predicted = self.predict(t)
+        # until the noise is known, every innovation teaches it (a running mean at first)
+        self._learnt += 1
+        learning = self._learnt <= KINK_MIN_SAMPLES
+        g3 = gap * gap * gap / 6.0
+        kink = suspect = False
+        noise = self._noise
+        limit = KINK_SIGMAS * root / NOISE_MEAN_ABS
+        doubt = KINK_SUSPECT_SIGMAS * root / NOISE_MEAN_ABS
+        for i, (v, p, kj) in enumerate(zip(q, predicted, self.kink_jerk)):
+            r = v - p
+            if r < 0.0:
+                r = -r
+            x = r / root  # in setpoint standard deviations
+            m = noise[i]
+            if learning:
+                m += (x - m) / self._learnt
+            else:
+                floor = kj * g3
+                if r > floor and r > doubt * m:
+                    suspect = True
+                    if r > limit * m:
+                        kink = True
+                clip = NOISE_CLIP * m
+                if clip < floor / root:
+                    clip = floor / root
+                m += NOISE_GAIN * ((x if x < clip else clip) - m)
+            noise[i] = m
+        self._suspect = suspect
+        return kink
+
+    def _continuable(self, q: tuple[float, ...], gap: float, before) -> bool:
+        """
+        Tell whether a kink is an acceleration step (the path and its velocity continuous).
+
+        Not where the acceleration that would reach the setpoint is beyond ``kink_accel``: a
+        stream that stops dead (its velocity steps) then gets a free fit of its newest three
+        setpoints, whose velocity falls at once, instead of a continued velocity that a two
+        setpoint piece reverses.
+        """
+        g2 = 0.5 * gap * gap
+        for (c0, c1, _), v, a_max in zip(before, q, self.kink_accel):
+            if abs(v - c0 - c1 * gap) > a_max * g2:
+                return False
+        return True
+
+    def _continue(self, q: tuple[float, ...], gap: float, before) -> None:
+        """
+        Start a piece at a kink: the old fit's position and velocity at the setpoint before.
+
+        The acceleration is the one that reaches the new setpoint. Only from a free fit:
+        chained, the continued velocity's error would flip sign from setpoint to setpoint for
+        ever (``v' = 2 dq / gap - v``); a kink right after one is fitted freely (the newest
+        three).
+        """
+        self._fit_n = 2
+        self._kind = 'kink'
+        raw = []
+        for (c0, c1, _), v in zip(before, q):
+            a = 2.0 * (v - c0 - c1 * gap) / (gap * gap)
+            raw.append((v, c1 + a * gap, a))
+        self._raw = self._coef = raw
+        self._stationary = all(c1 == 0.0 and c2 == 0.0 for _, c1, c2 in raw)
+        self._inv = None
+        self._se_factors = (1.0, 2.0 / gap, 2.0 / (gap * gap))
+        self._rebuild()
+
+    def _fit(self, t: float, q: tuple[float, ...], kink: bool):
+        """
+        Fit the piece's setpoints in the window; return the jerk's bias on the coefficients.
+
+        None where there is none (not a free quadratic fit).
+        """
+        times = self._times
+        n_all = len(times)
+        count = self._fit_n
+        limit = 3 if kink else self._piece_n
+        if limit > n_all:
+            limit = n_all
+        if count > limit:
+            self._set_fit(limit)
+            count = limit
+        else:
+            oldest = t - self.fit_window_now
+            if count > 3 and times[n_all - count] < oldest:  # the window slides
+                s, r = self._s, self._r
+                origin_t, origin_q = self._origin_t, self._origin_q
+                values = self._values
+                while count > 3 and times[n_all - count] < oldest:
+                    k = n_all - count
+                    u = times[k] - origin_t
+                    u2 = u * u
+                    s[0] -= 1.0
+                    s[1] -= u
+                    s[2] -= u2
+                    s[3] -= u2 * u
+                    s[4] -= u2 * u2
+                    s[5] -= u2 * u2 * u
+                    j = 0
+                    for v, o in zip(values[k], origin_q):
+                        d = v - o
+                        r[j] -= d
+                        r[j + 1] -= d * u
+                        r[j + 2] -= d * u2
+                        j += 3
+                    count -= 1
+                self._fit_n = count
+            elif count < limit and times[n_all - count - 1] >= oldest:  # the window grew
+                while count < limit and times[n_all - count - 1] >= oldest:
+                    count += 1
+                self._set_fit(count)
+            if count < 3 and limit >= 3:
+                count = 3
+                self._set_fit(count)
+        if count == 1:
+            self._kind = 'point'
+            self._raw = [(v, 0.0, 0.0) for v in q]
+            self._inv = None
+            self._stationary = True
+            return None
+        if self._still >= count:  # all alike: exactly at rest
+            self._raw = [(v, 0.0, 0.0) for v in q]
+            self.jerk = [0.0] * self.dofs
+            self._kind = 'free' if count >= 3 and self._piece_n >= 3 else 'few'
+            self._inv = None
+            self._stationary = True
+            return None
+        self._stationary = False
+        if count == 2:  # a line through both
+            t0, q0 = times[-2], self._values[-2]
+            tau = t0 - t
+            self._raw = raw = [(v, (v0 - v) / tau, 0.0) for v, v0 in zip(q, q0)]
+            self._stationary = all(c1 == 0.0 for _, c1, _ in raw)
+            self._kind = 'line'
+            self._inv = None
+            return None
+        if self._origin_t < times[n_all - count]:  # the origin left the window: re-centre
+            self._rebuild()
+        s0, s1, s2, s3, s4, s5 = self._s
+        # the normal equations of d = a + b u + c u^2 / 2, inverted (symmetric: six values)
+        n02, n12, n22 = 0.5 * s2, 0.5 * s3, 0.25 * s4
+        ca, cb, cc = s2 * n22 - n12 * n12, n02 * n12 - s1 * n22, s1 * n12 - n02 * s2
+        det = s0 * ca + s1 * cb + n02 * cc
+        if det == 0.0:
+            raise ZeroDivisionError('degenerate setpoint times')
+        f = 1.0 / det
+        i00, i01, i02 = ca * f, cb * f, cc * f
+        i11 = (s0 * n22 - n02 * n02) * f
+        i12 = (s1 * n02 - s0 * n12) * f
+        i22 = (s0 * s2 - s1 * s1) * f
+        self._inv = (i00, i01, i02, i11, i12, i22)
+        sh = t - self._origin_t  # the fit's origin to the newest setpoint
+        hsh = 0.5 * sh
+        raw = []
+        r = self._r
+        k = 0
+        for o in self._origin_q:
+            r0, r1, r2 = r[k], r[k + 1], 0.5 * r[k + 2]
+            k += 3
+            a = i00 * r0 + i01 * r1 + i02 * r2
+            b = i01 * r0 + i11 * r1 + i12 * r2
+            c = i02 * r0 + i12 * r1 + i22 * r2
+            raw.append((o + a + sh * (b + hsh * c), b + sh * c, c))
+        self._raw = raw
+        self._kind = 'free' if self._piece_n >= count else 'few'
+        # standard errors of the coefficients at the newest setpoint (T inv T^T's diagonal),
+        # per unit setpoint noise
+        v00 = i00 + sh * (2.0 * i01 + sh * (i11 + i02 + sh * (i12 + 0.25 * sh * i22)))
+        v11 = i11 + sh * (2.0 * i12 + sh * i22)
+        self._se_factors = (
+            math.sqrt(v00) if v00 > 0.0 else 0.0,
+            math.sqrt(v11) if v11 > 0.0 else 0.0,
+            math.sqrt(i22) if i22 > 0.0 else 0.0,
+        )
+        if self._kind != 'free':
+            return None
+        if count > 3 and self.max_window_s:
+            self._adapt_window()
+        if self.bandwidth_hz <= 0.0 and not any(self.jerk):
+            return None
+        # the same fit of g = tau^3 / 6 (tau = u - sh): the jerk's bias on the coefficients
+        m = sh * sh
+        g0 = (s3 - 3.0 * sh * s2 + 3.0 * m * s1 - m * sh * s0) / 6.0
+        g1 = (s4 - 3.0 * sh * s3 + 3.0 * m * s2 - m * sh * s1) / 6.0
+        g2 = (s5 - 3.0 * sh * s4 + 3.0 * m * s3 - m * sh * s2) / 12.0
+        a = i00 * g0 + i01 * g1 + i02 * g2
+        b = i01 * g0 + i11 * g1 + i12 * g2
+        c = i02 * g0 + i12 * g1 + i22 * g2
+        return (a + sh * (b + hsh * c), b + sh * c, c)
 
     @property
-    def stationary(self) -> bool:
-        """Tell whether the fitted setpoints are all one value (no velocity, no acceleration)."""
-        return all(c1 == 0.0 and c2 == 0.0 for _, c1, c2 in self._raw)
+    def standard_errors(self) -> list[tuple[float, float, float]]:
+        """Return per joint the standard errors of the fitted position, velocity, acceleration."""
+        f0, f1, f2 = self._se_factors
+        return [(s * f0, s * f1, s * f2) for s in self._sigma]
 
-    def _fit(self) -> tuple[float, float, float]:
-        """Fit the raw quadratics; return the fit's coefficients for ``tau^3 / 6`` (the bias)."""
-        t_new, q_new = self._samples[-1]
-        times = [t for t, _ in self._samples]
-        self.period_s = (
-            statistics.median(b - a for a, b in zip(times, times[1:])) if len(times) > 1 else None
-        )
-        used = [(t - t_new, q) for t, q in self._samples if t >= t_new - self.fit_window_now]
-        if len(used) < 3:
-            used = [(t - t_new, q) for t, q in list(self._samples)[-3:]]
-        n = len(used)
-        self._quadratic = n >= 3  # a line or a point says nothing of the jerk
-        if n == 1:
-            self._raw = [(v, 0.0, 0.0) for v in q_new]
-            return (0.0, 0.0, 0.0)
-        # differences from the newest setpoint: exactly zero for a stationary stream
-        deltas = [(tau, [a - b for a, b in zip(q, q_new)]) for tau, q in used]
-        if n == 2:  # a line through both
-            tau, d = deltas[0]
-            self._raw = [(v, di / tau, 0.0) for v, di in zip(q_new, d)]  # both negative
-            return (0.0, tau * tau / 6.0, 0.0)  # the line through tau^3/6 at tau and 0
-        # least squares for d(tau) = a + b tau + c tau^2 / 2 (normal equations, 3x3)
-        s = [0.0] * 5
-        for tau, _ in deltas:
-            p = 1.0
-            for k in range(5):
-                s[k] += p
-                p *= tau
-        inv = _inverse3(
-            (
-                (s[0], s[1], 0.5 * s[2]),
-                (s[1], s[2], 0.5 * s[3]),
-                (0.5 * s[2], 0.5 * s[3], 0.25 * s[4]),
-            )
-        )
-
-        def solve(r0, r1, r2):
-            return tuple(row[0] * r0 + row[1] * r1 + row[2] * r2 for row in inv)
-
-        raw = []
-        for j, v in enumerate(q_new):
-            r0 = r1 = r2 = 0.0
-            for tau, d in deltas:
-                r0 += d[j]
-                r1 += d[j] * tau
-                r2 += 0.5 * d[j] * tau * tau
-            a, b, c = solve(r0, r1, r2)
-            raw.append((v + a, b, c))
-        self._raw = raw
-        g0 = g1 = g2 = 0.0  # the same fit of g(tau) = tau^3 / 6
-        for tau, _ in deltas:
-            g = tau * tau * tau / 6.0
-            g0 += g
-            g1 += g * tau
-            g2 += 0.5 * g * tau * tau
-        beta = solve(g0, g1, g2)
-        if n > 3:  # the residuals of the jerk-corrected curve say how noisy the setpoints are
-            for j, ((c0, c1, c2), jerk) in enumerate(zip(raw, self.jerk)):
-                a, b, c = c0 - q_new[j] - jerk * beta[0], c1 - jerk * beta[1], c2 - jerk * beta[2]
-                ss = sum(
-                    (d[j] - a - tau * (b + tau * (0.5 * c + tau * jerk / 6.0))) ** 2
-                    for tau, d in deltas
-                )
-                self._sigma[j] = 0.8 * self._sigma[j] + 0.2 * math.sqrt(ss / (n - 3))
-            self.standard_errors = [
-                (sg * math.sqrt(inv[0][0]), sg * math.sqrt(inv[1][1]), sg * math.sqrt(inv[2][2]))
-                for sg in self._sigma
-            ]
-            self._adapt_window()
-        return beta
-
-    def _adapt_window(self) -> None:
+    def _adapt_window(self, ratio: float | None = None) -> None:
         """
         Lengthen the window where noise makes the fitted acceleration imprecise.
 
         The acceleration's standard error falls about as ``W^-2.5``: the next fits use the window
         that brings the worst joint to its target, between ``window_s`` and ``max_window_s``.
+        ``ratio``: the worst joint's standard error over its target, where known.
         """
-        limit = self.max_window_s or self.window_s
-        ratio = max(
-            se[2] / target for se, target in zip(self.standard_errors, self.acceleration_target)
-        )
-        wanted = self.fit_window_now * ratio**0.4 if ratio > 0.0 else self.window_s
-        self.fit_window_now = min(limit, max(self.window_s, 0.5 * (self.fit_window_now + wanted)))
+        if ratio is None:
+            f2 = self._se_factors[2]
+            ratio = max(
+                s * f2 / target for s, target in zip(self._sigma, self.acceleration_target)
+            )
+        window = self.window_s
+        if ratio <= 1.0 and self.fit_window_now == window:
+            return  # precise enough at the shortest window: it stays
+        wanted = self.fit_window_now * ratio**0.4 if ratio > 0.0 else window
+        now = 0.5 * (self.fit_window_now + wanted)
+        self.fit_window_now = min(self.max_window_s, now if now > window else window)
 
     def evaluate(self, t: float) -> tuple[list[float], list[float], list[float]]:
-        """Return position, velocity and acceleration of the reference at time ``t``."""
+        """Return position, velocity and acceleration of the current piece at time ``t``."""
         tau = t - self.newest_t
         pos, vel, acc = [], [], []
         for (c0, c1, c2), j in zip(self._coef, self.jerk):
@@ -263,6 +861,74 @@ class StreamReference:
             vel.append(c1 + tau * (c2 + 0.5 * tau * j))
             acc.append(c2 + tau * j)
         return pos, vel, acc
+
+    @property
+    def piece_start(self) -> float:
+        """Return the time the current piece starts (the stream's oldest setpoint kept)."""
+        times = self._times
+        if not times:
+            return math.inf
+        n = min(self._piece_n, len(times))
+        return times[-n] if n > 0 else times[-1]
+
+    def _pieces(self, a: float, b: float):
+        """Yield ``(lo, hi, coefficients, jerk, t_ref)`` of the pieces covering ``[a, b]``."""
+        pieces = list(self._history) + [(self.piece_start, self._coef, self.jerk, self.newest_t)]
+        for k, (start, coef, jerk, t_ref) in enumerate(pieces):
+            lo = a if k == 0 else max(a, start)
+            hi = b if k + 1 == len(pieces) else min(b, pieces[k + 1][0])
+            if hi > lo or (hi == lo and k + 1 == len(pieces)):
+                yield lo, hi, coef, jerk, t_ref
+
+    def evaluate_smoothed(self, t: float, half_width_s: float):
+        """
+        Return the reference averaged over ``[t - h, t + h]``: position, velocity, acceleration.
+
+        And jerk, per joint (lists).
+
+        The piecewise reference (every piece where it was valid, the current one extrapolated
+        past the newest setpoint) averaged over a window of ``2 h``: its acceleration changes
+        no faster than its steps divided by ``2 h``, so an acceleration step becomes a ramp
+        centred on it, which a jerk-limited follower can match when the ramp is slow enough.
+        A delay of ``h`` makes every part of the window known (interpolation); on a constant
+        acceleration ``a`` the average is ``a h^2 / 6`` off the path.
+        """
+        h = half_width_s
+        a, b = t - h, t + h
+        dofs = self.dofs
+        area = [0.0] * dofs
+        first = last = None
+        for lo, hi, coef, jerk, t_ref in self._pieces(a, b):
+            if first is None:
+                first = (lo, coef, jerk, t_ref)
+            last = (hi, coef, jerk, t_ref)
+            u0, u1 = lo - t_ref, hi - t_ref
+            for i, ((c0, c1, c2), j) in enumerate(zip(coef, jerk)):
+                area[i] += _antiderivative(c0, c1, c2, j, u1) - _antiderivative(c0, c1, c2, j, u0)
+        ends = []
+        for when, coef, jerk, t_ref in (first, last):
+            u = when - t_ref
+            ends.append(
+                [
+                    (
+                        c0 + u * (c1 + u * (0.5 * c2 + u * j / 6.0)),
+                        c1 + u * (c2 + 0.5 * u * j),
+                        c2 + u * j,
+                    )
+                    for (c0, c1, c2), j in zip(coef, jerk)
+                ]
+            )
+        k = 0.5 / h
+        pos = [x * k for x in area]
+        vel = [(e[0] - s[0]) * k for s, e in zip(*ends)]
+        acc = [(e[1] - s[1]) * k for s, e in zip(*ends)]
+        jerk = [(e[2] - s[2]) * k for s, e in zip(*ends)]
+        return pos, vel, acc, jerk
+
+
+def _antiderivative(c0: float, c1: float, c2: float, j: float, u: float) -> float:
+    """Return the integral from 0 to ``u`` of ``c0 + c1 u + c2 u^2 / 2 + j u^3 / 6``."""
+    return u * (c0 + u * (0.5 * c1 + u * (c2 / 6.0 + u * j / 24.0)))
 
 
 def viable(v: float, a: float, v_max: float, a_max: float, j_max: float) -> bool:
@@ -272,21 +938,14 @@ def viable(v: float, a: float, v_max: float, a_max: float, j_max: float) -> bool
     Within them now, and the velocity it reaches while the jerk limit brings the acceleration to
     zero, ``v + a |a| / (2 j_max)``, within the velocity limit too. A state inside every limit
     but not viable must overshoot; ruckig then brakes through the limit ("as fast as possible").
+    To rounding (:data:`VIABLE_ROUNDING`, relative): ruckig's plans that reach a limit exactly
+    land a few units of the last place either side of it.
     """
-    return abs(a) <= a_max and abs(v) <= v_max and abs(v + a * abs(a) / (2.0 * j_max)) <= v_max
-
-
-def _inverse3(m):
-    (a, b, c), (d, e, f), (g, h, i) = m
-    co = (e * i - f * h, -(d * i - f * g), d * h - e * g)
-    det = a * co[0] + b * co[1] + c * co[2]
-    if det == 0.0:
-        raise ZeroDivisionError('degenerate setpoint times')
-    k = 1.0 / det
+    v_max *= 1.0 + VIABLE_ROUNDING
     return (
-        (co[0] * k, -(b * i - c * h) * k, (b * f - c * e) * k),
-        (co[1] * k, (a * i - c * g) * k, -(a * f - c * d) * k),
-        (co[2] * k, -(a * h - b * g) * k, (a * e - b * d) * k),
+        abs(a) <= a_max * (1.0 + VIABLE_ROUNDING)
+        and abs(v) <= v_max
+        and abs(v + a * abs(a) / (2.0 * j_max)) <= v_max
     )
 
 
@@ -323,6 +982,7 @@ class StreamTracker:
             bandwidth_hz=self.settings.jerk_bandwidth_hz,
             max_window_s=self.settings.max_fit_window_s,
         )
+        self.reference.history_s = 2.0 * self.settings.delay_s + HISTORY_MARGIN_S
         self._otg = Ruckig(dofs=self.dofs)
         self._inp = InputParameter(self.dofs)
         self._inp.synchronization = Synchronization.No  # each joint's error on its own
@@ -341,7 +1001,8 @@ class StreamTracker:
         self.active = False
         self.braking = False
         self._t_prev: float | None = None
-        self._bandwidths = [2.0 * math.pi * self.settings.bandwidth_hz] * self.dofs
+        self._full_bandwidths = [2.0 * math.pi * self.settings.bandwidth_hz] * self.dofs
+        self._bandwidths = self._full_bandwidths
         self.state: SliderState | None = None
         self.steps = 0
         self.brakes = 0
@@ -352,6 +1013,7 @@ class StreamTracker:
         self.last_brake: tuple[str, str] | None = None
         self._why = ''  # what made the latest candidate fail
         self.stream_ends = 0
+        self.settles = 0  # streams followed to rest where they stopped
         self.fallbacks = 0
         self.linear_cycles = 0
         self.ruckig_cycles = 0
@@ -361,6 +1023,9 @@ class StreamTracker:
         """Use new limits and bounds from the next step on."""
         self.limits = limits
         self.reference.jerk_noise_limit = [NOISE_JERK_FRACTION * j for j in limits.max_jerk]
+        self.reference.kink_jerk = [KINK_JERK_FRACTION * j for j in limits.max_jerk]
+        self._least_noise_jerk = NOISE_JERK_FRACTION * min(limits.max_jerk)
+        self.reference.kink_accel = [KINK_ACCEL_FACTOR * a for a in limits.max_acceleration]
         # the window grows until one standard error of acceleration costs the full-bandwidth loop
         # (3 w se) no more than its share of the jerk limit
         w = 2.0 * math.pi * max(self.settings.bandwidth_hz, 1e-9)
@@ -381,9 +1046,11 @@ class StreamTracker:
     def set_settings(self, settings: StreamSettings) -> None:
         """Use new stream settings (the fit window applies from the next setpoint on)."""
         self.settings = settings
+        self._full_bandwidths = [2.0 * math.pi * settings.bandwidth_hz] * self.dofs
         self.reference.window_s = settings.fit_window_s
         self.reference.max_window_s = settings.max_fit_window_s
         self.reference.bandwidth_hz = settings.jerk_bandwidth_hz
+        self.reference.history_s = 2.0 * settings.delay_s + HISTORY_MARGIN_S
         self.set_limits(self.limits, self.bounds)
 
     # ------------------------------------------------------------------ setpoints
@@ -392,33 +1059,47 @@ class StreamTracker:
         Take a setpoint stamped ``t``; return True when it is a stream sample to track.
 
         False means: plan it rest-to-rest as ``point`` would (a stream's first setpoint, a
-        stationary stream, a step); the reference then starts over at it, or holds it.
+        stationary stream, a step); the reference then starts over at it, or holds it. A
+        stream that stops while it is tracked stays tracked (True) until :meth:`step` has put
+        the head at rest on it (:attr:`settles` counts those); then its setpoints are a
+        stationary stream's, until it moves again.
         """
         ref = self.reference
-        q = tuple(float(v) for v in q)
+        q = tuple(map(float, q))
         if ref.newest is None or t - ref.newest_t > self.settings.timeout_s or t <= ref.newest_t:
             ref.reset(t, q)
             self.active = False
             return False
-        predicted, _, _ = ref.evaluate(t)
+        predicted = ref.predict(t)
         # With one setpoint there is no velocity to predict with: the second one defines it, and
         # only a jump further than the joints could travel in the gap is a step.
-        slack = 0.0 if len(ref) > 1 else 2.0 * (t - ref.newest_t)
-        deviation = 0.0
-        for a, b, v_max in zip(q, predicted, self.limits.max_velocity):
-            deviation = max(deviation, abs(a - b) - slack * v_max)
-        if deviation > self.settings.step_threshold_m:
+        threshold = self.settings.step_threshold_m
+        if len(ref) > 1:
+            step = False
+            for a, b in zip(q, predicted):
+                if a - b > threshold or b - a > threshold:
+                    step = True
+        else:
+            slack = 2.0 * (t - ref.newest_t)
+            step = any(
+                abs(a - b) - slack * v_max > threshold
+                for a, b, v_max in zip(q, predicted, self.limits.max_velocity)
+            )
+        if step:
+            slack = 0.0 if len(ref) > 1 else 2.0 * (t - ref.newest_t)
             self.steps += 1
-            self.last_step_m = deviation
+            self.last_step_m = max(
+                abs(a - b) - slack * v_max
+                for a, b, v_max in zip(q, predicted, self.limits.max_velocity)
+            )
             ref.reset(t, q)
             self.active = False
             return False
-        ref.add(t, q)
+        ref.add(t, q, predicted)
         self._bandwidths = self._loop_bandwidths()
-        if ref.stationary:
-            self.active = False
-            return False
-        return True
+        # a stationary stream is planned to rest as point would; a stream that stops while it
+        # is followed is followed on to rest (step() settles it there)
+        return self.active or not ref.stationary
 
     def _loop_bandwidths(self) -> list[float]:
         """
@@ -429,20 +1110,25 @@ class StreamTracker:
         :data:`NOISE_JERK_FRACTION` of the limit, but not below :data:`MIN_LOOP_BANDWIDTH_HZ`.
         """
         w_max = 2.0 * math.pi * self.settings.bandwidth_hz
+        f0, f1, f2 = self.reference._se_factors
+        # the jerk per unit setpoint noise at w_max, the same for every joint
+        unit = w_max * (w_max * (w_max * f0 + 3.0 * f1) + 3.0 * f2)
+        if max(self.reference._sigma) * unit <= self._least_noise_jerk:
+            return self._full_bandwidths  # no joint's noise limits it (the usual case)
         out = []
-        for (s0, s1, s2), j_max in zip(self.reference.standard_errors, self.limits.max_jerk):
+        for sigma, j_max in zip(self.reference._sigma, self.limits.max_jerk):
             target = NOISE_JERK_FRACTION * j_max
-
-            def jerk(w):
-                return w * w * w * s0 + 3.0 * w * w * s1 + 3.0 * w * s2
-
-            if jerk(w_max) <= target:
+            if sigma * unit <= target:
                 out.append(w_max)
                 continue
+            s0, s1, s2 = sigma * f0, sigma * f1, sigma * f2
             lo, hi = 0.0, w_max
             for _ in range(30):
                 mid = 0.5 * (lo + hi)
-                lo, hi = (mid, hi) if jerk(mid) <= target else (lo, mid)
+                if mid * (mid * (mid * s0 + 3.0 * s1) + 3.0 * s2) <= target:
+                    lo = mid
+                else:
+                    hi = mid
             out.append(max(lo, min(w_max, 2.0 * math.pi * MIN_LOOP_BANDWIDTH_HZ)))
         return out
 
@@ -507,26 +1193,72 @@ class StreamTracker:
             self._brake.hold()
             candidate = self._brake.step(elapsed)
             self.braking = self._brake.moving
+        elif self._stationary_at(now - self.settings.delay_s) and self._settled(candidate):
+            # at rest on a stationary stream: exactly there, and nothing more to follow until
+            # it moves again (offer() then engages afresh from here)
+            candidate = SliderState(self.reference.newest, (0.0,) * self.dofs, (0.0,) * self.dofs)
+            self.active = False
+            self.settles += 1
         self.state = candidate
         return candidate
 
+    def _settled(self, s: SliderState) -> bool:
+        """Tell whether ``s`` is at rest on the (stationary) reference, to rounding."""
+        target = self.reference.newest
+        return all(
+            abs(p - r) <= SETTLE_POSITION and abs(v) <= SETTLE_VELOCITY and abs(a) <= SETTLE_ACCEL
+            for p, r, v, a in zip(s.position, target, s.velocity, s.acceleration)
+        )
+
     def _track(self, t0: float, s: SliderState, dt: float) -> SliderState | None:
-        """One cycle from ``s`` at ``t0`` to ``t0 + dt``: the linear law, else ruckig."""
+        """
+        One cycle from ``s`` at ``t0`` to ``t0 + dt``: the linear law, else ruckig.
+
+        With ``stream.delay_s`` the reference is the stream averaged over twice the delay,
+        centred on ``t0``: every setpoint in that window is known, so an acceleration step
+        becomes a ramp that starts before it (see :meth:`StreamReference.evaluate_smoothed`).
+        """
         ref = self.reference
-        r0, rv0, ra0 = ref.evaluate(t0)
-        r1, rv1, ra1 = ref.evaluate(t0 + dt)
+        delay = self.settings.delay_s
+        if delay > 0.0:
+            r0, rv0, ra0, _ = ref.evaluate_smoothed(t0, delay)
+            r1, rv1, ra1, _ = ref.evaluate_smoothed(t0 + dt, delay)
+            # its jerk over the cycle (the change of its acceleration); where that is more than
+            # the joint can do (a step faster than twice the delay ramps it), the part it can
+            # follow, and the rest is an error for the laws below to correct
+            jerk = [(b - a) / dt for a, b in zip(ra0, ra1)]
+            for i, j_max in enumerate(self.limits.max_jerk):
+                cap = FEASIBLE_JERK_FRACTION * j_max
+                if abs(jerk[i]) > cap:
+                    j = math.copysign(cap, jerk[i])
+                    jerk[i] = j
+                    r1[i] = r0[i] + dt * (rv0[i] + dt * (0.5 * ra0[i] + dt * j / 6.0))
+                    rv1[i] = rv0[i] + dt * (ra0[i] + 0.5 * dt * j)
+                    ra1[i] = ra0[i] + dt * j
+        else:
+            r0, rv0, ra0 = ref.evaluate(t0)
+            r1, rv1, ra1 = ref.evaluate(t0 + dt)
+            jerk = ref.jerk
         n = self.dofs
         e = [s.position[i] - r0[i] for i in range(n)]
         ev = [s.velocity[i] - rv0[i] for i in range(n)]
         ea = [s.acceleration[i] - ra0[i] for i in range(n)]
-        out = self._linear(e, ev, ea, r1, rv1, ra1, dt)
+        # towards a stationary stream the plan to zero error (to rest on it, time-optimal)
+        # arrives exactly; the linear law would only converge
+        still = self._stationary_at(t0)
+        out = None if still else self._linear(e, ev, ea, r1, rv1, ra1, dt, jerk)
         if out is not None:
             self.linear_cycles += 1
             return out
         self.ruckig_cycles += 1
-        return self._ruckig(s, e, ev, ea, (r0, rv0, ra0), (r1, rv1, ra1), dt)
+        return self._ruckig(s, e, ev, ea, (r0, rv0, ra0), (r1, rv1, ra1), dt, jerk)
 
-    def _linear(self, e, ev, ea, r1, rv1, ra1, dt) -> SliderState | None:
+    def _stationary_at(self, t0: float) -> bool:
+        """Tell whether the reference is stationary at ``t0`` (the delay's window included)."""
+        ref = self.reference
+        return ref.stationary and t0 - self.settings.delay_s >= ref.piece_start
+
+    def _linear(self, e, ev, ea, r1, rv1, ra1, dt, jerk_ref) -> SliderState | None:
         """
         Return the small-signal law's command, or None where it does not apply.
 
@@ -539,7 +1271,7 @@ class StreamTracker:
             return None
         lim = self.limits
         pos, vel, acc = [], [], []
-        for i, j_ref in enumerate(self.reference.jerk):
+        for i, j_ref in enumerate(jerk_ref):
             w = self._bandwidths[i]
             j = -(w * w * w * e[i] + 3.0 * w * w * ev[i] + 3.0 * w * ea[i])
             j_max = lim.max_jerk[i]
@@ -562,7 +1294,7 @@ class StreamTracker:
             acc.append(a)
         return SliderState(tuple(pos), tuple(vel), tuple(acc))
 
-    def _ruckig(self, s, e, ev, ea, at0, at1, dt) -> SliderState | None:
+    def _ruckig(self, s, e, ev, ea, at0, at1, dt, jerk_ref) -> SliderState | None:
         """
         Return the first cycle of a ruckig plan of the error to zero, in the moving frame.
 
@@ -573,7 +1305,9 @@ class StreamTracker:
         (_, rv0, ra0), (r1, rv1, ra1) = at0, at1
         eps = 1e-9
         vhi, vlo, ahi, alo, jerk = [], [], [], [], []
-        for i, j_ref in enumerate(self.reference.jerk):
+        for i, j_ref in enumerate(jerk_ref):
+            if abs(j_ref) >= lim.max_jerk[i]:  # no frame moving like that keeps the jerk limit
+                return self._fallback(s, r1, rv1, dt)
             v_max, a_max = lim.max_velocity[i], lim.max_acceleration[i]
             vhi.append(max(v_max - max(rv0[i], rv1[i]), eps))
             vlo.append(min(-v_max - min(rv0[i], rv1[i]), -eps))
@@ -629,6 +1363,10 @@ class StreamTracker:
                 )
                 return None
         return SliderState(tuple(pos), tuple(vel), tuple(acc))
+
+    def stoppable(self, s: SliderState) -> bool:
+        """Tell whether the fastest stop from ``s`` stays inside the bounds."""
+        return self._stoppable(s)
 
     def _stoppable(self, s: SliderState) -> bool:
         """Tell whether the fastest stop from ``s`` stays inside the bounds."""

@@ -108,17 +108,25 @@ def test_the_mocks_random_walk_is_followed_without_drifting_off_it(config):
     assert all(math.isfinite(v) for out in outputs for v in out.state.position)
 
 
-def test_a_circle_that_jumps_at_its_start_brakes_and_says_which_joint_and_limit():
-    """Without its approach the mock's circle starts 0.2 rad from the head: what it used to do."""
-    ctl, _, _ = run_mock_stream(
+def test_a_circle_that_jumps_at_its_start_is_caught_up_within_limits_without_a_brake():
+    """
+    Without its approach the mock's circle starts 0.2 rad from the head: what it used to do.
+
+    That used to brake the head (the tracker's correction of such an error left the limits);
+    now the error is planned away in the joints' own frame (counted as fallbacks) and the
+    circle is followed from there, every cycle within every limit.
+    """
+    ctl, outputs, distance = run_mock_stream(
         'pm1_xy.yaml', '--pattern', 'circle', '--amplitude-rad', '0.2', '--approach-s', '0'
     )
     status = ctl.stream_status()
-    assert status['stream_brakes'] >= 1
-    assert status['stream_brakes_stroke'] == 0  # nowhere near the stroke: a limit brake
-    assert status['stream_brakes_limits'] == status['stream_brakes']
-    cause, why = ctl.tracker.last_brake
-    assert cause == 'limits'
-    assert 'cannot follow the stream within its limits' in why
-    assert any(name in why for name in ('axis X', 'axis Y', 'leg 1', 'leg 2', 'leg 3')), why
-    assert status['stream_last_brake'] == f'limits: {why}'
+    assert status['stream_brakes'] == 0, status['stream_last_brake']
+    assert status['stream_fallbacks'] >= 1
+    assert distance[0] > 0.02  # it did start far from the circle
+    assert max(distance[-500:]) < 1e-3  # caught up: a setpoint is 5 ms of the circle away
+    limits = ctl.joint_limits
+    for out in outputs:
+        for v, a, v_max, a_max in zip(
+            out.state.velocity, out.state.acceleration, limits.max_velocity, limits.max_acceleration
+        ):
+            assert abs(v) <= v_max * (1 + 1e-9) and abs(a) <= a_max * (1 + 1e-9)

@@ -340,7 +340,9 @@ def test_the_mock_random_walk_near_the_velocity_limit_keeps_it():
     """Regression: states inside every limit but not viable (v near the limit, a outward)."""
     from prs3_ros.mock_cnc import random_walk
 
-    walk = random_walk(MECH, seed=1, step_rad=0.004, z=MECH.home_z)
+    # 5 mrad a goal: the walk drives the head to its velocity limit (4 mrad reached 0.981 of
+    # it once the noise estimate was taken from the fit's residuals, 0.991 before)
+    walk = random_walk(MECH, seed=1, step_rad=0.005, z=MECH.home_z)
     goals = [(k / 300.0, *next(walk)) for k in range(900)]
     ctl, t, q, v, a = drive('stream', goals, 3.2, start=MECH.inverse_tuple(*MECH.home))
     assert_limits(q, v, a, bounds=[MECH.stroke] * 3)

@@ -1,0 +1,580 @@
+# Copyright 2026 prs3_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Replay LinuxCNC's recorded servo setpoints into the controller the node builds, in process.
+
+    python bench/replay.py [--programs cone lines] [--rates 500 1000] [--delays 0 0.002]
+
+Deterministic and ROS-free. Each recording of ``test/data/linuxcnc/`` (1 kHz, X Y Z A B in mm
+and degrees) is mapped as the node maps it (:class:`prs3_ros.linuxcnc.AxisMapping`: ``cone`` and
+``lines`` in head mode with ``config/pm1.yaml``, ``rtcp`` and ``chamfer`` in head_xy with
+``config/pm1_xy.yaml``, tool-tip coordinates), stamped exactly by its sample index (1 ms), and
+submitted to the controller ``from_settings`` builds, each setpoint just before the first
+control cycle at or after its stamp (no transport latency). Per cycle the commanded pose (the
+controller's forward kinematics of the commanded joints: psi, theta, and in head_xy the tool tip)
+is compared with LinuxCNC's own setpoint at the cycle's time (linear interpolation of the
+samples), less ``stream.delay_s`` where one is set (a delay is a time shift of the whole
+command); the joints' velocity, acceleration and jerk (differences of consecutive commanded
+accelerations) against their limits; each cycle is labelled with the setpoint transition it
+follows (:func:`transitions`), so the table says where the errors peak.
+
+The tests import this module (``test/test_tracking_linuxcnc.py``) for the same figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass, field, replace
+import gzip
+import json
+import math
+from pathlib import Path
+import sys
+import time
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+from prs3_ros.config import build_settings, load_parameters  # noqa: E402
+from prs3_ros.controller import SpindleHeadController  # noqa: E402
+from prs3_ros.five_axis import FiveAxisController  # noqa: E402
+from prs3_ros.linuxcnc import AxisMapping  # noqa: E402
+
+DATA = REPO / 'test' / 'data' / 'linuxcnc'
+#: The recordings and the configuration each belongs to.
+PROGRAMS = {
+    'cone': 'config/pm1.yaml',
+    'lines': 'config/pm1.yaml',
+    'rtcp': 'config/pm1_xy.yaml',
+    'chamfer': 'config/pm1_xy.yaml',
+}
+#: The programs that end in a G0 (cone ends with a G1 back to zero tilt).
+FINAL_RAPID = {'lines', 'rtcp', 'chamfer'}
+#: The transitions a cycle can follow, in the table's order.
+KINDS = ('start', 'accel step', 'exact stop', 'reversal', 'stop', 'rapid', 'cruise', 'rest')
+#: A cycle follows the latest transition within this long before it (s).
+EVENT_WINDOW_S = 0.15
+#: An acceleration change of the setpoints larger than this (CNC units/s^2, per servo period)
+#: is a transition (the samples' second differences are quantised to 1 unit/s^2).
+ACCEL_STEP = 5.0
+#: The setpoints rest where every axis moved less than this in a period (CNC units).
+REST_MOVE = 1e-9
+#: A rest at least this long is a stop (or the start's rest before the motion); shorter is an
+#: exact stop inside the motion (s).
+REST_S = 0.05
+
+
+@dataclass
+class Recording:
+    """
+    One recording's samples.
+
+    :param name: the program's name.
+    :param values: ``(N, 5)`` X Y Z A B per servo period, CNC units (mm, degrees).
+    :param period_s: the servo period; sample ``k`` is stamped ``k * period_s``.
+    :param meta: the recording's JSON description (the INI's axis limits among it).
+    :param config: the parameter file the program is meant for.
+    """
+
+    name: str
+    values: np.ndarray
+    period_s: float
+    meta: dict
+    config: Path
+
+    @property
+    def times(self) -> np.ndarray:
+        """Return each sample's stamp (s)."""
+        return np.arange(len(self.values)) * self.period_s
+
+    def at(self, t: float) -> np.ndarray:
+        """Return the setpoint at time ``t``, linearly interpolated (held outside the samples)."""
+        x = t / self.period_s
+        k = int(math.floor(x))
+        if k < 0:
+            return self.values[0]
+        if k >= len(self.values) - 1:
+            return self.values[-1]
+        f = x - k
+        return self.values[k] + f * (self.values[k + 1] - self.values[k])
+
+    def motion(self) -> tuple[float, float]:
+        """Return the times of the first and the last moving sample (s)."""
+        moving = np.flatnonzero(np.any(np.abs(np.diff(self.values, axis=0)) > REST_MOVE, axis=1))
+        return moving[0] * self.period_s, (moving[-1] + 1) * self.period_s
+
+
+def load_recording(name: str) -> Recording:
+    """Load ``test/data/linuxcnc/NAME.txt.gz`` (the arrival times are not used: exact stamps)."""
+    rows = []
+    with gzip.open(DATA / f'{name}.txt.gz', 'rt') as f:
+        for row in f:
+            _, _, line = row.rstrip('\n').partition('\t')
+            rows.append([float(v) for v in line.split()])
+    columns = np.array(rows)
+    if not np.all(np.diff(columns[:, 0]) == 1):
+        raise ValueError(f'{name}: the recording has index gaps')
+    meta = json.loads((DATA / f'{name}.json').read_text())
+    return Recording(
+        name, columns[:, 1:6].copy(), float(meta['servo_period_s']), meta, REPO / PROGRAMS[name]
+    )
+
+
+# ---------------------------------------------------------------------- transitions
+def transitions(rec: Recording) -> list[tuple[float, str]]:
+    """
+    Return ``(time, kind)`` of the setpoints' transitions, from the samples alone.
+
+    A servo period where the setpoints' acceleration changes by more than :data:`ACCEL_STEP`
+    (the changes within four periods are one transition) is a ``start`` (the motion leaves a
+    rest of at least :data:`REST_S`), a ``stop`` (it reaches one), an ``exact stop`` (the speed
+    passes through zero within 20 ms, with no rest or a shorter one), else an ``accel step``
+    (acceleration or braking starts or ends within the motion, a blend); but every transition of
+    the program's final move (from the last time the speed passed near zero to the rest: the G0
+    home in :data:`FINAL_RAPID`) is a ``rapid``. Where an axis's velocity changes sign
+    inside the motion is a ``reversal``.
+    """
+    p = rec.period_s
+    q = rec.values
+    limits = np.array(
+        [rec.meta['axes'][f'AXIS_{a}']['MAX_VELOCITY'] for a in 'XYZAB'], dtype=float
+    )
+    vel = np.diff(q, axis=0) / p  # vel[k]: from sample k to k + 1
+    acc = np.diff(vel, axis=0) / p  # acc[k]: at sample k + 1
+    speed = np.max(np.abs(vel) / limits, axis=1)
+    moving = np.any(np.abs(np.diff(q, axis=0)) > REST_MOVE, axis=1)
+    rest_len = np.zeros(len(moving), dtype=int)  # per period: the length of its rest
+    k = 0
+    while k < len(moving):
+        j = k
+        while j < len(moving) and moving[j] == moving[k]:
+            j += 1
+        if not moving[k]:
+            rest_len[k:j] = j - k
+        k = j
+    rapid = np.zeros(len(speed), dtype=bool)  # the final move: from its exact stop to rest
+    still = np.flatnonzero(moving)
+    if still.size and rec.name in FINAL_RAPID:
+        end = still[-1]
+        fast = np.flatnonzero(speed[: end + 1] > 0.05)
+        slow = np.flatnonzero(speed[: fast[-1] if fast.size else end] < 0.02)
+        begin = slow[-1] if slow.size else 0
+        while begin > 0 and speed[begin - 1] < speed[begin]:  # back to the speed's minimum
+            begin -= 1
+        first, last = max(0, begin - 3), end + 2
+        rapid[first:last] = True
+    window = int(round(0.02 / p))
+    found = []
+    steps = np.flatnonzero(np.any(np.abs(np.diff(acc, axis=0)) > ACCEL_STEP, axis=1)) + 1
+    for s in steps:  # the acceleration changes at sample s + 1
+        if found and s - found[-1][0] <= 4:
+            continue
+        near_lo, near_hi = max(0, s - window), s + window
+        before = range(max(0, s - 4), s)
+        after = range(s + 1, min(len(moving), s + 5))
+        if rapid[min(s, len(rapid) - 1)]:
+            kind = 'rapid'
+        elif any(not moving[i] and rest_len[i] * p >= REST_S for i in before):
+            kind = 'start'
+        elif any(not moving[i] and rest_len[i] * p >= REST_S for i in after):
+            kind = 'stop'
+        elif speed[near_lo:near_hi].min() < 1e-3:
+            kind = 'exact stop'
+        else:
+            kind = 'accel step'
+        found.append((s, kind))
+    signs = np.sign(np.where(np.abs(vel) > 1e-9, vel, 0.0))
+    for axis in range(q.shape[1]):
+        nonzero = np.flatnonzero(signs[:, axis])
+        flips = nonzero[1:][np.diff(signs[nonzero, axis]) != 0]
+        for s in flips:
+            if rest_len[s - 1] * p < REST_S and not rapid[s]:
+                found.append((int(s), 'reversal'))
+    found.sort()
+    events = []
+    for s, kind in found:
+        t = (s + 1) * p
+        if events and t - events[-1][0] <= 4 * p and events[-1][1] == kind:
+            continue
+        events.append((t, kind))
+    return events
+
+
+def label_cycles(rec: Recording, times: np.ndarray, events) -> np.ndarray:
+    """Return per cycle the kind of the latest transition within :data:`EVENT_WINDOW_S`."""
+    labels = np.empty(len(times), dtype=object)
+    ev_t = np.array([t for t, _ in events]) if events else np.zeros(0)
+    moving = np.any(np.abs(np.diff(rec.values, axis=0)) > REST_MOVE, axis=1)
+    for i, t in enumerate(times):
+        j = np.searchsorted(ev_t, t, side='right') - 1
+        if j >= 0 and t - ev_t[j] <= EVENT_WINDOW_S:
+            labels[i] = events[j][1]
+        else:
+            k = min(max(int(t / rec.period_s), 0), len(moving) - 1)
+            lo, hi = max(0, k - 1), k + 1
+            labels[i] = 'cruise' if moving[lo:hi].any() else 'rest'
+    return labels
+
+
+# ---------------------------------------------------------------------- the replay
+@dataclass
+class Replay:
+    """What one replay measured (SI units; per control cycle unless said)."""
+
+    name: str
+    tracking: str
+    rate_hz: float
+    delay_s: float
+    t: np.ndarray
+    tilt_error: np.ndarray  # rad
+    tip_error: np.ndarray | None  # m (head_xy)
+    z_error: np.ndarray  # head height (head) or tip height (head_xy) error, m
+    labels: np.ndarray
+    use: dict  # largest fraction of each joint limit used: v, a, j
+    final_error_m: float  # joints' distance from the last setpoint's at the end (m)
+    at_rest: bool
+    counters: dict
+    submit_s: np.ndarray
+    step_s: np.ndarray
+    events: list = field(default_factory=list)
+    #: per transition ``(time, kind, tilt lag bound rad, tip lag bound m or None)``
+    bounds: list = field(default_factory=list)
+
+    def event_ratios(self, least: float = 0.2) -> list[tuple[float, str, float, float]]:
+        """
+        Return ``(time, kind, measured, bound)`` per transition, tilt errors (rad).
+
+        Measured: the largest tilt error of the cycles that follow it (:func:`label_cycles`);
+        only the transitions whose bound is at least ``least`` of the largest bound.
+        """
+        top = max((b for _, _, b, _ in self.bounds), default=0.0)
+        ev_t = np.array([t for t, _, _, _ in self.bounds])
+        out = []
+        for i, (t, kind, b, _) in enumerate(self.bounds):
+            if b < least * top or b <= 0.0:
+                continue
+            end = min(t + EVENT_WINDOW_S, ev_t[i + 1] if i + 1 < len(ev_t) else math.inf)
+            keep = (self.t >= t) & (self.t < end)
+            if keep.any():
+                out.append((t, kind, float(self.tilt_error[keep].max()), b))
+        return out
+
+    def by_kind(self, values: np.ndarray | None = None) -> dict[str, float]:
+        """Return the largest error (default: tilt) per transition kind."""
+        values = self.tilt_error if values is None else values
+        return {
+            k: float(values[self.labels == k].max()) for k in KINDS if np.any(self.labels == k)
+        }
+
+    def peak(self, values: np.ndarray | None = None) -> tuple[float, float, str]:
+        """Return the time, value and label of the largest error (default: tilt)."""
+        values = self.tilt_error if values is None else values
+        i = int(np.argmax(values))
+        return float(self.t[i]), float(values[i]), str(self.labels[i])
+
+
+def settings_for(config: Path, *, tracking: str, rate_hz: float, **stream):
+    """Return the node's settings of ``config`` with the tracking, rate and ``stream.*`` given."""
+    params = load_parameters(config)
+    params['tracking'] = tracking
+    params['control_rate_hz'] = float(rate_hz)
+    settings = build_settings(params)
+    if stream:
+        settings = replace(settings, stream=replace(settings.stream, **stream))
+    return settings
+
+
+def replay(
+    name: str | Recording,
+    *,
+    tracking: str = 'stream',
+    rate_hz: float = 500.0,
+    delay_s: float = 0.0,
+    phase_s: float = 0.0,
+    lead_s: float = 0.3,
+    span: tuple[float, float] | None = None,
+    tail_s: float = 0.5,
+    stream: dict | None = None,
+    timing: bool = False,
+    on_controller=None,
+) -> Replay:
+    """
+    Replay one recording; return what was measured.
+
+    :param tracking: ``'stream'`` or ``'point'``.
+    :param rate_hz: the control rate.
+    :param delay_s: ``stream.delay_s``.
+    :param phase_s: the control cycles' offset from the servo periods (0: every cycle at a
+        sample's stamp).
+    :param lead_s: setpoints fed before the motion starts and after it ends (LinuxCNC streams
+        its setpoints at rest too).
+    :param span: ``(start, end)`` of the samples fed (s); default from ``lead_s`` before the
+        motion to ``lead_s`` after it. The controller starts at rest on the first one.
+    :param tail_s: control cycles run after the last setpoint (the stream ends, the head rests).
+    :param stream: further ``stream.*`` settings (``StreamSettings`` field names).
+    :param timing: measure each submit and step (perf_counter).
+    :param on_controller: called with the controller once it is built (a test's probe).
+    """
+    rec = load_recording(name) if isinstance(name, str) else name
+    settings = settings_for(
+        rec.config, tracking=tracking, rate_hz=rate_hz, delay_s=delay_s, **(stream or {})
+    )
+    head_xy = settings.axes == 'head_xy'
+    if head_xy:
+        machine = settings.machine
+        mech = machine.head
+        mapping = AxisMapping.for_head_xy(
+            mech, tool_offset_m=machine.tool_offset, base_offset_m=machine.base_offset
+        )
+        ctl = FiveAxisController.from_settings(settings)
+        limits = settings.five_axis_limits[0]
+    else:
+        mech = settings.mechanism
+        mapping = AxisMapping.for_head(mech)
+        ctl = SpindleHeadController.from_settings(settings)
+        limits = settings.limits
+    p = rec.period_s
+    if span is None:
+        first, last = rec.motion()
+        span = (max(0.0, first - lead_s), last + lead_s)
+    k0 = int(round(span[0] / p))
+    k1 = min(len(rec.values), int(round(span[1] / p)) + 1)
+    goals = [mapping.convert(v) for v in rec.values[k0:k1]]
+    stamps = np.arange(k0, k1) * p
+
+    def target(g):
+        return (
+            machine.inverse((g.x, g.y, g.z), g.psi, g.theta)
+            if head_xy
+            else (mech.inverse_tuple(g.psi, g.theta, g.z))
+        )
+
+    ctl.start_at(target(goals[0]))
+    if on_controller is not None:
+        on_controller(ctl)
+    dt = 1.0 / rate_hz
+    n_cycles = int(math.floor((stamps[-1] - stamps[0] + tail_s) / dt))
+    t_, tilt_, tip_, z_, q_, v_, a_, submit_, step_ = ([] for _ in range(9))
+    nxt = 1
+    for c in range(1, n_cycles + 1):
+        t = stamps[0] + c * dt + phase_s
+        while nxt < len(goals) and stamps[nxt] <= t + 1e-12:
+            g = goals[nxt]
+            t0 = time.perf_counter() if timing else 0.0
+            if head_xy:
+                ctl.submit((g.x, g.y, g.z), g.psi, g.theta, stamp_s=float(stamps[nxt]))
+            else:
+                ctl.submit(g.psi, g.theta, g.z, stamp_s=float(stamps[nxt]))
+            if timing:
+                submit_.append(time.perf_counter() - t0)
+            nxt += 1
+        t0 = time.perf_counter() if timing else 0.0
+        out = ctl.step(now_s=t)
+        if timing:
+            step_.append(time.perf_counter() - t0)
+        ref = mapping.convert(rec.at(t - delay_s))
+        t_.append(t)
+        tilt_.append(math.hypot(out.psi - ref.psi, out.theta - ref.theta))
+        if head_xy:
+            tip_.append(math.dist(out.tip, (ref.x, ref.y, ref.z)))
+            z_.append(abs(out.tip[2] - ref.z))
+        else:
+            z_.append(abs(out.z - ref.z))
+        q_.append(out.state.position)
+        v_.append(out.state.velocity)
+        a_.append(out.state.acceleration)
+    t_ = np.array(t_)
+    q_, v_, a_ = np.array(q_), np.array(v_), np.array(a_)
+    jerk = np.diff(a_, axis=0) / np.diff(t_)[:, None]
+    use = {
+        'v': float(np.max(np.abs(v_) / np.array(limits.max_velocity))),
+        'a': float(np.max(np.abs(a_) / np.array(limits.max_acceleration))),
+        'j': float(np.max(np.abs(jerk) / np.array(limits.max_jerk))),
+        'finite': bool(np.isfinite(q_).all() and np.isfinite(v_).all() and np.isfinite(a_).all()),
+    }
+    lo = np.array([b[0] for b in ctl.joints.bounds])
+    hi = np.array([b[1] for b in ctl.joints.bounds])
+    use['bounds'] = bool(np.all(q_ >= lo) and np.all(q_ <= hi))
+    tr = ctl.tracker
+    counters = {
+        'steps': tr.steps,
+        'stream_ends': tr.stream_ends,
+        'brakes': tr.brakes,
+        'fallbacks': tr.fallbacks,
+        'linear': tr.linear_cycles,
+        'ruckig': tr.ruckig_cycles,
+    }
+    for extra in ('settles',):  # what newer trackers count, where they do
+        if hasattr(tr, extra):
+            counters[extra] = getattr(tr, extra)
+    if hasattr(tr.reference, 'kinks'):
+        counters['kinks'] = tr.reference.kinks
+    events = [(t, k) for t, k in transitions(rec) if span[0] <= t <= span[1]]
+    joints = np.array([target(g) for g in goals])
+    if head_xy:
+
+        def sensitivity(k):
+            q = joints[k]
+            base = machine.forward(q)
+            cols = []
+            for i in range(len(q)):
+                h = 1e-7
+                qh = np.array(q)
+                qh[i] += h
+                moved = machine.forward(qh, (base.psi, base.theta, base.z))
+                cols.append(
+                    (
+                        np.array((*moved.tip, moved.psi, moved.theta))
+                        - np.array((*base.tip, base.psi, base.theta))
+                    )
+                    / h
+                )
+            g = np.array(cols).T
+            return g[3:5], g[0:3]
+
+    else:
+
+        def sensitivity(k):
+            g = goals[k]
+            inv = np.linalg.inv(mech.jacobian(g.psi, g.theta, g.z))
+            return inv[0:2], None
+
+    bounds = lag_bounds(joints, stamps, events, np.array(limits.max_jerk), sensitivity)
+    final = np.array(target(goals[-1]))
+    return Replay(
+        name=rec.name,
+        tracking=tracking,
+        rate_hz=rate_hz,
+        delay_s=delay_s,
+        t=t_,
+        tilt_error=np.array(tilt_),
+        tip_error=np.array(tip_) if head_xy else None,
+        z_error=np.array(z_),
+        labels=label_cycles(rec, t_, events),
+        use=use,
+        final_error_m=float(np.max(np.abs(q_[-1] - final))),
+        at_rest=bool(np.all(v_[-1] == 0.0) and not ctl.moving),
+        counters=counters,
+        submit_s=np.array(submit_),
+        step_s=np.array(step_),
+        events=events,
+        bounds=bounds,
+    )
+
+
+def lag_bounds(joints, stamps, events, jerk, sensitivity):
+    """
+    Return per transition the lag a jerk-limited follower cannot avoid: ``(t, kind, tilt, tip)``.
+
+    At an acceleration step ``da`` of a joint's setpoints (mean acceleration over 3 to 8 servo
+    periods after the transition less that before it), a follower limited to the jerk ``j`` that
+    learns of the step when it happens can raise its own acceleration no faster than ``j t``:
+    its velocity falls behind by ``da t - j t^2 / 2`` and its position by
+    ``da t^2 / 2 - j t^3 / 6``
+    until the velocity has caught up at ``t = 2 da / j``, where the lag peaks at
+    ``2 da^3 / (3 j^2)`` (twice ``da^3 / (3 j^2)``, the lag at ``t = da / j`` when its acceleration
+    has reached the step, and then it still lags in velocity by ``da^2 / (2 j)``). No causal
+    follower does better; ruckig's time-optimal plan of the error to zero reaches this bound.
+    The joints' lags (signed: against the step) are mapped to the tilt and, in head_xy, the tool
+    tip through ``sensitivity(k)`` (the derivatives of psi, theta and of the tip with respect to
+    the joints at sample ``k``), as if they peaked together.
+    """
+    p = float(stamps[1] - stamps[0])
+    acc = np.diff(joints, 2, axis=0) / (p * p)  # acc[k] at sample k + 1
+    out = []
+    for t, kind in events:
+        k = int(round((t - stamps[0]) / p))
+        lo, hi = max(0, k - 9), min(len(acc), k + 8)
+        if k - 4 <= lo or hi <= k + 3:
+            continue
+        start, end = k + 2, k - 3
+        after, before = acc[start:hi], acc[lo:end]
+        da = after.mean(axis=0) - before.mean(axis=0)
+        lag = -np.sign(da) * 2.0 * np.abs(da) ** 3 / (3.0 * jerk**2)
+        tilt_g, tip_g = sensitivity(k)
+        tilt = float(np.linalg.norm(tilt_g @ lag))
+        tip = None if tip_g is None else float(np.linalg.norm(tip_g @ lag))
+        out.append((t, kind, tilt, tip))
+    return out
+
+
+# ---------------------------------------------------------------------- the table
+def rms(x: np.ndarray) -> float:
+    """Return the root mean square."""
+    return float(np.sqrt(np.mean(np.square(x))))
+
+
+def describe(r: Replay) -> str:
+    """Return one table row and the per-transition maxima of a replay."""
+    use = r.use
+    held = (
+        use['v'] <= 1 + 1e-9 and use['a'] <= 1 + 1e-9 and use['j'] <= 1 + 1e-9 and use['finite']
+    ) and use['bounds']
+    tip = (
+        ''
+        if r.tip_error is None
+        else (f' | tip max {r.tip_error.max() * 1e3:8.4f} mm rms {rms(r.tip_error) * 1e3:8.4f} mm')
+    )
+    t_peak, _, where = r.peak()
+    line = (
+        f'{r.name:8s} {r.tracking:6s} {r.rate_hz:5.0f} Hz delay {r.delay_s * 1e3:3.1f} ms | '
+        f'tilt max {r.tilt_error.max():8.2e} rms {rms(r.tilt_error):8.2e} rad{tip} | '
+        f'v {use["v"]:.3f} a {use["a"]:.3f} j {use["j"]:.3f} {"held" if held else "EXCEEDED"} | '
+        f'end {r.final_error_m:.1e} m {"rest" if r.at_rest else "MOVING"} | '
+        f'peak {where} at {t_peak:.3f} s | ' + ' '.join(f'{k}={v}' for k, v in r.counters.items())
+    )
+    kinds = r.by_kind()
+    line += (
+        '\n'
+        + ' ' * 10
+        + 'tilt max by transition: '
+        + ', '.join(f'{k} {v:.1e}' for k, v in kinds.items())
+    )
+    if r.tip_error is not None:
+        line += (
+            '\n'
+            + ' ' * 10
+            + 'tip max by transition (mm): '
+            + ', '.join(f'{k} {v * 1e3:.4f}' for k, v in r.by_kind(r.tip_error).items())
+        )
+    return line
+
+
+def main() -> int:
+    """Print the replay table."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    parser.add_argument('--programs', nargs='*', default=list(PROGRAMS))
+    parser.add_argument('--rates', nargs='*', type=float, default=[500.0, 1000.0])
+    parser.add_argument('--modes', nargs='*', default=['stream', 'point'])
+    parser.add_argument('--delays', nargs='*', type=float, default=[0.0, 0.002])
+    parser.add_argument('--events', action='store_true', help='list the transitions found')
+    args = parser.parse_args()
+    for name in args.programs:
+        rec = load_recording(name)
+        if args.events:
+            for t, kind in transitions(rec):
+                print(f'  {name} {t:8.3f} s {kind}')
+        for rate in args.rates:
+            for mode in args.modes:
+                for delay in args.delays if mode == 'stream' else [0.0]:
+                    print(describe(replay(rec, tracking=mode, rate_hz=rate, delay_s=delay)))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

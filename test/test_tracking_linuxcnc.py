@@ -1,0 +1,301 @@
+# Copyright 2026 prs3_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The stream tracker on what a real CNC streams: LinuxCNC's recorded servo setpoints (1 kHz).
+
+LinuxCNC 2.9 limits acceleration, not jerk: its setpoints start from rest, stop, dwell, reverse
+and end in a rapid with an acceleration step at every segment's start and end. Each is to be
+followed as the stream it is (no re-plan to rest, no step, no stream end), within the lag that a
+jerk-limited follower cannot avoid at an acceleration step (``bench/replay.py``'s
+:func:`lag_bounds`: ``2 da^3 / (3 j^2)`` per joint), within every limit, and at rest exactly on
+the setpoint where the stream stops. The replay (``bench/replay.py``) feeds the recordings to the
+controller the node builds from ``config/pm1.yaml`` / ``config/pm1_xy.yaml``, stamped by sample
+index; the reference pose is LinuxCNC's own setpoint at each cycle's time. Also, against a direct
+least-squares solve: the running-sum fit is the fit.
+"""
+
+import importlib.util
+import math
+import random
+import sys
+
+import numpy as np
+from prs3_ros.tracking import StreamReference
+import pytest
+from ros_probe import REPO
+
+
+def _load_replay():
+    """Import ``bench/replay.py``, the harness whose table the bench prints."""
+    spec = importlib.util.spec_from_file_location('replay', REPO / 'bench' / 'replay.py')
+    module = importlib.util.module_from_spec(spec)
+    sys.modules['replay'] = module  # its dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module
+
+
+replay = _load_replay()
+
+
+def held(r):
+    """Tell whether every commanded joint state kept every limit and bound (finite too)."""
+    use = r.use
+    return use['finite'] and use['bounds'] and max(use['v'], use['a'], use['j']) <= 1.0 + 1e-9
+
+
+class PlanCounter:
+    """Counts the rest-to-rest plans a controller makes once the stream has started."""
+
+    def __init__(self):
+        self.plans = 0
+
+    def __call__(self, ctl):
+        plan = ctl.joints.plan
+
+        def counted(target):
+            self.plans += 1
+            return plan(target)
+
+        ctl.joints.plan = counted
+
+
+# ---------------------------------------------------------------------- the fit
+def least_squares_errors(ref, dofs):
+    """Return the fit's coefficients' worst relative distance from numpy's lstsq, same window."""
+    n = ref._fit_n
+    if n < 3 or ref._kind not in ('free', 'few') or ref.stationary:
+        return None
+    times = np.array(list(ref._times)[-n:])
+    values = np.array(list(ref._values)[-n:])
+    tau = times - times[-1]
+    span = -tau[0]
+    x = np.stack([np.ones(n), tau, 0.5 * tau**2], axis=1)
+    worst = 0.0
+    for j in range(dofs):
+        d = values[:, j] - values[-1, j]
+        c, *_ = np.linalg.lstsq(x, d, rcond=None)
+        c[0] += values[-1, j]
+        fit = np.array(ref._raw[j])
+        spread = max(float(np.ptp(d)), 1e-300)
+        # the velocity and acceleration relative to themselves, or to what the data's spread
+        # over the window makes of them where they are nearly zero; the position to itself
+        scale = np.array([abs(c[0]), spread / span, spread / span**2])
+        err = np.abs(fit - c) / np.maximum(np.abs(c), scale)
+        err[0] = abs(fit[0] - c[0]) / abs(c[0])
+        worst = max(worst, float(err.max()))
+    return worst
+
+
+def streams():
+    rng = random.Random(4)
+
+    def smooth(rate, duration, *, jitter=0.0, noise=0.0, t0=0.0):
+        out = []
+        for k in range(int(duration * rate)):
+            t = t0 + (k + (rng.uniform(-jitter, jitter) if k else 0.0)) / rate
+            out.append(
+                (
+                    t,
+                    (
+                        0.15 + 0.012 * math.sin(3.0 * t) + rng.gauss(0.0, noise),
+                        0.16 + 0.01 * math.cos(2.0 * t),
+                        0.14 + 0.005 * t,
+                    ),
+                )
+            )
+        return out
+
+    def piecewise(rate, duration, *, t0=0.0):
+        out, p, v, a = [], np.zeros(3), np.zeros(3), np.zeros(3)
+        for k in range(int(duration * rate)):
+            if k % 137 == 0:  # an acceleration step every 137 setpoints
+                a = np.array([rng.uniform(-0.3, 0.3) for _ in range(3)])
+            p, v = p + v / rate + 0.5 * a / rate**2, v + a / rate
+            out.append((t0 + k / rate, tuple(np.round(0.15 + p, 9))))  # nm quantised
+        return out
+
+    return {
+        '1 kHz circle': smooth(1000.0, 2.0),
+        '1 kHz, jittered and noisy': smooth(1000.0, 2.0, jitter=0.3, noise=1e-7),
+        '100 Hz, jittered': smooth(100.0, 4.0, jitter=0.3),
+        '1 kHz, acceleration steps': piecewise(1000.0, 3.0),
+        '1 kHz at t = 1e5 s': smooth(1000.0, 1.0, t0=1e5),
+        'steps at t = 1e5 s': piecewise(1000.0, 2.0, t0=1e5),
+    }
+
+
+@pytest.mark.parametrize('name', list(streams()))
+def test_the_running_sum_fit_is_the_least_squares_fit_of_its_window(name):
+    """Independent reference: numpy's lstsq on the same setpoints (the old direct solve: 8e-13)."""
+    ref = StreamReference(3, window_s=0.03, max_window_s=0.1, bandwidth_hz=2.0)
+    ref.kink_jerk = [20.0] * 3  # as the tracker sets them (config/pm1.yaml's jerk limit)
+    ref.acceleration_target = [1e-3] * 3
+    ref.jerk_noise_limit = [0.6] * 3
+    worst, fits = 0.0, 0
+    for k, (t, q) in enumerate(streams()[name]):
+        ref.reset(t, q) if k == 0 else ref.add(t, q)
+        err = least_squares_errors(ref, 3)
+        if err is not None:
+            worst, fits = max(worst, err), fits + 1
+    assert fits > 0.8 * len(streams()[name])  # nearly every setpoint was checked
+    assert worst < 1e-11, worst
+
+
+def test_a_start_from_rest_is_a_kink_and_the_reference_has_the_acceleration_at_once():
+    ref = StreamReference(1, window_s=0.03, bandwidth_hz=2.0)
+    ref.kink_jerk = [20.0]
+    ref.reset(0.0, [0.15])
+    for k in range(1, 200):  # a CNC at rest streams its setpoint
+        ref.add(k * 1e-3, [0.15])
+    assert ref.stationary
+    a = 0.2
+    for k in range(1, 4):  # then accelerates at 0.2 m/s^2 (no jerk limit in the CNC)
+        ref.add(0.199 + k * 1e-3, [0.15 + 0.5 * a * (k * 1e-3) ** 2])
+        p, v, acc = ref.evaluate(0.199 + k * 1e-3)
+        # reference: the setpoint's own path, from its first setpoint on
+        assert acc[0] == pytest.approx(a, rel=1e-6) and v[0] == pytest.approx(a * k * 1e-3)
+    assert ref.kinks == 1
+    # a 30 ms quadratic fit across the start (the old reference) had 0.017 m/s^2 here
+
+
+@pytest.mark.parametrize('rate', [100.0, 500.0])
+def test_setpoint_noise_is_not_taken_for_kinks(rate):
+    """1e-5 rad of noise on a circle: the noise is learnt, the threshold rises above it."""
+    rng = random.Random(1)
+    ref = StreamReference(3, window_s=0.03, max_window_s=0.1, bandwidth_hz=2.0)
+    ref.kink_jerk = [20.0] * 3
+    for k in range(int(4 * rate)):
+        t = k / rate
+        q = [0.15 + 0.01 * math.sin(math.pi * t + i) + rng.gauss(0, 1.2e-6) for i in range(3)]
+        ref.reset(t, q) if k == 0 else ref.add(t, q)
+    assert ref.kinks == 0
+    sigma = np.array(ref._sigma)
+    assert np.all((0.5e-6 < sigma) & (sigma < 3e-6)), sigma  # the noise it was given: 1.2e-6
+
+
+# ---------------------------------------------------------------------- LinuxCNC's programs
+@pytest.fixture(scope='module')
+def lines():
+    """Replay the straight-moves program (head mode, 500 Hz), counting its plans."""
+    counter = PlanCounter()
+    r = replay.replay('lines', on_controller=counter)
+    return r, counter
+
+
+def test_lines_every_transition_is_followed_as_the_stream_it_is(lines):
+    """G61 stops, reversals, a 0.5 s dwell, a blended corner, a Z move, the final G0."""
+    r, counter = lines
+    assert held(r)
+    kinds = set(r.by_kind())
+    assert {'start', 'accel step', 'reversal', 'stop', 'rapid', 'rest'} <= kinds
+    # never re-planned to rest, no step, no stream end: the dwell's stationary stretch is the
+    # same stream; it was followed to rest on the setpoint (settles) and joined again from there
+    assert counter.plans == 0
+    assert r.counters['steps'] == 0 and r.counters['stream_ends'] == 0
+    assert r.counters['settles'] >= 2 and r.counters['brakes'] == 0
+    assert r.final_error_m <= 1e-12 and r.at_rest
+    # the old tracker: 3.6e-3 rad (the dwell's stop), 1.2e-3 at the start, 1.6e-3 at steps
+    assert r.tilt_error.max() <= 1.5e-4, r.peak()
+    for t, kind, measured, bound in r.event_ratios():
+        assert measured <= 2.0 * bound, (t, kind, measured, bound)
+
+
+def test_lines_stream_is_far_below_point(lines):
+    r, _ = lines
+    point = replay.replay('lines', tracking='point')
+    assert held(point)
+    assert point.tilt_error.max() > 20.0 * r.tilt_error.max()
+    assert np.sqrt(np.mean(point.tilt_error**2)) > 20.0 * np.sqrt(np.mean(r.tilt_error**2))
+
+
+@pytest.mark.parametrize('rate', [500.0, 1000.0])
+def test_the_cone_is_followed_within_1e4_rad(rate):
+    r = replay.replay('cone', rate_hz=rate)
+    assert held(r)
+    assert r.tilt_error.max() <= 1e-4, r.peak()  # the old tracker: 1.1e-3 (reversals, steps)
+    assert r.counters['steps'] == 0 and r.counters['stream_ends'] == 0
+    assert r.final_error_m <= 1e-12 and r.at_rest
+
+
+def test_with_a_delay_the_rtcp_tip_is_held_within_a_hundredth_of_a_millimetre():
+    """Five-axis (head_xy: every joint is the node's), ``stream.delay_s`` 5 ms."""
+    r = replay.replay('rtcp', delay_s=0.005)
+    assert held(r)
+    assert r.tip_error.max() <= 1e-5, r.peak(r.tip_error)  # the old tracker: 0.24 mm
+    assert r.tilt_error.max() <= 1e-4, r.peak()
+    assert r.counters['steps'] == 0 and r.counters['stream_ends'] == 0
+    assert r.final_error_m <= 1e-12 and r.at_rest
+
+
+# ---------------------------------------------------------------------- a profile built here
+def profile():
+    """
+    Return X Y Z A B setpoints (mm, degrees) at 1 kHz, as LinuxCNC's planner would make them.
+
+    Constant accelerations of 100 deg/s^2 switched on and off within one period: a start from
+    rest, a stop, a 0.5 s dwell, a move the other way that reverses through zero velocity on a
+    constant acceleration, both axes at once, and a last move at the A/B velocity limit
+    (23 deg/s, a rapid), each ending at rest; quantised to 1e-6 deg as halsampler prints.
+    """
+    acc = 100.0
+    # (duration s, A acceleration, B acceleration) in deg/s^2
+    phases = [
+        (0.3, 0.0, 0.0),
+        (0.15, acc, 0.0),
+        (0.3, 0.0, 0.0),
+        (0.15, -acc, 0.0),
+        (0.5, 0.0, 0.0),  # the dwell
+        (0.15, -acc, -acc),
+        (0.2, 0.0, 0.0),
+        (0.3, acc, acc),  # through zero velocity: a reversal
+        (0.2, 0.0, 0.0),
+        (0.15, -acc, -acc),
+        (0.3, 0.0, 0.0),
+        (0.23, acc, 0.0),  # to 23 deg/s
+        (0.3, 0.0, 0.0),
+        (0.23, -acc, 0.0),
+        (0.4, 0.0, 0.0),
+    ]
+    rows, p, v = [], np.zeros(2), np.zeros(2)
+    dt = 1e-3
+    for duration, a_a, a_b in phases:
+        a = np.array([a_a, a_b])
+        for _ in range(int(round(duration / dt))):
+            p, v = p + v * dt + 0.5 * a * dt * dt, v + a * dt
+            rows.append([0.0, 0.0, 0.0, *np.round(p, 6)])
+    return np.array(rows)
+
+
+def test_a_built_profile_of_every_transition_is_followed_within_twice_the_jerk_lag():
+    lines_rec = replay.load_recording('lines')  # for its axis limits and configuration
+    rec = replay.Recording(
+        'profile', profile(), 1e-3, lines_rec.meta, REPO / 'config' / 'pm1.yaml'
+    )
+    assert np.abs(np.diff(rec.values[:, 3], axis=0)).max() <= 0.023 + 1e-9  # 23 deg/s at most
+    counter = PlanCounter()
+    r = replay.replay(rec, on_controller=counter, span=(0.0, len(rec.values) * 1e-3))
+    assert held(r)
+    assert {'start', 'stop', 'reversal', 'accel step'} <= set(r.by_kind())
+    assert counter.plans == 0 and r.counters['steps'] == 0 and r.counters['stream_ends'] == 0
+    assert r.counters['settles'] >= 3
+    ratios = r.event_ratios()
+    assert len(ratios) >= 10
+    for t, kind, measured, bound in ratios:
+        assert measured <= 2.0 * bound, (t, kind, measured, bound)
+    assert r.tilt_error.max() <= 2.5e-4, r.peak()
+    # the look-ahead a delay gives takes the lag below the causal one by far
+    delayed = replay.replay(rec, delay_s=0.005, span=(0.0, len(rec.values) * 1e-3))
+    assert held(delayed)
+    assert delayed.tilt_error.max() <= 1e-4 and delayed.tilt_error.max() < 0.2 * r.tilt_error.max()
