@@ -110,7 +110,7 @@ def mechanism_from_params(params: Mapping[str, Any]) -> Mechanism:
         'cone_max': cone if cone > 0.0 else None,
         'mode': choice_of(params, 'mechanism.mode'),
     }
-    family = f'mechanism.{preset}.*' if preset != 'custom' else 'mechanism.custom.*'
+    family = f'mechanism.{preset}.*'
     try:
         if preset == 'pm1':
             mech = pm1(
@@ -366,7 +366,7 @@ def build_settings(params: Mapping[str, Any]) -> Settings:
         five_limits = five_axis_limits_from_params(params)
         check_plannable_limits(five_limits[0], machine.bounds, 'limits.xy_* / limits.max_*')
     else:
-        check_plannable_limits(limits, [mechanism.stroke] * 3, 'limits.max_*')
+        check_plannable_limits(limits, [mechanism.stroke] * limits.dofs, 'limits.max_*')
     out_type = choice_of(params, 'command_out_type')
     topic = value_of(params, 'command_out_topic') or DEFAULT_COMMAND_TOPICS.get(out_type, '')
     check_frames(params)

@@ -389,21 +389,41 @@ def flatten(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
 
 
 def _matches(key: str, node_name: str, namespace: str) -> bool:
-    """Tell whether a YAML top-level key selects the node (rcl's forms, wildcard ``/**``)."""
-    full = f'{namespace.rstrip("/")}/{node_name}' if namespace else f'/{node_name}'
-    if key in ('/**', node_name, full):
-        return True
-    if key.startswith('/**/'):
-        return key[4:] == node_name
-    return False
+    """
+    Tell whether a YAML top-level key selects the node, as rcl matches it.
+
+    The key is a node's full name (one without a leading ``/`` is taken from the root, so a bare
+    ``node_name`` selects only the node outside any namespace), each ``/``-separated part equal
+    to the name's, ``*`` standing for one part and ``**`` for any number of them (none too):
+    ``/**``, ``/**/node_name``, ``/head1/*``. The namespace is given with or without its
+    leading and trailing ``/`` (``''`` or ``'/'`` for none).
+    """
+    name = [part for part in namespace.split('/') if part] + [node_name]
+    pattern = key if key.startswith('/') else f'/{key}'
+    return _parts_match(pattern.split('/')[1:], name)
+
+
+def _parts_match(pattern: list[str], name: list[str]) -> bool:
+    if not pattern:
+        return not name
+    head, rest = pattern[0], pattern[1:]
+    if head == '**':
+        return any(_parts_match(rest, name[i:]) for i in range(len(name) + 1))
+    return bool(name) and head in ('*', name[0]) and _parts_match(rest, name[1:])
 
 
 def read_parameter_file(path: str | Path) -> Mapping[str, Any]:
-    """Read a ROS 2 parameter YAML file; :class:`ConfigError` (one line) if unreadable."""
+    """
+    Read a ROS 2 parameter YAML file; :class:`ConfigError` (one line) if unreadable.
+
+    The file is given to the YAML reader as bytes, as rcl gives it to libyaml: the reader finds
+    the encoding (UTF-8, or UTF-16 with its byte order mark), and a file in none of them is
+    refused as invalid YAML, as a stray control character is.
+    """
     import yaml
 
     try:
-        data = yaml.safe_load(Path(path).read_text())
+        data = yaml.safe_load(Path(path).read_bytes())
     except OSError as exc:
         raise ConfigError(
             f'cannot read parameter file {path}: {exc.strerror}', parameter='--params-file'
@@ -411,8 +431,9 @@ def read_parameter_file(path: str | Path) -> Mapping[str, Any]:
     except yaml.YAMLError as exc:
         where = getattr(exc, 'problem_mark', None)
         line = f' at line {where.line + 1}' if where is not None else ''
+        problem = getattr(exc, 'problem', None) or ' '.join(str(exc).split())
         raise ConfigError(
-            f'parameter file {path} is not valid YAML{line}: {getattr(exc, "problem", exc)}',
+            f'parameter file {path} is not valid YAML{line}: {problem}',
             parameter='--params-file',
         ) from None
     if not isinstance(data, Mapping):
@@ -428,19 +449,16 @@ def load_parameters(
     """
     Read a ROS 2 parameter YAML file and return the node's parameters as dotted keys.
 
-    Keys select the node as rcl does: ``/**``, ``/**/node_name``, ``node_name`` or
-    ``/namespace/node_name``; where several match, the more specific one wins. Raises
-    :class:`ConfigError` (one line, with the file's name) for a missing or malformed file or one
-    with no section for the node.
+    Keys select the node as rcl does (:func:`_matches`: ``/**``, ``/**/node_name``,
+    ``/namespace/node_name``, ``node_name`` for a node outside any namespace), and where several
+    set a parameter the one later in the file wins, as it does for the node itself (rcl applies
+    the sections in file order, whatever their wildcards). Raises :class:`ConfigError` (one line,
+    with the file's name) for a missing or malformed file or one with no section for the node.
     """
     data = read_parameter_file(path)
     found: dict[str, Any] = {}
     matched = False
-
-    def rank(key: Any) -> int:  # applied in this order, so the most specific key wins
-        return 0 if key == '/**' else 1 if str(key).startswith('/**/') else 2
-
-    for key in sorted(data, key=rank):
+    for key in data:  # in file order: a later section overrides an earlier one
         if isinstance(key, str) and _matches(key, node_name, namespace):
             section = data[key]
             params = section.get('ros__parameters') if isinstance(section, Mapping) else None
