@@ -37,6 +37,7 @@ from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import GetParameters, SetParameters
 import rclpy
 from rclpy.context import Context
+from rclpy.exceptions import InvalidHandle
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import parameter_value_to_python
 from rclpy.qos import QoSProfile
@@ -200,7 +201,13 @@ class Probe:
     def _spin(self) -> None:
         try:
             while self.context.ok():
-                self.executor.spin_once(timeout_sec=0.05)
+                try:
+                    self.executor.spin_once(timeout_sec=0.05)
+                except InvalidHandle:
+                    # an entity the test destroyed (a subscription it no longer needs) while the
+                    # executor waited on it: rclpy's race, not a callback's failure (it ended
+                    # this thread once, and every later wait_for of the module failed)
+                    continue
         except (
             Exception
         ) as exc:  # a callback failed: keep it for wait_for; at shutdown, nothing to say
