@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Mutation testing (mutmut 3) of the ROS-free modules, one module at a time, each against the
 # in-process tests named for it, in a copy of the tree (the working tree stays untouched).
-#   bash scripts/mutation.sh                  # kinematics trajectory controller five_axis machine ...
+#   bash scripts/mutation.sh                  # every module named below (kinematics ... calibration)
 #   bash scripts/mutation.sh machine kinematics   # some modules
 # Prints per module the mutants killed, the survivors scripts/mutation_equivalent.txt explains (as
 # equivalent, speed only or inside the margin, each with its reason) and the rest, and writes every
@@ -16,12 +16,17 @@ declare -A TESTS=(
   [five_axis]="test/test_five_axis.py test/test_five_axis_states.py"
   [machine]="test/test_tcp.py test/test_five_axis.py"
   [tracking]="test/test_tracking.py"
-  [calibration]="test/test_calibration.py"
-  [markers]="test/test_markers.py"
+  [calibration]="test/test_calibration_units.py"
+  [markers]="test/test_markers.py test/test_markers_edges.py test/test_conversions_edges.py"
+  [status]="test/test_status.py test/test_node_values.py"
+  [parameters]="test/test_config.py test/test_config_rules.py"
+  [config]="test/test_config.py test/test_config_rules.py"
+  [conversions]="test/test_conversions.py test/test_conversions_edges.py test/test_markers.py"
   [timing]="test/test_realtime.py"
 )
 modules=("$@")
-[ ${#modules[@]} -gt 0 ] || modules=(kinematics trajectory controller five_axis machine tracking)
+[ ${#modules[@]} -gt 0 ] || modules=(kinematics trajectory controller five_axis machine tracking
+  status parameters config conversions markers calibration)
 report="$PWD/mutation-report"
 mkdir -p "$report"
 for m in "${modules[@]}"; do
@@ -31,6 +36,9 @@ for m in "${modules[@]}"; do
   git ls-files -co --exclude-standard | tar cf - -T - | tar xf - -C "$tree"
   {
     printf '\n[mutmut]\nsource_paths=prs3_ros/\nonly_mutate=prs3_ros/%s.py\n' "$m"
+    # a forked worker that hangs (seen in DDS after an rclpy test failed) is cut after 4 times
+    # its tests' time, not 15: mutation_report.py runs every timeout again in a process of its own
+    printf 'timeout_multiplier=4\n'
     printf 'pytest_add_cli_args_test_selection=\n'
     for t in ${TESTS[$m]}; do printf '    %s\n' "$t"; done
     printf 'also_copy=\n    config/\n'
@@ -40,5 +48,5 @@ for m in "${modules[@]}"; do
    mutmut results --all true > "$report/$m.results" 2>/dev/null;
    python "$here/mutation_report.py" "$m" "$here/mutation_equivalent.txt" \
      mutants/mutmut-cicd-stats.json "$report/$m.results" "$report/$m.txt" \
-     "$(( $(date +%s) - start ))")
+     "$(( $(date +%s) - start ))" ${TESTS[$m]})
 done

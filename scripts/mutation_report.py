@@ -17,7 +17,12 @@ Sort one module's surviving mutants into those the ledger explains and the rest.
 
 Run by scripts/mutation.sh inside the module's mutmut tree, after ``mutmut run``:
 
-    python mutation_report.py MODULE LEDGER STATS_JSON RESULTS_TXT REPORT_TXT SECONDS
+    python mutation_report.py MODULE LEDGER STATS_JSON RESULTS_TXT REPORT_TXT SECONDS [TESTS...]
+
+A mutant mutmut reports as timed out is run again here, outside mutmut's forked workers, against
+the module's tests (``TESTS``), with a wall-clock limit: a worker forked from a process that has
+run rclpy tests can hang in DDS after its test failed, which mutmut counts as a timeout (a kill)
+without knowing. The re-run's verdict replaces it: killed, survived, or still a timeout.
 
 A ledger entry names the function and the change (``original => mutated``, the ``-`` and ``+``
 lines of ``mutmut show``) and says why the mutant cannot change a result, so it matches that
@@ -27,7 +32,9 @@ ledger entries that matched nothing (stale after a code change).
 """
 
 import json
+import os
 import re
+import subprocess
 import sys
 
 SEP = ' :: '
@@ -76,8 +83,34 @@ def read_ledger(path: str, module: str) -> dict[tuple[str, str], str]:
     return entries
 
 
+#: What counts as killed, after the re-run of the timeouts.
+KILLED = ('killed', 'timeout', 'segfault', 'caught by type check')
+#: Wall-clock limit of the re-run of one timed-out mutant (s).
+RECHECK_TIMEOUT_S = 900
+
+
+def recheck(name: str, tests: list[str]) -> str:
+    """Run the tests against one mutant in a fresh process; return its verdict."""
+    here = os.path.abspath('mutants')
+    env = dict(os.environ, MUTANT_UNDER_TEST=name, PYTHONPATH=here)
+    command = [sys.executable, '-m', 'pytest', '-x', '-q', '-p', 'no:cacheprovider', *tests]
+    try:
+        done = subprocess.run(
+            command,
+            cwd=here,
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            timeout=RECHECK_TIMEOUT_S,
+        )
+    except subprocess.TimeoutExpired:
+        return 'timeout'
+    return 'survived' if done.returncode == 0 else 'killed'
+
+
 def main() -> None:
     module, ledger_path, stats_path, results_path, report_path, seconds = sys.argv[1:7]
+    tests = sys.argv[7:]
     from mutmut.mutation.diff_apply import get_diff_for_mutant
 
     ledger = read_ledger(ledger_path, module)
@@ -86,9 +119,15 @@ def main() -> None:
     kinds = dict.fromkeys(KINDS, 0)
     with open(results_path, encoding='utf-8') as f:
         rows = [line.strip().rsplit(': ', 1) for line in f if ': ' in line]
+    rechecked = {}
+    if tests:
+        for name, status in rows:
+            if status == 'timeout':
+                rechecked[name] = recheck(name, tests)
+        rows = [(name, rechecked.get(name, status)) for name, status in rows]
     with open(report_path, 'w', encoding='utf-8') as out:
         for name, status in rows:
-            if status not in ('survived', 'no tests'):
+            if status not in ('survived', 'no tests', 'suspicious'):
                 continue
             diff = get_diff_for_mutant(name)
             key = (function_of(name, module), mutated_text(diff))
@@ -103,7 +142,13 @@ def main() -> None:
     with open(stats_path, encoding='utf-8') as f:
         s = json.load(f)
     total = s['total'] - s['skipped']
-    killed = s['killed'] + s['timeout'] + s['segfault']
+    killed = sum(status in KILLED for _, status in rows)
+    if rechecked:
+        verdicts = list(rechecked.values())
+        print(
+            f'  {len(verdicts)} timeouts re-run outside the workers: '
+            + ', '.join(f'{verdicts.count(v)} {v}' for v in ('killed', 'survived', 'timeout'))
+        )
     print(
         f'{module:12} {total:5d} mutants: {killed:5d} killed, '
         + ', '.join(f'{n} {kind}' for kind, n in kinds.items())
