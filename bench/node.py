@@ -276,65 +276,82 @@ def over_dds(
     }
 
 
-def flood(rate_hz: float, goal_rate_hz: float, seconds: float) -> dict:
+def flood(rate_hz: float, goal_rate_hz: float, seconds: float, target: str = 'node') -> dict:
     """
-    Send valid random goals at ``goal_rate_hz`` for ``seconds`` into a node at ``rate_hz``.
+    Send valid random goals at ``goal_rate_hz`` for ``seconds`` into ``target`` at ``rate_hz``.
 
     Each goal is a step (a tilt up to 0.2 rad anywhere in the square, stamped as sent): what a
-    misbehaving controller's burst looks like. Measured by the node's joint_commands stamps: how
-    many cycles ran during the flood against the rate, the longest period, whether the head came
-    to rest exactly on the last goal sent; the node's own count of goals it took and dropped.
+    misbehaving controller's burst looks like; ``target`` is ``node`` or ``floor`` (which takes
+    the goals and drops them). Measured by the joint_commands stamps: how many cycles ran during
+    the flood against the rate, the longest period; by the process's own count: cycles it
+    missed; for the node whether the head came to rest exactly on the last goal sent, and its
+    count of goals it took, superseded and dropped.
     """
     import random
 
     params = load_parameters(CONFIG)
     mech = mechanism_from_params(params)
-    domain = domain_id(20 + int(rate_hz) % 10)
-    log = Path(tempfile.mkdtemp()) / 'node.log'
-    args = ['--ros-args', '--params-file', str(CONFIG), '-p', f'control_rate_hz:={rate_hz}']
-    proc = start('prs3_ros.node', args + ['-p', 'start_from:=home'], domain, log)
+    domain = domain_id(20 + int(rate_hz) % 10 + (5 if target == 'floor' else 0))
+    log = Path(tempfile.mkdtemp()) / f'{target}.log'
+    if target == 'node':
+        args = ['--ros-args', '--params-file', str(CONFIG), '-p', f'control_rate_hz:={rate_hz}']
+        proc = start('prs3_ros.node', args + ['-p', 'start_from:=home'], domain, log)
+    else:
+        proc = start('bench.floor_node', ['--rate-hz', str(rate_hz)], domain, log)
     probe = Probe(domain, poses=False)
     rng = random.Random(7)
     try:
         probe.wait_connected()
         time.sleep(0.5)
-        msg = pose_goal_msg(0.0, 0.0, mech.home_z, frame_id='prs3_base')
+        # the goals made beforehand, so that this sender keeps the rate on a 2-core machine
+        # (made one by one it reached 2 kHz of the 5); each stamped as sent, by the system
+        # clock that is the node's ROS time
+        count = int(goal_rate_hz * seconds)
+        goals = [
+            (rng.uniform(-0.2, 0.2), rng.uniform(-0.2, 0.2), mech.home_z) for _ in range(count)
+        ]
+        msgs = [pose_goal_msg(*g, frame_id='prs3_base') for g in goals]
+        with probe.lock:
+            missed0 = [d[3] for d in probe.loop_diagnostics if 'missed_cycles' in d[3]]
         sent = 0
-        last = None
         t0 = time.monotonic()
+        cpu0 = cpu_seconds(proc.pid)
         start_ns = probe.node.get_clock().now().nanoseconds
-        while time.monotonic() - t0 < seconds:
-            goal = (rng.uniform(-0.2, 0.2), rng.uniform(-0.2, 0.2), mech.home_z)
-            pose_goal_msg(*goal, frame_id='prs3_base', out=msg)
-            msg.header.stamp = probe.node.get_clock().now().to_msg()
+        while sent < count and time.monotonic() - t0 < seconds:
+            msg = msgs[sent]
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(time.time_ns(), 1_000_000_000)
             probe.goal_pub.publish(msg)
-            last = goal
             sent += 1
             time.sleep(max(0.0, t0 + sent / goal_rate_hz - time.monotonic()))
         end_ns = probe.node.get_clock().now().nanoseconds
-        target = mech.inverse(*last)
-        probe.wait_for(lambda: probe.settled(target, tol=1e-9), 30.0, 'the last goal, at rest')
+        cpu = 100.0 * (cpu_seconds(proc.pid) - cpu0) / (time.monotonic() - t0)
+        if target == 'node':
+            target_q = mech.inverse(*goals[sent - 1])
+            probe.wait_for(lambda: probe.settled(target_q, tol=1e-9), 30.0, 'the last goal')
         time.sleep(1.5)  # the loop status of after the flood
         with probe.lock:
             joints = list(probe.joints)
-            diags = list(probe.loop_diagnostics)
+            diags = [d[3] for d in probe.loop_diagnostics if 'missed_cycles' in d[3]]
             head = list(probe.diagnostics)
     finally:
         probe.close()
         code = stop(proc)
     if code != 0:
-        raise RuntimeError(f'node exited {code}: {log.read_text()[-2000:]}')
+        raise RuntimeError(f'{target} exited {code}: {log.read_text()[-2000:]}')
     stamps = np.array([j[0] for j in joints if start_ns <= j[0] <= end_ns], dtype=np.int64)
     gaps = np.diff(stamps) * 1e-9
-    loop = diags[-1][3] if diags else {}
+    loop = diags[-1] if diags else {}
     values = head[-1][3] if head else {}
+    before = int(missed0[-1]['missed_cycles']) if missed0 else 0
     return {
+        'target': target,
         'sent': sent,
         'sent_rate': sent / seconds,
         'cycles': len(stamps),
         'expected': (end_ns - start_ns) * 1e-9 * rate_hz,
         'longest_periods': float(gaps.max() * rate_hz) if gaps.size else float('nan'),
-        'reached': True,
+        'missed': int(loop.get('missed_cycles', 0)) - before,
+        'cpu': cpu,
         'taken': loop.get('goals_taken', values.get('goals_accepted', '?')),
         'dropped': loop.get('goals_dropped', '?'),
         'superseded': loop.get('goals_superseded', '?'),
@@ -342,14 +359,21 @@ def flood(rate_hz: float, goal_rate_hz: float, seconds: float) -> dict:
 
 
 def flood_report(rate_hz: float, goal_rate_hz: float, seconds: float) -> None:
-    r = flood(rate_hz, goal_rate_hz, seconds)
-    print(
-        f'  {r["sent"]} goals in {seconds:g} s ({r["sent_rate"]:.0f}/s) into {rate_hz:g} Hz: '
-        f'{r["cycles"]} cycles of {r["expected"]:.0f} '
-        f'({100 * r["cycles"] / r["expected"]:.1f} %), '
-        f'longest period {r["longest_periods"]:.2f} periods, at rest on the last goal; '
-        f'goals taken {r["taken"]}, superseded {r["superseded"]}, dropped {r["dropped"]}'
-    )
+    for target in ('floor', 'node'):
+        r = flood(rate_hz, goal_rate_hz, seconds, target)
+        line = (
+            f'  {target:5s}: {r["sent"]} goals in {seconds:g} s ({r["sent_rate"]:.0f}/s) into '
+            f'{rate_hz:g} Hz: {r["cycles"]} cycles of {r["expected"]:.0f} '
+            f'({100 * r["cycles"] / r["expected"]:.1f} %), longest period '
+            f'{r["longest_periods"]:.2f} periods, {r["missed"]} late by its own clock, '
+            f'CPU {r["cpu"]:.0f} %'
+        )
+        if target == 'node':
+            line += (
+                f'; at rest on the last goal; goals taken {r["taken"]}, superseded '
+                f'{r["superseded"]}, dropped {r["dropped"]}'
+            )
+        print(line)
 
 
 def stream_1k(seconds: float) -> None:

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import array
 import math
+import struct
 from typing import Sequence
 
 from builtin_interfaces.msg import Duration as DurationMsg
@@ -51,6 +52,7 @@ __all__ = [
     'CycleMessages',
     'DiagnosticsMessage',
     'InvalidMessage',
+    'pose_stamped_from_cdr',
     'parameter_descriptor',
     'goal_from_pose',
     'quaternion_from_angles',
@@ -106,6 +108,56 @@ def tilt_from_quaternion(qx: float, qy: float, qz: float, qw: float) -> tuple[fl
         return tilt_from_axis(axis)
     except WorkspaceError as exc:
         raise InvalidMessage(str(exc), limit=exc.limit) from None
+
+
+#: CDR encapsulations of a serialized message (the first two bytes): plain CDR, big and little
+#: endian (XCDR1, what rmw_fastrtps and rmw_cyclonedds write for ROS types).
+_CDR_BE, _CDR_LE = b'\x00\x00', b'\x00\x01'
+_STAMP_LE, _STAMP_BE = struct.Struct('<iII').unpack_from, struct.Struct('>iII').unpack_from
+_POSE_LE, _POSE_BE = struct.Struct('<7d').unpack_from, struct.Struct('>7d').unpack_from
+
+
+def pose_stamped_from_cdr(data: bytes, out: PoseStamped | None = None) -> PoseStamped:
+    """
+    Return the PoseStamped a serialized (CDR) message holds, filled into ``out`` when given.
+
+    What a raw subscription hands over (``create_subscription(..., raw=True)``): the node takes
+    goals that way and decodes only those its cycle takes, so a goal a flood brings beyond what a
+    cycle works off costs no Python message at all. Plain CDR is read directly (the header's
+    stamp, the frame as UTF-8 with its terminating NUL, the seven doubles at the next multiple of
+    8 from the start of the data after the 4-byte encapsulation): the same values as
+    ``rclpy.serialization.deserialize_message``, in about a tenth of its 25 us. Any other
+    encoding is left to that function. Raises :class:`InvalidMessage` (limit ``'encoding'``)
+    for data that is no PoseStamped.
+    """
+    data = bytes(data)
+    kind = data[:2]
+    if kind == _CDR_LE or kind == _CDR_BE:
+        stamp, pose = (_STAMP_LE, _POSE_LE) if kind == _CDR_LE else (_STAMP_BE, _POSE_BE)
+        try:
+            sec, nanosec, size = stamp(data, 4)
+            end = 16 + size  # the frame's bytes with their NUL
+            start = 4 + ((end - 4 + 7) & ~7)
+            if size >= 1 and len(data) >= start + 56 and data[end - 1] == 0:
+                frame = data[16:end - 1].decode('utf-8')
+                px, py, pz, qx, qy, qz, qw = pose(data, start)
+                msg = PoseStamped() if out is None else out
+                header = msg.header
+                header.stamp.sec, header.stamp.nanosec, header.frame_id = sec, nanosec, frame
+                p, q = msg.pose.position, msg.pose.orientation
+                p.x, p.y, p.z = px, py, pz
+                q.x, q.y, q.z, q.w = qx, qy, qz, qw
+                return msg
+        except (struct.error, UnicodeDecodeError):
+            pass
+    from rclpy.serialization import deserialize_message
+
+    try:
+        return deserialize_message(data, PoseStamped)
+    except Exception as exc:  # rclpy raises its own errors for data it cannot read
+        raise InvalidMessage(
+            f'undecodable goal message ({len(data)} bytes): {exc}', limit='encoding'
+        ) from None
 
 
 def _checked_pose(msg: PoseStamped, frame: str, frame_kind: str, what: str):

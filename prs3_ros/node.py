@@ -70,6 +70,7 @@ from .realtime import make_realtime
 from .runtime import run
 from .stamps import GoalStamps
 from .status import head_status, HeadSnapshot, loop_status, LoopSnapshot, Refusal
+from .throttle import LogThrottle
 from .timing import RingStats
 
 #: A measurement older than this is not used for resynchronising or for in_position (s).
@@ -88,6 +89,8 @@ TIMING_STATS = ('compute', 'goals', 'period', 'diagnostics', 'markers')
 BRAKE_TIMEOUT_S = 2.0
 #: Most goals one cycle takes (a 5 kHz flood brings 10 a cycle at 500 Hz); older ones are dropped.
 GOALS_PER_CYCLE = 16
+#: Least time between two WARN/ERROR lines of one kind (refused goals, stamps, a flood) (s).
+LOG_THROTTLE_S = 1.0
 #: Parameters whose change waits until the head is at rest; every other applies at once.
 AT_REST_PREFIXES = ('mechanism.', 'limits.', 'machine.', 'interpolation', 'control_rate_hz')
 
@@ -194,6 +197,7 @@ class Prs3Node(Node):
         self._cycle_s = 0.0  # node-clock seconds of the last cycle
         self._stamps = GoalStamps(tolerance_s=settings.stamp_tolerance_s)
         self._inbox = GoalInbox(per_cycle=GOALS_PER_CYCLE)
+        self._log_throttle = LogThrottle(LOG_THROTTLE_S)
         self._goal_cost = RingStats(2000)  # taking in one cycle's goals (s)
         self._last_brakes = 0
         self._brake_seen_at = -1e300
@@ -214,8 +218,16 @@ class Prs3Node(Node):
         self._pub_command = None
         self._make_command_publisher()
         goals = QoSProfile(depth=100)
-        self._own(self.create_subscription(PoseStamped, 'pose_goal', self._on_goal, goals))
-        self._own(self.create_subscription(PoseStamped, 'tool_goal', self._on_tool_goal, goals))
+        # raw: a goal stays its serialized bytes until a cycle takes it (decoded then, by
+        # conversions.pose_stamped_from_cdr): rclpy's conversion into a Python message costs
+        # about 40 us, for every goal of a flood, the dropped ones too
+        self._goal_msg = PoseStamped()  # the one the taken goals are decoded into, reused
+        self._own(
+            self.create_subscription(PoseStamped, 'pose_goal', self._on_goal, goals, raw=True)
+        )
+        self._own(
+            self.create_subscription(PoseStamped, 'tool_goal', self._on_tool_goal, goals, raw=True)
+        )
         self._pub_tcp = (
             self._per_cycle_publisher(PoseStamped, 'tcp_pose') if self.five_axis else None
         )
@@ -438,12 +450,12 @@ class Prs3Node(Node):
             self._retime(rate)
 
     # ------------------------------------------------------------------ goals
-    def _on_goal(self, msg: PoseStamped) -> None:
-        """Take a pose goal in (constant time: the next cycle works it off)."""
+    def _on_goal(self, msg: bytes | PoseStamped) -> None:
+        """Take a pose goal in, serialized or not (constant time: the next cycle works it off)."""
         self._inbox.put((msg, False, self._now_ns()))
 
-    def _on_tool_goal(self, msg: PoseStamped) -> None:
-        """Take a tool goal in (constant time: the next cycle works it off)."""
+    def _on_tool_goal(self, msg: bytes | PoseStamped) -> None:
+        """Take a tool goal in, serialized or not (constant time: the next cycle works it off)."""
         self._inbox.put((msg, True, self._now_ns()))
 
     def _take_goals(self) -> None:
@@ -456,14 +468,16 @@ class Prs3Node(Node):
         """
         items = self._inbox.take()
         if self._inbox.last_dropped:
-            self.get_logger().warning(
+            self._log_throttled(
+                'flood',
                 f'goal flood: {self._inbox.last_dropped} goals dropped in one cycle (the newest '
                 f'{GOALS_PER_CYCLE} taken; {self._inbox.dropped} so far)',
-                throttle_duration_sec=1.0,
             )
         goals = []
         for msg, tool, arrival_ns in items:
             try:
+                if not isinstance(msg, PoseStamped):  # as the raw subscription hands it over
+                    msg = conv.pose_stamped_from_cdr(msg, self._goal_msg)
                 goals.append((self._convert(msg, tool=tool), self._goal_time(msg, arrival_ns)))
             except conv.InvalidMessage as exc:
                 self._rejected(self.controller.reject(str(exc), limit=exc.limit))
@@ -519,7 +533,7 @@ class Prs3Node(Node):
             given = self._clock_s(stamp.sec * 1_000_000_000 + stamp.nanosec)
         t, problem = self._stamps.time_of(given, self._clock_s(arrival_ns))
         if problem is not None:
-            self.get_logger().warning(f'goal stamp {problem}', throttle_duration_sec=1.0)
+            self._log_throttled('stamp', f'goal stamp {problem}')
         return t
 
     def _publish_trajectory(self) -> None:
@@ -531,11 +545,27 @@ class Prs3Node(Node):
                 )
             )
 
+    def _log_throttled(self, kind: str, text: str, *, error: bool = False) -> None:
+        """
+        Log a WARN (ERROR) of ``kind`` at most once per :data:`LOG_THROTTLE_S`.
+
+        The line says how many were held back. Decided before rclpy's logger is called, which
+        costs up to 1 ms a call even when its own throttle drops the line (see
+        :mod:`prs3_ros.throttle`).
+        """
+        more = self._log_throttle.suffix(kind)
+        if more is None:
+            return
+        if error:  # two call sites: rclpy refuses two severities from one
+            self.get_logger().error(text + more)
+        else:
+            self.get_logger().warning(text + more)
+
     def _rejected(self, exc: GoalRejected) -> None:
         if exc.limit == 'held':  # expected while the head holds: counted, not an error
             return
         self._rejection = Refusal(str(exc), self._clock_s(), exc.limit, exc.leg)
-        self.get_logger().warning(f'goal rejected: {exc}', throttle_duration_sec=1.0)
+        self._log_throttled('rejected', f'goal rejected: {exc}')
         self._diag_soon = True  # after the next cycle (a flood: see DIAGNOSTICS_SOON_NS)
 
     # ------------------------------------------------------------------ measured states
@@ -554,7 +584,7 @@ class Prs3Node(Node):
         except (conv.InvalidMessage, MeasurementRejected) as exc:
             self._measurement_refusal = Refusal(str(exc), self._clock_s())
             self._measured = None
-            self.get_logger().error(f'joint_states refused: {exc}', throttle_duration_sec=1.0)
+            self._log_throttled('joint_states', f'joint_states refused: {exc}', error=True)
             return
         self._measured = (position, self._clock_s())
 
@@ -877,9 +907,8 @@ class Prs3Node(Node):
         if tracker.brakes != self._last_brakes:
             self._last_brakes, self._brake_seen_at = tracker.brakes, now
             cause, why = tracker.last_brake
-            self.get_logger().warning(
-                f'stream braked ({cause}): {why} ({tracker.brakes} so far)',
-                throttle_duration_sec=1.0,
+            self._log_throttled(
+                'brake', f'stream braked ({cause}): {why} ({tracker.brakes} so far)'
             )
         stamp = self._stamps.last_problem
         five = None

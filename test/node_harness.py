@@ -16,6 +16,7 @@
 
 from prs3_ros.node import Prs3Node
 from rclpy.parameter import Parameter
+from rclpy.serialization import serialize_message
 
 
 class SimClock:
@@ -51,6 +52,10 @@ def cycles(node: Prs3Node, count: int = 1) -> None:
 
 
 def deliver(node: Prs3Node, msg, *, tool: bool = False) -> None:
-    """Hand a goal to the node as its subscription does, and take it in as the next cycle does."""
-    (node._on_tool_goal if tool else node._on_goal)(msg)
+    """
+    Hand a goal to the node as its subscription does, and take it in as the next cycle does.
+
+    As its raw subscription does: the message serialized (CDR), decoded when the cycle takes it.
+    """
+    (node._on_tool_goal if tool else node._on_goal)(serialize_message(msg))
     node._take_goals()

@@ -40,6 +40,7 @@ LEAVES = {
     'status',
     'clock_sync',
     'inbox',
+    'throttle',
 }
 #: Modules usable without ROS (numpy, ruckig, the standard library).
 ROS_FREE = LEAVES | {

@@ -126,7 +126,8 @@ def test_a_circle_that_jumps_at_its_start_is_caught_up_within_limits_without_a_b
     assert max(distance[-500:]) < 1e-3  # caught up: a setpoint is 5 ms of the circle away
     limits = ctl.joint_limits
     for out in outputs:
+        state = out.state
         for v, a, v_max, a_max in zip(
-            out.state.velocity, out.state.acceleration, limits.max_velocity, limits.max_acceleration
+            state.velocity, state.acceleration, limits.max_velocity, limits.max_acceleration
         ):
             assert abs(v) <= v_max * (1 + 1e-9) and abs(a) <= a_max * (1 + 1e-9)
