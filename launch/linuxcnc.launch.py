@@ -31,7 +31,10 @@ Arguments: program (required; any readable path, relative to the current directo
 cone.ngc and lines.ngc; the five-axis programs rtcp.ngc and chamfer.ngc are written in tool-tip
 coordinates and need ``config:=.../pm1_xy.yaml``: the mode is the config's, never guessed from the
 program), namespace (default none: the topics are /pose_goal, /platform_pose, ...), tracking
-(stream | point, default the config's), control_rate_hz (default the config's), compensate
+(stream | point, default the config's), control_rate_hz (default the config's), stream_delay_s
+(the node's stream.delay_s, default the config's; the summary then judges each pose against the
+setpoint that much earlier: in head_xy, where the node drives every joint, 0.01 lets the head
+see each acceleration step coming), compensate
 (true: X/Y external offsets from parasitic_offset, head mode), record (a .npz the bridge writes
 the samples, poses and summary to).
 
@@ -112,6 +115,13 @@ def _setup(context):
         if arg('tracking') not in ('stream', 'point'):
             raise LaunchRefused(f'tracking:={arg("tracking")}: expected stream or point')
         overrides['tracking'] = arg('tracking')
+    delay = None
+    if arg('stream_delay_s'):
+        try:
+            delay = float(arg('stream_delay_s'))
+        except ValueError:
+            raise LaunchRefused(f'stream_delay_s:={arg("stream_delay_s")}: not a number') from None
+        overrides['stream.delay_s'] = delay
     if arg('control_rate_hz'):
         try:
             overrides['control_rate_hz'] = float(arg('control_rate_hz'))
@@ -139,6 +149,8 @@ def _setup(context):
     bridge_args = ['--config', config, '--program', program]
     if compensate:
         bridge_args.append('--compensate')
+    if delay is not None:  # the summary judges each pose against the setpoint that much earlier
+        bridge_args += ['--delay-s', str(delay)]
     if arg('record'):
         bridge_args += ['--record', os.path.abspath(os.path.expanduser(arg('record')))]
     bridge = Node(
@@ -169,6 +181,12 @@ def generate_launch_description():
         ('namespace', '', 'namespace of the head and the bridge'),
         ('tracking', '', "stream | point (default: the config's)"),
         ('control_rate_hz', '', "the node's control rate (default: the config's)"),
+        (
+            'stream_delay_s',
+            '',
+            "the node's stream.delay_s (default: the config's): 0.01 holds an RTCP tip to a few "
+            'um in head_xy',
+        ),
         ('compensate', 'false', 'head mode: X/Y external offsets from parasitic_offset'),
         ('record', '', 'the bridge writes its samples, poses and summary to this .npz'),
     )

@@ -161,7 +161,7 @@ def ini_units(ini: configparser.ConfigParser) -> tuple[float, float, float]:
 
 # ---------------------------------------------------------------------- the comparison
 def tracking_errors(
-    samples: dict, poses: dict, *, head_xy: bool, tool_length_m: float
+    samples: dict, poses: dict, *, head_xy: bool, tool_length_m: float, delay_s: float = 0.0
 ) -> dict[str, float]:
     """
     Compare the node's poses with LinuxCNC's setpoints at the same stamps (numpy, no ROS).
@@ -177,12 +177,14 @@ def tracking_errors(
     ``tool_length_m`` at LinuxCNC's X/Y plus the node's platform pose against the programmed
     tip (X/Y without the external offsets, the programmed tilt and height, no parasitic motion),
     and ``xy_residual_*``: the parasitic x, y the external offsets left uncorrected.
+    ``delay_s``: the node's ``stream.delay_s``, by which it follows the stream late on purpose:
+    a pose is compared with the setpoint that much before its stamp.
     """
     import numpy as np
 
     out = {'poses_compared': 0}
     s_ns = np.asarray(samples['stamp_ns'], dtype=np.int64)
-    p_ns = np.asarray(poses['stamp_ns'], dtype=np.int64)
+    p_ns = np.asarray(poses['stamp_ns'], dtype=np.int64) - round(delay_s * 1e9)
     if len(s_ns) < 2 or len(p_ns) == 0:
         return out
     order = np.argsort(s_ns, kind='stable')
@@ -265,6 +267,9 @@ def summary_line(name: str, counts: dict, errors: dict, *, head_xy: bool) -> str
         if not head_xy:
             length = errors.get('tool_length_m', DEFAULT_TOOL_LENGTH_M)
             text += f' (tool {length * 1e3:g} mm, X/Y {c.get("xy", "as programmed")})'
+        if errors.get('delay_s'):
+            late = errors['delay_s'] * 1e3
+            text += f'; against the setpoints {late:g} ms earlier (stream.delay_s)'
     else:
         text += '; no pose of the node to compare'
     return text
@@ -1042,9 +1047,14 @@ class LinuxCncBridge(Node):
             poses = self._poses.copy()
         samples = self._samples.copy()
         errors = tracking_errors(
-            samples, poses, head_xy=self.head_xy, tool_length_m=self.tool_length_m
+            samples,
+            poses,
+            head_xy=self.head_xy,
+            tool_length_m=self.tool_length_m,
+            delay_s=self.args.delay_s,
         )
         errors['tool_length_m'] = self.tool_length_m
+        errors['delay_s'] = self.args.delay_s
         counts = self._counts()
         if self.args.compensate:
             counts['xy'] = 'with external offsets'
@@ -1231,6 +1241,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument('--diagnostics-rate-hz', type=float, default=2.0)
     p.add_argument(
+        '--delay-s',
+        type=float,
+        default=None,
+        help="the node's stream.delay_s, for the summary: each pose against the setpoint that "
+        "much earlier (default: the config's)",
+    )
+    p.add_argument(
         '--record', default=None, help='write the samples, poses and summary to this .npz'
     )
     return p
@@ -1276,6 +1293,10 @@ def check_args(args: argparse.Namespace, parser: argparse.ArgumentParser) -> tup
                 '--compensate needs --program (the feeder runs beside the LinuxCNC it starts)',
                 parameter='--compensate',
             )
+    if args.delay_s is None:
+        args.delay_s = settings.stream.delay_s
+    elif not 0.0 <= args.delay_s <= 0.5:
+        parser.error("--delay-s must be in [0, 0.5] s (the node's stream.delay_s range)")
     if not 0 <= args.realtime_priority <= 99:
         parser.error('--realtime-priority must be 0 (off) or 1-99')
     for name in ('max_latency_s', 'diagnostics_rate_hz'):

@@ -50,7 +50,7 @@ from prs3_ros.config import (
     motion_limits_from_params,
 )
 from prs3_ros.conversions import tilt_from_quaternion
-from prs3_ros.linuxcnc_bridge import linuxcnc_missing, tracking_errors
+from prs3_ros.linuxcnc_bridge import linuxcnc_missing, summary_line, tracking_errors
 import pytest
 from ros_probe import (
     assert_command_limits,
@@ -395,6 +395,46 @@ def test_tracking_errors_compare_at_the_stamps_and_skip_outside_the_samples():
     assert out['tip_max_m'] == pytest.approx(0.12 * 1e-3, rel=1e-2)
 
 
+def test_with_a_delay_each_pose_is_judged_against_the_setpoint_that_much_earlier():
+    """A head exactly 10 ms behind a ramp: 10 ms of the ramp off without the delay, 0 with it."""
+    stamps = np.arange(0, 2_000_000_001, 1_000_000, dtype=np.int64) + 7_000_000_000
+    t = (stamps - stamps[0]) * 1e-9
+    samples = {
+        'stamp_ns': stamps,
+        'psi': 0.1 * t,
+        'theta': 0.2 * t,
+        'z': 0.3 + 0.0 * t,
+        'tip_x': 0.01 * t,
+        'tip_y': 0.0 * t,
+        'tip_z': 0.1 + 0.0 * t,
+    }
+    p_ns = stamps[100:-100] + 250_000  # between the samples
+    tp = (p_ns - stamps[0]) * 1e-9 - 0.010  # where the stream was 10 ms before each stamp
+    psi, theta = 0.1 * tp, 0.2 * tp
+    poses = {
+        'stamp_ns': p_ns,
+        'x': 0.01 * tp,
+        'y': np.zeros(len(tp)),
+        'z': np.full(len(tp), 0.1),
+        'ax': np.sin(theta) * np.cos(psi),
+        'ay': -np.sin(psi),
+        'az': np.cos(theta) * np.cos(psi),
+    }
+    late = tracking_errors(samples, poses, head_xy=True, tool_length_m=0.12)
+    assert late['tilt_max_rad'] == pytest.approx(0.010 * math.hypot(0.1, 0.2), rel=1e-6)
+    assert late['tip_max_m'] == pytest.approx(0.010 * 0.01, rel=1e-6)
+    judged = tracking_errors(samples, poses, head_xy=True, tool_length_m=0.12, delay_s=0.010)
+    assert judged['poses_compared'] == late['poses_compared'] == len(p_ns)
+    assert judged['tilt_max_rad'] < 1e-12 and judged['tip_max_m'] < 1e-12
+    counts = dict.fromkeys(
+        ('samples', 'lost', 'published', 'backlog_dropped', 'unanchored_dropped'), 0
+    )
+    counts.update(late_dropped=0, backstep_dropped=0)
+    line = summary_line('x.ngc', counts, {**judged, 'delay_s': 0.01}, head_xy=True)
+    assert line.endswith('; against the setpoints 10 ms earlier (stream.delay_s)'), line
+    assert 'stream.delay_s' not in summary_line('x.ngc', counts, judged, head_xy=True)
+
+
 def test_bad_arguments_are_one_line_and_exit_code_2(tmp_path):
     def bridge(*args):
         return subprocess.run(
@@ -414,6 +454,8 @@ def test_bad_arguments_are_one_line_and_exit_code_2(tmp_path):
     bad.write_text('/**/prs3_kinematics:\n  ros__parameters:\n    control_rate_hs: 500.0\n')
     typo = bridge('--config', str(bad), '--stdin')
     assert typo.returncode == 2 and 'control_rate_hz' in typo.stderr
+    delay = bridge('--stdin', '--delay-s', '0.6')
+    assert delay.returncode == 2 and '--delay-s must be in [0, 0.5] s' in delay.stderr
 
 
 PACER = """
