@@ -16,19 +16,22 @@
 Replay LinuxCNC's recorded servo setpoints into the controller the node builds, in process.
 
     python bench/replay.py [--programs cone lines] [--rates 500 1000] [--delays 0 0.002]
+    python bench/replay.py --batch-s 0.01 --latency-s 0.001 --delays 0.02   # as over DDS
 
 Deterministic and ROS-free. Each recording of ``test/data/linuxcnc/`` (1 kHz, X Y Z A B in mm
 and degrees) is mapped as the node maps it (:class:`prs3_ros.linuxcnc.AxisMapping`: ``cone`` and
 ``lines`` in head mode with ``config/pm1.yaml``, ``rtcp`` and ``chamfer`` in head_xy with
 ``config/pm1_xy.yaml``, tool-tip coordinates), stamped exactly by its sample index (1 ms), and
 submitted to the controller ``from_settings`` builds, each setpoint just before the first
-control cycle at or after its stamp (no transport latency). Per cycle the commanded pose (the
+control cycle at or after its stamp (no transport latency; ``--batch-s``, ``--latency-s``: as
+halsampler and DDS deliver them, in 10 ms bursts and later). Per cycle the commanded pose (the
 controller's forward kinematics of the commanded joints: psi, theta, and in head_xy the tool tip)
 is compared with LinuxCNC's own setpoint at the cycle's time (linear interpolation of the
 samples), less ``stream.delay_s`` where one is set (a delay is a time shift of the whole
 command); the joints' velocity, acceleration and jerk (differences of consecutive commanded
-accelerations) against their limits; each cycle is labelled with the setpoint transition it
-follows (:func:`transitions`), so the table says where the errors peak.
+accelerations, and second differences of the commanded velocities) against their limits; each
+cycle is labelled with the setpoint transition it follows (:func:`transitions`), so the table
+says where the errors peak.
 
 The tests import this module (``test/test_tracking_linuxcnc.py``) for the same figures.
 """
@@ -312,6 +315,8 @@ def replay(
     stream: dict | None = None,
     timing: bool = False,
     on_controller=None,
+    batch_s: float = 0.0,
+    latency_s: float = 0.0,
 ) -> Replay:
     """
     Replay one recording; return what was measured.
@@ -329,6 +334,9 @@ def replay(
     :param stream: further ``stream.*`` settings (``StreamSettings`` field names).
     :param timing: measure each submit and step (perf_counter).
     :param on_controller: called with the controller once it is built (a test's probe).
+    :param batch_s: setpoints arrive in batches this far apart (halsampler is read in 10 ms
+        bursts), each setpoint with the first batch at or after its stamp (0: each at its stamp).
+    :param latency_s: and this much later again (the transport).
     """
     rec = load_recording(name) if isinstance(name, str) else name
     settings = settings_for(
@@ -356,6 +364,10 @@ def replay(
     k1 = min(len(rec.values), int(round(span[1] / p)) + 1)
     goals = [mapping.convert(v) for v in rec.values[k0:k1]]
     stamps = np.arange(k0, k1) * p
+    arrivals = stamps + 0.0
+    if batch_s > 0.0:
+        arrivals = np.ceil(stamps / batch_s - 1e-9) * batch_s
+    arrivals = arrivals + latency_s
 
     def target(g):
         return (
@@ -373,7 +385,7 @@ def replay(
     nxt = 1
     for c in range(1, n_cycles + 1):
         t = stamps[0] + c * dt + phase_s
-        while nxt < len(goals) and stamps[nxt] <= t + 1e-12:
+        while nxt < len(goals) and arrivals[nxt] <= t + 1e-12:
             g = goals[nxt]
             t0 = time.perf_counter() if timing else 0.0
             if head_xy:
@@ -400,11 +412,22 @@ def replay(
         a_.append(out.state.acceleration)
     t_ = np.array(t_)
     q_, v_, a_ = np.array(q_), np.array(v_), np.array(a_)
-    jerk = np.diff(a_, axis=0) / np.diff(t_)[:, None]
+    dt_ = np.diff(t_)
+    jerk = np.diff(a_, axis=0) / dt_[:, None]
+    # and as a drive that differentiates the commanded velocities sees it (bench/linuxcnc.py
+    # does so over DDS): a command whose velocity and acceleration no jerk-limited motion joins
+    # shows there, not in the accelerations
+    mean_a = np.diff(v_, axis=0) / dt_[:, None]
+    jerk_v = np.diff(mean_a, axis=0) / (0.5 * (dt_[1:] + dt_[:-1]))[:, None]
     use = {
         'v': float(np.max(np.abs(v_) / np.array(limits.max_velocity))),
         'a': float(np.max(np.abs(a_) / np.array(limits.max_acceleration))),
-        'j': float(np.max(np.abs(jerk) / np.array(limits.max_jerk))),
+        'j': float(
+            max(
+                np.max(np.abs(jerk) / np.array(limits.max_jerk)),
+                np.max(np.abs(jerk_v) / np.array(limits.max_jerk)),
+            )
+        ),
         'finite': bool(np.isfinite(q_).all() and np.isfinite(v_).all() and np.isfinite(a_).all()),
     }
     lo = np.array([b[0] for b in ctl.joints.bounds])
@@ -563,7 +586,15 @@ def main() -> int:
     parser.add_argument('--modes', nargs='*', default=['stream', 'point'])
     parser.add_argument('--delays', nargs='*', type=float, default=[0.0, 0.002])
     parser.add_argument('--events', action='store_true', help='list the transitions found')
+    parser.add_argument(
+        '--batch-s',
+        type=float,
+        default=0.0,
+        help='setpoints arrive in bursts this far apart (halsampler: 0.01), 0: each at its stamp',
+    )
+    parser.add_argument('--latency-s', type=float, default=0.0, help='and this much later again')
     args = parser.parse_args()
+    late = {'batch_s': args.batch_s, 'latency_s': args.latency_s}
     for name in args.programs:
         rec = load_recording(name)
         if args.events:
@@ -572,7 +603,8 @@ def main() -> int:
         for rate in args.rates:
             for mode in args.modes:
                 for delay in args.delays if mode == 'stream' else [0.0]:
-                    print(describe(replay(rec, tracking=mode, rate_hz=rate, delay_s=delay)))
+                    r = replay(rec, tracking=mode, rate_hz=rate, delay_s=delay, **late)
+                    print(describe(r))
     return 0
 
 

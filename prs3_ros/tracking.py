@@ -46,11 +46,14 @@ commanded joints follow it.
   ``t = 2 da / j``, when the lag peaks). A candidate still beyond a limit (possible only where the
   reference itself is not feasible) falls back to a plan in the joints' own frame, and one from
   which the head could not stop inside its bounds is replaced by the fastest stop.
-* ``stream.delay_s`` (``d``) makes the reference the stream averaged over ``2 d`` around ``now -
-  d``: every setpoint of that window is known, so an acceleration step becomes a ramp that starts
-  ``d`` before it, which the head follows without the lag (with ``d >= da / (2 j)``) and off the
-  path by ``da d^2 / 6`` at most. The head then runs ``d`` behind the stream: harmless where every
-  joint is the node's (five-axis), not where a CNC drives other axes alongside.
+* ``stream.delay_s`` (``d``) makes the reference the stream averaged over ``2 h`` around ``now -
+  d``, ``h = d - L`` (``L`` how late the setpoints arrive, its upper envelope learnt at each
+  cycle): every setpoint of that window is known, so an acceleration step becomes a ramp that
+  starts ``h`` before it, which the head follows without the lag (with ``h >= da / (2 j)``) and
+  off the path by ``da h^2 / 6`` at most. Each cycle's end of the reference is its start
+  integrated at constant jerk, so every command is a jerk-limited motion from the one before.
+  The head then runs ``d`` behind the stream: harmless where every joint is the node's
+  (five-axis), not where a CNC drives other axes alongside.
 * What is not a stream sample is left to the caller's rest-to-rest plan, so it behaves exactly as
   ``point``: a stream's first setpoint, a stationary stream (one that never moved since it began),
   and a *step* (a setpoint further than ``step_threshold_m`` from where the stream was going). A
@@ -92,6 +95,14 @@ NOISE_JERK_FRACTION = 0.03
 #: random walk (4 mrad a goal) the cap had reached 0.2 Hz and the head drifted 46 mm off the
 #: stream, to the stroke; at 1 Hz it stays within 12 mm of it, in every limit.
 MIN_LOOP_BANDWIDTH_HZ = 1.0
+#: With a delay ``d`` the stream is averaged over ``2 h`` around ``now - d``, ``h = d - L`` (at
+#: least this fraction of ``d``), ``L`` the upper envelope of how old the newest setpoint is at a
+#: cycle: so the window ends where the setpoints are known. halsampler delivers LinuxCNC's
+#: samples in 10 ms bursts: with ``h = d`` the window's newest 11 ms were extrapolated, and each
+#: burst moved the reference (rtcp tip 0.022 mm at d = 10 ms, against 0.0034 mm on exact times).
+MIN_SMOOTHING_FRACTION = 0.25
+#: The envelope ``L`` falls by this much per second of control where the setpoints come sooner.
+LATENCY_DECAY = 0.05
 #: With a delay, the averaged stream's jerk is followed up to this fraction of the jerk limit
 #: (the rest of the limit corrects the error that a steeper stream leaves).
 FEASIBLE_JERK_FRACTION = 0.8
@@ -1001,6 +1012,8 @@ class StreamTracker:
         self.active = False
         self.braking = False
         self._t_prev: float | None = None
+        #: upper envelope of the newest setpoint's age at a cycle (s): see MIN_SMOOTHING_FRACTION
+        self.latency_s = 0.0
         self._full_bandwidths = [2.0 * math.pi * self.settings.bandwidth_hz] * self.dofs
         self._bandwidths = self._full_bandwidths
         self.state: SliderState | None = None
@@ -1168,6 +1181,8 @@ class StreamTracker:
             if elapsed <= 1e-9:  # two cycles at one instant: the same command again
                 return s
         self._t_prev = now
+        age = now - self.reference.newest_t
+        self.latency_s = max(age, self.latency_s - LATENCY_DECAY * elapsed, 0.0)
         if self.braking:
             s = self._brake.step(elapsed)
             self.braking = self._brake.moving
@@ -1221,20 +1236,26 @@ class StreamTracker:
         ref = self.reference
         delay = self.settings.delay_s
         if delay > 0.0:
-            r0, rv0, ra0, _ = ref.evaluate_smoothed(t0, delay)
-            r1, rv1, ra1, _ = ref.evaluate_smoothed(t0 + dt, delay)
+            half = max(MIN_SMOOTHING_FRACTION * delay, delay - self.latency_s)
+            r0, rv0, ra0, _ = ref.evaluate_smoothed(t0, half)
+            r1, rv1, ra1, _ = ref.evaluate_smoothed(t0 + dt, half)
             # its jerk over the cycle (the change of its acceleration); where that is more than
             # the joint can do (a step faster than twice the delay ramps it), the part it can
-            # follow, and the rest is an error for the laws below to correct
+            # follow, and the rest is an error for the laws below to correct. The cycle's end
+            # is that constant jerk integrated from its start, always: the averaged stream's own
+            # end (a ramp with a corner inside the cycle) has a velocity no constant jerk from
+            # the start reaches, and the command made of it was a triple no jerk-limited motion
+            # joins (its velocities differenced 1.02-1.13 times the jerk limit over DDS, its
+            # accelerations within it); what the integration leaves is an error, corrected.
             jerk = [(b - a) / dt for a, b in zip(ra0, ra1)]
             for i, j_max in enumerate(self.limits.max_jerk):
                 cap = FEASIBLE_JERK_FRACTION * j_max
-                if abs(jerk[i]) > cap:
-                    j = math.copysign(cap, jerk[i])
-                    jerk[i] = j
-                    r1[i] = r0[i] + dt * (rv0[i] + dt * (0.5 * ra0[i] + dt * j / 6.0))
-                    rv1[i] = rv0[i] + dt * (ra0[i] + 0.5 * dt * j)
-                    ra1[i] = ra0[i] + dt * j
+                j = jerk[i]
+                if abs(j) > cap:
+                    j = jerk[i] = math.copysign(cap, j)
+                r1[i] = r0[i] + dt * (rv0[i] + dt * (0.5 * ra0[i] + dt * j / 6.0))
+                rv1[i] = rv0[i] + dt * (ra0[i] + 0.5 * dt * j)
+                ra1[i] = ra0[i] + dt * j
         else:
             r0, rv0, ra0 = ref.evaluate(t0)
             r1, rv1, ra1 = ref.evaluate(t0 + dt)

@@ -239,6 +239,26 @@ def test_with_a_delay_the_rtcp_tip_is_held_within_a_hundredth_of_a_millimetre():
     assert r.final_error_m <= 1e-12 and r.at_rest
 
 
+@pytest.mark.parametrize('name', ['cone', 'chamfer'])
+def test_setpoints_in_halsampler_bursts_with_a_delay_keep_every_limit(name):
+    """
+    As over DDS: the setpoints arrive in 10 ms bursts, 1 ms late; ``stream.delay_s`` 20 ms.
+
+    The jerk is judged as a drive differentiating the commanded velocities sees it, too: the
+    averaged stream's own end of each cycle had made commands whose velocities differenced to
+    1.02-1.13 times the jerk limit over DDS, while their accelerations kept it. The averaging
+    window ends where the setpoints are known (its half-width the delay less their age): with
+    the window's newest 11 ms extrapolated the chamfer's tip was 0.13 mm off.
+    """
+    r = replay.replay(name, delay_s=0.02, batch_s=0.01, latency_s=0.001)
+    assert held(r), r.use
+    assert r.counters['steps'] == 0 and r.counters['stream_ends'] == 0
+    assert r.final_error_m <= 1e-12 and r.at_rest
+    assert r.tilt_error.max() <= 1e-4, r.peak()
+    if name == 'chamfer':
+        assert r.tip_error.max() <= 1e-5, r.peak(r.tip_error)
+
+
 # ---------------------------------------------------------------------- a profile built here
 def profile():
     """
