@@ -47,13 +47,13 @@ commanded joints follow it.
   reference itself is not feasible) falls back to a plan in the joints' own frame, and one from
   which the head could not stop inside its bounds is replaced by the fastest stop.
 * ``stream.delay_s`` (``d``) makes the reference the stream averaged over ``2 h`` around ``now -
-  d``, ``h = d - L`` (``L`` how late the setpoints arrive, its upper envelope learnt at each
-  cycle): every setpoint of that window is known, so an acceleration step becomes a ramp that
-  starts ``h`` before it, which the head follows without the lag (with ``h >= da / (2 j)``) and
-  off the path by ``da h^2 / 6`` at most. Each cycle's end of the reference is its start
-  integrated at constant jerk, so every command is a jerk-limited motion from the one before.
-  The head then runs ``d`` behind the stream: harmless where every joint is the node's
-  (five-axis), not where a CNC drives other axes alongside.
+  d``, ``h = min(d - L, d / 2)`` (``L`` how late the setpoints arrive, its upper envelope learnt at
+  each cycle; a wider window only adds path error): every setpoint of that window is known, so an
+  acceleration step becomes a ramp that starts ``h`` before it, which the head follows without the
+  lag (with ``h >= da / (2 j)``) and off the path by ``da h^2 / 6`` at most. Each cycle's end of
+  the reference is its start integrated at constant jerk, so every command is a jerk-limited motion
+  from the one before. The head then runs ``d`` behind the stream: harmless where every joint is
+  the node's (five-axis), not where a CNC drives other axes alongside.
 * What is not a stream sample is left to the caller's rest-to-rest plan, so it behaves exactly as
   ``point``: a stream's first setpoint, a stationary stream (one that never moved since it began),
   and a *step* (a setpoint further than ``step_threshold_m`` from where the stream was going). A
@@ -96,11 +96,16 @@ NOISE_JERK_FRACTION = 0.03
 #: stream, to the stroke; at 1 Hz it stays within 12 mm of it, in every limit.
 MIN_LOOP_BANDWIDTH_HZ = 1.0
 #: With a delay ``d`` the stream is averaged over ``2 h`` around ``now - d``, ``h = d - L`` (at
-#: least this fraction of ``d``), ``L`` the upper envelope of how old the newest setpoint is at a
-#: cycle: so the window ends where the setpoints are known. halsampler delivers LinuxCNC's
-#: samples in 10 ms bursts: with ``h = d`` the window's newest 11 ms were extrapolated, and each
-#: burst moved the reference (rtcp tip 0.022 mm at d = 10 ms, against 0.0034 mm on exact times).
+#: least this fraction of ``d``, at most the next), ``L`` the upper envelope of how old the
+#: newest setpoint is at a cycle: so the window ends where the setpoints are known. halsampler
+#: delivers LinuxCNC's samples in 10 ms bursts: with ``h = d`` the window's newest 11 ms were
+#: extrapolated, and each burst moved the reference (chamfer tip 0.13 mm at d = 10 ms).
 MIN_SMOOTHING_FRACTION = 0.25
+#: and at most this fraction of ``d``: a wider window only takes the command further off the path
+#: (``da h^2 / 6``): on LinuxCNC's exact-time recordings ``h = d`` at d = 20 ms put the rtcp tip
+#: 0.0134 mm off, ``h = d / 2`` 0.0034 mm. A delay of twice the half-width the acceleration steps
+#: need (about 10 ms), plus the setpoints' latency, is the rule the README gives.
+MAX_SMOOTHING_FRACTION = 0.5
 #: The envelope ``L`` falls by this much per second of control where the setpoints come sooner.
 LATENCY_DECAY = 0.05
 #: With a delay, the averaged stream's jerk is followed up to this fraction of the jerk limit
@@ -1236,7 +1241,10 @@ class StreamTracker:
         ref = self.reference
         delay = self.settings.delay_s
         if delay > 0.0:
-            half = max(MIN_SMOOTHING_FRACTION * delay, delay - self.latency_s)
+            half = max(
+                MIN_SMOOTHING_FRACTION * delay,
+                min(MAX_SMOOTHING_FRACTION * delay, delay - self.latency_s),
+            )
             r0, rv0, ra0, _ = ref.evaluate_smoothed(t0, half)
             r1, rv1, ra1, _ = ref.evaluate_smoothed(t0 + dt, half)
             # its jerk over the cycle (the change of its acceleration); where that is more than

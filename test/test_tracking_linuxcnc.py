@@ -230,8 +230,8 @@ def test_the_cone_is_followed_within_1e4_rad(rate):
 
 
 def test_with_a_delay_the_rtcp_tip_is_held_within_a_hundredth_of_a_millimetre():
-    """Five-axis (head_xy: every joint is the node's), ``stream.delay_s`` 5 ms."""
-    r = replay.replay('rtcp', delay_s=0.005)
+    """Five-axis (head_xy: every joint is the node's), ``stream.delay_s`` 20 ms (README's rule)."""
+    r = replay.replay('rtcp', delay_s=0.02)
     assert held(r)
     assert r.tip_error.max() <= 1e-5, r.peak(r.tip_error)  # the old tracker: 0.24 mm
     assert r.tilt_error.max() <= 1e-4, r.peak()
@@ -315,7 +315,12 @@ def test_a_built_profile_of_every_transition_is_followed_within_twice_the_jerk_l
     for t, kind, measured, bound in ratios:
         assert measured <= 2.0 * bound, (t, kind, measured, bound)
     assert r.tilt_error.max() <= 2.5e-4, r.peak()
-    # the look-ahead a delay gives takes the lag below the causal one by far
-    delayed = replay.replay(rec, delay_s=0.005, span=(0.0, len(rec.values) * 1e-3))
-    assert held(delayed)
-    assert delayed.tilt_error.max() <= 1e-4 and delayed.tilt_error.max() < 0.2 * r.tilt_error.max()
+    # the look-ahead a delay gives takes the lag below the causal one: by far with a 10 ms delay
+    # (5 ms of averaging, what these steps need), less with the README's 20 ms (10 ms of
+    # averaging, whose path error grows with its square: the price of robustness to latency)
+    span = (0.0, len(rec.values) * 1e-3)
+    for delay, factor in ((0.01, 0.25), (0.02, 0.6)):
+        delayed = replay.replay(rec, delay_s=delay, span=span)
+        assert held(delayed)
+        assert delayed.tilt_error.max() <= 1e-4, (delay, delayed.peak())
+        assert delayed.tilt_error.max() < factor * r.tilt_error.max(), (delay, delayed.peak())
