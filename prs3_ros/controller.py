@@ -399,7 +399,7 @@ class ControllerBase:
         """Say why ``settings`` cannot apply where the joints are (now, at the move's end)."""
         return self.configuration_problem(*self._configuration_of(settings))
 
-    def apply_settings(self, settings: Settings) -> bool:
+    def apply_settings(self, settings: Settings, *, staged_part_changed: bool = True) -> bool:
         """
         Take a new configuration; return True when all of it applied at once.
 
@@ -407,9 +407,13 @@ class ControllerBase:
         geometry, the limits, the interpolation and the control period (``control_rate_hz``) are
         staged: they apply at the start of a cycle at rest with the joints inside the new bounds
         (ruckig would otherwise brake 'as fast as possible' to new limits); until then
-        :attr:`pending_reason` says what they wait for.
+        :attr:`pending_reason` says what they wait for. ``staged_part_changed=False`` (the caller
+        knows none of those changed: a change of ``tracking`` or ``stream.*`` alone) stages
+        nothing, unless an earlier change is still staged (then staged as ``settings`` has it).
         """
         self.set_tracking(settings.tracking, settings.stream)
+        if not staged_part_changed and self._pending is None:
+            return True
         self._pending = (self._configuration_of(settings), 1.0 / settings.control_rate_hz)
         return self._apply_pending()
 

@@ -430,7 +430,8 @@ class Prs3Node(Node):
         self._make_markers_publisher()
         self._stamps.tolerance_s = settings.stamp_tolerance_s
         ours = sorted(p.name for p in changed if p.name in PARAMETERS)
-        if self.controller.apply_settings(settings):
+        staged = any(waits_for_rest(name) for name in ours)
+        if self.controller.apply_settings(settings, staged_part_changed=staged):
             self._applied = self.controller.configurations_applied
             self._settings_applied()
             self.get_logger().info(f'parameters applied: {", ".join(ours)}')

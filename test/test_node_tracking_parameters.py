@@ -187,19 +187,31 @@ def test_a_wider_step_threshold_follows_a_jump_the_default_plans_to_rest(node):
     assert node.controller.tracker.steps == 1  # no new one: followed
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason='defect (controller.py, ControllerBase.apply_settings): a change of tracking or '
-    'stream.* alone, applied at once, also stages the unchanged geometry and limits, so the '
-    "head reports 'parameters staged: waiting for the head to come to rest' until it rests",
-)
 def test_a_stream_setting_alone_stages_nothing(node):
+    """
+    A change of stream.* alone mid-stream applies at once and stages nothing.
+
+    It used to stage the unchanged geometry and limits with it, so the head reported
+    'parameters staged: waiting for the head to come to rest' until it rested.
+    """
     stream(node, 0.3)
     assert node.controller.tracker.active
     assert set_params(node, stream__bandwidth_hz=20.0)[0].successful
     assert node.controller.tracker.settings.bandwidth_hz == 20.0
+    assert not node.controller.pending_configuration
     cycles(node)
     status = node.diagnostics_msg().status[0]
     values = {kv.key: kv.value for kv in status.values}
     assert 'pending_parameters' not in values, values['pending_parameters']
     assert not status.message.startswith('parameters staged'), status.message
+
+
+def test_a_stream_setting_while_a_limit_is_staged_keeps_the_limit_staged(node):
+    """A staged limit is not dropped by a later stream.* change: it still applies at rest."""
+    stream(node, 0.3)
+    assert set_params(node, limits__max_jerk_m_s3=[15.0, 15.0, 15.0])[0].successful
+    assert node.controller.pending_configuration
+    assert set_params(node, stream__bandwidth_hz=20.0)[0].successful
+    assert node.controller.pending_configuration
+    assert node.controller.tracker.settings.bandwidth_hz == 20.0
+    assert node.controller.limits.max_jerk != (15.0, 15.0, 15.0)
