@@ -450,3 +450,17 @@ def test_an_empty_ring_has_no_summary_and_clear_forgets():
     assert ring.summary() == {} and list(ring.values()) == []
     with pytest.raises(ValueError, match='size must be >= 1, got 0'):
         RingStats(0)
+
+
+def test_a_stream_on_another_clock_shows_its_offset_drift_and_corrections():
+    """The learned clock: offset to the microsecond, drift to a hundredth of a ppm, the count."""
+    values = head_status(
+        snapshot(stamps_corrected=7, stamp_fallbacks=2, stamp_clock=(-0.0123456, 37.5))
+    ).values
+    assert values['stamps_corrected'] == '7'
+    assert values['stamp_fallbacks'] == '2'
+    assert values['stamp_clock_offset_s'] == '-0.012346'  # offset and drift not swapped
+    assert values['stamp_clock_drift_ppm'] == '37.50'
+    plain = head_status(snapshot(stamps_corrected=0)).values
+    assert plain['stamps_corrected'] == '0'
+    assert 'stamp_clock_offset_s' not in plain and 'stamp_clock_drift_ppm' not in plain
