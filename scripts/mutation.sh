@@ -21,12 +21,14 @@ declare -A TESTS=(
   [status]="test/test_status.py test/test_node_values.py"
   [parameters]="test/test_config.py test/test_config_rules.py"
   [config]="test/test_config.py test/test_config_rules.py"
-  [conversions]="test/test_conversions.py test/test_conversions_edges.py test/test_markers.py"
+  [conversions]="test/test_conversions.py test/test_conversions_edges.py test/test_markers.py
+    test/test_goal_cdr.py"
+  [throttle]="test/test_throttle.py"
   [timing]="test/test_realtime.py"
 )
 modules=("$@")
 [ ${#modules[@]} -gt 0 ] || modules=(kinematics trajectory controller five_axis machine tracking
-  status parameters config conversions markers calibration)
+  status parameters config conversions markers calibration throttle)
 report="$PWD/mutation-report"
 mkdir -p "$report"
 for m in "${modules[@]}"; do

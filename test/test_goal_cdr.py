@@ -162,3 +162,18 @@ def test_the_node_refuses_undecodable_bytes_and_takes_the_next_goal(node):
     target = node.controller.mechanism.inverse_tuple(0.05, -0.02, node.controller.mechanism.home_z)
     assert node._last_out.state.position == pytest.approx(target, abs=1e-9)
     assert node.controller.goals_rejected == 1
+
+
+@pytest.mark.parametrize('kind', [b'\x00\x02', b'\x00\x03', b'\x00\x06', b'\x00\x07', b'\x01\x01'])
+def test_any_other_encapsulation_is_rclpys_to_read(kind):
+    """Not plain CDR: what rclpy reads we read the same, what it refuses we refuse."""
+    data = bytearray(serialize_message(message(1, 2, 'abc', (1.5, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0))))
+    data[:2] = kind
+    data = bytes(data)
+    try:
+        reference = fields(deserialize_message(data, PoseStamped))
+    except Exception:  # noqa: B902 - rclpy's own error types
+        with pytest.raises(conv.InvalidMessage, match='undecodable goal message'):
+            conv.pose_stamped_from_cdr(data)
+    else:
+        assert fields(conv.pose_stamped_from_cdr(data)) == reference

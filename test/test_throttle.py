@@ -37,6 +37,14 @@ def test_one_line_per_kind_per_interval_and_the_held_ones_counted():
     assert t.suffix('b', 11.49) is None and t.suffix('b', 11.5) == ' (1 more since)'
 
 
+def test_a_second_line_at_the_same_instant_is_held_and_the_default_is_one_second():
+    t = LogThrottle()
+    assert t.interval_s == 1.0
+    assert t.due('a', 5.0) == 0
+    assert t.due('a', 5.0) is None  # no time passed: within the interval
+    assert t.due('a', 5.999) is None and t.due('a', 6.0) == 2
+
+
 def test_a_clock_that_went_back_makes_the_line_due():
     t = LogThrottle(1.0)
     assert t.due('a', 100.0) == 0
