@@ -525,18 +525,7 @@ class StreamReference:
             count += 1
         self._fit_n = count
         self._s = [s0, s1, s2, s3, s4, s5]
-        # the normal equations of d = a + b u + c u^2 / 2, inverted (symmetric: six values)
-        n02, n12, n22 = 0.5 * s2, 0.5 * s3, 0.25 * s4
-        ca, cb, cc = s2 * n22 - n12 * n12, n02 * n12 - s1 * n22, s1 * n12 - n02 * s2
-        det = s0 * ca + s1 * cb + n02 * cc
-        if det == 0.0:
-            raise ZeroDivisionError('degenerate setpoint times')
-        f = 1.0 / det
-        i00, i01, i02 = ca * f, cb * f, cc * f
-        i11 = (s0 * n22 - n02 * n02) * f
-        i12 = (s1 * n02 - s0 * n12) * f
-        i22 = (s0 * s2 - s1 * s1) * f
-        self._inv = (i00, i01, i02, i11, i12, i22)
+        self._inv = i00, i01, i02, i11, i12, i22 = _normal_inverse(s0, s1, s2, s3, s4)
         sh = u  # the fit's origin to the newest setpoint
         hsh = 0.5 * sh
         v00 = i00 + sh * (2.0 * i01 + sh * (i11 + i02 + sh * (i12 + 0.25 * sh * i22)))
@@ -791,18 +780,7 @@ class StreamReference:
         if self._origin_t < times[n_all - count]:  # the origin left the window: re-centre
             self._rebuild()
         s0, s1, s2, s3, s4, s5 = self._s
-        # the normal equations of d = a + b u + c u^2 / 2, inverted (symmetric: six values)
-        n02, n12, n22 = 0.5 * s2, 0.5 * s3, 0.25 * s4
-        ca, cb, cc = s2 * n22 - n12 * n12, n02 * n12 - s1 * n22, s1 * n12 - n02 * s2
-        det = s0 * ca + s1 * cb + n02 * cc
-        if det == 0.0:
-            raise ZeroDivisionError('degenerate setpoint times')
-        f = 1.0 / det
-        i00, i01, i02 = ca * f, cb * f, cc * f
-        i11 = (s0 * n22 - n02 * n02) * f
-        i12 = (s1 * n02 - s0 * n12) * f
-        i22 = (s0 * s2 - s1 * s1) * f
-        self._inv = (i00, i01, i02, i11, i12, i22)
+        self._inv = i00, i01, i02, i11, i12, i22 = _normal_inverse(s0, s1, s2, s3, s4)
         sh = t - self._origin_t  # the fit's origin to the newest setpoint
         hsh = 0.5 * sh
         raw = []
@@ -940,6 +918,29 @@ class StreamReference:
         acc = [(e[1] - s[1]) * k for s, e in zip(*ends)]
         jerk = [(e[2] - s[2]) * k for s, e in zip(*ends)]
         return pos, vel, acc, jerk
+
+
+def _normal_inverse(s0: float, s1: float, s2: float, s3: float, s4: float) -> tuple:
+    """
+    Return the inverse of the normal equations of ``d = a + b u + c u^2 / 2`` (six values).
+
+    ``s0 .. s4``: the sums of ``u^0 .. u^4`` over the fitted setpoints; the matrix is symmetric,
+    so ``(i00, i01, i02, i11, i12, i22)``. ZeroDivisionError for degenerate setpoint times.
+    """
+    n02, n12, n22 = 0.5 * s2, 0.5 * s3, 0.25 * s4
+    ca, cb, cc = s2 * n22 - n12 * n12, n02 * n12 - s1 * n22, s1 * n12 - n02 * s2
+    det = s0 * ca + s1 * cb + n02 * cc
+    if det == 0.0:
+        raise ZeroDivisionError('degenerate setpoint times')
+    f = 1.0 / det
+    return (
+        ca * f,
+        cb * f,
+        cc * f,
+        (s0 * n22 - n02 * n02) * f,
+        (s1 * n02 - s0 * n12) * f,
+        (s0 * s2 - s1 * s1) * f,
+    )
 
 
 def _antiderivative(c0: float, c1: float, c2: float, j: float, u: float) -> float:

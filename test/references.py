@@ -19,6 +19,7 @@ Rotations from scipy, distances and derivatives computed from the numbers the co
 """
 
 import numpy as np
+from ruckig import InputParameter, Result, Ruckig, Trajectory
 from scipy.spatial.transform import Rotation
 
 
@@ -44,3 +45,20 @@ def central_velocity(positions, dt):
 def cycle_jerk(accelerations, dt):
     """Return the mean jerk over each cycle, from the commanded accelerations (N-1, n)."""
     return np.diff(np.asarray(accelerations, float), axis=0) / dt
+
+
+def ruckig_plan(state, target, limits) -> Trajectory:
+    """Return the rest-to-rest plan ruckig itself makes from a state, called directly."""
+    n = len(target)
+    otg, inp, traj = Ruckig(n), InputParameter(n), Trajectory(n)
+    inp.current_position = list(state.position)
+    inp.current_velocity = list(state.velocity)
+    inp.current_acceleration = list(state.acceleration)
+    inp.target_position = list(target)
+    inp.target_velocity = [0.0] * n
+    inp.target_acceleration = [0.0] * n
+    inp.max_velocity = list(limits.max_velocity)
+    inp.max_acceleration = list(limits.max_acceleration)
+    inp.max_jerk = list(limits.max_jerk)
+    assert otg.calculate(inp, traj) == Result.Working
+    return traj

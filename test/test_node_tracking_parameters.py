@@ -29,7 +29,7 @@ from prs3_ros.conversions import pose_goal_msg
 from prs3_ros.datatypes import StreamSettings
 import pytest
 from rclpy.parameter import Parameter
-from ruckig import InputParameter, Result, Ruckig, Trajectory
+from references import ruckig_plan
 
 DT = 0.002
 
@@ -72,22 +72,6 @@ def stream(node, seconds, *, start_ns=None, every=5, tilt=circle, skip=()):
 def set_params(node, **values):
     params = [Parameter(k.replace('__', '.'), value=v) for k, v in values.items()]
     return node.set_parameters(params)
-
-
-def ruckig_plan(state, target, limits) -> Trajectory:
-    n = len(target)
-    otg, inp, traj = Ruckig(n), InputParameter(n), Trajectory(n)
-    inp.current_position = list(state.position)
-    inp.current_velocity = list(state.velocity)
-    inp.current_acceleration = list(state.acceleration)
-    inp.target_position = list(target)
-    inp.target_velocity = [0.0] * n
-    inp.target_acceleration = [0.0] * n
-    inp.max_velocity = list(limits.max_velocity)
-    inp.max_acceleration = list(limits.max_acceleration)
-    inp.max_jerk = list(limits.max_jerk)
-    assert otg.calculate(inp, traj) == Result.Working
-    return traj
 
 
 def test_every_stream_setting_reaches_the_tracker_at_once_even_mid_stream(node):

@@ -33,8 +33,8 @@ from prs3_ros.kinematics import pm1
 from prs3_ros.machine import Machine
 from prs3_ros.tracking import StreamTracker
 import pytest
+from references import ruckig_plan
 from ros_probe import REPO
-from ruckig import InputParameter, Result, Ruckig, Trajectory
 
 HEAD = build_settings(load_parameters(REPO / 'config' / 'pm1.yaml'))
 MECH, LIMITS = HEAD.mechanism, HEAD.limits
@@ -47,23 +47,6 @@ JOINT = MotionLimits(
 TOOL = MotionLimits(
     (0.1, 0.1, 0.05, 0.5, 0.5), (1.0, 1.0, 0.5, 5.0, 5.0), (20.0,) * 3 + (100.0,) * 2
 )
-
-
-def ruckig_plan(state, target, limits) -> Trajectory:
-    """Return the rest-to-rest plan ruckig itself makes from a state, called directly."""
-    n = len(target)
-    otg, inp, traj = Ruckig(n), InputParameter(n), Trajectory(n)
-    inp.current_position = list(state.position)
-    inp.current_velocity = list(state.velocity)
-    inp.current_acceleration = list(state.acceleration)
-    inp.target_position = list(target)
-    inp.target_velocity = [0.0] * n
-    inp.target_acceleration = [0.0] * n
-    inp.max_velocity = list(limits.max_velocity)
-    inp.max_acceleration = list(limits.max_acceleration)
-    inp.max_jerk = list(limits.max_jerk)
-    assert otg.calculate(inp, traj) == Result.Working
-    return traj
 
 
 def assert_within_limits(states, limits, bounds):
