@@ -167,13 +167,13 @@ def test_the_node_refuses_undecodable_bytes_and_takes_the_next_goal(node):
 @pytest.mark.parametrize('kind', [b'\x00\x02', b'\x00\x03', b'\x00\x06', b'\x00\x07', b'\x01\x01'])
 def test_any_other_encapsulation_is_rclpys_to_read(kind):
     """Not plain CDR: what rclpy reads we read the same, what it refuses we refuse."""
-    data = bytearray(serialize_message(message(1, 2, 'abc', (1.5, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0))))
-    data[:2] = kind
-    data = bytes(data)
-    try:
-        reference = fields(deserialize_message(data, PoseStamped))
-    except Exception:  # noqa: B902 - rclpy's own error types
-        with pytest.raises(conv.InvalidMessage, match='undecodable goal message'):
-            conv.pose_stamped_from_cdr(data)
-    else:
-        assert fields(conv.pose_stamped_from_cdr(data)) == reference
+    little = serialize_message(message(1, 2, 'abc', (1.5, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)))
+    for body in (little, big_endian(little)):  # either byte order under the unknown kind
+        data = bytes(kind) + body[2:]
+        try:
+            reference = fields(deserialize_message(data, PoseStamped))
+        except Exception:  # noqa: B902 - rclpy's own error types
+            with pytest.raises(conv.InvalidMessage, match='undecodable goal message'):
+                conv.pose_stamped_from_cdr(data)
+        else:
+            assert fields(conv.pose_stamped_from_cdr(data)) == reference
