@@ -33,7 +33,7 @@ coordinates and need ``config:=.../pm1_xy.yaml``: the mode is the config's, neve
 program), namespace (default none: the topics are /pose_goal, /platform_pose, ...), tracking
 (stream | point, default the config's), control_rate_hz (default the config's), stream_delay_s
 (the node's stream.delay_s, default the config's; the summary then judges each pose against the
-setpoint that much earlier: in head_xy, where the node drives every joint, 0.01 lets the head
+setpoint that much earlier: in head_xy, where the node drives every joint, 0.02 lets the head
 see each acceleration step coming), compensate
 (true: X/Y external offsets from parasitic_offset, head mode), record (a .npz the bridge writes
 the samples, poses and summary to).
@@ -121,6 +121,8 @@ def _setup(context):
             delay = float(arg('stream_delay_s'))
         except ValueError:
             raise LaunchRefused(f'stream_delay_s:={arg("stream_delay_s")}: not a number') from None
+        if not 0.0 <= delay <= 0.5:  # the parameter's range (nan too)
+            raise LaunchRefused(f'stream_delay_s:={arg("stream_delay_s")}: expected 0 to 0.5 s')
         overrides['stream.delay_s'] = delay
     if arg('control_rate_hz'):
         try:
@@ -149,8 +151,12 @@ def _setup(context):
     bridge_args = ['--config', config, '--program', program]
     if compensate:
         bridge_args.append('--compensate')
-    if delay is not None:  # the summary judges each pose against the setpoint that much earlier
-        bridge_args += ['--delay-s', str(delay)]
+    tracking = overrides.get('tracking', params.get('tracking', 'stream'))
+    if delay is None:
+        delay = float(params.get('stream.delay_s', 0.0))
+    # the summary judges each pose against the setpoint that much earlier; only the stream
+    # tracker follows late
+    bridge_args += ['--delay-s', str(delay if tracking == 'stream' else 0.0)]
     if arg('record'):
         bridge_args += ['--record', os.path.abspath(os.path.expanduser(arg('record')))]
     bridge = Node(
@@ -184,7 +190,7 @@ def generate_launch_description():
         (
             'stream_delay_s',
             '',
-            "the node's stream.delay_s (default: the config's): 0.01 holds an RTCP tip to a few "
+            "the node's stream.delay_s (default: the config's): 0.02 holds an RTCP tip to a few "
             'um in head_xy',
         ),
         ('compensate', 'false', 'head mode: X/Y external offsets from parasitic_offset'),

@@ -127,8 +127,9 @@ def pose_stamped_from_cdr(data: bytes, out: PoseStamped | None = None) -> PoseSt
     stamp, the frame as UTF-8 with its terminating NUL, the seven doubles at the next multiple of
     8 from the start of the data after the 4-byte encapsulation): the same values as
     ``rclpy.serialization.deserialize_message``, in about a tenth of its 25 us. Any other
-    encoding is left to that function. Raises :class:`InvalidMessage` (limit ``'encoding'``)
-    for data that is no PoseStamped.
+    encoding (and a frame with a NUL inside) is left to that function, whose message is then
+    returned (``out`` untouched). Raises :class:`InvalidMessage` (limit ``'encoding'``) for
+    data that is no PoseStamped.
     """
     data = bytes(data)
     kind = data[:2]
@@ -138,7 +139,9 @@ def pose_stamped_from_cdr(data: bytes, out: PoseStamped | None = None) -> PoseSt
             sec, nanosec, size = stamp(data, 4)
             end = 16 + size  # the frame's bytes with their NUL
             start = 4 + ((end - 4 + 7) & ~7)
-            if size >= 1 and len(data) >= start + 56 and data[end - 1] == 0:
+            # a NUL inside the frame: rclpy reads the frame as a C string (up to the first NUL):
+            # left to it
+            if size >= 1 and len(data) >= start + 56 and data.find(0, 16, end) == end - 1:
                 frame = data[16:end - 1].decode('utf-8')
                 px, py, pz, qx, qy, qz, qw = pose(data, start)
                 msg = PoseStamped() if out is None else out

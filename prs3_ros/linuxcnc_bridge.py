@@ -178,45 +178,53 @@ def tracking_errors(
     tip (X/Y without the external offsets, the programmed tilt and height, no parasitic motion),
     and ``xy_residual_*``: the parasitic x, y the external offsets left uncorrected.
     ``delay_s``: the node's ``stream.delay_s``, by which it follows the stream late on purpose:
-    a pose is compared with the setpoint that much before its stamp.
+    the tilt (and in head_xy the tip, every joint being the node's) is compared with the
+    setpoint that much before the pose's stamp; in head mode the tip is not (LinuxCNC moves X/Y
+    on time: the head's lag is a tip error there).
     """
     import numpy as np
 
     out = {'poses_compared': 0}
     s_ns = np.asarray(samples['stamp_ns'], dtype=np.int64)
-    p_ns = np.asarray(poses['stamp_ns'], dtype=np.int64) - round(delay_s * 1e9)
+    shift = round(delay_s * 1e9)
+    p_ns = np.asarray(poses['stamp_ns'], dtype=np.int64)
     if len(s_ns) < 2 or len(p_ns) == 0:
         return out
     order = np.argsort(s_ns, kind='stable')
     s_ns = s_ns[order]
-    keep = (p_ns >= s_ns[0]) & (p_ns <= s_ns[-1])
+    keep = (p_ns - shift >= s_ns[0]) & (p_ns <= s_ns[-1])
     if not keep.any():
         return out
     t0 = s_ns[0]
     ts = (s_ns - t0) * 1e-9
     tp = (p_ns[keep] - t0) * 1e-9
+    th = tp - shift * 1e-9  # where the head's setpoint is followed
 
-    def ref(name):
-        return np.interp(tp, ts, np.asarray(samples[name], dtype=float)[order])
+    def ref(name, at=None):
+        at = tp if at is None else at
+        return np.interp(at, ts, np.asarray(samples[name], dtype=float)[order])
 
     ax, ay, az = (np.asarray(poses[k], dtype=float)[keep] for k in ('ax', 'ay', 'az'))
     norm = np.sqrt(ax * ax + ay * ay + az * az)
     ax, ay, az = ax / norm, ay / norm, az / norm
     psi = np.arctan2(-ay, np.hypot(ax, az))
     theta = np.arctan2(ax, az)
-    psi_ref, theta_ref = ref('psi'), ref('theta')
+    psi_ref, theta_ref = ref('psi', th), ref('theta', th)
     tilt = np.hypot(psi - psi_ref, theta - theta_ref)
     position = [np.asarray(poses[k], dtype=float)[keep] for k in ('x', 'y', 'z')]
     if head_xy:
         tip = np.stack(position, axis=1)
-        tip_ref = np.stack([ref('tip_x'), ref('tip_y'), ref('tip_z')], axis=1)
+        tip_ref = np.stack([ref('tip_x', th), ref('tip_y', th), ref('tip_z', th)], axis=1)
     else:
+        # the tip at each stamp against the programmed tip at that stamp, the delay included:
+        # LinuxCNC moves X/Y on time, so a head that follows late puts the tip off by it
         length = float(tool_length_m)
+        psi_tip, theta_tip = ref('psi'), ref('theta')
         axis_ref = np.stack(
             [
-                np.sin(theta_ref) * np.cos(psi_ref),
-                -np.sin(psi_ref),
-                np.cos(theta_ref) * np.cos(psi_ref),
+                np.sin(theta_tip) * np.cos(psi_tip),
+                -np.sin(psi_tip),
+                np.cos(theta_tip) * np.cos(psi_tip),
             ],
             axis=1,
         )
@@ -1293,8 +1301,8 @@ def check_args(args: argparse.Namespace, parser: argparse.ArgumentParser) -> tup
                 '--compensate needs --program (the feeder runs beside the LinuxCNC it starts)',
                 parameter='--compensate',
             )
-    if args.delay_s is None:
-        args.delay_s = settings.stream.delay_s
+    if args.delay_s is None:  # only the stream tracker follows late
+        args.delay_s = settings.stream.delay_s if settings.tracking == 'stream' else 0.0
     elif not 0.0 <= args.delay_s <= 0.5:
         parser.error("--delay-s must be in [0, 0.5] s (the node's stream.delay_s range)")
     if not 0 <= args.realtime_priority <= 99:

@@ -1020,6 +1020,7 @@ class StreamTracker:
         self._t_prev: float | None = None
         #: upper envelope of the newest setpoint's age at a cycle (s): see MIN_SMOOTHING_FRACTION
         self.latency_s = 0.0
+        self._latency_seen_t: float | None = None
         self._full_bandwidths = [2.0 * math.pi * self.settings.bandwidth_hz] * self.dofs
         self._bandwidths = self._full_bandwidths
         self.state: SliderState | None = None
@@ -1162,6 +1163,8 @@ class StreamTracker:
         self.active = True
         self.braking = False
         self._t_prev = t
+        self.latency_s = 0.0  # learnt afresh for each stream
+        self._latency_seen_t = None
 
     # ------------------------------------------------------------------ the cycle
     def step(self, now: float) -> SliderState | None:
@@ -1187,7 +1190,11 @@ class StreamTracker:
             if elapsed <= 1e-9:  # two cycles at one instant: the same command again
                 return s
         self._t_prev = now
-        age = now - self.reference.newest_t
+        # how late setpoints arrive: the newest one's age at the first cycle after it came (a
+        # hole in the stream is no latency: it only lets the envelope fall)
+        newest_t = self.reference.newest_t
+        age = now - newest_t if newest_t != self._latency_seen_t else 0.0
+        self._latency_seen_t = newest_t
         self.latency_s = max(age, self.latency_s - LATENCY_DECAY * elapsed, 0.0)
         if self.braking:
             s = self._brake.step(elapsed)

@@ -41,15 +41,29 @@ NODE = '/prs3_kinematics'
 
 
 def run_ros2(domain, args, timeout):
-    """Run ``ros2 args`` once on the test's domain, from the repository; return the process."""
-    return subprocess.run(
-        [ROS2, *args],
-        env=ros_env(domain),
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-    )
+    """
+    Run ``ros2 args`` once on the test's domain, from the repository; return the process.
+
+    A ``ros2 lifecycle set`` that printed its answer and then did not exit (seen once under
+    ``scripts/stress.sh``: 'Transitioning successful', then 60 s of a CLI that would not end) has
+    done its job: its answer is returned, exit code 0; the tests judge the node's state after it
+    with ``lifecycle get``. Any other command that does not end is a failure.
+    """
+    try:
+        text = subprocess.run(
+            [ROS2, *args],
+            env=ros_env(domain),
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+        )
+    except subprocess.TimeoutExpired as exc:
+        out = exc.output.decode() if isinstance(exc.output, bytes) else (exc.output or '')
+        if args[:2] == ('lifecycle', 'set') and 'Transitioning successful' in out:
+            return subprocess.CompletedProcess(exc.cmd, 0, out, '')
+        raise
+    return text
 
 
 def ros2(domain, *args, timeout=60.0, check=True, within_s=60.0):

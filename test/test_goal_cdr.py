@@ -177,3 +177,14 @@ def test_any_other_encapsulation_is_rclpys_to_read(kind):
                 conv.pose_stamped_from_cdr(data)
         else:
             assert fields(conv.pose_stamped_from_cdr(data)) == reference
+
+
+@pytest.mark.parametrize('frame', [b'base\x00junk', b'\x00base', b'a\x00'])
+def test_a_nul_inside_the_frame_is_read_as_rclpy_reads_it(frame):
+    """Read a frame as rclpy does: a C string, up to its first NUL (by leaving it to rclpy)."""
+    data = bytearray(serialize_message(message(1, 2, 'x' * len(frame), (0.5,) * 7)))
+    data[16:16 + len(frame)] = frame
+    data = bytes(data)
+    reference = fields(deserialize_message(data, PoseStamped))
+    assert fields(conv.pose_stamped_from_cdr(data)) == reference
+    assert '\x00' not in reference[2]

@@ -435,6 +435,36 @@ def test_with_a_delay_each_pose_is_judged_against_the_setpoint_that_much_earlier
     assert 'stream.delay_s' not in summary_line('x.ngc', counts, judged, head_xy=True)
 
 
+def test_in_head_mode_a_delay_is_intended_for_the_tilt_and_a_tip_error_all_the_same():
+    """A head 10 ms late tilts as intended and puts the tip off: LinuxCNC moves X/Y on time."""
+    stamps = np.arange(0, 2_000_000_001, 1_000_000, dtype=np.int64) + 3_000_000_000
+    t = (stamps - stamps[0]) * 1e-9
+    samples = {
+        'stamp_ns': stamps,
+        'psi': 0.1 * t,
+        'theta': 0.0 * t,
+        'z': 0.3 + 0.0 * t,
+        'X': 0.05 * t,
+        'Y': 0.0 * t,
+    }
+    p_ns = stamps[100:-100] + 500_000
+    late = (p_ns - stamps[0]) * 1e-9 - 0.010
+    psi = 0.1 * late
+    poses = {
+        'stamp_ns': p_ns,
+        'x': np.zeros(len(p_ns)),
+        'y': np.zeros(len(p_ns)),
+        'z': np.full(len(p_ns), 0.3),
+        'ax': np.zeros(len(p_ns)),
+        'ay': -np.sin(psi),
+        'az': np.cos(psi),
+    }
+    out = tracking_errors(samples, poses, head_xy=False, tool_length_m=0.12, delay_s=0.010)
+    assert out['tilt_max_rad'] < 1e-12  # the intended lag
+    # the tool tip: 10 ms of 0.1 rad/s at 120 mm, against the programmed tip at the same stamp
+    assert out['tip_max_m'] == pytest.approx(0.12 * 0.1 * 0.010, rel=1e-3)
+
+
 def test_bad_arguments_are_one_line_and_exit_code_2(tmp_path):
     def bridge(*args):
         return subprocess.run(

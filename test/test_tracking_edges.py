@@ -27,7 +27,7 @@ import math
 import numpy as np
 from prs3_ros.config import build_settings, load_parameters
 from prs3_ros.controller import SpindleHeadController
-from prs3_ros.datatypes import MotionLimits, SliderState
+from prs3_ros.datatypes import MotionLimits, SliderState, StreamSettings
 from prs3_ros.five_axis import FiveAxisController
 from prs3_ros.kinematics import pm1
 from prs3_ros.machine import Machine
@@ -320,3 +320,44 @@ def test_a_state_no_command_can_keep_in_limits_brakes_and_says_which_joint_and_l
     assert tracker.braking
     # the brake is ruckig's fastest stop: it takes the acceleration down at the jerk limit
     assert out.acceleration[0] == pytest.approx(1.0 - 20.0 * 0.002)
+
+
+def test_the_arrival_latency_is_learnt_from_arrivals_and_afresh_for_each_stream():
+    """
+    A hole in the stream is no latency, and a new stream does not inherit the last one's.
+
+    The latency decides how much of ``stream.delay_s`` the averaging may use: learnt from how
+    long past the newest setpoint a hole lasted, it kept the window at its narrowest for
+    seconds after every hole and every stream's end.
+    """
+    lim = MotionLimits((0.2,) * 3, (2.0,) * 3, (50.0,) * 3)
+    tracker = StreamTracker(
+        lim,
+        [(0.0, 1.0)] * 3,
+        cycle_time_s=0.002,
+        settings=StreamSettings(delay_s=0.02),
+        names=('leg 1', 'leg 2', 'leg 3'),
+    )
+    state = SliderState((0.5,) * 3, (0.0,) * 3, (0.0,) * 3)
+    t, now = 0.0, 0.0
+
+    def run(until, hole=()):
+        nonlocal t, now, state
+        while now < until:
+            now = round(now + 0.002, 9)
+            if not (hole and hole[0] <= now < hole[1]):
+                t = round(now - 0.0015, 9)  # a setpoint a cycle, arriving 1.5 ms late
+                if tracker.offer(t, (0.5 + 0.01 * math.sin(t),) * 3) and not tracker.active:
+                    tracker.engage(state, now)
+            if tracker.active:
+                out = tracker.step(now)
+                if out is not None:
+                    state = out
+        return tracker.latency_s
+
+    assert 0.0014 <= run(0.5) <= 0.0016 and tracker.active  # tracked, setpoints 1.5 ms late
+    assert run(1.0, hole=(0.6, 0.68)) <= 0.0021  # bridged: 80 ms without a setpoint
+    assert tracker.active and tracker.stream_ends == 0
+    tracker.latency_s = 0.09  # as a stream that ended by timeout left it
+    tracker.engage(state, now)
+    assert tracker.latency_s == 0.0
