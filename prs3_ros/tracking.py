@@ -1211,7 +1211,7 @@ class StreamTracker:
             if candidate is None:
                 break
         cause = 'limits' if candidate is None else None
-        if cause is None and not self._stoppable(candidate):
+        if cause is None and not self.stoppable(candidate):
             cause = 'stroke'
         if cause is not None:
             self.brakes += 1
@@ -1402,11 +1402,7 @@ class StreamTracker:
         return SliderState(tuple(pos), tuple(vel), tuple(acc))
 
     def stoppable(self, s: SliderState) -> bool:
-        """Tell whether the fastest stop from ``s`` stays inside the bounds."""
-        return self._stoppable(s)
-
-    def _stoppable(self, s: SliderState) -> bool:
-        """Tell whether the fastest stop from ``s`` stays inside the bounds."""
+        """Tell whether the fastest stop from ``s`` stays inside the bounds (why not: ``_why``)."""
         lim = self.limits
         near = False
         for i, (lo, hi) in enumerate(self.bounds):
