@@ -3,6 +3,7 @@
 # in-process tests named for it, in a copy of the tree (the working tree stays untouched).
 #   bash scripts/mutation.sh                  # every module named below (kinematics ... calibration)
 #   bash scripts/mutation.sh machine kinematics   # some modules
+#   MUTMUT_MAX_CHILDREN=1 bash scripts/mutation.sh tracking   # on one core, the other kept free
 # Prints per module the mutants killed, the survivors scripts/mutation_equivalent.txt explains (as
 # equivalent, speed only or inside the margin, each with its reason) and the rest, and writes every
 # survivor's diff to mutation-report/<module>.txt (the unexplained ones marked "survived").
@@ -15,7 +16,7 @@ declare -A TESTS=(
   [controller]="test/test_controller.py test/test_controller_states.py test/test_five_axis_states.py"
   [five_axis]="test/test_five_axis.py test/test_five_axis_states.py"
   [machine]="test/test_tcp.py test/test_five_axis.py"
-  [tracking]="test/test_tracking.py"
+  [tracking]="test/test_tracking.py test/test_tracking_edges.py"
   [calibration]="test/test_calibration_units.py"
   [markers]="test/test_markers.py test/test_markers_edges.py test/test_conversions_edges.py"
   [status]="test/test_status.py test/test_node_values.py"
@@ -46,7 +47,7 @@ for m in "${modules[@]}"; do
     printf 'also_copy=\n    config/\n'
   } >> "$tree/setup.cfg"
   start=$(date +%s)
-  (cd "$tree" && mutmut run > "$report/$m.log" 2>&1; mutmut export-cicd-stats > /dev/null 2>&1;
+  (cd "$tree" && mutmut run ${MUTMUT_MAX_CHILDREN:+--max-children "$MUTMUT_MAX_CHILDREN"} > "$report/$m.log" 2>&1; mutmut export-cicd-stats > /dev/null 2>&1;
    mutmut results --all true > "$report/$m.results" 2>/dev/null;
    python "$here/mutation_report.py" "$m" "$here/mutation_equivalent.txt" \
      mutants/mutmut-cicd-stats.json "$report/$m.results" "$report/$m.txt" \
