@@ -20,6 +20,8 @@ should the teardown then hang (a DDS or executor hang), the watchdog ends the pr
 library only: the entry points install it before anything heavy is imported.
 """
 
+import ctypes
+import ctypes.util
 import faulthandler
 import os
 import signal
@@ -28,11 +30,70 @@ import threading
 import time
 
 STOP = threading.Event()
+#: Set once the watchdog has armed its timers after the first signal.
+WATCHDOG_ARMED = threading.Event()
 _installed = False
 
 #: Seconds a process may take to finish after SIGINT/SIGTERM before the watchdog ends it
 #: (launch escalates to SIGTERM after 5 s and to SIGKILL 10 s later).
 SHUTDOWN_GRACE_S = 4.0
+
+
+class _SigEvent(ctypes.Structure):
+    """glibc's ``struct sigevent`` (64 bytes), as ``SIGEV_THREAD`` uses it."""
+
+    _fields_ = [
+        ('sigev_value', ctypes.c_void_p),
+        ('sigev_signo', ctypes.c_int),
+        ('sigev_notify', ctypes.c_int),
+        ('sigev_notify_function', ctypes.c_void_p),
+        ('sigev_notify_attributes', ctypes.c_void_p),
+        ('_pad', ctypes.c_byte * 32),
+    ]
+
+
+class _TimeSpec(ctypes.Structure):
+    _fields_ = [('tv_sec', ctypes.c_long), ('tv_nsec', ctypes.c_long)]
+
+
+class _ITimerSpec(ctypes.Structure):
+    _fields_ = [('it_interval', _TimeSpec), ('it_value', _TimeSpec)]
+
+
+_SIGEV_THREAD = 2
+_CLOCK_MONOTONIC = 1
+
+
+def _exit_0_timer(seconds: float) -> bool:
+    """
+    Arm a C-level timer that calls ``_exit(0)`` in ``seconds``; return whether it is armed.
+
+    A teardown can stall in C code that holds the GIL (rclpy's ``destroy_node`` waiting in DDS,
+    seen under full CPU load), and then no Python thread runs: not the watchdog below, not a
+    signal handler. A POSIX timer with ``SIGEV_THREAD`` runs its function on a thread of its own
+    that never touches Python; the function is libc's ``_exit``, whose argument is the timer's
+    value, 0. Linux (glibc) only: elsewhere, or should anything here fail, False.
+    """
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library('c') or 'libc.so.6', use_errno=True)
+        create = getattr(libc, 'timer_create', None)
+        if create is None:  # glibc before 2.34 keeps the timers in librt
+            create = ctypes.CDLL(ctypes.util.find_library('rt') or 'librt.so.1').timer_create
+            settime = ctypes.CDLL(ctypes.util.find_library('rt') or 'librt.so.1').timer_settime
+        else:
+            settime = libc.timer_settime
+        event = _SigEvent()
+        event.sigev_value = None  # sival_int 0: _exit(0)
+        event.sigev_notify = _SIGEV_THREAD
+        event.sigev_notify_function = ctypes.cast(libc._exit, ctypes.c_void_p).value
+        timer = ctypes.c_void_p()
+        if create(_CLOCK_MONOTONIC, ctypes.byref(event), ctypes.byref(timer)) != 0:
+            return False
+        whole = int(seconds)
+        spec = _ITimerSpec(it_value=_TimeSpec(whole, int((seconds - whole) * 1e9)))
+        return settime(timer, 0, ctypes.byref(spec), None) == 0
+    except (OSError, AttributeError, TypeError, ValueError):
+        return False
 
 
 def _watch_shutdown(fd: int, grace_s: float) -> None:
@@ -42,11 +103,17 @@ def _watch_shutdown(fd: int, grace_s: float) -> None:
     The byte on ``fd`` comes from the C-level signal handler (``signal.set_wakeup_fd``), so the
     watch starts even when the main thread is stuck in C code and cannot run Python handlers. A
     stuck teardown (a DDS or executor hang) then ends with every thread's traceback on stderr
-    and exit code 0, rather than a SIGKILL; faulthandler's own C-level timer follows a second
-    later (exit 1) should the interpreter itself be stuck.
+    and exit code 0, rather than a SIGKILL. Should the interpreter itself be stuck (C code
+    holding the GIL), C-level timers take over: faulthandler dumps the tracebacks half a second
+    later and :func:`_exit_0_timer` ends the process a second later, exit code 0 still (where
+    that timer cannot be armed, faulthandler ends it, exit code 1).
     """
     os.read(fd, 1)
-    faulthandler.dump_traceback_later(grace_s + 1.0, exit=True)
+    if _exit_0_timer(grace_s + 1.0):
+        faulthandler.dump_traceback_later(grace_s + 0.5, exit=False)
+    else:
+        faulthandler.dump_traceback_later(grace_s + 1.0, exit=True)
+    WATCHDOG_ARMED.set()
     time.sleep(grace_s)
     sys.stderr.write(
         f'{os.path.basename(sys.argv[0])}: still running {grace_s:g} s after the shutdown signal; '

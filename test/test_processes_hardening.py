@@ -364,6 +364,34 @@ def test_a_teardown_stuck_after_the_signal_still_ends_with_exit_0_and_says_where
     assert 'stuck.py' in err  # the main thread's traceback
 
 
+def test_a_teardown_stuck_holding_the_gil_still_ends_with_exit_0_and_says_where(tmp_path):
+    """
+    The watchdog when no Python thread can run: a C call that holds the GIL never returns.
+
+    rclpy's destroy_node once stalled so in DDS under full load; faulthandler's timer then ended
+    the process with exit code 1, and launch reported it dead.
+    """
+    script = tmp_path / 'stuck_in_c.py'
+    script.write_text(
+        'import ctypes, sys\n'
+        f'sys.path.insert(0, {str(REPO)!r})\n'
+        'from prs3_ros.signals import WATCHDOG_ARMED, catch_signals\n'
+        'catch_signals()\n'
+        "print('ready', flush=True)\n"
+        'WATCHDOG_ARMED.wait(60)\n'
+        'ctypes.PyDLL(None).sleep(120)  # libc sleep(), called with the GIL held\n'
+    )
+    proc = subprocess.Popen(
+        [sys.executable, str(script)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    assert proc.stdout.readline().strip() == 'ready'
+    proc.send_signal(signal.SIGTERM)  # the watchdog arms; then the main thread stalls in C
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+    assert 'still running' not in err  # the Python watchdog never got the GIL
+    assert 'stuck_in_c.py' in err  # faulthandler's dump of the main thread
+
+
 def test_defect_12_the_analysis_cli_is_a_command_after_the_set_up():
     exe = os.path.join(BIN, 'prs3-analyze')
     assert os.access(exe, os.X_OK), f'{exe} missing: scripts/env.sh installs the package'
