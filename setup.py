@@ -41,6 +41,7 @@ setup(
                     'prs3_head.tbl',
                     'run_program.py',
                     'eoffset_feeder.py',
+                    'sampler_reader.py',
                 )
             ],
         ),

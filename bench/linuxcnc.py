@@ -468,6 +468,17 @@ def main() -> int:
         default=0.02,
         help='also run stream tracking with this stream.delay_s at 500 Hz (0: not)',
     )
+    parser.add_argument(
+        '--reader',
+        choices=('auto', 'hal', 'halsampler'),
+        default='auto',
+        help="the bridge's --reader of the sampler FIFO (auto: the 1 ms reader where it runs)",
+    )
+    parser.add_argument(
+        '--compare-readers',
+        action='store_true',
+        help='also run stream tracking at 500 Hz with halsampler (10 ms bursts) for comparison',
+    )
     parser.add_argument('--way-back-only', action='store_true', help='only the way back')
     parser.add_argument(
         '--node-param',
@@ -508,10 +519,12 @@ def main() -> int:
     configs = dict(RUNS)
     for name in [] if args.way_back_only else args.programs:
         for rate in rates:
-            variants = [('stream', 0.0, 'stream'), ('point', 0.0, 'point')]
+            variants = [('stream', 0.0, 'stream', ()), ('point', 0.0, 'point', ())]
             if args.delay_s > 0.0 and rate == 500.0:
-                variants.append(('stream', args.delay_s, f'stream, delay {args.delay_s:g} s'))
-            for tracking, delay, label in variants:
+                variants.append(('stream', args.delay_s, f'stream, delay {args.delay_s:g} s', ()))
+            if args.compare_readers and rate == 500.0:
+                variants.append(('stream', 0.0, 'stream, halsampler', ('--reader', 'halsampler')))
+            for tracking, delay, label, extra in variants:
                 offset += 1
                 r = run_once(
                     name,
@@ -523,6 +536,7 @@ def main() -> int:
                     delay_s=delay,
                     label=label,
                     node_params=tuple(args.node_param),
+                    bridge_args=extra or ('--reader', args.reader),
                 )
                 results.append(r)
                 print(fmt_row(r), flush=True)
@@ -548,7 +562,7 @@ def main() -> int:
                     tracking='stream',
                     rate_hz=500.0,
                     offset=offset,
-                    bridge_args=extra,
+                    bridge_args=extra + ('--reader', args.reader),
                     label=label,
                     realtime=args.realtime,
                     node_params=tuple(args.node_param),

@@ -101,6 +101,10 @@ LOCK_PATH = '/tmp/prs3_run_sim.lock'
 """The lock ``linuxcnc/run_sim.sh`` takes: LinuxCNC runs once per machine."""
 MACHINE_FILES = ('prs3_head.ini', 'prs3_sampler.hal', 'prs3_head.tbl', 'run_program.py')
 FEEDER = 'eoffset_feeder.py'
+READER = 'sampler_reader.py'
+"""The sampler FIFO reader polled every millisecond (halsampler waits 10 ms when it is empty)."""
+READERS = ('auto', 'hal', 'halsampler')
+READER_TEXT = {'hal': f'{READER} every 1 ms', 'halsampler': 'halsampler -t (10 ms bursts)'}
 DEFAULT_TOOL_LENGTH_M = 0.12
 """The tool the head-mode tip error is measured at when the config sets none (m)."""
 EXIT_FAILED = 1
@@ -322,7 +326,11 @@ class CncRun:
         *,
         compensate: bool,
         realtime_priority: int = 0,
+        reader: str = 'auto',
     ) -> None:
+        if reader not in READERS:
+            raise ValueError(f'reader {reader!r}: one of {", ".join(READERS)}')
+        self.reader = reader
         self.realtime_priority = realtime_priority
         self.machine_dir = machine_dir
         self.program = program
@@ -339,6 +347,8 @@ class CncRun:
         self.user = ''
         self.returncode: int | None = None
         self.started_at = self.sampler_at = None  # time.monotonic()
+        self.reader_used = ''
+        self._reader_dir: Path | None = None
         self.program_started_at = None
 
     # ------------------------------------------------------------------ who and where
@@ -432,6 +442,8 @@ class CncRun:
         self.rundir = rundir
         for name in MACHINE_FILES + ((FEEDER,) if self.compensate else ()):
             shutil.copy2(self.machine_dir / name, rundir / name)
+        if (self.machine_dir / READER).is_file():
+            shutil.copy2(self.machine_dir / READER, rundir / READER)
         shutil.copyfile(self.program, rundir / 'program.ngc')
         os.chmod(rundir / 'run_program.py', 0o755)  # LinuxCNC execs its DISPLAY
         if self.compensate:
@@ -510,9 +522,8 @@ class CncRun:
         else:
             env_prefix = self._env()
         self.sampler_at = time.monotonic()
-        stdbuf = ['/usr/bin/stdbuf', '-oL'] if os.path.exists('/usr/bin/stdbuf') else []
         self.sampler = subprocess.Popen(
-            [*self._chrt(), *self.as_user, *env_prefix, *stdbuf, 'halsampler', '-t'],
+            [*self._chrt(), *self.as_user, *env_prefix, *self._reader_command()],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             stdin=subprocess.DEVNULL,
@@ -538,6 +549,48 @@ class CncRun:
         if self.program is None:
             self.state = 'attached'
         return self.sampler.stdout
+
+    def _reader_command(self) -> list[str]:
+        """
+        Return the command that prints the sampler's lines: the 1 ms reader, else halsampler.
+
+        ``auto`` takes :data:`READER` (LinuxCNC's ``hal`` module on the system Python) where it
+        runs, halsampler (samples in 10 ms bursts) where it does not, and says which.
+        """
+        choice = self.reader
+        script = None
+        if choice != 'halsampler':
+            script = self._reader_script()
+            probe = ['/usr/bin/python3', '-c', 'import hal']
+            usable = (
+                script is not None and subprocess.run(probe, capture_output=True).returncode == 0
+            )
+            if not usable:
+                if choice == 'hal':
+                    raise CncError(
+                        f'--reader hal: no {READER}, or no hal module in /usr/bin/python3'
+                    )
+            choice = 'hal' if usable else 'halsampler'
+        self.reader_used = choice
+        if choice == 'halsampler':
+            self.output.append('reading the sampler with halsampler -t (10 ms bursts)')
+            stdbuf = ['/usr/bin/stdbuf', '-oL'] if os.path.exists('/usr/bin/stdbuf') else []
+            return [*stdbuf, 'halsampler', '-t']
+        return ['/usr/bin/python3', '-u', str(script)]
+
+    def _reader_script(self) -> Path | None:
+        """Return the reader where LinuxCNC's user can read it (the run directory), or None."""
+        if self.rundir is not None and (self.rundir / READER).is_file():
+            return self.rundir / READER
+        source = self.machine_dir / READER if self.machine_dir is not None else None
+        if source is None or not source.is_file():
+            return None
+        folder = Path(tempfile.mkdtemp(prefix='prs3_reader.', dir='/tmp'))
+        os.chmod(folder, 0o755)
+        shutil.copyfile(source, folder / READER)
+        os.chmod(folder / READER, 0o644)
+        self._reader_dir = folder
+        return folder / READER
 
     def _normal(self) -> list[str]:
         """Return the prefix that starts a child at normal scheduling (it would inherit ours)."""
@@ -743,6 +796,9 @@ class CncRun:
             else:
                 shutil.rmtree(self.rundir, ignore_errors=True)
             self.rundir = None
+        if self._reader_dir is not None:
+            shutil.rmtree(self._reader_dir, ignore_errors=True)
+            self._reader_dir = None
         if self._lock is not None:
             self._lock.close()  # releases the flock
             self._lock = None
@@ -786,6 +842,7 @@ class LinuxCncBridge(Node):
             args.program,
             compensate=args.compensate,
             realtime_priority=args.realtime_priority if args.realtime_scheduled else 0,
+            reader=args.reader,
         )
         self.stop_event = threading.Event()
         self.done = False
@@ -902,6 +959,9 @@ class LinuxCncBridge(Node):
                 if self.stop_event.is_set():
                     return
                 source = self.cnc.start(self.stop_event, lock_wait_s=self.args.lock_wait_s)
+                self.get_logger().info(
+                    f'sampler FIFO read by {READER_TEXT.get(self.cnc.reader_used, "?")}'
+                )
             self._read(source)
             if self.stop_event.is_set():
                 return
@@ -1041,6 +1101,7 @@ class LinuxCncBridge(Node):
             'offsets_fed': self.offsets_fed,
             'latency_max_s': self._latency_max,
             'reader_cpu_us_per_sample': self._cost_s / max(1, st.samples) * 1e6,
+            'sampler_reader': self.cnc.reader_used,
             'process_cpu_s': time.process_time(),
         }
 
@@ -1164,6 +1225,8 @@ class LinuxCncBridge(Node):
             're-anchors': str(st.reanchors),
             'restarts': str(st.restarts),
         }
+        if self.cnc.reader_used:
+            values['sampler reader'] = self.cnc.reader_used
         if self.args.compensate:
             values['offsets fed'] = str(self.offsets_fed)
         if st.last_warning:
@@ -1198,6 +1261,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         '--period-s', type=float, default=None, help='servo period (default: from the INI)'
+    )
+    p.add_argument(
+        '--reader',
+        choices=READERS,
+        default='auto',
+        help=f'what reads the sampler FIFO: {READER} every 1 ms (hal), halsampler -t (its '
+        'samples come in 10 ms bursts), or the first where it runs (auto, the default)',
     )
     p.add_argument(
         '--z-origin-m',

@@ -138,9 +138,9 @@ class ChainProbe(Probe):
             self.pose_list.append((stamp_ns(msg.header.stamp), value))
 
 
-def run_chain(tmp_path, config, program, offset):
+def run_chain(tmp_path, config, program, offset, bridge_args=()):
     """
-    Run node, drive and bridge (LinuxCNC with ``program``) and a probe.
+    Run node, drive and bridge (LinuxCNC with ``program``, ``bridge_args``) and a probe.
 
     Returns ``(probe, bridge log, parameters, goals, stalls)``: ``goals`` are what the bridge
     published, from its record, ``[(stamp_ns, (psi, theta, x, y, z))]`` (head mode: x = y = 0,
@@ -163,7 +163,8 @@ def run_chain(tmp_path, config, program, offset):
     try:
         bridge = start(
             'prs3_ros.linuxcnc_bridge',
-            ['--config', str(config), '--program', str(program), '--record', str(record)],
+            ['--config', str(config), '--program', str(program), '--record', str(record)]
+            + list(bridge_args),
             domain,
             bridge_log,
         )
@@ -272,6 +273,9 @@ def test_a_head_program_runs_through_the_whole_chain(tmp_path):
     program = DATA / 'chain_head.ngc'
     probe, log, params, goals, stalls = run_chain(tmp_path, config, program, 44)
     assert check_summary(log, program) == len(goals)
+    # linuxcnc-uspace brings the hal module: the FIFO is read every millisecond, not in
+    # halsampler's 10 ms bursts
+    assert 'sampler FIFO read by sampler_reader.py every 1 ms' in log, log[-3000:]
     mech = mechanism_from_params(params)
     limits = motion_limits_from_params(params)
     stamps = [s for s, _ in goals]
@@ -296,8 +300,13 @@ def test_a_head_program_runs_through_the_whole_chain(tmp_path):
 def test_a_five_axis_program_holds_the_tip_through_the_whole_chain(tmp_path):
     config = REPO / 'config' / 'pm1_xy.yaml'
     program = DATA / 'chain_xy.ngc'
-    probe, log, params, goals, stalls = run_chain(tmp_path, config, program, 45)
+    # read by halsampler, the reader where LinuxCNC's Python module is missing: its 10 ms
+    # bursts must lose nothing either
+    probe, log, params, goals, stalls = run_chain(
+        tmp_path, config, program, 45, ('--reader', 'halsampler')
+    )
     assert check_summary(log, program) == len(goals)
+    assert 'sampler FIFO read by halsampler -t (10 ms bursts)' in log, log[-3000:]
     machine = machine_from_params(params)
     joint_limits, _ = five_axis_limits_from_params(params)
     assert_command_limits(probe.joints, joint_limits, machine.bounds)
