@@ -866,19 +866,25 @@ class StreamReference:
         return times[-n] if n > 0 else times[-1]
 
     def _pieces(self, a: float, b: float):
-        """Yield ``(lo, hi, coefficients, jerk, t_ref)`` of the pieces covering ``[a, b]``."""
+        """
+        Yield ``(lo, hi, coefficients, jerk, t_ref)`` of the pieces overlapping ``[a, b]``.
+
+        Each piece holds from its start to the next one's; the oldest kept one also before it,
+        the current one also past the newest setpoint. For ``a < b`` at least one overlaps.
+        """
         pieces = list(self._history) + [(self.piece_start, self._coef, self.jerk, self.newest_t)]
+        last = len(pieces) - 1
         for k, (start, coef, jerk, t_ref) in enumerate(pieces):
             lo = a if k == 0 else max(a, start)
-            hi = b if k + 1 == len(pieces) else min(b, pieces[k + 1][0])
-            if hi > lo or (hi == lo and k + 1 == len(pieces)):
+            hi = b if k == last else min(b, pieces[k + 1][0])
+            if hi > lo:
                 yield lo, hi, coef, jerk, t_ref
 
     def evaluate_smoothed(self, t: float, half_width_s: float):
         """
         Return the reference averaged over ``[t - h, t + h]``: position, velocity, acceleration.
 
-        And jerk, per joint (lists).
+        Per joint (lists); the velocity and acceleration are the averages of the reference's own.
 
         The piecewise reference (every piece where it was valid, the current one extrapolated
         past the newest setpoint) averaged over a window of ``2 h``: its acceleration changes
@@ -907,7 +913,6 @@ class StreamReference:
                     (
                         c0 + u * (c1 + u * (0.5 * c2 + u * j / 6.0)),
                         c1 + u * (c2 + 0.5 * u * j),
-                        c2 + u * j,
                     )
                     for (c0, c1, c2), j in zip(coef, jerk)
                 ]
@@ -916,8 +921,7 @@ class StreamReference:
         pos = [x * k for x in area]
         vel = [(e[0] - s[0]) * k for s, e in zip(*ends)]
         acc = [(e[1] - s[1]) * k for s, e in zip(*ends)]
-        jerk = [(e[2] - s[2]) * k for s, e in zip(*ends)]
-        return pos, vel, acc, jerk
+        return pos, vel, acc
 
 
 def _normal_inverse(s0: float, s1: float, s2: float, s3: float, s4: float) -> tuple:
@@ -1253,8 +1257,8 @@ class StreamTracker:
                 MIN_SMOOTHING_FRACTION * delay,
                 min(MAX_SMOOTHING_FRACTION * delay, delay - self.latency_s),
             )
-            r0, rv0, ra0, _ = ref.evaluate_smoothed(t0, half)
-            r1, rv1, ra1, _ = ref.evaluate_smoothed(t0 + dt, half)
+            r0, rv0, ra0 = ref.evaluate_smoothed(t0, half)
+            r1, rv1, ra1 = ref.evaluate_smoothed(t0 + dt, half)
             # its jerk over the cycle (the change of its acceleration); where that is more than
             # the joint can do (a step faster than twice the delay ramps it), the part it can
             # follow, and the rest is an error for the laws below to correct. The cycle's end
