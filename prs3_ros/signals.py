@@ -64,15 +64,16 @@ _SIGEV_THREAD = 2
 _CLOCK_MONOTONIC = 1
 
 
-def _exit_0_timer(seconds: float) -> bool:
+def _exit_0_timer():
     """
-    Arm a C-level timer that calls ``_exit(0)`` in ``seconds``; return whether it is armed.
+    Create an unarmed C-level timer that calls ``_exit(0)``; return its arming function or None.
 
     A teardown can stall in C code that holds the GIL (rclpy's ``destroy_node`` waiting in DDS,
     seen under full CPU load), and then no Python thread runs: not the watchdog below, not a
     signal handler. A POSIX timer with ``SIGEV_THREAD`` runs its function on a thread of its own
     that never touches Python; the function is libc's ``_exit``, whose argument is the timer's
-    value, 0. Linux (glibc) only: elsewhere, or should anything here fail, False.
+    value, 0. The returned function arms it ``seconds`` ahead and says whether it did. Linux
+    (glibc) only: elsewhere, or should anything here fail, None.
     """
     try:
         libc = ctypes.CDLL(ctypes.util.find_library('c') or 'libc.so.6', use_errno=True)
@@ -88,12 +89,47 @@ def _exit_0_timer(seconds: float) -> bool:
         event.sigev_notify_function = ctypes.cast(libc._exit, ctypes.c_void_p).value
         timer = ctypes.c_void_p()
         if create(_CLOCK_MONOTONIC, ctypes.byref(event), ctypes.byref(timer)) != 0:
-            return False
+            return None
+    except (OSError, AttributeError, TypeError, ValueError):
+        return None
+
+    def arm(seconds: float) -> bool:
         whole = int(seconds)
         spec = _ITimerSpec(it_value=_TimeSpec(whole, int((seconds - whole) * 1e9)))
-        return settime(timer, 0, ctypes.byref(spec), None) == 0
-    except (OSError, AttributeError, TypeError, ValueError):
-        return False
+        try:
+            return settime(timer, 0, ctypes.byref(spec), None) == 0
+        except (OSError, TypeError, ValueError):
+            return False
+
+    return arm
+
+
+_arm_exit_0 = None
+_arming = threading.Lock()
+
+
+def _arm_timers(grace_s: float) -> None:
+    """
+    Arm the C-level timers once, from whichever sees the first signal first.
+
+    The Python signal handler runs on the main thread before it goes back to any teardown, and
+    the watchdog thread wakes on the C-level handler's byte; either may be first, and the other
+    finds them armed. faulthandler dumps the tracebacks half a second after the grace and the
+    ``_exit(0)`` timer ends the process a second after it; where that timer cannot be armed,
+    faulthandler ends it (exit code 1).
+    """
+    if not _arming.acquire(blocking=False):
+        return  # armed already, or being armed now by the other
+    if _arm_exit_0 is not None and _arm_exit_0(grace_s + 1.0):
+        faulthandler.dump_traceback_later(grace_s + 0.5, exit=False)
+    else:
+        faulthandler.dump_traceback_later(grace_s + 1.0, exit=True)
+    WATCHDOG_ARMED.set()
+
+
+def _on_signal(signum, frame) -> None:
+    STOP.set()
+    _arm_timers(SHUTDOWN_GRACE_S)
 
 
 def _watch_shutdown(fd: int, grace_s: float) -> None:
@@ -104,17 +140,12 @@ def _watch_shutdown(fd: int, grace_s: float) -> None:
     watch starts even when the main thread is stuck in C code and cannot run Python handlers. A
     stuck teardown (a DDS or executor hang) then ends with every thread's traceback on stderr
     and exit code 0, rather than a SIGKILL. Should the interpreter itself be stuck (C code
-    holding the GIL), C-level timers take over: faulthandler dumps the tracebacks half a second
-    later and :func:`_exit_0_timer` ends the process a second later, exit code 0 still (where
-    that timer cannot be armed, faulthandler ends it, exit code 1).
+    holding the GIL), the C-level timers of :func:`_arm_timers` take over.
     """
     os.read(fd, 1)
-    if _exit_0_timer(grace_s + 1.0):
-        faulthandler.dump_traceback_later(grace_s + 0.5, exit=False)
-    else:
-        faulthandler.dump_traceback_later(grace_s + 1.0, exit=True)
-    WATCHDOG_ARMED.set()
+    _arm_timers(grace_s)
     time.sleep(grace_s)
+    faulthandler.cancel_dump_traceback_later()  # this dump instead of faulthandler's
     sys.stderr.write(
         f'{os.path.basename(sys.argv[0])}: still running {grace_s:g} s after the shutdown signal; '
         'the threads were:\n'
@@ -126,11 +157,12 @@ def _watch_shutdown(fd: int, grace_s: float) -> None:
 
 def catch_signals() -> threading.Event:
     """Make SIGINT and SIGTERM set :data:`STOP` (once per process); return it."""
-    global _installed
+    global _installed, _arm_exit_0
     if not _installed:
         for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, lambda *_: STOP.set())
+            signal.signal(sig, _on_signal)
         if threading.current_thread() is threading.main_thread():
+            _arm_exit_0 = _exit_0_timer()
             read, write = os.pipe()
             os.set_blocking(write, False)
             signal.set_wakeup_fd(write, warn_on_full_buffer=False)

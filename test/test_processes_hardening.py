@@ -369,24 +369,38 @@ def test_a_teardown_stuck_holding_the_gil_still_ends_with_exit_0_and_says_where(
     The watchdog when no Python thread can run: a C call that holds the GIL never returns.
 
     rclpy's destroy_node once stalled so in DDS under full load; faulthandler's timer then ended
-    the process with exit code 1, and launch reported it dead.
+    the process with exit code 1, and launch reported it dead. Here the process signals itself
+    and stalls in C on the next line, so the watchdog thread (which needs the GIL after its
+    wake-up) has no chance to arm the timers: the Python signal handler, run on the main thread
+    before the stall, must have armed them.
     """
     script = tmp_path / 'stuck_in_c.py'
     script.write_text(
-        'import ctypes, sys\n'
+        'import ctypes, os, signal, sys\n'
         f'sys.path.insert(0, {str(REPO)!r})\n'
-        'from prs3_ros.signals import WATCHDOG_ARMED, catch_signals\n'
+        'from prs3_ros.signals import catch_signals\n'
         'catch_signals()\n'
+        'sleep = ctypes.PyDLL(None).sleep  # libc sleep(), called with the GIL held\n'
         "print('ready', flush=True)\n"
-        'WATCHDOG_ARMED.wait(60)\n'
-        'ctypes.PyDLL(None).sleep(120)  # libc sleep(), called with the GIL held\n'
+        'sys.stdin.readline()\n'
+        'os.kill(os.getpid(), signal.SIGTERM); sleep(120)\n'
     )
     proc = subprocess.Popen(
-        [sys.executable, str(script)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        [sys.executable, str(script)],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     assert proc.stdout.readline().strip() == 'ready'
-    proc.send_signal(signal.SIGTERM)  # the watchdog arms; then the main thread stalls in C
-    out, err = proc.communicate(timeout=60)
+    proc.stdin.write('go\n')
+    proc.stdin.flush()
+    try:
+        out, err = proc.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        raise AssertionError('the process stuck in C after its signal was never ended') from None
     assert proc.returncode == 0, err
     assert 'still running' not in err  # the Python watchdog never got the GIL
     assert 'stuck_in_c.py' in err  # faulthandler's dump of the main thread
