@@ -32,7 +32,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .datatypes import MotionLimits, StreamSettings
+from .datatypes import MIN_STREAM_DELAY_S, MotionLimits, StreamSettings
 from .kinematics import ConvergenceError, Leg, Mechanism, pm1, pm2
 from .machine import Machine
 from .parameters import (
@@ -277,6 +277,13 @@ def check_fit_windows(params: Mapping[str, Any]) -> None:
 def stream_settings_from_params(params: Mapping[str, Any]) -> StreamSettings:
     """Build the :class:`~prs3_ros.datatypes.StreamSettings` of ``stream.*``."""
     check_fit_windows(params)
+    delay = float_of(params, 'stream.delay_s')
+    if 0.0 < delay < MIN_STREAM_DELAY_S:
+        raise ConfigError(
+            f'stream.delay_s ({delay:g} s) must be 0 or at least {MIN_STREAM_DELAY_S:g} s: the '
+            "stream is averaged over a window of the delay's order",
+            parameter='stream.delay_s',
+        )
     try:
         return StreamSettings(
             fit_window_s=float_of(params, 'stream.fit_window_s'),

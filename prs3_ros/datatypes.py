@@ -76,6 +76,11 @@ class MotionLimits:
         )
 
 
+#: The shortest non-zero ``stream.delay_s`` [s]: a tenth of a servo period at 1 kHz, and far above
+#: the float resolution of stamps in seconds since 1970 (2.4e-7 s).
+MIN_STREAM_DELAY_S = 1e-4
+
+
 @dataclass(frozen=True)
 class StreamSettings:
     """
@@ -86,7 +91,9 @@ class StreamSettings:
     :param max_fit_window_s: where the setpoints are noisy the window grows, up to this, until
         the fitted acceleration is precise enough for the full bandwidth.
     :param delay_s: the reference is evaluated this long in the past (0: no delay; a delay of a
-        period or two interpolates instead of extrapolating, at the cost of that much lag).
+        period or two interpolates instead of extrapolating, at the cost of that much lag). Else
+        at least :data:`MIN_STREAM_DELAY_S`: the stream is averaged over a window of the delay's
+        order, and one narrower than the stamps' float resolution has no width.
     :param timeout_s: a stream without a setpoint for this long has ended (as MoveIt Servo's
         incoming command timeout): until then it is extrapolated, so a shorter hole (a late CNC
         cycle, a DDS hiccup) is bridged on the stream's own path; a setpoint after it starts a
@@ -120,6 +127,10 @@ class StreamSettings:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f'{name} must be >= 0, got {value!r}')
+        if 0.0 < self.delay_s < MIN_STREAM_DELAY_S:
+            raise ValueError(
+                f'delay_s must be 0 or at least {MIN_STREAM_DELAY_S:g} s, got {self.delay_s!r}'
+            )
         if self.max_fit_window_s < self.fit_window_s:
             raise ValueError(
                 f'max_fit_window_s ({self.max_fit_window_s}) must be >= fit_window_s '

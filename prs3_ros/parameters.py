@@ -262,7 +262,9 @@ PARAMETERS: dict[str, ParamSpec] = {
         0.03, 'stream: goals stamped this long before the newest are fitted [s]', (0.001, 1.0)
     ),
     'stream.delay_s': ParamSpec(
-        0.0, 'stream: the reference is evaluated this long in the past [s]', (0.0, 0.5)
+        0.0,
+        'stream: the reference is evaluated this long in the past (0, or at least 1e-4) [s]',
+        (0.0, 0.5),
     ),
     'stream.timeout_s': ParamSpec(
         0.1,

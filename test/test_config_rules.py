@@ -737,6 +737,20 @@ def test_the_fit_window_may_grow_but_not_start_above_its_maximum():
     )
 
 
+def test_a_stream_delay_is_none_or_long_enough_to_average_over():
+    """A delay below 1e-4 s would average the stream over a window the stamps cannot resolve."""
+    assert stream_settings_from_params({'stream.delay_s': 0.0}).delay_s == 0.0
+    assert stream_settings_from_params({'stream.delay_s': 1e-4}).delay_s == 1e-4
+    for tiny in (1e-12, 2.5e-16, 9.99e-5):
+        assert refusal(stream_settings_from_params, {'stream.delay_s': tiny}) == (
+            'stream.delay_s',
+            f'stream.delay_s ({tiny:g} s) must be 0 or at least 0.0001 s: the stream is '
+            "averaged over a window of the delay's order",
+        )
+        with pytest.raises(ValueError, match='delay_s must be 0 or at least 0.0001 s'):
+            StreamSettings(delay_s=tiny)
+
+
 def test_every_stream_parameter_reaches_its_own_setting():
     params = {
         'stream.fit_window_s': 0.041,
