@@ -22,14 +22,17 @@ follows setpoints that old. This reader attaches to the same FIFO (``hal.stream`
 sleeps ``--poll-s`` (1 ms): samples arrive at most about a millisecond after the servo thread
 wrote them. The lines are halsampler's: the sample number (``sampleno - 1``, as ``-t`` prints
 it), then each value as ``%f`` (floats), ``0``/``1`` (bits) or an integer, each followed by a
-space; an index jump (samples lost to a full FIFO) prints ``overrun`` first, as halsampler does.
+space; an index jump (samples lost to a full FIFO) prints ``overrun`` first, as halsampler does
+(halsampler also prints one before its first sample when it attaches late: this reader starts
+from the first sample it finds).
 
 Runs on the system Python (LinuxCNC's ``hal`` module), as the user LinuxCNC runs as. It ends at
 SIGTERM (LinuxCNC's shutdown unloads the HAL user components it finds) or SIGINT after one last
-drain, or when the FIFO goes away; exit code 0.
+drain, exit code 0; without HAL or the sampler FIFO it says so on stderr, exit code 1.
 """
 
 import argparse
+import math
 import os
 import signal
 import sys
@@ -65,10 +68,16 @@ def main(argv=None) -> int:
     parser.add_argument('--poll-s', type=float, default=0.001, help='sleep between drains, s')
     parser.add_argument('--name', default=f'prs3_sampler_reader{os.getpid()}', help='HAL name')
     args = parser.parse_args(argv)
+    if not (math.isfinite(args.poll_s) and args.poll_s > 0.0):
+        parser.error(f'--poll-s must be a positive number of seconds, got {args.poll_s!r}')
     signal.signal(signal.SIGTERM, _on_signal)
     signal.signal(signal.SIGINT, _on_signal)
 
-    comp = hal.component(args.name)
+    try:
+        comp = hal.component(args.name)
+    except getattr(hal, 'error', OSError) as exc:  # no HAL running (LinuxCNC not started)
+        print(f'sampler_reader: no HAL to attach to: {exc}', file=sys.stderr)
+        return 1
     comp.ready()
     try:
         fifo = hal.stream(comp, hal.sampler_base + args.channel)

@@ -521,15 +521,17 @@ class CncRun:
             self._servo_thread_priority()
         else:
             env_prefix = self._env()
+        reader = self._reader_command([*self.as_user, *env_prefix])
         self.sampler_at = time.monotonic()
         self.sampler = subprocess.Popen(
-            [*self._chrt(), *self.as_user, *env_prefix, *self._reader_command()],
+            [*self._chrt(), *self.as_user, *env_prefix, *reader],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             stdin=subprocess.DEVNULL,
             bufsize=0,
             start_new_session=True,
         )
+        self._start_thread(self._pump_reader_errors)
         if self.compensate:
             self.feeder = subprocess.Popen(
                 [
@@ -550,21 +552,26 @@ class CncRun:
             self.state = 'attached'
         return self.sampler.stdout
 
-    def _reader_command(self) -> list[str]:
+    def _pump_reader_errors(self) -> None:
+        """Keep what the reader says on stderr (its refusals, a traceback) for the last words."""
+        for raw in self.sampler.stderr:
+            line = raw.decode(errors='replace').rstrip()
+            if line:
+                self.output.append(f'reader: {line}')
+
+    def _reader_command(self, prefix: list[str]) -> list[str]:
         """
         Return the command that prints the sampler's lines: the 1 ms reader, else halsampler.
 
         ``auto`` takes :data:`READER` (LinuxCNC's ``hal`` module on the system Python) where it
-        runs, halsampler (samples in 10 ms bursts) where it does not, and says which.
+        runs, halsampler (samples in 10 ms bursts) where it does not, and says which. The probe
+        runs as the reader will (``prefix``: LinuxCNC's user and environment).
         """
         choice = self.reader
         script = None
         if choice != 'halsampler':
             script = self._reader_script()
-            probe = ['/usr/bin/python3', '-c', 'import hal']
-            usable = (
-                script is not None and subprocess.run(probe, capture_output=True).returncode == 0
-            )
+            usable = script is not None and self._hal_importable(prefix)
             if not usable:
                 if choice == 'hal':
                     raise CncError(
@@ -577,6 +584,20 @@ class CncRun:
             stdbuf = ['/usr/bin/stdbuf', '-oL'] if os.path.exists('/usr/bin/stdbuf') else []
             return [*stdbuf, 'halsampler', '-t']
         return ['/usr/bin/python3', '-u', str(script)]
+
+    @staticmethod
+    def _hal_importable(prefix: list[str]) -> bool:
+        """Return whether ``/usr/bin/python3`` imports LinuxCNC's ``hal`` as ``prefix`` runs it."""
+        try:
+            done = subprocess.run(
+                [*prefix, '/usr/bin/python3', '-c', 'import hal'],
+                capture_output=True,
+                stdin=subprocess.DEVNULL,
+                timeout=30.0,
+            )
+        except (OSError, subprocess.SubprocessError):
+            return False
+        return done.returncode == 0
 
     def _reader_script(self) -> Path | None:
         """Return the reader where LinuxCNC's user can read it (the run directory), or None."""

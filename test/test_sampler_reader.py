@@ -37,8 +37,9 @@ READER = REPO / 'linuxcnc' / 'sampler_reader.py'
 class FakeFifo:
     """A sampler FIFO: each poll makes the next batch readable; ``sampleno`` as hal.stream's."""
 
-    def __init__(self, module, batches, numbers, types_='ffffffs'):
+    def __init__(self, module, batches, numbers, types_='ffffffs', stop_with_last=False):
         self.module = module
+        self.stop_with_last = stop_with_last
         self.batches = [list(b) for b in batches]
         self.numbers = iter(numbers)
         self.element_types = types_.encode()
@@ -58,6 +59,8 @@ class FakeFifo:
         self.polls += 1
         if self.batches:
             self.ready.extend(self.batches.pop(0))
+            if self.stop_with_last and not self.batches:
+                self.module._stop = True  # the signal comes while the last samples are written
         else:
             self.module._stop = True
 
@@ -77,15 +80,24 @@ class CountingOut(io.StringIO):
         self.flushes += 1
 
 
-def run_reader(monkeypatch, batches, numbers, types_='ffffffs'):
+class HalError(Exception):
+    """hal.error: what hal.component raises without a running HAL."""
+
+
+def run_reader(
+    monkeypatch, batches, numbers, types_='ffffffs', stop_with_last=False, argv=(), no_hal=False
+):
     """Run the reader's main over a fake FIFO; return (exit code, output, fifo, out)."""
     hal = types.ModuleType('hal')
     hal.sampler_base = 0x48534130
+    hal.error = HalError
     made = {}
 
     class Component:
 
         def __init__(self, name):
+            if no_hal:
+                raise HalError('Invalid argument')
             made['name'] = name
 
         def ready(self):
@@ -104,13 +116,15 @@ def run_reader(monkeypatch, batches, numbers, types_='ffffffs'):
     spec = importlib.util.spec_from_file_location('sampler_reader_under_test', READER)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    fifo = FakeFifo(module, batches, numbers, types_)
+    fifo = FakeFifo(module, batches, numbers, types_, stop_with_last)
     made['fifo'] = fifo
     monkeypatch.setattr(module.time, 'sleep', lambda _s: fifo.poll())
     monkeypatch.setattr(module.signal, 'signal', lambda *_: None)
     out = CountingOut()
     monkeypatch.setattr(module.sys, 'stdout', out)
-    code = module.main(['--channel', '2'])
+    code = module.main(['--channel', '2', *argv])
+    if no_hal:
+        return code, out.getvalue(), fifo, out
     assert made['key'] == hal.sampler_base + 2
     assert made.get('ready') and made.get('exit')
     return code, out.getvalue(), fifo, out
@@ -158,3 +172,26 @@ def test_each_poll_drains_everything_in_one_write(monkeypatch):
 def test_bits_and_integers_print_as_halsampler_prints_them(monkeypatch, types_, row, expected):
     _, text, _, _ = run_reader(monkeypatch, [[row]], [1], types_)
     assert text == expected
+
+
+def test_the_samples_written_when_the_signal_comes_are_drained_before_the_end(monkeypatch):
+    row = (0.0,) * 6 + (0,)
+    batches = [[row], [row] * 4]
+    code, text, fifo, _ = run_reader(monkeypatch, batches, range(1, 6), stop_with_last=True)
+    assert code == 0
+    assert len(text.splitlines()) == 5  # the last four came with the stop
+    assert fifo.polls == 2
+
+
+@pytest.mark.parametrize('poll', ['0', '-0.001', 'nan', 'inf'])
+def test_a_poll_period_that_is_not_a_positive_time_is_refused(monkeypatch, capsys, poll):
+    with pytest.raises(SystemExit) as exit_:
+        run_reader(monkeypatch, [[]], [], argv=('--poll-s', poll))
+    assert exit_.value.code == 2
+    assert '--poll-s must be a positive number of seconds' in capsys.readouterr().err
+
+
+def test_without_hal_the_reader_says_so_and_exits_1(monkeypatch, capsys):
+    code, text, _, _ = run_reader(monkeypatch, [[]], [], no_hal=True)
+    assert code == 1 and text == ''
+    assert 'sampler_reader: no HAL to attach to: Invalid argument' in capsys.readouterr().err
