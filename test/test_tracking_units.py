@@ -287,8 +287,8 @@ def run_built():
     """
     Run the scenario by a controller built with ``stream`` and ``period``, cycled every ``at``.
 
-    Each run once per test session (a fixture, not a module-level cache: a mutation run's
-    sessions each build their own).
+    Each run once per module (a fixture, not a module-level cache: a mutation run's sessions
+    each build their own).
     """
     done = {}
 
