@@ -1,0 +1,485 @@
+# Copyright 2026 prs3_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The stream reference's fit and kinks, and the tracker's stop check, each against the test's own.
+
+- Without kinks, jerk or window growth the reference is the least-squares quadratic of its
+  window's setpoints (the newest ones within ``window_s``, at least three, at most
+  ``capacity``): numpy's ``polyfit`` of the same setpoints, after every setpoint, on noisy
+  streams, regular and irregular stamps, windows that slide and a capacity that cuts.
+- An acceleration step is a kink: continued from the path and velocity before it when the new
+  acceleration is within ``kink_accel`` (then the reference is the true stream at once), else
+  the newest three setpoints' quadratic; a kink right after a kink is fitted so too.
+- With a jerk estimate the reference is a cubic: evaluated anywhere, and averaged over a window,
+  it is the cubic the test builds from its value at the newest setpoint and the jerk.
+- The fastest stop from a state stays inside the bounds exactly when ruckig's own stop, planned
+  here, does; the cheap bound that skips ruckig never says "inside" for a stop that is not.
+- A stream followed to its stop is settled there once, exactly, without a jump.
+"""
+
+import math
+import random
+
+import numpy as np
+from prs3_ros import tracking
+from prs3_ros.datatypes import MotionLimits, SliderState, StreamSettings
+from prs3_ros.tracking import StreamReference, StreamTracker, viable, VIABLE_ROUNDING
+from prs3_ros.trajectory import PlanError
+import pytest
+from ruckig import ControlInterface, InputParameter, Result, Ruckig, Trajectory
+
+GAP = 1.0 / 1024.0  # a sample period whose multiples are exact in binary
+
+
+# ---------------------------------------------------------------- the fit
+def window_count(times, t, window_s, capacity):
+    """Count the setpoints the fit holds: within the window (at least three), at most capacity."""
+    inside = sum(1 for s in times if s >= t - window_s)
+    return min(len(times), capacity, max(3, inside))
+
+
+@pytest.mark.parametrize(
+    'window_gaps, capacity, gaps',
+    [
+        (20, 8, (1.0,)),  # the capacity cuts the window
+        (5, 128, (1.0,)),  # a short window slides
+        (5.5, 128, (1.0,)),
+        (3, 128, (1.0,)),  # the window holds three or fewer: three
+        (40, 128, (1.0,)),
+        (200, 16, (1.0,)),
+        (10, 128, (1.0, 2.0, 0.5)),  # irregular stamps: the window grows and shrinks
+        (12, 10, (3.0, 0.25, 1.0, 1.0)),
+    ],
+)
+def test_the_fit_is_the_least_squares_quadratic_of_its_window(window_gaps, capacity, gaps):
+    check_fit(window_gaps, capacity, gaps)
+
+
+@pytest.mark.parametrize('noise', [1e-6, 3e-5])
+def test_a_window_grown_for_noise_is_fitted_as_it_says(noise):
+    """With ``max_window_s`` the window grows where the setpoints are noisy: the same check."""
+    ref = check_fit(5, 128, (1.0, 1.0, 0.5), max_window_s=0.06, noise=noise, samples=250)
+    assert ref.fit_window_now > 10 * GAP  # it grew
+
+
+def check_fit(window_gaps, capacity, gaps, *, max_window_s=None, noise=1e-6, samples=90):
+    """Compare the reference with numpy's least squares after every setpoint; return it."""
+    rng = np.random.default_rng(int(window_gaps * 10) + capacity)
+    window_s = window_gaps * GAP
+    ref = StreamReference(2, window_s=window_s, capacity=capacity, max_window_s=max_window_s)
+    ref.acceleration_target = [0.02, 0.02]  # m/s^2: reached only with a longer window
+    times, values = [], []
+    t = 0.0
+    for k in range(samples):
+        t += gaps[k % len(gaps)] * GAP
+        q = (
+            0.15 + 0.01 * t + 0.1 * t * t + rng.normal(0.0, noise),
+            0.16 - 0.02 * t + rng.normal(0.0, noise),
+        )
+        window_now = ref.fit_window_now  # the window this fit uses (it adapts for the next)
+        ref.add(t, q)
+        times.append(t)
+        values.append(q)
+        n = window_count(times, t, window_now, capacity)
+        p, v, a = ref.evaluate(t)
+        if n < 3:
+            continue
+        c2, c1, c0 = np.polyfit(np.array(times[-n:]) - t, np.array(values[-n:]), 2)
+        np.testing.assert_allclose(p, c0, rtol=0, atol=1e-14, err_msg=f'setpoint {k}')
+        np.testing.assert_allclose(v, c1, rtol=0, atol=1e-10, err_msg=f'setpoint {k}')
+        np.testing.assert_allclose(a, 2.0 * c2, rtol=0, atol=1e-7, err_msg=f'setpoint {k}')
+        # the noise is learnt as the newest residual's moving mean: positive, of its order
+        assert all(0.0 < s < 10.0 * noise for s, _, _ in ref.standard_errors) or k < 8
+    return ref
+
+
+# ---------------------------------------------------------------- kinks
+KINK_ACCEL = 2.0
+
+
+def stream(accelerations, samples, q0=0.15, v0=0.01):
+    """
+    Return ``[(t, p, v, a)]``: the acceleration ``accelerations[k]`` holds from sample k on.
+
+    ``a`` is the acceleration that led to the sample (a step at sample k shows from k + 1 on,
+    as nothing before k + 1 can tell it).
+    """
+    out, p, v, a = [], q0, v0, accelerations[0]
+    for k in range(samples):
+        out.append((k * GAP, p, v, a))
+        a = accelerations.get(k, a)
+        p, v = p + v * GAP + 0.5 * a * GAP * GAP, v + a * GAP
+    return out
+
+
+def follow(samples):
+    """Feed a one-joint stream to a reference that finds kinks; its state after each setpoint."""
+    ref = StreamReference(1, window_s=0.03, max_window_s=0.1)
+    ref.kink_jerk = [20.0]
+    ref.kink_accel = [KINK_ACCEL]
+    ref.history_s = 10.0
+    out = []
+    for t, p, _, _ in samples:
+        ref.add(t, (p,))
+        pos, vel, acc = ref.evaluate(t)
+        out.append((ref.kinks, pos[0], vel[0], acc[0]))
+    return ref, out
+
+
+def assert_true_stream(out, samples, ks):
+    for k in ks:
+        _, p, v, a = out[k]
+        _, tp, tv, ta = samples[k]
+        assert p == pytest.approx(tp, abs=1e-14), k
+        assert v == pytest.approx(tv, abs=1e-12), k
+        assert a == pytest.approx(ta, abs=1e-8), k
+
+
+def newest_three(samples, k):
+    """Return the quadratic through setpoints k-2 to k at sample k: position, velocity, accel."""
+    t = np.array([s[0] for s in samples[k - 2:k + 1]]) - samples[k][0]
+    c2, c1, c0 = np.polyfit(t, np.array([s[1] for s in samples[k - 2:k + 1]]), 2)
+    return c0, c1, 2.0 * c2
+
+
+@pytest.mark.parametrize('new_accel', [1.0, 1.99, -1.99, 0.0, -0.5])
+def test_a_step_to_an_acceleration_within_kink_accel_is_continued_exactly(new_accel):
+    samples = stream({0: 0.2, 40: new_accel}, 70)
+    ref, out = follow(samples)
+    assert ref.kinks == 1
+    assert [h[0] for h in ref._history] + [ref.piece_start] == [0.0, 40 * GAP]
+    # from the third setpoint on, the kink's setpoint (41) and every one after it included
+    assert_true_stream(out, samples, range(3, 70))
+
+
+@pytest.mark.parametrize('new_accel', [2.01, -2.01, 3.0, 40.0])
+def test_a_step_beyond_kink_accel_is_the_newest_three_setpoints_quadratic(new_accel):
+    samples = stream({0: 0.2, 40: new_accel}, 70)
+    ref, out = follow(samples)
+    assert ref.kinks == 1
+    kinked = out[41]
+    assert kinked[1:] == pytest.approx(newest_three(samples, 41), abs=1e-9)
+    assert abs(kinked[3] - new_accel) > 0.1  # not the step's acceleration: not continued
+    assert_true_stream(out, samples, range(42, 70))
+
+
+def test_a_kink_right_after_a_kink_is_fitted_by_the_newest_three():
+    samples = stream({0: 0.2, 40: 1.0, 41: -0.5}, 70)
+    ref, out = follow(samples)
+    assert [kinks for kinks, *_ in out[40:44]] == [0, 1, 2, 2]
+    assert [h[0] for h in ref._history] + [ref.piece_start] == [0.0, 40 * GAP, 41 * GAP]
+    assert_true_stream(out, samples, [41])  # the first: continued
+    assert out[42][1:] == pytest.approx(newest_three(samples, 42), abs=1e-9)
+    assert_true_stream(out, samples, range(43, 70))
+
+
+def test_a_stream_that_stops_dead_is_the_newest_three_not_a_continued_reversal():
+    """
+    Take a velocity step to zero as the newest three setpoints' quadratic.
+
+    A continued piece would keep the path and velocity and reverse at once (``v' = -v``); the
+    newest three setpoints' quadratic has ``-v / 2`` there, and the next setpoint alike makes
+    it stationary.
+    """
+    samples = stream({0: 0.0}, 40, v0=0.02)
+    held = samples[29][1]
+    samples = samples[:30] + [(k * GAP, held, 0.0, 0.0) for k in range(30, 40)]
+    ref, out = follow(samples)
+    assert [kinks for kinks, *_ in out[28:32]] == [0, 0, 1, 1]
+    assert out[30][1:] == pytest.approx(newest_three(samples, 30), abs=1e-9)
+    assert out[30][2] == pytest.approx(-0.01, abs=1e-12)
+    for k in range(31, 40):
+        assert out[k][1:] == (pytest.approx(held, abs=1e-15), 0.0, 0.0), k
+    assert ref.stationary
+
+
+# ---------------------------------------------------------------- the cubic
+def cubic_stream_reference():
+    ref = StreamReference(2, window_s=0.03, bandwidth_hz=30.0, max_window_s=0.1)
+    for k in range(400):
+        t = k * GAP
+        ref.add(t, (0.15 + 0.01 * t + 0.1 * t * t + 0.5 * t**3, 0.16 - t**3 / 12.0))
+    assert ref.jerk == pytest.approx([3.0, -0.5], rel=1e-6)  # estimated: the premise
+    return ref, 399 * GAP
+
+
+def taylor(ref, t0, t):
+    """Return the reference's cubic at ``t`` from its value at ``t0`` and its jerk."""
+    p, v, a = ref.evaluate(t0)
+    u = t - t0
+    return (
+        [pi + u * (vi + u * (0.5 * ai + u * j / 6.0)) for pi, vi, ai, j in zip(p, v, a, ref.jerk)],
+        [vi + u * (ai + 0.5 * u * j) for vi, ai, j in zip(v, a, ref.jerk)],
+        [ai + u * j for ai, j in zip(a, ref.jerk)],
+    )
+
+
+@pytest.mark.parametrize('ahead', [-0.02, -0.004, 0.003, 0.05])
+def test_with_a_jerk_the_reference_is_its_cubic_anywhere(ahead):
+    ref, newest = cubic_stream_reference()
+    got = ref.evaluate(newest + ahead)
+    want = taylor(ref, newest, newest + ahead)
+    for g, w in zip(got, want):
+        np.testing.assert_allclose(g, w, rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize('centre, half', [(-0.01, 0.004), (0.0, 0.01), (0.02, 0.006)])
+def test_with_a_jerk_the_averaged_reference_is_the_cubics_average(centre, half):
+    ref, newest = cubic_stream_reference()
+    t = newest + centre
+    nodes, weights = np.polynomial.legendre.leggauss(4)
+    mean = [np.zeros(2) for _ in range(3)]
+    for x, w in zip(nodes, weights):
+        for i, part in enumerate(taylor(ref, newest, t + half * x)):
+            mean[i] += 0.5 * w * np.array(part)
+    for got, want in zip(ref.evaluate_smoothed(t, half), mean):
+        np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-15)
+
+
+# ---------------------------------------------------------------- the stop check
+LIMITS = MotionLimits((0.1,) * 3, (1.0,) * 3, (20.0,) * 3)
+BOUNDS = [(0.1, 0.2)] * 3
+
+
+def ruckig_stop_range(state, limits=LIMITS):
+    """
+    Plan the fastest stop with ruckig here; return each joint's position range, or None.
+
+    The range is sampled every 0.1 ms along the plan (ruckig 0.19's own ``position_extrema`` is
+    wrong for velocity stops): at an extreme the velocity is zero, so the sampling misses it
+    by at most ``a dt^2 / 2``, 5e-9 m here.
+    """
+    otg = Ruckig(3)
+    inp = InputParameter(3)
+    inp.control_interface = ControlInterface.Velocity
+    inp.current_position = list(state.position)
+    inp.current_velocity = list(state.velocity)
+    inp.current_acceleration = list(state.acceleration)
+    inp.target_velocity = [0.0] * 3
+    inp.target_acceleration = [0.0] * 3
+    inp.max_velocity = list(limits.max_velocity)
+    inp.max_acceleration = list(limits.max_acceleration)
+    inp.max_jerk = list(limits.max_jerk)
+    traj = Trajectory(3)
+    if otg.calculate(inp, traj) not in (Result.Working, Result.Finished):
+        return None
+    times = np.append(np.arange(0.0, traj.duration, 1e-4), traj.duration)
+    positions = np.array([traj.at_time(t)[0] for t in times])
+    return positions.min(axis=0), positions.max(axis=0)
+
+
+def test_the_stop_check_is_ruckigs_stop_and_its_shortcut_never_hides_an_overshoot():
+    tracker = StreamTracker(LIMITS, BOUNDS, cycle_time_s=0.002)
+    rng = random.Random(11)
+    outside = inside = 0
+    for _ in range(400):
+        near = rng.choice((0.1, 0.2))
+        position = (min(0.2, max(0.1, near + rng.uniform(-0.003, 0.003))), 0.15, 0.15)
+        velocity = (rng.uniform(-0.1, 0.1), rng.uniform(-0.01, 0.01), 0.0)
+        acceleration = (rng.uniform(-1.0, 1.0), 0.0, rng.uniform(-0.1, 0.1))
+        state = SliderState(position, velocity, acceleration)
+        found = ruckig_stop_range(state)
+        if found is None:
+            continue
+        low, high = found
+        margin = min(min(lo - 0.1, 0.2 - hi) for lo, hi in zip(low, high))
+        if abs(margin) < 1e-8:
+            continue  # on a bound to rounding: either answer is right
+        assert tracker.stoppable(state) is bool(margin > 0.0), (state, margin)
+        outside += margin < 0.0
+        inside += margin > 0.0
+    assert outside > 40 and inside > 40  # both answers were asked for
+
+
+@pytest.mark.parametrize('joint, where', [(0, 0.1), (1, 0.2), (2, 0.1)])
+def test_a_head_at_rest_on_a_bound_can_stop_there(joint, where):
+    tracker = StreamTracker(LIMITS, BOUNDS, cycle_time_s=0.002)
+    position = [0.15] * 3
+    position[joint] = where
+    assert tracker.stoppable(SliderState(tuple(position), (0.0,) * 3, (0.0,) * 3))
+
+
+@pytest.mark.parametrize('where', [0.1 - 1e-9, 0.2 + 1e-9])
+def test_a_head_outside_a_bound_cannot_stop_and_says_which_joint(where):
+    tracker = StreamTracker(LIMITS, BOUNDS, cycle_time_s=0.002, names=('a', 'b', 'c'))
+    state = SliderState((0.15, where, 0.15), (0.0,) * 3, (0.0,) * 3)
+    assert not tracker.stoppable(state)
+    assert tracker._why == f'b at {where:.6g} outside [0.1, 0.2]'
+
+
+def test_a_stop_past_a_bound_says_which_joint_and_where_it_would_stop():
+    tracker = StreamTracker(LIMITS, BOUNDS, cycle_time_s=0.002, names=('a', 'b', 'c'))
+    state = SliderState((0.15, 0.15, 0.199), (0.0, 0.0, 0.05), (0.0,) * 3)
+    assert not tracker.stoppable(state)
+    why = tracker._why
+    assert why.startswith('c would stop at 0.2') and why.endswith(', outside [0.1, 0.2]'), why
+    stop = float(why.split(' at ')[1].split(',')[0])
+    assert 0.2 < stop < 0.199 + 0.05 * (0.05 / 1.0 + 1.0 / 20.0)
+
+
+# ---------------------------------------------------------------- settling
+def test_a_stream_that_stops_is_settled_once_exactly_on_its_last_setpoint_without_a_jump():
+    dt = 0.002
+    tracker = StreamTracker(LIMITS, BOUNDS, cycle_time_s=dt)
+    state = SliderState((0.15,) * 3, (0.0,) * 3, (0.0,) * 3)
+    q, v = 0.15, 0.0
+    history = [state]
+    now = 0.0
+    for k in range(600):
+        now = round(now + dt, 12)
+        # accelerate to 20 mm/s, cruise, brake at 0.2 m/s^2 to a stop, then hold
+        a = 0.2 if now < 0.1 else (-0.2 if 0.3 <= now < 0.4 else 0.0)
+        q, v = q + v * dt + 0.5 * a * dt * dt, max(0.0, v + a * dt)
+        if now >= 0.4:
+            v = 0.0
+        goal = (q, 0.15 + 0.5 * (q - 0.15), 0.15)
+        if tracker.offer(now, goal) and not tracker.active:
+            tracker.engage(state, now - dt)
+        if tracker.active:
+            out = tracker.step(now)
+            assert out is not None
+            state = out
+            history.append(state)
+    assert tracker.settles == 1 and not tracker.active
+    assert state == SliderState(goal, (0.0,) * 3, (0.0,) * 3)
+    for before, after in zip(history, history[1:]):
+        for i in range(3):
+            assert abs(after.velocity[i] - before.velocity[i]) <= 1.0 * dt * (1 + 1e-9)
+            assert abs(after.acceleration[i] - before.acceleration[i]) <= 20.0 * dt * (1 + 1e-9)
+    assert math.isclose(max(s.velocity[0] for s in history), 0.02, rel_tol=0.05)
+
+
+# ---------------------------------------------------------------- a continued kink's errors
+def test_a_continued_kinks_standard_errors_are_its_setpoints_propagated():
+    """
+    Position ``q``, velocity ``c1 + a gap`` and acceleration ``a = 2 (q - c0 - c1 gap) / gap^2``.
+
+    Their derivatives by the new setpoint ``q`` are 1, ``2 / gap`` and ``2 / gap^2``: the
+    standard errors per unit setpoint noise (the piece before is taken as exact).
+    """
+    rng = np.random.default_rng(5)
+    samples = stream({0: 0.2, 40: 1.5}, 42)
+    ref = StreamReference(1, window_s=0.03, max_window_s=0.1)
+    ref.kink_jerk = [20.0]
+    ref.kink_accel = [KINK_ACCEL]
+    for t, p, _, _ in samples:
+        ref.add(t, (p + rng.normal(0.0, 1e-10),))
+    assert ref.kinks == 1 and ref._kind == 'kink'  # the premise: continued at the newest
+    (sigma,) = ref._sigma
+    assert sigma > 0.0
+    ((se_p, se_v, se_a),) = ref.standard_errors
+    assert se_p == pytest.approx(sigma, rel=1e-12)
+    assert se_v == pytest.approx(2.0 * sigma / GAP, rel=1e-12)
+    assert se_a == pytest.approx(2.0 * sigma / GAP**2, rel=1e-12)
+
+
+# ---------------------------------------------------------------- viable states at the margin
+def test_a_state_exactly_at_a_limit_and_its_rounding_margin_is_viable():
+    """Ruckig's plans that reach a limit land a few units of the last place beyond it."""
+    margin = 1.0 + VIABLE_ROUNDING
+    assert viable(0.1 * margin, 0.0, 0.1, 1.0, 20.0)
+    assert viable(-0.1 * margin, 0.0, 0.1, 1.0, 20.0)
+    assert viable(0.0, 1.0 * margin, 0.1, 1.0, 20.0)
+    assert viable(0.0, -1.0 * margin, 0.1, 1.0, 20.0)
+    assert not viable(0.1 * margin * (1.0 + 1e-12), 0.0, 0.1, 1.0, 20.0)
+    assert not viable(0.0, 1.0 * margin * (1.0 + 1e-12), 0.1, 1.0, 20.0)
+    # velocity reached while the acceleration goes to zero: v + a |a| / (2 j)
+    assert viable(0.075, 1.0, 0.1, 1.0, 20.0)  # reaches exactly 0.1
+    assert not viable(0.0751, 1.0, 0.1, 1.0, 20.0)
+    assert viable(-0.0751, 1.0, 0.1, 1.0, 20.0)  # braking a reverse motion
+
+
+# ---------------------------------------------------------------- the joints' own frame
+def run_refused(monkeypatch, refuse):
+    """Track a stream engaged 3 mm off, ruckig refusing the plans ``refuse`` picks."""
+    real = tracking.calculate
+
+    def calculate(otg, inp, dofs):
+        if refuse(inp):
+            raise PlanError('refused by the test', reason='ruckig')
+        return real(otg, inp, dofs)
+
+    monkeypatch.setattr(tracking, 'calculate', calculate)
+    tracker = StreamTracker(LIMITS, [(0.0, 1.0)] * 3, cycle_time_s=0.002)
+    now = 0.0
+    for _ in range(200):
+        now = round(now + 0.002, 9)
+        goal = (0.5 + 0.02 * math.sin(5.0 * now), 0.5, 0.5 + 0.01 * now)
+        if tracker.offer(now, goal) and not tracker.active:
+            tracker.engage(SliderState((0.503, 0.5, 0.5), (0.0,) * 3, (0.0,) * 3), now - 0.002)
+        if tracker.active:
+            assert tracker.step(now) is not None
+            if tracker.brakes:
+                break
+    return tracker
+
+
+def test_each_moving_frame_plan_refused_is_one_plan_in_the_joints_own_frame(monkeypatch):
+    # the moving frame's plans have the shifted lower limits; the fallback's have none
+    tracker = run_refused(monkeypatch, lambda inp: inp.min_velocity is not None)
+    assert tracker.brakes == 0 and tracker.ruckig_cycles > 100
+    assert tracker.fallbacks == tracker.ruckig_cycles
+
+
+def test_a_fallback_ruckig_refuses_too_brakes_and_says_so(monkeypatch):
+    tracker = run_refused(monkeypatch, lambda inp: True)
+    assert (tracker.fallbacks, tracker.brakes) == (1, 1)
+    assert tracker.last_brake == ('limits', 'no plan towards the stream: refused by the test')
+
+
+# ---------------------------------------------------------------- the stream's end
+def test_a_stream_is_bridged_for_exactly_its_timeout_and_ends_after():
+    timeout = 0.125  # binary-exact, as the stamps below
+    tracker = StreamTracker(
+        LIMITS, BOUNDS, cycle_time_s=GAP, settings=StreamSettings(timeout_s=timeout)
+    )
+    state = SliderState((0.15,) * 3, (0.0,) * 3, (0.0,) * 3)
+    for k in range(1, 50):
+        t = k * GAP
+        if tracker.offer(t, (0.15 + 0.01 * t,) * 3) and not tracker.active:
+            tracker.engage(state, t)
+        if tracker.active:
+            state = tracker.step(t)
+    last = 49 * GAP
+    now = last
+    while now < last + timeout:
+        now += GAP
+        assert tracker.step(now) is not None, now - last
+    assert now - last == timeout  # the last cycle bridged was exactly the timeout after it
+    assert tracker.stream_ends == 0
+    assert tracker.step(now + GAP) is None
+    assert tracker.stream_ends == 1 and not tracker.active
+
+
+def test_a_window_ending_exactly_where_a_piece_starts_is_averaged_on_the_piece_before():
+    """
+    Average a window that ends on a piece's start on the piece before alone.
+
+    Each piece holds from its start up to the next one's, and the next one may move otherwise
+    there (a dead stop: the stationary piece starts at the last moving setpoint).
+    """
+    samples = stream({0: 0.0}, 40, v0=0.02)
+    held = samples[29][1]
+    samples = samples[:30] + [(k * GAP, held, 0.0, 0.0) for k in range(30, 40)]
+    ref, _ = follow(samples)
+    assert [h[0] for h in ref._history] + [ref.piece_start] == [0.0, 29 * GAP]  # the premise
+    for end in (29, 28):  # on the start, and one setpoint before it
+        (p,), (v,), (a,) = ref.evaluate_smoothed((end - 4) * GAP, 4 * GAP)
+        assert p == pytest.approx(samples[end - 4][1], abs=1e-15)  # the cruise's mean
+        assert v == pytest.approx(0.02, abs=1e-12)
+        assert a == pytest.approx(0.0, abs=1e-8)
+    (p,), (v,), _ = ref.evaluate_smoothed(29 * GAP, 2 * GAP)  # across it: half on each
+    assert p == pytest.approx(held - 0.01 * GAP, abs=1e-15)
+    assert v == pytest.approx(0.01, abs=1e-12)
