@@ -36,7 +36,7 @@ import numpy as np
 from prs3_ros import tracking
 from prs3_ros.datatypes import MotionLimits, SliderState, StreamSettings
 from prs3_ros.tracking import StreamReference, StreamTracker, viable, VIABLE_ROUNDING
-from prs3_ros.trajectory import PlanError
+from prs3_ros.trajectory import PlanError, SliderTrajectory
 import pytest
 from ruckig import ControlInterface, InputParameter, Result, Ruckig, Trajectory
 
@@ -257,9 +257,9 @@ def ruckig_stop_range(state, limits=LIMITS):
     """
     Plan the fastest stop with ruckig here; return each joint's position range, or None.
 
-    The range is sampled every 0.1 ms along the plan (ruckig 0.19's own ``position_extrema`` is
-    wrong for velocity stops): at an extreme the velocity is zero, so the sampling misses it
-    by at most ``a dt^2 / 2``, 5e-9 m here.
+    The range is sampled at 2000 steps along the plan (ruckig 0.19's own ``position_extrema``
+    is wrong for velocity stops): at an extreme the velocity is zero, so the sampling misses it
+    by at most ``a dt^2 / 2``, below 1e-7 m here.
     """
     otg = Ruckig(3)
     inp = InputParameter(3)
@@ -275,7 +275,7 @@ def ruckig_stop_range(state, limits=LIMITS):
     traj = Trajectory(3)
     if otg.calculate(inp, traj) not in (Result.Working, Result.Finished):
         return None
-    times = np.append(np.arange(0.0, traj.duration, 1e-4), traj.duration)
+    times = np.linspace(0.0, traj.duration, 2001)
     positions = np.array([traj.at_time(t)[0] for t in times])
     return positions.min(axis=0), positions.max(axis=0)
 
@@ -295,8 +295,8 @@ def test_the_stop_check_is_ruckigs_stop_and_its_shortcut_never_hides_an_overshoo
             continue
         low, high = found
         margin = min(min(lo - 0.1, 0.2 - hi) for lo, hi in zip(low, high))
-        if abs(margin) < 1e-8:
-            continue  # on a bound to rounding: either answer is right
+        if abs(margin) < 1e-7:
+            continue  # on a bound to the sampling: either answer is right
         assert tracker.stoppable(state) is bool(margin > 0.0), (state, margin)
         outside += margin < 0.0
         inside += margin > 0.0
@@ -483,3 +483,145 @@ def test_a_window_ending_exactly_where_a_piece_starts_is_averaged_on_the_piece_b
     (p,), (v,), _ = ref.evaluate_smoothed(29 * GAP, 2 * GAP)  # across it: half on each
     assert p == pytest.approx(held - 0.01 * GAP, abs=1e-15)
     assert v == pytest.approx(0.01, abs=1e-12)
+
+
+# ---------------------------------------------------------------- the stop check, at its edge
+@pytest.mark.parametrize(
+    'limits',
+    [
+        MotionLimits((0.08,) * 3, (1.6,) * 3, (30.0,) * 3),  # no limit equal to 1
+        MotionLimits((0.08,) * 3, (0.05,) * 3, (0.4,) * 3),  # slow: the stop takes long
+    ],
+)
+def test_the_stop_check_decides_right_at_the_bound_however_the_state_moves(limits):
+    """
+    Place a state so its fastest stop ends a random fraction before or past a bound.
+
+    Ruckig's stop is the same wherever it starts, so its extent (sampled here) places the state
+    on either side of the decision: the cheap bound that skips ruckig must never say inside
+    for one past it.
+    """
+    tracker = StreamTracker(limits, BOUNDS, cycle_time_s=0.002)
+    rng = random.Random(17)
+    answers = []
+    v_max, a_max = limits.max_velocity[0], limits.max_acceleration[0]
+    for _ in range(150):
+        v = rng.uniform(-v_max, v_max)
+        a = rng.uniform(-a_max, a_max)
+        centre = SliderState((0.15,) * 3, (v, 0.0, 0.0), (a, 0.0, 0.0))
+        found = ruckig_stop_range(centre, limits)
+        if found is None:
+            continue
+        low, high = found[0][0], found[1][0]
+        up, down = high - 0.15, 0.15 - low
+        u = rng.uniform(-0.3, 0.3)
+        if abs(u) < 1e-3:
+            continue
+        if up >= down:  # it goes furthest up: put it under the top bound
+            position = 0.2 - up * (1.0 + u)
+        else:
+            position = 0.1 + down * (1.0 + u)
+        if not 0.1 < position < 0.2:
+            continue
+        state = SliderState((position, 0.15, 0.15), (v, 0.0, 0.0), (a, 0.0, 0.0))
+        answers.append(tracker.stoppable(state))
+        assert answers[-1] is (u > 0.0), (state, u)
+    assert answers.count(True) > 30 and answers.count(False) > 30
+
+
+def test_a_stop_ruckig_cannot_plan_is_no_stop_and_says_why(monkeypatch):
+    def refuse(otg, inp, dofs):
+        raise PlanError('refused by the test', reason='ruckig')
+
+    monkeypatch.setattr(tracking, 'calculate', refuse)
+    tracker = StreamTracker(LIMITS, BOUNDS, cycle_time_s=0.002)
+    near_top = SliderState((0.15, 0.15, 0.1999), (0.0, 0.0, 0.05), (0.0,) * 3)
+    assert not tracker.stoppable(near_top)
+    assert tracker._why == 'no stop could be planned: refused by the test'
+
+
+# ---------------------------------------------------------------- late cycles and the brake
+def engaged_on_a_ramp(delay_s=0.0):
+    """A tracker following a 50 mm/s ramp for 0.1 s, one setpoint a cycle; and the time."""
+    tracker = StreamTracker(
+        LIMITS, [(0.0, 1.0)] * 3, cycle_time_s=0.002, settings=StreamSettings(delay_s=delay_s)
+    )
+    state = SliderState((0.5,) * 3, (0.0,) * 3, (0.0,) * 3)
+    now = 0.0
+    for _ in range(50):
+        now = round(now + 0.002, 9)
+        if tracker.offer(now, (0.5 + 0.05 * now,) * 3) and not tracker.active:
+            tracker.engage(state, now - 0.002)
+        if tracker.active:
+            state = tracker.step(now)
+    return tracker, now
+
+
+def test_each_cycle_is_one_sub_step_and_a_late_one_as_many_as_the_periods_it_stands_for():
+    tracker, now = engaged_on_a_ramp()
+    steps = tracker.linear_cycles + tracker.ruckig_cycles
+    assert steps == 49  # one per cycle since the engagement (the first setpoint engages)
+    for late in (3, 1, 7, 2):
+        for _ in range(late):  # the setpoints came on time
+            t = round(now + 0.002, 9)
+            tracker.offer(t, (0.5 + 0.05 * t,) * 3)
+            now = t
+        tracker.step(now)
+        assert tracker.linear_cycles + tracker.ruckig_cycles - steps == late
+        steps += late
+
+
+def test_a_cycle_very_late_advances_the_command_by_at_most_max_late_periods():
+    tracker, now = engaged_on_a_ramp()
+    before = tracker.state
+    for _ in range(100):  # 0.2 s of setpoints, no cycle
+        now = round(now + 0.002, 9)
+        tracker.offer(now, (0.5 + 0.05 * now,) * 3)
+    after = tracker.step(now)
+    cap = tracking.MAX_LATE_PERIODS * 0.002
+    assert tracker.linear_cycles + tracker.ruckig_cycles == 49 + tracking.MAX_LATE_PERIODS
+    for p0, p1, v0 in zip(before.position, after.position, before.velocity):
+        assert v0 * cap < abs(p1 - p0) <= 0.1 * cap  # catching up, within the capped time
+
+
+def test_a_brake_is_ruckigs_stop_stepped_by_each_cycles_own_time():
+    tracker, now = engaged_on_a_ramp()
+    tracker.bounds = [(0.0, tracker.state.position[0] + 1e-5)] * 3  # the stroke ends ahead
+    tracker.set_limits(tracker.limits, tracker.bounds)
+    twin = None
+    for late in (1, 3, 2, 5, 1, 4):
+        now = round(now + 0.002 * late, 9)
+        tracker.offer(now, (0.5 + 0.05 * now,) * 3)
+        before = tracker.state
+        out = tracker.step(now)
+        assert out is not None
+        if twin is None:  # the first brake: planned from the command before it
+            assert tracker.brakes == 1 and tracker.last_brake[0] == 'stroke'
+            twin = SliderTrajectory(
+                LIMITS, [(0.0, 1.0)] * 3, cycle_time_s=0.002, start=before.position
+            )
+            twin.reset(before.position, before.velocity, before.acceleration)
+            twin.hold()
+        expected = twin.step(0.002 * late)
+        for part in ('position', 'velocity', 'acceleration'):
+            got, want = getattr(out, part), getattr(expected, part)
+            np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-15, err_msg=part)
+    assert tracker.braking or out.velocity == (0.0,) * 3
+
+
+def test_the_latency_is_an_envelope_that_falls_at_latency_decay():
+    """One setpoint 10 ms late, then each on time: the latency falls back at 0.05 s/s."""
+    tracker, now = engaged_on_a_ramp()
+    assert tracker.latency_s == pytest.approx(0.0, abs=1e-12)
+    t = now + 0.002
+    tracker.offer(t, (0.5 + 0.05 * t,) * 3)
+    now = t + 0.010
+    tracker.step(now)  # its first cycle after it came: 10 ms after its stamp
+    assert tracker.latency_s == pytest.approx(0.010, abs=1e-12)
+    fell = 0.0
+    for _ in range(20):
+        now += 0.002
+        tracker.offer(now, (0.5 + 0.05 * now,) * 3)  # on time: age 0
+        tracker.step(now)
+        fell += 0.002 * tracking.LATENCY_DECAY
+        assert tracker.latency_s == pytest.approx(0.010 - fell, abs=1e-12)
