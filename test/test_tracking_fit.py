@@ -542,7 +542,7 @@ def test_a_stop_ruckig_cannot_plan_is_no_stop_and_says_why(monkeypatch):
 
 # ---------------------------------------------------------------- late cycles and the brake
 def engaged_on_a_ramp(delay_s=0.0):
-    """A tracker following a 50 mm/s ramp for 0.1 s, one setpoint a cycle; and the time."""
+    """Return a tracker that followed a 50 mm/s ramp for 0.1 s, a setpoint a cycle; the time."""
     tracker = StreamTracker(
         LIMITS, [(0.0, 1.0)] * 3, cycle_time_s=0.002, settings=StreamSettings(delay_s=delay_s)
     )
