@@ -589,7 +589,7 @@ def test_a_brake_is_ruckigs_stop_stepped_by_each_cycles_own_time():
     tracker.bounds = [(0.0, tracker.state.position[0] + 1e-5)] * 3  # the stroke ends ahead
     tracker.set_limits(tracker.limits, tracker.bounds)
     twin = None
-    for late in (1, 3, 2, 5, 1, 4):
+    for late in (3, 1, 2, 5, 1, 4):
         now = round(now + 0.002 * late, 9)
         tracker.offer(now, (0.5 + 0.05 * now,) * 3)
         before = tracker.state
@@ -625,3 +625,114 @@ def test_the_latency_is_an_envelope_that_falls_at_latency_decay():
         tracker.step(now)
         fell += 0.002 * tracking.LATENCY_DECAY
         assert tracker.latency_s == pytest.approx(0.010 - fell, abs=1e-12)
+
+
+# ---------------------------------------------------------------- the loop's bandwidth
+def jerk_per_noise(w, f0, f1, f2):
+    """Return the jerk the linear law answers one standard error of the fit with, per noise."""
+    return w**3 * f0 + 3.0 * w**2 * f1 + 3.0 * w * f2
+
+
+def test_the_loop_bandwidth_is_the_full_one_unless_the_noise_jerk_would_pass_its_fraction():
+    """
+    Per joint the largest ``w`` whose noise jerk stays within the fraction of the jerk limit.
+
+    Solved here with numpy's cubic roots; below the fraction at the full bandwidth it stays
+    full, and it never goes below :data:`MIN_LOOP_BANDWIDTH_HZ`.
+    """
+    tracker = StreamTracker(LIMITS, BOUNDS, cycle_time_s=0.002)
+    for k in range(40):  # a fit to take the standard-error factors from
+        t = k * GAP
+        tracker.offer(t, (0.15 + 0.01 * t, 0.15 - 0.02 * t, 0.15 + 0.1 * t * t))
+    ref = tracker.reference
+    f0, f1, f2 = ref._se_factors
+    assert f0 > 0.0 and f1 > 0.0 and f2 > 0.0  # the premise
+    w_full = 2.0 * math.pi * tracker.settings.bandwidth_hz
+    target = tracking.NOISE_JERK_FRACTION * LIMITS.max_jerk[0]
+    at_full = jerk_per_noise(w_full, f0, f1, f2)
+    # just within at the full bandwidth (the formula's every term counts), above it, far above
+    ref._sigma = [(1.0 - 1e-9) * target / at_full, 1.5 * target / at_full, 1e3 * target / at_full]
+    got = tracker._loop_bandwidths()
+    sigma = ref._sigma[1]
+    roots = np.roots([f0 * sigma, 3.0 * f1 * sigma, 3.0 * f2 * sigma, -target])
+    (w_mid,) = [r.real for r in roots if abs(r.imag) < 1e-9 and r.real > 0.0]
+    assert got[0] == w_full
+    assert got[1] == pytest.approx(w_mid, rel=1e-7) and got[1] < w_full
+    assert got[2] == 2.0 * math.pi * tracking.MIN_LOOP_BANDWIDTH_HZ
+    ref._sigma = [0.5 * target / at_full] * 3
+    assert tracker._loop_bandwidths() == [w_full] * 3
+
+
+# ---------------------------------------------------------------- counters over a run
+def test_every_brake_and_every_settle_is_counted():
+    """Two stops on a stationary stream (two settles), then a run into the stroke (brakes)."""
+    dt = 0.002
+    tracker = StreamTracker(LIMITS, [(0.1, 0.2)] * 3, cycle_time_s=dt)
+    state = SliderState((0.15,) * 3, (0.0,) * 3, (0.0,) * 3)
+    now, q = 0.0, 0.15
+    for speed, length in ((0.01, 0.1), (0.0, 0.4), (-0.01, 0.1), (0.0, 0.4), (0.05, 1.2)):
+        for _ in range(round(length / dt)):
+            now = round(now + dt, 9)
+            q += speed * dt
+            if tracker.offer(now, (q,) * 3) and not tracker.active:
+                tracker.engage(state, now - dt)
+            if tracker.active:
+                state = tracker.step(now) or state
+        if speed == 0.0:
+            assert not tracker.active and state.velocity == (0.0,) * 3  # settled
+    assert tracker.settles == 2
+    # each cycle whose command could not stop inside was a brake, each counted by its cause
+    assert tracker.brakes == tracker.brake_causes['stroke'] > 1
+    assert tracker.brake_causes['limits'] == 0
+    assert all(0.1 <= p <= 0.2 for p in state.position)
+
+
+# ---------------------------------------------------------------- a delay
+def accel_limited_move(t, accel=0.3, speed=0.02, start=0.1, brake=0.4):
+    """Return a LinuxCNC-like move at ``t``: rest, accelerate to ``speed``, cruise, brake."""
+    ta = speed / accel
+    u = t - start
+    if u <= 0.0:
+        return 0.5
+    if u < ta:
+        return 0.5 + 0.5 * accel * u * u
+    p1 = 0.5 + 0.5 * accel * ta * ta
+    if u < brake:
+        return p1 + speed * (u - ta)
+    w = min(u, brake + ta) - brake
+    return p1 + speed * (brake - ta) + speed * w - 0.5 * accel * w * w
+
+
+@pytest.mark.parametrize('delay', [0.02, 0.03])
+def test_with_a_delay_the_head_follows_the_stream_that_much_later(delay):
+    """
+    Follow an acceleration-limited move ``delay`` late, within microns.
+
+    Its acceleration steps (0.3 m/s^2) ramp over the averaging window (``2 h``, 20 ms at least):
+    within the jerk limit, so the head stays closer to the stream ``delay`` earlier than a step
+    alone would cost, never moves back, and settles exactly on the end once the delayed stream
+    is at rest there.
+    """
+    dt = 0.002
+    tracker = StreamTracker(
+        LIMITS, [(0.0, 1.0)] * 3, cycle_time_s=dt, settings=StreamSettings(delay_s=delay)
+    )
+    state = SliderState((0.5,) * 3, (0.0,) * 3, (0.0,) * 3)
+    end = accel_limited_move(10.0)
+    now, worst, settled_at = 0.0, 0.0, None
+    for _ in range(400):
+        now = round(now + dt, 9)
+        for t in (round(now - 0.001, 9), now):  # 1 kHz setpoints, on time
+            if tracker.offer(t, (accel_limited_move(t),) * 3) and not tracker.active:
+                tracker.engage(state, now - dt)
+        if tracker.active:
+            settles = tracker.settles
+            state = tracker.step(now)
+            if tracker.settles > settles:
+                settled_at = now
+        worst = max(worst, abs(state.position[0] - accel_limited_move(now - delay)))
+        assert state.velocity[0] >= -1e-5, now
+    assert worst < 0.3**3 / (3.0 * 20.0**2)  # a^3 / (3 j^2): what a step alone would cost
+    assert state == SliderState((end,) * 3, (0.0,) * 3, (0.0,) * 3)
+    stopped = 0.1 + 0.4 + 0.02 / 0.3  # the stream at rest
+    assert stopped + delay <= settled_at < stopped + 3.0 * delay + 0.05
