@@ -736,3 +736,46 @@ def test_with_a_delay_the_head_follows_the_stream_that_much_later(delay):
     assert state == SliderState((end,) * 3, (0.0,) * 3, (0.0,) * 3)
     stopped = 0.1 + 0.4 + 0.02 / 0.3  # the stream at rest
     assert stopped + delay <= settled_at < stopped + 3.0 * delay + 0.05
+
+
+# ---------------------------------------------------------------- what a setpoint is
+def offered(*points, timeout=0.125):
+    """Return a fresh tracker after offering ``(t, q)`` points, and what each offer said."""
+    tracker = StreamTracker(
+        LIMITS, [(0.0, 1.0)] * 3, cycle_time_s=0.002, settings=StreamSettings(timeout_s=timeout)
+    )
+    return tracker, [tracker.offer(t, (q, 0.5, 0.5)) for t, q in points]
+
+
+def test_a_second_setpoint_is_a_step_only_beyond_what_the_joints_could_travel():
+    """With one setpoint there is no velocity: its slack is twice the gap at the velocity limit."""
+    threshold, gap = StreamSettings().step_threshold_m, 0.125
+    reach = threshold + 2.0 * gap * LIMITS.max_velocity[0]
+    t0 = 1.0  # the slack is the gap's, not the stamps'
+    tracker, said = offered((t0, 0.5), (t0 + gap, 0.5 + reach * (1.0 - 1e-9)))
+    assert said == [False, True] and tracker.steps == 0 and len(tracker.reference) == 2
+    tracker, said = offered((t0, 0.5), (t0 + gap, 0.5 - reach * (1.0 + 1e-9)))
+    assert said == [False, False] and tracker.steps == 1 and len(tracker.reference) == 1
+    assert tracker.last_step_m == pytest.approx(reach * 1e-9 + threshold, rel=1e-6)
+
+
+def test_a_later_setpoint_is_a_step_beyond_the_threshold_from_the_prediction_alone():
+    threshold, gap = StreamSettings().step_threshold_m, 1.0 / 1024.0
+    line = [(k * gap, 0.5 + 0.01 * k * gap) for k in range(2)]  # 10 mm/s
+    predicted = 0.5 + 0.01 * 2 * gap
+    tracker, said = offered(*line, (2 * gap, predicted + threshold * (1.0 - 1e-9)))
+    assert said == [False, True, True] and tracker.steps == 0
+    tracker, said = offered(*line, (2 * gap, predicted - threshold * (1.0 + 1e-6)))
+    assert said == [False, True, False] and tracker.steps == 1
+    assert tracker.last_step_m == pytest.approx(threshold * (1.0 + 1e-6), rel=1e-9)
+
+
+def test_a_setpoint_no_later_than_the_newest_or_after_the_timeout_starts_a_new_stream():
+    gap = 1.0 / 1024.0
+    line = [(k * gap, 0.5 + 0.01 * k * gap) for k in range(3)]
+    tracker, said = offered(*line, (2 * gap, 0.5))  # the same stamp again
+    assert said == [False, True, True, False] and len(tracker.reference) == 1
+    tracker, said = offered(*line, (2 * gap + 0.125, 0.5 + 0.01 * (2 * gap + 0.125)))
+    assert said[-1] is True and len(tracker.reference) == 4  # exactly the timeout: bridged
+    tracker, said = offered(*line, (2 * gap + 0.125 + gap, 0.5))
+    assert said[-1] is False and len(tracker.reference) == 1  # later: a new stream
