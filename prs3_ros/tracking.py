@@ -144,6 +144,9 @@ NOISE_CLIP = 2.0
 NOISE_MEAN_ABS = 0.74
 #: Gain of the moving average of the fit's residuals that is the setpoint noise estimate.
 RESIDUAL_GAIN = 0.2
+#: The mean of |x| for Gaussian x, in standard deviations (sqrt(2 / pi)): the residuals' mean size
+#: over it is their standard deviation.
+GAUSS_MEAN_ABS = math.sqrt(2.0 / math.pi)
 #: The variance of the prediction of a fit restarted at a kink, in setpoint variances.
 KINK_LEVERAGE = 16.0
 #: Most past pieces of a stream kept (for evaluations in the past: ``stream.delay_s``), and
@@ -612,14 +615,15 @@ class StreamReference:
 
         A least-squares residual at a point of leverage ``h`` has the variance ``(1 - h)``
         setpoint variances (``h``: ``v00``, the fitted position's variance there); a moving
-        average of the residuals so scaled is the noise the standard errors, the loop's bandwidth
-        and the jerk estimate's gain answer to. (The innovations, which also carry how far the
-        fit's model misses a smooth stream ahead of it, set the kink threshold instead.)
+        average of the residuals' size so scaled, over :data:`GAUSS_MEAN_ABS`, is the noise (a
+        standard deviation) the standard errors, the loop's bandwidth and the jerk estimate's
+        gain answer to. (The innovations, which also carry how far the fit's model misses a
+        smooth stream ahead of it, set the kink threshold instead.)
         """
         free = 1.0 - v00
         if free <= 1e-9:
             return
-        k = 1.0 / math.sqrt(free)
+        k = 1.0 / (math.sqrt(free) * GAUSS_MEAN_ABS)
         self._sigma = [
             (1.0 - RESIDUAL_GAIN) * s + RESIDUAL_GAIN * abs(v - c[0]) * k
             for s, v, c in zip(self._sigma, q, coef)

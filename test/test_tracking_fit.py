@@ -779,3 +779,24 @@ def test_a_setpoint_no_later_than_the_newest_or_after_the_timeout_starts_a_new_s
     assert said[-1] is True and len(tracker.reference) == 4  # exactly the timeout: bridged
     tracker, said = offered(*line, (2 * gap + 0.125 + gap, 0.5))
     assert said[-1] is False and len(tracker.reference) == 1  # later: a new stream
+
+
+# ---------------------------------------------------------------- the noise it learns
+@pytest.mark.parametrize('noise', [1e-6, 2e-5])
+def test_the_noise_learnt_from_the_residuals_is_the_setpoints_standard_deviation(noise):
+    """
+    Gaussian noise of a known standard deviation on a quadratic stream.
+
+    The estimate is a moving average (each residual 20 %), so one value scatters by about a
+    quarter; its mean over many setpoints is the standard deviation, not the mean absolute
+    deviation (0.80 of it), which the residuals' own size is.
+    """
+    rng = np.random.default_rng(3)
+    ref = StreamReference(1, window_s=0.03)
+    seen = []
+    for k in range(4000):
+        t = k * GAP
+        ref.add(t, (0.15 + 0.01 * t + 0.1 * t * t + rng.normal(0.0, noise),))
+        if k > 500:
+            seen.append(ref._sigma[0])
+    assert np.mean(seen) == pytest.approx(noise, rel=0.04)
