@@ -800,3 +800,12 @@ def test_the_noise_learnt_from_the_residuals_is_the_setpoints_standard_deviation
         if k > 500:
             seen.append(ref._sigma[0])
     assert np.mean(seen) == pytest.approx(noise, rel=0.04)
+
+
+def test_the_normal_equations_of_setpoints_at_one_instant_are_refused_by_name():
+    """Three setpoints at one time have no line, let alone a quadratic, through them."""
+    with pytest.raises(ZeroDivisionError, match='^degenerate setpoint times$'):
+        tracking._normal_inverse(3.0, 0.0, 0.0, 0.0, 0.0)
+    inv = tracking._normal_inverse(3.0, 0.0, 2.0, 0.0, 2.0)  # u = -1, 0, 1
+    m = np.array([[3.0, 0.0, 1.0], [0.0, 2.0, 0.0], [1.0, 0.0, 0.5]])  # basis 1, u, u^2 / 2
+    np.testing.assert_allclose(np.linalg.inv(m)[np.triu_indices(3)], inv, rtol=1e-12)
