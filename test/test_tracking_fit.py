@@ -809,3 +809,59 @@ def test_the_normal_equations_of_setpoints_at_one_instant_are_refused_by_name():
     inv = tracking._normal_inverse(3.0, 0.0, 2.0, 0.0, 2.0)  # u = -1, 0, 1
     m = np.array([[3.0, 0.0, 1.0], [0.0, 2.0, 0.0], [1.0, 0.0, 0.5]])  # basis 1, u, u^2 / 2
     np.testing.assert_allclose(np.linalg.inv(m)[np.triu_indices(3)], inv, rtol=1e-12)
+
+
+# ---------------------------------------------------------------- the window's law
+@pytest.mark.parametrize(
+    'start, ratio',
+    [(1.0, 1.5), (1.0, 1.0), (1.0, 0.7), (2.0, 0.0), (2.0, 0.5), (3.0, 1.2), (1.0, 1e4)],
+)
+def test_the_window_moves_half_way_to_the_one_that_brings_the_error_to_its_target(start, ratio):
+    """
+    Move the window half way to the one that brings the acceleration error to its target.
+
+    The acceleration's standard error falls about as ``W^-2.5``: the window that brings it to
+    its target is ``W ratio^0.4`` (the shortest where the fit is exact, ``ratio`` 0); the next
+    fits use the mean of that and the present one, between ``window_s`` and ``max_window_s``.
+    """
+    shortest, longest = 0.01, 0.1
+    ref = StreamReference(1, window_s=shortest, max_window_s=longest)
+    ref.fit_window_now = start * shortest
+    ref._adapt_window(ratio)
+    if ratio <= 1.0 and start == 1.0:
+        want = shortest  # precise enough at the shortest: it stays
+    else:
+        wanted = start * shortest * ratio**0.4 if ratio > 0.0 else shortest
+        want = min(longest, max(shortest, 0.5 * (start * shortest + wanted)))
+    assert ref.fit_window_now == pytest.approx(want, rel=1e-12)
+
+
+# ---------------------------------------------------------------- kinks in noise
+def noisy_stream_kinks(step_sigmas, seed, samples=600, step_at=400, noise=1e-7):
+    """Feed a noisy quadratic with an acceleration step; return the first kink's sample, kinks."""
+    rng = np.random.default_rng(seed)
+    ref = StreamReference(1, window_s=0.03, max_window_s=0.1)
+    ref.kink_jerk = [20.0]
+    jump = 2.0 * step_sigmas * noise / GAP**2  # its first setpoint off by step_sigmas noises
+    p, v, a = 0.15, 0.01, 0.1
+    first = None
+    for k in range(samples):
+        ref.add(k * GAP, (p + rng.normal(0.0, noise),))
+        if ref.kinks and first is None:
+            first = k
+        if k == step_at:
+            a += jump
+        p, v = p + v * GAP + 0.5 * a * GAP * GAP, v + a * GAP
+    return first, ref.kinks
+
+
+@pytest.mark.parametrize('seed', range(4))
+def test_a_step_twelve_noises_off_is_a_kink_at_once_and_noise_alone_never(seed):
+    """
+    Find a step whose first setpoint is 12 noises off there, and no kink in noise alone.
+
+    The threshold is KINK_SIGMAS (8) noises of the prediction, whose own variance (its leverage
+    in setpoint variances) widens it.
+    """
+    assert noisy_stream_kinks(12.0, seed) == (401, 1)
+    assert noisy_stream_kinks(0.0, seed, samples=3000, step_at=10**9) == (None, 0)
