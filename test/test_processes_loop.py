@@ -142,7 +142,16 @@ def test_a_goal_flood_never_stalls_the_loop_and_the_last_goal_is_reached(tmp_pat
                 probe.goal_pub.publish(msg)
             time.sleep(0.01)
         target = mech.inverse(*last)
-        probe.wait_for(lambda: probe.settled(target, tol=1e-9), 60.0, 'the last goal, at rest')
+        try:
+            probe.wait_for(lambda: probe.settled(target, tol=1e-9), 60.0, 'the last goal, at rest')
+        except AssertionError as exc:  # once in CI: say where the head was and what the node said
+            with probe.lock:
+                tail = list(probe.joints)[-1:]
+                status = probe.loop_diagnostics[-1][3] if probe.loop_diagnostics else {}
+            raise AssertionError(
+                f'{exc}; target {target}, last command {tail}, loop status {status}, '
+                f'node log: {log.read_text()[-1500:]}'
+            ) from None
         seen = probe.loop_diagnostics[-1][4]
         probe.wait_for(
             lambda: probe.loop_diagnostics[-1][4] > seen, 20.0, 'a loop status after the flood'
