@@ -379,9 +379,9 @@ def test_parameters_invalid_refused_valid_applied(head):
     res = _set(probe, 'limits.max_velocity_m_s', [0.02, 0.02, 0.02])
     assert res.successful, res.reason
     try:
-        # 20 cycles at rest first: a limit the node staged (it was not yet at rest by its own
-        # account when the change came, seen under stress.sh) applies at the first of them,
-        # where a goal sent at once could start before it, at the old limit
+        # 20 cycles at rest first: a limit the node staged applies at the first of them (under
+        # stress.sh the move still ran at the old limit twice in three runs, with and without
+        # this wait: under investigation)
         go_and_settle(probe, MECH.home)
         go_and_settle(probe, (0.15, 0.1, MECH.home_z), timeout=20.0)
         joints, _, _, _ = probe.snapshot()
