@@ -30,8 +30,6 @@ import threading
 import time
 
 STOP = threading.Event()
-#: Set once the watchdog has armed its timers after the first signal.
-WATCHDOG_ARMED = threading.Event()
 _installed = False
 
 #: Seconds a process may take to finish after SIGINT/SIGTERM before the watchdog ends it
@@ -78,11 +76,11 @@ def _exit_0_timer():
     try:
         libc = ctypes.CDLL(ctypes.util.find_library('c') or 'libc.so.6', use_errno=True)
         create = getattr(libc, 'timer_create', None)
+        timers = libc
         if create is None:  # glibc before 2.34 keeps the timers in librt
-            create = ctypes.CDLL(ctypes.util.find_library('rt') or 'librt.so.1').timer_create
-            settime = ctypes.CDLL(ctypes.util.find_library('rt') or 'librt.so.1').timer_settime
-        else:
-            settime = libc.timer_settime
+            timers = ctypes.CDLL(ctypes.util.find_library('rt') or 'librt.so.1')
+            create = timers.timer_create
+        settime = timers.timer_settime
         event = _SigEvent()
         event.sigev_value = None  # sival_int 0: _exit(0)
         event.sigev_notify = _SIGEV_THREAD
@@ -124,7 +122,6 @@ def _arm_timers(grace_s: float) -> None:
         faulthandler.dump_traceback_later(grace_s + 0.5, exit=False)
     else:
         faulthandler.dump_traceback_later(grace_s + 1.0, exit=True)
-    WATCHDOG_ARMED.set()
 
 
 def _on_signal(signum, frame) -> None:
