@@ -4,6 +4,9 @@
 #   bash scripts/mutation.sh                  # every module named below (kinematics ... calibration)
 #   bash scripts/mutation.sh machine kinematics   # some modules
 #   MUTMUT_MAX_CHILDREN=1 bash scripts/mutation.sh tracking   # on one core, the other kept free
+#   MUTMUT_ONLY='prs3_ros.tracking.xǁStreamTrackerǁ_track__mutmut_*' bash scripts/mutation.sh tracking
+#                                             # some functions' mutants only (globs, space-separated);
+#                                             # the others count as not checked, not killed
 # Prints per module the mutants killed, the survivors scripts/mutation_equivalent.txt explains (as
 # equivalent, speed only or inside the margin, each with its reason) and the rest, and writes every
 # survivor's diff to mutation-report/<module>.txt (the unexplained ones marked "survived").
@@ -48,7 +51,7 @@ for m in "${modules[@]}"; do
     printf 'also_copy=\n    config/\n'
   } >> "$tree/setup.cfg"
   start=$(date +%s)
-  (cd "$tree" && mutmut run ${MUTMUT_MAX_CHILDREN:+--max-children "$MUTMUT_MAX_CHILDREN"} > "$report/$m.log" 2>&1; mutmut export-cicd-stats > /dev/null 2>&1;
+  (cd "$tree" && mutmut run ${MUTMUT_MAX_CHILDREN:+--max-children "$MUTMUT_MAX_CHILDREN"} ${MUTMUT_ONLY:-} > "$report/$m.log" 2>&1; mutmut export-cicd-stats > /dev/null 2>&1;
    mutmut results --all true > "$report/$m.results" 2>/dev/null;
    python "$here/mutation_report.py" "$m" "$here/mutation_equivalent.txt" \
      mutants/mutmut-cicd-stats.json "$report/$m.results" "$report/$m.txt" \
