@@ -185,8 +185,12 @@ class ControllerBase:
         before it before any cycle ran), and none that a later stream sample supersedes. Should
         the newest plan fail, the one before it is tried, as one by one it would have stood;
         not after a ruckig failure, which makes the head brake (as it would one by one). Those
-        not planned count in :attr:`goals_superseded`.
+        not planned count in :attr:`goals_superseded`. A staged configuration that can apply
+        (the head at rest) applies first, as at the start of :meth:`step`: the goals are planned
+        to the new limits.
         """
+        if self._pending is not None:  # a change staged for rest applies before a goal
+            self._apply_pending()  # taken at rest is planned (as at a cycle's start)
         results: list = [None] * len(goals)
         deferred = []  # (index, target, context) of the goals to be planned to rest
         for i, (goal, stamp_s) in enumerate(goals):

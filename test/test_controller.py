@@ -291,6 +291,30 @@ def test_configuration_waits_for_rest():
     assert_within_limits(outs, slow, DT)
 
 
+def test_a_goal_at_the_first_moment_of_rest_runs_at_the_staged_limits():
+    """A goal taken before the cycle that would apply a staged change is planned after it."""
+    mech = pm1()
+    ctl = SpindleHeadController(mech, LIMITS, cycle_time_s=DT)
+    ctl.submit(0.1, 0.0, mech.home_z)
+    ctl.step()
+    slow = MotionLimits(
+        max_velocity=(0.01,) * 3, max_acceleration=(0.5,) * 3, max_jerk=(10.0,) * 3
+    )
+    assert not ctl.configure(mech, slow)
+    steps = 0
+    while ctl.moving:  # stop at the very cycle the head came to rest
+        ctl.step()
+        steps += 1
+        assert steps < 5000
+    assert ctl.pending_configuration  # no cycle at rest has run yet
+    ctl.submit(-0.1, 0.05, mech.home_z)  # the node takes goals before it steps
+    assert not ctl.pending_configuration and ctl.limits is slow
+    outs = run(ctl, 4000)
+    assert_within_limits(outs, slow, DT)
+    speed = max(max(map(abs, o.state.velocity)) for o in outs)
+    assert 0.009 < speed <= 0.01 + 1e-12
+
+
 def test_trajectory_samples_for_joint_trajectory_output():
     traj = SliderTrajectory(LIMITS, (0.105, 0.195), cycle_time_s=DT, start=(0.15, 0.15, 0.15))
     duration = traj.plan((0.16, 0.14, 0.155))
