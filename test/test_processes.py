@@ -360,8 +360,22 @@ def _set(probe, name, value):
     return probe.set_param('/prs3_kinematics', name, value)
 
 
+def _trace(joints, log) -> str:
+    """Say, for a failure message, how a move went and what the node logged."""
+    speeds = [max(map(abs, v)) for _, _, v in joints]
+    peak = int(np.argmax(speeds)) if speeds else 0
+    moving = [i for i, v in enumerate(speeds) if v > 0.0]
+    lines = log.read_text(errors='replace').splitlines() if log.exists() else []
+    return (
+        f'{len(joints)} commands, moving from {moving[:1]} to {moving[-1:]}, '
+        f'peak {speeds[peak] if speeds else 0:.4f} m/s at {peak}: '
+        f'{joints[peak] if joints else None}; first {joints[:1]}; node log:\n'
+        + '\n'.join(lines[-30:])
+    )
+
+
 def test_parameters_invalid_refused_valid_applied(head):
-    _, probe, _, _ = head
+    _, probe, _, log = head
     go_and_settle(probe, MECH.home)
     res = _set(probe, 'limits.stroke_m', [0.2, 0.1])
     assert not res.successful and 'stroke' in res.reason
@@ -379,14 +393,23 @@ def test_parameters_invalid_refused_valid_applied(head):
     res = _set(probe, 'limits.max_velocity_m_s', [0.02, 0.02, 0.02])
     assert res.successful, res.reason
     try:
-        # 20 cycles at rest first: a limit the node staged applies at the first of them (under
-        # stress.sh the move still ran at the old limit twice in three runs, with and without
-        # this wait: under investigation)
+        # at rest first, and a status stamped after it with nothing staged: the limit is in
+        # force before the move starts (a goal of an earlier test still arriving may have
+        # moved the head, and a change staged then applies at rest)
         go_and_settle(probe, MECH.home)
+        rested = probe.joints[-1][0]
+        probe.wait_for(
+            lambda: any(
+                d[4] >= rested and 'pending_parameters' not in d[3] for d in probe.diagnostics
+            ),
+            10.0,
+            'a status after the rest with no parameter staged',
+        )
         go_and_settle(probe, (0.15, 0.1, MECH.home_z), timeout=20.0)
         joints, _, _, _ = probe.snapshot()
         vmax = np.abs([j[2] for j in joints]).max()
-        assert 0.015 < vmax <= 0.02 + 1e-9  # the new limit is in force, and reached
+        # the new limit is in force, and reached
+        assert 0.015 < vmax <= 0.02 + 1e-9, _trace(joints, log)
     finally:
         assert _set(probe, 'limits.max_velocity_m_s', list(LIMITS.max_velocity)).successful
 
