@@ -19,7 +19,7 @@ declare -A TESTS=(
   [controller]="test/test_controller.py test/test_controller_states.py test/test_five_axis_states.py"
   [five_axis]="test/test_five_axis.py test/test_five_axis_states.py"
   [machine]="test/test_tcp.py test/test_five_axis.py"
-  [tracking]="test/test_tracking_fit.py test/test_tracking_units.py test/test_tracking_edges.py
+  [tracking]="test/test_tracking_fit.py test/test_tracking_units.py test/test_tracking_laws.py test/test_tracking_edges.py
     test/test_tracking.py"
   [calibration]="test/test_calibration_units.py"
   [markers]="test/test_markers.py test/test_markers_edges.py test/test_conversions_edges.py"
