@@ -30,6 +30,7 @@ import math
 
 from prs3_ros.datatypes import MotionLimits, SliderState, StreamSettings
 from prs3_ros.tracking import (
+    FEASIBLE_JERK_FRACTION,
     KINK_ACCEL_FACTOR,
     KINK_JERK_FRACTION,
     LINEAR_JERK_FRACTION,
@@ -260,6 +261,83 @@ def test_a_large_error_is_planned_away_in_the_frame_moving_with_the_reference(ca
     at0 = (q0, rv, ra)
     at1 = (tuple(q + v * DT for q, v in zip(q0, rv)), rv, ra)
     s = SliderState((q0[0] + pos_err, q0[1], q0[2]), (vel, rv[1], rv[2]), (0.0,) * 3)
+    e = [a - b for a, b in zip(s.position, q0)]
+    ev = [a - b for a, b in zip(s.velocity, rv)]
+    ea = [a - b for a, b in zip(s.acceleration, ra)]
+    got = tr._ruckig(s, e, ev, ea, at0, at1, DT, (0.0,) * 3)
+    want = moving_frame_plan(e, ev, ea, at0, at1, (0.0,) * 3)
+    assert got is not None and tr.fallbacks == 0
+    assert got.position == pytest.approx(want[0], abs=1e-12)
+    assert got.velocity == pytest.approx(want[1], abs=1e-12)
+    assert got.acceleration == pytest.approx(want[2], abs=1e-12)
+
+
+@pytest.mark.parametrize(
+    'latency_s, step_accel',
+    [
+        (0.0, 0.2),  # the half-width is half the delay; the ramp's jerk within the cap
+        (0.015, 0.12),  # a latency over half the delay narrows it to delay - latency
+        (0.003, 0.6),  # the ramp steeper than the cap: the cycle runs at the capped jerk
+    ],
+)
+def test_with_a_delay_a_cycle_integrates_the_averaged_streams_jerk_from_its_start(
+    latency_s, step_accel
+):
+    """
+    On the averaged stream exactly, the command is the constant-jerk integration of one cycle.
+
+    The half-width is ``min(delay - latency, delay / 2)``, at least a quarter of the delay (the
+    README's rule); the jerk is the averaged acceleration's change over the cycle, capped at
+    ``FEASIBLE_JERK_FRACTION`` of the limit. The error is zero, so the law adds nothing.
+    """
+    delay, gap, t_step = 0.02, 1.0 / 1024.0, 0.1
+    tr = StreamTracker(
+        LIMITS, BOUNDS, cycle_time_s=DT, settings=StreamSettings(delay_s=delay, bandwidth_hz=30.0)
+    )
+    q0 = (0.15, 0.16, 0.14)
+    accel = (0.1, -0.1, 0.05)
+    pos, vel = list(q0), [0.0, 0.0, 0.0]
+    for k in range(round((t_step + delay) / gap) + 1):  # joint 1's acceleration steps
+        t = k * gap
+        tr.offer(t, tuple(pos))
+        a = [accel[0] + (step_accel if t >= t_step else 0.0), accel[1], accel[2]]
+        pos = [p + v * gap + 0.5 * ai * gap * gap for p, v, ai in zip(pos, vel, a)]
+        vel = [v + ai * gap for v, ai in zip(vel, a)]
+    tr.latency_s = latency_s
+    half = max(0.25 * delay, min(0.5 * delay, delay - latency_s))
+    cap = FEASIBLE_JERK_FRACTION * LIMITS.max_jerk[0]
+    ramp_jerk = step_accel / (2.0 * half)
+    assert (ramp_jerk > cap) == (step_accel > 0.5)  # the cases are what they say
+    for t0 in (t_step - 0.3 * half, t_step + 0.1 * half, t_step + 0.7 * half):
+        r0, rv0, ra0 = tr.reference.evaluate_smoothed(t0, half)
+        _, _, ra1 = tr.reference.evaluate_smoothed(t0 + DT, half)
+        jerk = [max(-c, min(c, (b - a) / DT)) for a, b, c in zip(ra0, ra1, [cap] * 3)]
+        assert abs(jerk[0]) == pytest.approx(min(ramp_jerk, cap), rel=1e-6)  # in the ramp
+        s = SliderState(tuple(r0), tuple(rv0), tuple(ra0))
+        got = tr._track(t0, s, DT)
+        assert got is not None
+        for i in range(3):
+            p = r0[i] + DT * rv0[i] + DT**2 / 2.0 * ra0[i] + DT**3 / 6.0 * jerk[i]
+            v = rv0[i] + DT * ra0[i] + DT**2 / 2.0 * jerk[i]
+            a = ra0[i] + DT * jerk[i]
+            assert got.position[i] - r0[i] == pytest.approx(p - r0[i], rel=1e-9, abs=1e-17)
+            assert got.velocity[i] == pytest.approx(v, rel=1e-9, abs=1e-15)
+            assert got.acceleration[i] == pytest.approx(a, rel=1e-9, abs=1e-13)
+
+
+def test_a_reference_beyond_the_velocity_limit_leaves_the_error_no_room_on_that_side():
+    """
+    The reference moves beyond the velocity limit (joint 1, downwards): the error may not.
+
+    The bound on that side is rounding only (``-1e-9``); the joint, behind, catches up from the
+    other side: a plan the test makes with the same bounds.
+    """
+    tr = tracker()
+    q0 = (0.15, 0.16, 0.14)
+    rv, ra = (-0.1005, 0.0, 0.0), (0.0, 0.0, 0.0)
+    s = SliderState((q0[0] - 1e-3, q0[1], q0[2]), (-0.1, 0.0, 0.0), (0.0,) * 3)
+    at0 = (q0, rv, ra)
+    at1 = (tuple(q + v * DT for q, v in zip(q0, rv)), rv, ra)
     e = [a - b for a, b in zip(s.position, q0)]
     ev = [a - b for a, b in zip(s.velocity, rv)]
     ea = [a - b for a, b in zip(s.acceleration, ra)]
