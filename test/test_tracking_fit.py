@@ -105,6 +105,97 @@ def check_fit(window_gaps, capacity, gaps, *, max_window_s=None, noise=1e-6, sam
     return ref
 
 
+def fits_along(ref, window_gaps, gaps, *, noise, steps, samples=300, seed=0):
+    """Feed a stream (its acceleration stepping at ``steps``); each setpoint's fit, as it says."""
+    rng = np.random.default_rng(seed)
+    ref.acceleration_target = [0.02, 0.02]
+    ref.kink_jerk, ref.kink_accel = [20.0, 20.0], [KINK_ACCEL, KINK_ACCEL]
+    p, v, a = np.array([0.15, 0.16]), np.array([0.01, -0.02]), np.array([0.2, 0.0])
+    t, out = 0.0, []
+    for k in range(samples):
+        gap = gaps[k % len(gaps)] * GAP
+        a = np.array(steps.get(k, a))
+        p, v = p + v * gap + 0.5 * a * gap * gap, v + a * gap
+        t += gap
+        ref.add(t, tuple(p + rng.normal(0.0, noise, 2)))
+        out.append((ref.evaluate(t + GAP), ref.fit_window_now, ref.standard_errors, ref._kind))
+    return out
+
+
+@pytest.mark.parametrize(
+    'window_gaps, capacity, gaps',
+    [
+        (20, 8, (1.0,)),
+        (5, 128, (1.0,)),
+        (5.5, 128, (1.0,)),
+        (3, 128, (1.0,)),
+        (40, 128, (1.0,)),
+        (200, 16, (1.0,)),
+        (10, 128, (1.0, 2.0, 0.5)),
+        (12, 10, (3.0, 0.25, 1.0, 1.0)),
+        (1.5, 128, (1.0,)),  # the fit holds its minimum, three: each setpoint drops one
+        (3.5, 128, (1.0, 1.0, 3.0)),  # a long gap takes two out of the window at once
+        (2.5, 128, (1.0, 0.5, 0.5, 2.0)),
+    ],
+)
+@pytest.mark.parametrize(
+    'noise, max_window_s, steps',
+    [
+        (1e-6, None, {}),
+        (3e-5, 0.06, {}),  # the window grows for the noise
+        (0.0, None, {100: (1.0, -0.5), 180: (-0.3, 0.0)}),  # kinks, continued and free
+        (1e-7, None, {100: (1.0, -0.5)}),
+    ],
+)
+def test_the_sliding_fast_path_is_the_general_fit_bit_for_bit(
+    monkeypatch, window_gaps, capacity, gaps, noise, max_window_s, steps
+):
+    """The per-setpoint path (the window slides by one) changes nothing but the work done."""
+    taken = []
+    slide = StreamReference._slide
+
+    def counted(self, *args):
+        took = slide(self, *args)
+        taken.append(took)
+        return took
+
+    monkeypatch.setattr(StreamReference, '_slide', counted)
+
+    def reference():
+        return StreamReference(
+            2, window_s=window_gaps * GAP, capacity=capacity, max_window_s=max_window_s
+        )
+
+    fast = fits_along(reference(), window_gaps, gaps, noise=noise, steps=steps)
+    general = reference()
+    general._slide = lambda *args: False  # every setpoint by the general path
+    for k, (a, b) in enumerate(
+        zip(fast, fits_along(general, window_gaps, gaps, noise=noise, steps=steps))
+    ):
+        # the fit and its kind to the bit; the standard errors, and the window grown from them,
+        # to rounding
+        assert (a[0], a[3]) == (b[0], b[3]), f'setpoint {k}'
+        assert a[1] == pytest.approx(b[1], rel=1e-12), f'setpoint {k}'
+        np.testing.assert_allclose(a[2], b[2], rtol=1e-12, atol=1e-300, err_msg=f'setpoint {k}')
+    if capacity > 2 * window_gaps:  # where the capacity does not cut the window
+        assert sum(taken) > 0.3 * len(fast)  # the fast path did its share
+
+
+def test_a_moving_stream_that_holds_is_stationary_at_its_third_equal_setpoint():
+    """``STILL_SAMPLES`` equal setpoints in a row, the first of them the last moving one."""
+    ref = StreamReference(1, window_s=10 * GAP)
+    t, q = 0.0, 0.15
+    for _ in range(40):  # moving: the window slides, setpoint by setpoint
+        t += GAP
+        q += 1e-5
+        ref.add(t, (q,))
+    assert not ref.stationary
+    ref.add(t + GAP, (q,))  # the second equal one
+    assert not ref.stationary
+    ref.add(t + 2 * GAP, (q,))  # the third
+    assert ref.stationary and ref.evaluate(t + 5 * GAP) == ([q], [0.0], [0.0])
+
+
 # ---------------------------------------------------------------- kinks
 KINK_ACCEL = 2.0
 

@@ -24,6 +24,9 @@ The stream tracker's control laws one cycle at a time, each against the test's o
 - The thresholds the limits set (kink jerk and acceleration, the fit's acceleration target).
 - Which law ran: every cycle of a stream is counted once, by the law that made its command,
   and a stationary stream is approached by the plan, never by the linear law.
+- With ``stream.delay_s``: the averaged stream's half-width and its jerk, capped, integrated over
+  the cycle; a reference beyond the velocity limit.
+- A new tracker: what it reports before any stream, its joints' default names.
 """
 
 import math
@@ -347,3 +350,17 @@ def test_a_reference_beyond_the_velocity_limit_leaves_the_error_no_room_on_that_
     assert got.position == pytest.approx(want[0], abs=1e-12)
     assert got.velocity == pytest.approx(want[1], abs=1e-12)
     assert got.acceleration == pytest.approx(want[2], abs=1e-12)
+
+
+def test_a_new_tracker_follows_nothing_and_names_its_joints_from_one():
+    """What a tracker says before any stream: diagnostics and brake messages read these."""
+    tr = StreamTracker(LIMITS, BOUNDS, cycle_time_s=DT)
+    assert tr.names == ('joint 1', 'joint 2', 'joint 3')
+    assert tr.active is False and tr.braking is False
+    assert (tr.steps, tr.last_step_m, tr.brakes, tr.last_brake) == (0, 0.0, 0, None)
+    assert (tr.linear_cycles, tr.ruckig_cycles, tr.fallbacks) == (0, 0, 0)
+    named = StreamTracker(LIMITS, BOUNDS, cycle_time_s=DT, names=('a', 'b', 'c'))
+    assert named.names == ('a', 'b', 'c')
+    # a stop planned from beyond a bound names the joint
+    s = SliderState((0.15, 0.194, 0.15), (0.0, 0.1, 0.0), (0.0, 1.0, 0.0))
+    assert not tr.stoppable(s) and 'joint 2' in tr._why
