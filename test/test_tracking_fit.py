@@ -324,6 +324,8 @@ def test_with_a_jerk_the_reference_is_its_cubic_anywhere(ahead):
     want = taylor(ref, newest, newest + ahead)
     for g, w in zip(got, want):
         np.testing.assert_allclose(g, w, rtol=1e-12, atol=1e-15)
+    # the prediction a setpoint is judged by (kinks, noise) is that cubic's position too
+    np.testing.assert_allclose(ref.predict(newest + ahead), want[0], rtol=1e-12, atol=1e-15)
 
 
 @pytest.mark.parametrize('centre, half', [(-0.01, 0.004), (0.0, 0.01), (0.02, 0.006)])
