@@ -196,6 +196,37 @@ def test_a_moving_stream_that_holds_is_stationary_at_its_third_equal_setpoint():
     assert ref.stationary and ref.evaluate(t + 5 * GAP) == ([q], [0.0], [0.0])
 
 
+def test_a_new_reference_holds_nothing_and_a_reset_one_holds_its_point():
+    """What a reference says before its first setpoint, and after a reset (its noise kept)."""
+    ref = StreamReference(3, window_s=10 * GAP)
+    assert len(ref) == 0 and ref.newest is None and ref.newest_t == -math.inf
+    assert ref.stationary and ref.jerk == [0.0] * 3 and ref.period_s is None
+    assert ref.standard_errors == [(0.0, 0.0, 0.0)] * 3
+    t, q = 0.0, [0.15, 0.16, 0.14]
+    rng = random.Random(3)
+    for _ in range(60):  # a noisy moving stream: the noise is learnt
+        t += GAP
+        q = [v + 1e-5 + rng.gauss(0.0, 1e-7) for v in q]
+        ref.add(t, q)
+    assert not ref.stationary and all(s > 0.0 for s, _, _ in ref.standard_errors)
+    point = (0.151, 0.159, 0.141)
+    ref.reset(t + GAP, point)
+    assert len(ref) == 1 and ref.newest == point and ref.newest_t == t + GAP
+    assert ref.stationary and ref.jerk == [0.0] * 3 and ref.period_s is None
+    assert ref.evaluate(t + 5 * GAP) == (list(point), [0.0] * 3, [0.0] * 3)
+    assert ref.predict(t + 5 * GAP) == list(point)
+    # the next setpoints start a fit from the point alone, as a new reference's would
+    fresh = StreamReference(3, window_s=10 * GAP)
+    fresh.add(t + GAP, point)
+    for k in range(2, 6):
+        step = tuple(v + 1e-5 * k for v in point)
+        ref.add(t + k * GAP, step)
+        fresh.add(t + k * GAP, step)
+        for a, b in zip(ref.evaluate(t + (k + 1) * GAP), fresh.evaluate(t + (k + 1) * GAP)):
+            assert a == pytest.approx(b, rel=1e-9, abs=1e-12)  # to rounding: another origin
+        assert ref.stationary == fresh.stationary and len(ref) == len(fresh)
+
+
 # ---------------------------------------------------------------- kinks
 KINK_ACCEL = 2.0
 
