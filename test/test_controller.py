@@ -274,15 +274,21 @@ def test_start_at_a_measurement_and_refusals_name_the_leg():
     assert err.value.limit == 'moving'
 
 
-def test_configuration_waits_for_rest():
+SLOW = MotionLimits(max_velocity=(0.01,) * 3, max_acceleration=(0.5,) * 3, max_jerk=(10.0,) * 3)
+
+
+def moving_with_slow_limits_staged():
+    """Return a controller moving to a goal, the limits ``SLOW`` staged on it."""
     mech = pm1()
     ctl = SpindleHeadController(mech, LIMITS, cycle_time_s=DT)
     ctl.submit(0.1, 0.0, mech.home_z)
     ctl.step()
-    slow = MotionLimits(
-        max_velocity=(0.01,) * 3, max_acceleration=(0.5,) * 3, max_jerk=(10.0,) * 3
-    )
-    assert not ctl.configure(mech, slow)
+    assert not ctl.configure(mech, SLOW)
+    return mech, ctl, SLOW
+
+
+def test_configuration_waits_for_rest():
+    mech, ctl, slow = moving_with_slow_limits_staged()
     assert ctl.pending_configuration and ctl.limits is LIMITS
     run(ctl, 1000)
     assert not ctl.pending_configuration and ctl.limits is slow
@@ -293,14 +299,7 @@ def test_configuration_waits_for_rest():
 
 def test_a_goal_at_the_first_moment_of_rest_runs_at_the_staged_limits():
     """A goal taken before the cycle that would apply a staged change is planned after it."""
-    mech = pm1()
-    ctl = SpindleHeadController(mech, LIMITS, cycle_time_s=DT)
-    ctl.submit(0.1, 0.0, mech.home_z)
-    ctl.step()
-    slow = MotionLimits(
-        max_velocity=(0.01,) * 3, max_acceleration=(0.5,) * 3, max_jerk=(10.0,) * 3
-    )
-    assert not ctl.configure(mech, slow)
+    mech, ctl, slow = moving_with_slow_limits_staged()
     steps = 0
     while ctl.moving:  # stop at the very cycle the head came to rest
         ctl.step()

@@ -248,18 +248,21 @@ def moving_frame_plan(e, ev, ea, at0, at1, j_ref, limits=LIMITS):
 
 
 @pytest.mark.parametrize(
-    'case',
+    'rv, pos_err, vel',
     [
-        'behind at speed',  # the catch-up meets the velocity limit: ruckig's upper bound binds
-        'ahead backwards',  # the same, downwards
+        # behind at speed: the catch-up meets the velocity limit, ruckig's upper bound binds
+        ((0.095, 0.05, 0.0), -1e-3, 0.0999999),
+        # ahead, backwards: the same, downwards
+        ((-0.095, 0.0, 0.05), 1e-3, -0.0999999),
+        # the reference beyond the velocity limit (joint 1, downwards): the error may not go
+        # further down (that bound is rounding only, -1e-9); the joint, behind, catches up from
+        # the other side
+        ((-0.1005, 0.0, 0.0), -1e-3, -0.1),
     ],
 )
-def test_a_large_error_is_planned_away_in_the_frame_moving_with_the_reference(case):
+def test_a_large_error_is_planned_away_in_the_frame_moving_with_the_reference(rv, pos_err, vel):
     tr = tracker()
-    if case == 'behind at speed':
-        rv, ra, pos_err, vel = (0.095, 0.05, 0.0), (0.0, 0.0, 0.0), -1e-3, 0.0999999
-    else:
-        rv, ra, pos_err, vel = (-0.095, 0.0, 0.05), (0.0, 0.0, 0.0), 1e-3, -0.0999999
+    ra = (0.0, 0.0, 0.0)
     q0 = (0.15, 0.16, 0.14)
     at0 = (q0, rv, ra)
     at1 = (tuple(q + v * DT for q, v in zip(q0, rv)), rv, ra)
@@ -326,30 +329,6 @@ def test_with_a_delay_a_cycle_integrates_the_averaged_streams_jerk_from_its_star
             assert got.position[i] - r0[i] == pytest.approx(p - r0[i], rel=1e-9, abs=1e-17)
             assert got.velocity[i] == pytest.approx(v, rel=1e-9, abs=1e-15)
             assert got.acceleration[i] == pytest.approx(a, rel=1e-9, abs=1e-13)
-
-
-def test_a_reference_beyond_the_velocity_limit_leaves_the_error_no_room_on_that_side():
-    """
-    The reference moves beyond the velocity limit (joint 1, downwards): the error may not.
-
-    The bound on that side is rounding only (``-1e-9``); the joint, behind, catches up from the
-    other side: a plan the test makes with the same bounds.
-    """
-    tr = tracker()
-    q0 = (0.15, 0.16, 0.14)
-    rv, ra = (-0.1005, 0.0, 0.0), (0.0, 0.0, 0.0)
-    s = SliderState((q0[0] - 1e-3, q0[1], q0[2]), (-0.1, 0.0, 0.0), (0.0,) * 3)
-    at0 = (q0, rv, ra)
-    at1 = (tuple(q + v * DT for q, v in zip(q0, rv)), rv, ra)
-    e = [a - b for a, b in zip(s.position, q0)]
-    ev = [a - b for a, b in zip(s.velocity, rv)]
-    ea = [a - b for a, b in zip(s.acceleration, ra)]
-    got = tr._ruckig(s, e, ev, ea, at0, at1, DT, (0.0,) * 3)
-    want = moving_frame_plan(e, ev, ea, at0, at1, (0.0,) * 3)
-    assert got is not None and tr.fallbacks == 0
-    assert got.position == pytest.approx(want[0], abs=1e-12)
-    assert got.velocity == pytest.approx(want[1], abs=1e-12)
-    assert got.acceleration == pytest.approx(want[2], abs=1e-12)
 
 
 def test_a_new_tracker_follows_nothing_and_names_its_joints_from_one():
