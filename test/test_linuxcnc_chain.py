@@ -29,8 +29,10 @@ their stamps. Where the machine stalled the processes (a loaded machine; a VM th
 host stalls every process, real-time ones too, for 100 ms), the error is the stall's, not the
 chain's: a watcher process records them (:class:`StallWatch`), and poses from a stall's
 start to 0.5 s after its end do not count, nor those after a hole in the goal stream itself (the
-bridge dropped late samples, as in test_processes_stream.py) or in the node's poses (it ran
-late). The limits, the samples and the
+bridge dropped late samples, as in test_processes_stream.py), after goals that arrived late (the
+bridge or DDS held them up: the bridge records each sample's latency, the probe each goal's
+arrival; a stream held up beyond ``stream.timeout_s`` has ended for the node, which then
+catches up from rest) or in the node's poses (it ran late). The limits, the samples and the
 stream's end are checked everywhere.
 """
 
@@ -80,6 +82,12 @@ TIP_MAX_M = 1.0e-2
 
 #: Poses this long after a stall or a hole do not count (the node's stream re-engages).
 SETTLE_NS = 500_000_000
+#: A goal that arrives this much after its stamp (at the bridge, or at the probe over DDS) was
+#: held up: the node could not follow it on time (the node's own late poses use the same bound).
+LATE_NS = 20_000_000
+#: A flood of goals at a cycle was held up for at most about this long before it (the bridge
+#: publishes samples up to 0.25 s late; a stream longer held up has ended for the node).
+FLOOD_BEFORE_NS = 300_000_000
 
 
 class StallWatch:
@@ -145,7 +153,8 @@ def run_chain(tmp_path, config, program, offset, bridge_args=()):
     Returns ``(probe, bridge log, parameters, goals, stalls)``: ``goals`` are what the bridge
     published, from its record, ``[(stamp_ns, (psi, theta, x, y, z))]`` (head mode: x = y = 0,
     z the height; head_xy: the tip), the reference the node's poses are judged against; ``stalls``
-    the windows in which this process was stalled.
+    the windows in which the machine stalled this process, and those in which goals were held
+    up (:func:`late_windows`).
     """
     domain = domain_id(offset)
     params = load_parameters(config)
@@ -194,7 +203,9 @@ def run_chain(tmp_path, config, program, offset, bridge_args=()):
             30.0,
             'joint commands 0.5 s past the last goal',
         )
-        return probe, log, params, goals, watch.close()
+        node_log = (tmp_path / 'node.log').read_text()
+        held_up = late_windows(stamps, data['sample_latency_s'][sent], node_log)
+        return probe, log, params, goals, watch.close() + held_up
     finally:
         watch.close()
         probe.close()
@@ -209,9 +220,36 @@ def holes(stamps):
     return [(a, b) for a, b, g in zip(s[:-1], s[1:], gap) if g > HOLE_NS]
 
 
+def late_windows(stamps, latency_s, node_log):
+    """
+    Return the windows ``(start, end)`` (ns) in which goals reached the node late.
+
+    A goal the node got late it could not follow on time. Two records say so: the bridge's
+    (``stamps``, ``latency_s``: it read the sample that long after its stamp; one later than
+    :data:`LATE_NS` is held up from its stamp to then) and the node's log (a cycle that found more
+    goals than it takes, the WARN ``goal flood``: they were held up on the way, by DDS or the
+    node's executor; from :data:`FLOOD_BEFORE_NS` before the WARN to it).
+    """
+    out = [
+        (int(s), int(s + round(lat * 1e9)))
+        for s, lat in zip(stamps, latency_s)
+        if lat * 1e9 > LATE_NS
+    ]
+    for found in re.finditer(r'\[WARN\] \[(\d+)\.(\d{9})\] \[\S+\]: goal flood', node_log):
+        warned = int(found.group(1)) * 1_000_000_000 + int(found.group(2))
+        out.append((warned - FLOOD_BEFORE_NS, warned))
+    merged: list[tuple[int, int]] = []
+    for a, b in sorted(out):  # a burst of late goals is one window
+        if merged and a <= merged[-1][1]:
+            merged[-1] = (merged[-1][0], max(merged[-1][1], b))
+        else:
+            merged.append((a, b))
+    return merged
+
+
 def compare(goals, poses, stalls):
     """
-    Return ``(tilt errors, tip errors, poses excluded)`` of poses against the goals' stamps.
+    Return ``(tilt errors, tip errors, poses excluded, their stamps)`` of poses against the goals.
 
     Poses from a stall's or a hole's start to :data:`SETTLE_NS` after its end are excluded: holes
     in the goal stream, stalls of this process, and gaps over 20 ms between the poses heard (the
@@ -224,7 +262,7 @@ def compare(goals, poses, stalls):
     late = [(a, b) for a, b in zip(ps[:-1], ps[1:]) if b - a > 20_000_000]
     excluded = [(a - 5_000_000, b + SETTLE_NS) for a, b in holes(gs) + list(stalls) + late]
     t0 = gs[0]
-    tilt, tip, skipped = [], [], 0
+    tilt, tip, skipped, judged = [], [], 0, []
     for stamp, value in poses:
         if not gs[0] <= stamp <= gs[-1]:
             continue
@@ -235,15 +273,28 @@ def compare(goals, poses, stalls):
         ref = [np.interp(t, (gs - t0) * 1e-9, gv[:, k]) for k in range(5)]
         tilt.append(math.hypot(value[0] - ref[0], value[1] - ref[1]))
         tip.append(math.dist(value[2:], ref[2:]))
-    return np.array(tilt), np.array(tip), skipped
+        judged.append(stamp)
+    return np.array(tilt), np.array(tip), skipped, np.array(judged, dtype=np.int64)
+
+
+def worst(errors, stamps, goals, stalls, tmp_path):
+    """Say where the largest error was, what was excluded, and the node's log."""
+    k = int(np.argmax(errors))
+    t0 = goals[0][0]
+    windows = ', '.join(f'{(a - t0) * 1e-9:.3f}-{(b - t0) * 1e-9:.3f}' for a, b in stalls[:20])
+    return (
+        f'largest error {errors[k]:.3g} at {(stamps[k] - t0) * 1e-9:.3f} s into the goals '
+        f'(of {(goals[-1][0] - t0) * 1e-9:.3f} s); excluded windows (s): {windows or "none"}; '
+        f'node log:\n{(tmp_path / "node.log").read_text()[-3000:]}'
+    )
 
 
 def judgeable(tilt, skipped, stalls):
     """Skip the error bounds when the machine stalled this run too often to judge it."""
     if len(tilt) < 200:
         pytest.skip(
-            f'the machine stalled this run {len(stalls)} times: {len(tilt)} poses left to judge '
-            f'the tracking error by ({skipped} excluded)'
+            f'the machine stalled or held up goals {len(stalls)} times in this run: {len(tilt)} '
+            f'poses left to judge the tracking error by ({skipped} excluded)'
         )
 
 
@@ -290,10 +341,14 @@ def test_a_head_program_runs_through_the_whole_chain(tmp_path):
     # the tracking error against LinuxCNC's own setpoints at the poses' stamps (x, y are the
     # parasitic motion, not an error here: only the height counts)
     poses = [(t, (v[0], v[1], 0.0, 0.0, v[4])) for t, v in probe.pose_list]
-    tilt, height, skipped = compare(goals, poses, stalls)
+    tilt, height, skipped, judged = compare(goals, poses, stalls)
     judgeable(tilt, skipped, stalls)
-    assert np.percentile(tilt, 90) < TILT_P90_RAD and tilt.max() < TILT_MAX_RAD
-    assert np.percentile(height, 90) < TIP_P90_M and height.max() < TIP_MAX_M
+    assert np.percentile(tilt, 90) < TILT_P90_RAD and tilt.max() < TILT_MAX_RAD, worst(
+        tilt, judged, goals, stalls, tmp_path
+    )
+    assert np.percentile(height, 90) < TIP_P90_M and height.max() < TIP_MAX_M, worst(
+        height, judged, goals, stalls, tmp_path
+    )
 
 
 @needs_linuxcnc
@@ -321,10 +376,14 @@ def test_a_five_axis_program_holds_the_tip_through_the_whole_chain(tmp_path):
     assert (psi, theta) == pytest.approx((0.0, 0.0), abs=1e-9)
     target = machine.inverse(tuple(tip), psi, theta)
     probe.wait_for(lambda: probe.settled(target, tol=1e-9), 10.0, 'the head at rest on the end')
-    tilt, tip_error, skipped = compare(goals, list(probe.pose_list), stalls)
+    tilt, tip_error, skipped, judged = compare(goals, list(probe.pose_list), stalls)
     judgeable(tilt, skipped, stalls)
-    assert np.percentile(tilt, 90) < TILT_P90_RAD and tilt.max() < TILT_MAX_RAD
-    assert np.percentile(tip_error, 90) < TIP_P90_M and tip_error.max() < TIP_MAX_M
+    assert np.percentile(tilt, 90) < TILT_P90_RAD and tilt.max() < TILT_MAX_RAD, worst(
+        tilt, judged, goals, stalls, tmp_path
+    )
+    assert np.percentile(tip_error, 90) < TIP_P90_M and tip_error.max() < TIP_MAX_M, worst(
+        tip_error, judged, goals, stalls, tmp_path
+    )
 
 
 @needs_linuxcnc
@@ -361,6 +420,25 @@ def test_a_program_linuxcnc_refuses_fails_the_bridge_with_the_reason(tmp_path):
 
 
 # ---------------------------------------------------------------------- without LinuxCNC
+def test_goals_held_up_on_the_way_exclude_their_window_and_nothing_else():
+    t0 = 1_798_000_000_000_000_000
+    stamps = t0 + np.arange(1000, dtype=np.int64) * 1_000_000
+    latency = np.full(1000, 0.001)
+    latency[400:420] = np.linspace(0.150, 0.131, 20)  # a burst the bridge read 150 ms late
+    latency[700] = 0.019  # late, but within LATE_NS
+    log = (
+        '[INFO] [1798000000.100000000] [prs3_kinematics]: goal flood: not a WARN\n'
+        f'[WARN] [{(t0 + 900_000_000) // 10**9}.{(t0 + 900_000_000) % 10**9:09d}] '
+        '[prs3_kinematics]: goal flood: 30 goals dropped in one cycle\n'
+        '[WARN] [1798000000.950000000] [prs3_kinematics]: goal stamp in the future\n'
+    )
+    windows = late_windows(stamps, latency, log)
+    burst = (int(stamps[400]), int(stamps[400]) + 150_000_000)
+    flood = (t0 + 900_000_000 - FLOOD_BEFORE_NS, t0 + 900_000_000)
+    assert windows == [burst, flood]
+    assert late_windows(stamps, np.full(1000, 0.001), '') == []
+
+
 def test_tracking_errors_compare_at_the_stamps_and_skip_outside_the_samples():
     stamps = np.arange(0, 1_000_000_001, 1_000_000, dtype=np.int64) + 5_000_000_000
     t = (stamps - stamps[0]) * 1e-9
