@@ -989,3 +989,222 @@ def test_a_step_twelve_noises_off_is_a_kink_at_once_and_noise_alone_never(seed):
     """
     assert noisy_stream_kinks(12.0, seed) == (401, 1)
     assert noisy_stream_kinks(0.0, seed, samples=3000, step_at=10**9) == (None, 0)
+
+
+# ------------------------------------------------ the fit with a jerk, against numpy each setpoint
+def numpy_fit(tau, values):
+    """
+    Return numpy's least-squares ``(c0, c1, c2)`` and their covariance per unit noise.
+
+    The quadratic ``c0 + c1 tau + c2 tau^2 / 2``; the covariance ``(X^T X)^-1``.
+    """
+    x = np.stack([np.ones_like(tau), tau, 0.5 * tau * tau], axis=1)
+    coef, *_ = np.linalg.lstsq(x, values, rcond=None)
+    return coef, np.linalg.inv(x.T @ x)
+
+
+@pytest.mark.parametrize(
+    'window_gaps, gaps, jerk_noise_limit, max_window_gaps, unit',
+    [
+        (8, (1.0,), math.inf, None, GAP),  # the window slides by one: the per-setpoint path
+        (8, (1.0,), 0.5, None, GAP),  # the jerk estimate's gain cut: its noise passes the limit
+        (6.5, (1.0, 2.0, 0.5), 2.0, None, GAP),  # irregular stamps: the general path too
+        (2.5, (1.0, 0.5, 0.5, 2.0), math.inf, None, GAP),  # the minimum three
+        (6, (1.0,), math.inf, 40, GAP),  # the window grows for the noise
+        (6, (1.0, 3.0), math.inf, 40, GAP),
+        (30, (1.0,), math.inf, None, 0.125),  # a slow stream: a window of seconds
+    ],
+)
+def test_each_fit_with_a_jerk_estimate_is_numpys_with_its_errors_noise_and_jerk(
+    window_gaps, gaps, jerk_noise_limit, max_window_gaps, unit
+):
+    """
+    A noisy cubic stream, the jerk estimated (``bandwidth_hz``), after every setpoint.
+
+    - The reference at the newest setpoint is numpy's least-squares quadratic of the window's
+      setpoints less the estimated jerk's cubic: the quadratic fit's bias for a jerk taken out.
+    - The jerk estimate moves toward the raw fit's change of acceleration over the gap by the
+      gain ``alpha = min(1, 2 pi bw gap)``, cut to ``2 (limit / noise)^2`` where the noise of that
+      change (``sqrt 2`` acceleration standard errors over the gap) passes ``jerk_noise_limit``.
+    - The standard errors are the noise estimate times the square roots of numpy's covariance.
+    - The noise estimate moves toward the newest residual over ``sqrt(1 - leverage)`` (and the
+      mean absolute value of a Gaussian), by ``RESIDUAL_GAIN``.
+    - With ``max_window_s`` the next window is half way to the one that would bring the worst
+      acceleration standard error (the noise before this residual) to its target, as
+      ``W ratio^0.4``, between ``window_s`` and ``max_window_s``.
+
+    ``unit``: the time unit the stream's stamps are in (the same stream, slower).
+    """
+    bandwidth = 30.0 * GAP / unit
+    window_s = window_gaps * unit
+    max_window_s = None if max_window_gaps is None else max_window_gaps * unit
+    ref = StreamReference(2, window_s=window_s, bandwidth_hz=bandwidth, max_window_s=max_window_s)
+    ref.jerk_noise_limit = [jerk_noise_limit] * 2
+    target = 0.02 * (GAP / unit) ** 2  # reached by a window between the two
+    ref.acceleration_target = [target] * 2
+    rng = np.random.default_rng(7)
+    times, values = [], []
+    raw_before = None
+    t, cut, checked, windows = 0.0, 0, 0, set()
+    for k in range(160):
+        gap = gaps[k % len(gaps)] * unit
+        t += gap
+        x = t * GAP / unit  # the stream's own time
+        q = (
+            0.15 + 0.01 * x + 0.1 * x * x + 30.0 * x**3 + rng.normal(0.0, 2e-7),
+            0.16 - 0.02 * x - 20.0 * x**3 + rng.normal(0.0, 2e-7),
+        )
+        jerk_before, sigma_before = list(ref.jerk), list(ref._sigma)
+        window_now = ref.fit_window_now
+        ref.add(t, q)
+        times.append(t)
+        values.append(q)
+        n = window_count(times, t, window_now, 128)
+        if n < 3:
+            continue
+        tau = np.array(times[-n:]) - t
+        v = np.array(values[-n:])
+        raw, cov = numpy_fit(tau, v)
+        if k < 12:  # the window fills and the piece outgrows it
+            raw_before = raw
+            continue
+        checked += 1
+        where = f'setpoint {k}'
+        # the jerk: the raw fit's acceleration change over the gap, by the gain, once the piece
+        # has outgrown the window
+        f = np.sqrt(np.diag(cov))
+        alpha = min(1.0, 2.0 * math.pi * bandwidth * gap)
+        for i in range(2):
+            noise = math.sqrt(2.0) * f[2] * sigma_before[i] / gap
+            gain = alpha
+            if noise > jerk_noise_limit:
+                gain = min(alpha, 2.0 * (jerk_noise_limit / noise) ** 2)
+                cut += gain < alpha
+            change = (raw[2, i] - raw_before[2, i]) / gap
+            want = jerk_before[i] + gain * (change - jerk_before[i])
+            if n == len(times):  # the window holds the whole piece: no jerk is learnt
+                want = jerk_before[i]
+            tol = 1e-3 * (GAP / unit) ** 3
+            assert ref.jerk[i] == pytest.approx(want, rel=1e-6, abs=tol), where
+        # the reference: the quadratic of the setpoints less the jerk's cubic
+        jerk = np.array(ref.jerk)
+        coef, _ = numpy_fit(tau, v - np.outer(tau**3 / 6.0, jerk))
+        p, vel, acc = ref.evaluate(t)
+        np.testing.assert_allclose(p, coef[0], rtol=0, atol=1e-13, err_msg=where)
+        np.testing.assert_allclose(vel, coef[1], rtol=1e-9, atol=1e-9, err_msg=where)
+        np.testing.assert_allclose(acc, coef[2], rtol=1e-7, atol=1e-6, err_msg=where)
+        # the noise: the newest residual learnt (three setpoints fit exactly: nothing to learn)
+        sigma = np.array(sigma_before)
+        if n > 3:
+            residual = np.abs(np.array(q) - coef[0])
+            scale = math.sqrt(1.0 - cov[0, 0]) * tracking.GAUSS_MEAN_ABS
+            sigma += tracking.RESIDUAL_GAIN * (residual / scale - sigma)
+        np.testing.assert_allclose(ref._sigma, sigma, rtol=1e-8, err_msg=where)
+        # the standard errors: that noise times the square roots of the covariance's diagonal
+        np.testing.assert_allclose(
+            ref.standard_errors, np.outer(ref._sigma, f), rtol=1e-9, err_msg=where
+        )
+        if max_window_s and n > 3:
+            ratio = max(sg * f[2] / target for sg in sigma_before)
+            half_way = 0.5 * (window_now + window_now * ratio**0.4)
+            want = min(max_window_s, max(window_s, half_way))
+            if ratio <= 1.0 and window_now == window_s:
+                want = window_s
+            assert ref.fit_window_now == pytest.approx(want, rel=1e-12), where
+        windows.add(ref.fit_window_now)
+        raw_before = raw
+    assert checked > 140
+    if jerk_noise_limit < 1.0:
+        assert cut > 20  # the cut gain was exercised
+    if max_window_s:  # the window moved, and not only to its bounds
+        assert len(windows - {window_s, max_window_s}) > 20
+
+
+@pytest.mark.parametrize(
+    'step_accel, probe_reach',
+    [(0.0, False), (0.6, False), (1.5, False), (3.0, False), (0.0, True)],
+)
+def test_each_innovation_teaches_the_noise_and_finds_suspects_and_kinks_by_the_rule(
+    step_accel, probe_reach
+):
+    """
+    Each setpoint's deviation from the prediction, against the test's own leverage and rule.
+
+    The prediction's variance is ``1 + h`` setpoint variances, ``h`` its leverage on the fit
+    before it (numpy's ``x (X^T X)^-1 x^T``; a fit continued from a kink: ``KINK_LEVERAGE``), and
+    ``x = |innovation| / sqrt(1 + h)``. The first ``KINK_MIN_SAMPLES`` innovations of the fit's
+    life are a running mean of ``x``; then an innovation beyond what the kink jerk reaches over
+    the gap is a suspect past ``KINK_SUSPECT_SIGMAS`` and a kink past ``KINK_SIGMAS`` (in
+    standard deviations of a prediction: the mean over ``NOISE_MEAN_ABS``), and the mean moves
+    by ``NOISE_GAIN`` toward ``x`` clipped at ``NOISE_CLIP`` means (or the kink jerk's reach).
+
+    ``probe_reach``: the kink jerk set before each setpoint so that its reach is just below or
+    above that setpoint's innovation (or far either side), and some setpoints five noises off:
+    the reach decides suspects and the clip on both sides of it.
+    """
+    rng = np.random.default_rng(11)
+    ref = StreamReference(2, window_s=8 * GAP)
+    kink_jerk = [20.0, 20.0]
+    ref.kink_jerk, ref.kink_accel = list(kink_jerk), [KINK_ACCEL, KINK_ACCEL]
+    p, v, a = np.array([0.15, 0.16]), np.array([0.01, -0.02]), np.array([0.2, 0.0])
+    t, learnt = 0.0, 0
+    mean = [0.0, 0.0]
+    kinds, suspects, kinks = set(), 0, 0
+    for k in range(240):
+        gap = (1.0, 1.0, 2.0)[k % 3] * GAP
+        if k == 122:  # before a long gap: the step shows at once
+            a = a + np.array([step_accel, -0.5 * step_accel])
+        p, v = p + v * gap + 0.5 * a * gap * gap, v + a * gap
+        t += gap
+        q = p + rng.normal(0.0, 1e-7, 2)
+        if probe_reach and k % 7 == 3:
+            q[0] += 5e-7
+        q = tuple(q)
+        kind, n_fit = ref._kind, ref._fit_n
+        judged = kind in ('free', 'kink')
+        if judged:
+            predicted = ref.predict(t)
+            if probe_reach:  # the reach (kink_jerk gap^3 / 6) this many times the innovation
+                f = (0.5, 0.95, 1.05, 1.3, 2.0, 0.9)[k % 6]
+                kink_jerk = [f * abs(a - b) * 6.0 / gap**3 for a, b in zip(q, predicted)]
+                ref.kink_jerk = list(kink_jerk)
+            if kind == 'kink':
+                h = tracking.KINK_LEVERAGE
+            else:
+                u = np.array(list(ref._times)[-n_fit:]) - t  # the setpoints the fit holds
+                x = np.stack([np.ones_like(u), u, 0.5 * u * u], axis=1)
+                h = float(np.array([1.0, 0.0, 0.0]) @ np.linalg.inv(x.T @ x) @ [1.0, 0.0, 0.0])
+            root = math.sqrt(1.0 + h)
+            learnt += 1
+            expect_suspect = expect_kink = False
+            for i in range(2):
+                r = abs(q[i] - predicted[i])
+                m = mean[i]
+                if learnt <= tracking.KINK_MIN_SAMPLES:
+                    mean[i] = m + (r / root - m) / learnt
+                    continue
+                reach = kink_jerk[i] * gap**3 / 6.0
+                sd = m / tracking.NOISE_MEAN_ABS * root  # a prediction's standard deviation
+                if r > reach and r > tracking.KINK_SUSPECT_SIGMAS * sd:
+                    expect_suspect = True
+                    expect_kink = expect_kink or r > tracking.KINK_SIGMAS * sd
+                clip = max(tracking.NOISE_CLIP * m, reach / root)
+                mean[i] = m + tracking.NOISE_GAIN * (min(r / root, clip) - m)
+        kinks_before = ref.kinks
+        ref.add(t, q)
+        where = f'setpoint {k}'
+        if judged:
+            kinds.add(kind)
+            np.testing.assert_allclose(ref._noise, mean, rtol=1e-9, err_msg=where)
+            assert (ref.kinks > kinks_before) == expect_kink, where
+            if not expect_kink:
+                assert ref._suspect == expect_suspect, where
+            suspects += expect_suspect
+            kinks += expect_kink
+    assert 'free' in kinds
+    if step_accel == 0.0:
+        assert kinks == 0 and ref.kinks == 0
+    else:
+        assert kinks >= 1 and suspects >= 1
+    if step_accel == 1.5:
+        assert 'kink' in kinds  # a kink at once, continued: it judged the next setpoint
