@@ -216,9 +216,6 @@ class StreamReference:
         self.bandwidth_hz = bandwidth_hz
         self._times: deque[float] = deque()
         self._values: deque[tuple[float, ...]] = deque()
-        #: per joint (c0, c1, c2) of c0 + c1 tau + c2 tau^2 / 2 + jerk tau^3 / 6, tau = t - newest
-        self._coef: list[tuple[float, float, float]] = []
-        self._raw: list[tuple[float, float, float]] = []  # the quadratic fit, uncorrected
         self._sigma = [0.0] * dofs  # setpoint noise (standard deviation) per joint
         self._noise = [0.0] * dofs  # per joint: the clipped mean innovation (NOISE_MEAN_ABS)
         #: the standard errors of the fitted position, velocity, acceleration per unit noise
@@ -226,13 +223,11 @@ class StreamReference:
         #: per joint: the largest jerk estimate gain setpoint noise allows (1 = none limits it)
         self.jerk_gain_cap: list[float] = [1.0] * dofs
         self.jerk_noise_limit: list[float] = [math.inf] * dofs  # jerk noise allowed [m/s^3]
-        self.jerk: list[float] = [0.0] * dofs
         self.newest_t = -math.inf
         self.newest: tuple[float, ...] | None = None
         self.kinks = 0  # kinks found since the reference was made
         self._learnt = 0  # innovations the noise estimate has learnt from
         self._suspect = False  # the newest setpoint deviated, if less than a kink does
-        self._suspects = 0  # such setpoints in a row, up to the newest
         #: how long past pieces are kept, for evaluations in the past (s)
         self.history_s = 0.0
         #: the pieces before the current one, oldest first: (start, coefficients, jerk, time
@@ -241,16 +236,18 @@ class StreamReference:
         self._clear()
 
     def _clear(self) -> None:
+        """Hold no setpoint (the fit's state; what the noise estimate learnt stays)."""
         self._times.clear()
         self._values.clear()
         self._history.clear()
-        self._coef = []
-        self._raw = []
-        self.jerk = [0.0] * self.dofs
+        #: per joint (c0, c1, c2) of c0 + c1 tau + c2 tau^2 / 2 + jerk tau^3 / 6, tau = t - newest
+        self._coef: list[tuple[float, float, float]] = []
+        self._raw: list[tuple[float, float, float]] = []  # the quadratic fit, uncorrected
+        self.jerk: list[float] = [0.0] * self.dofs  # per joint: the jerk estimate [m/s^3]
         self._fit_n = 0  # the fit holds the newest _fit_n setpoints
         self._piece_n = 0  # setpoints since the current piece began (its first one included)
         self._still = 0  # setpoints equal to the newest, it included
-        self._suspects = 0
+        self._suspects = 0  # setpoints in a row that deviated, up to the newest
         self._kind = 'none'  # the fit: 'point', 'line', 'kink' (continued), 'few', 'free'
         self._stationary = True  # the fit says: no velocity, no acceleration
         self._inv = None  # the inverse normal matrix of the last 'free' or 'few' fit

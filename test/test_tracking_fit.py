@@ -1208,3 +1208,36 @@ def test_each_innovation_teaches_the_noise_and_finds_suspects_and_kinks_by_the_r
         assert kinks >= 1 and suspects >= 1
     if step_accel == 1.5:
         assert 'kink' in kinds  # a kink at once, continued: it judged the next setpoint
+
+
+def kinds_along(values):
+    """Return the fit's kind after each setpoint of ``values`` (one joint, one GAP apart)."""
+    ref = StreamReference(1, window_s=8 * GAP)
+    ref.kink_jerk, ref.kink_accel = [20.0], [KINK_ACCEL]
+    out = []
+    for k, q in enumerate(values):
+        ref.add(k * GAP, (q,))
+        out.append(ref._kind)
+    return out
+
+
+def test_each_fit_is_of_the_kind_its_setpoints_allow():
+    """
+    What the fit is after each setpoint (the kind decides what the next one is judged by).
+
+    A moving stream: a point, a line through two, then free quadratics; a stream that holds
+    first: its two equal setpoints are a few at rest; a kink within ``kink_accel``: continued
+    (``kink``), beyond it: the newest three (``few``: one of them before the new piece); both
+    free again at the next.
+    """
+    t = np.arange(30) * GAP
+    assert kinds_along(0.15 + 0.01 * t) == ['point', 'line'] + ['free'] * 28
+    held = [0.15] * 2 + list(0.15 + 0.01 * t[:28])
+    assert kinds_along(held) == ['point', 'few'] + ['free'] * 28
+    for new_accel, kind in ((1.5, 'kink'), (30.0, 'few')):
+        p, v, a, values = 0.15, 0.01, 0.2, []
+        for k in range(32):
+            a = new_accel if k == 20 else a
+            p, v = p + v * GAP + 0.5 * a * GAP * GAP, v + a * GAP
+            values.append(p)
+        assert kinds_along(values) == ['point', 'line'] + ['free'] * 18 + [kind] + ['free'] * 11
