@@ -213,15 +213,11 @@ class StreamReference:
         #: per joint: the largest acceleration a kink may step to and still be continued from
         #: the path and velocity before it (the tracker sets twice the acceleration limit)
         self.kink_accel: list[float] = [math.inf] * dofs
-        self.bandwidth_hz = bandwidth_hz
+        self._bandwidth_hz = float(bandwidth_hz)
         self._times: deque[float] = deque()
         self._values: deque[tuple[float, ...]] = deque()
         self._sigma = [0.0] * dofs  # setpoint noise (standard deviation) per joint
         self._noise = [0.0] * dofs  # per joint: the clipped mean innovation (NOISE_MEAN_ABS)
-        #: the standard errors of the fitted position, velocity, acceleration per unit noise
-        self._se_factors = (0.0, 0.0, 0.0)
-        #: per joint: the largest jerk estimate gain setpoint noise allows (1 = none limits it)
-        self.jerk_gain_cap: list[float] = [1.0] * dofs
         self.jerk_noise_limit: list[float] = [math.inf] * dofs  # jerk noise allowed [m/s^3]
         self.newest_t = -math.inf
         self.newest: tuple[float, ...] | None = None
@@ -233,6 +229,9 @@ class StreamReference:
         #: the pieces before the current one, oldest first: (start, coefficients, jerk, time
         #: the coefficients are about); each is valid until the next one's start
         self._history: deque[tuple[float, list, list, float]] = deque()
+        #: the standard errors of the fitted position, velocity, acceleration per unit noise
+        #: (kept over a reset, as the noise is, until the next free fit or continued kink)
+        self._se_factors = (0.0, 0.0, 0.0)
         self._clear()
 
     def _clear(self) -> None:
@@ -255,6 +254,18 @@ class StreamReference:
         self._origin_q = (0.0,) * self.dofs
         self._s = [0.0] * 6  # sum of u^k, u = t - origin_t, k = 0..5
         self._r = [0.0] * (3 * self.dofs)  # per joint: sum of d u^k (k = 0..2), d = q - origin_q
+
+    @property
+    def bandwidth_hz(self) -> float:
+        """Return the jerk estimate's smoothing (Hz; 0: no jerk estimate)."""
+        return self._bandwidth_hz
+
+    @bandwidth_hz.setter
+    def bandwidth_hz(self, value: float) -> None:
+        """Smooth the jerk estimate at ``value`` from the next setpoint on; 0 drops it at once."""
+        self._bandwidth_hz = float(value)
+        if self._bandwidth_hz <= 0.0:
+            self.jerk = [0.0] * self.dofs
 
     def reset(self, t: float, q: Sequence[float]) -> None:
         """Start over with one setpoint (what the noise estimate learnt stays)."""
@@ -402,8 +413,8 @@ class StreamReference:
         jerk_before = self.jerk
         self._piece_n += 1
         new_piece = True
-        back = 0  # setpoints before the kink's that already deviated: it began there
         if kink:
+            # setpoints before the kink's that already deviated: it began there
             back = min(self._suspects, KINK_BACKTRACK, max(0, self._piece_n - 3))
             self._suspects = 0
             self.kinks += 1
@@ -436,13 +447,13 @@ class StreamReference:
             previous is not None
             and self._kind == 'free'
             and self._piece_n > self._fit_n  # the window is full: no kink inside
-            and self.bandwidth_hz > 0.0
+            and self._bandwidth_hz > 0.0
         ):
             # The raw fit's acceleration is biased by a constant for a constant jerk, so its
             # change measures the jerk without feeding the correction back into the estimate.
             # Noise in that change (sqrt(2) standard errors over the gap) limits the gain, so
             # the estimate's own noise stays below jerk_noise_limit.
-            alpha = min(1.0, 2.0 * math.pi * self.bandwidth_hz * gap)
+            alpha = min(1.0, 2.0 * math.pi * self._bandwidth_hz * gap)
             noise_k = math.sqrt(2.0) * self._se_factors[2] / gap
             updated = []
             for j, c, p, sg, limit in zip(
@@ -462,7 +473,7 @@ class StreamReference:
             self._coef = [
                 (c0 - j * b0, c1 - j * b1, c2 - j * b2) for (c0, c1, c2), j in zip(self._raw, jerk)
             ]
-        if self._fit_n > 3 and (self._kind == 'free' or self._kind == 'few'):
+        if self._fit_n > 3 and self._kind == 'free':  # ('few' fits hold three at most)
             self._learn_residuals(q, self._coef, self._se_factors[0] ** 2)
 
     def _slide(self, t: float, q: tuple[float, ...], gap: float) -> bool:
@@ -545,9 +556,9 @@ class StreamReference:
         gb = i01 * g0 + i11 * g1 + i12 * g2
         b2 = i02 * g0 + i12 * g1 + i22 * g2
         b0, b1 = ga + sh * (gb + hsh * b2), gb + sh * b2
-        learn_jerk = self.bandwidth_hz > 0.0 and self._piece_n > count
+        learn_jerk = self._bandwidth_hz > 0.0 and self._piece_n > count
         if learn_jerk:
-            alpha = min(1.0, 2.0 * math.pi * self.bandwidth_hz * gap)
+            alpha = min(1.0, 2.0 * math.pi * self._bandwidth_hz * gap)
             noise_k = math.sqrt(2.0) * f2 / gap
         r = self._r
         raw, coef, jerk = [], [], []
@@ -753,9 +764,6 @@ class StreamReference:
                 while count < limit and times[n_all - count - 1] >= oldest:
                     count += 1
                 self._set_fit(count)
-            if count < 3 and limit >= 3:
-                count = 3
-                self._set_fit(count)
         if count == 1:
             self._kind = 'point'
             self._raw = [(v, 0.0, 0.0) for v in q]
@@ -773,8 +781,7 @@ class StreamReference:
         if count == 2:  # a line through both
             t0, q0 = times[-2], self._values[-2]
             tau = t0 - t
-            self._raw = raw = [(v, (v0 - v) / tau, 0.0) for v, v0 in zip(q, q0)]
-            self._stationary = all(c1 == 0.0 for _, c1, _ in raw)
+            self._raw = [(v, (v0 - v) / tau, 0.0) for v, v0 in zip(q, q0)]
             self._kind = 'line'
             self._inv = None
             return None
@@ -809,7 +816,7 @@ class StreamReference:
             return None
         if count > 3 and self.max_window_s:
             self._adapt_window()
-        if self.bandwidth_hz <= 0.0 and not any(self.jerk):
+        if self._bandwidth_hz <= 0.0:  # no jerk estimate, so no bias to take out
             return None
         # the same fit of g = tau^3 / 6 (tau = u - sh): the jerk's bias on the coefficients
         m = sh * sh

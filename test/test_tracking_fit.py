@@ -65,6 +65,9 @@ def window_count(times, t, window_s, capacity):
 )
 def test_the_fit_is_the_least_squares_quadratic_of_its_window(window_gaps, capacity, gaps):
     check_fit(window_gaps, capacity, gaps)
+    # and by the general path alone (the one that is not the per-setpoint shortcut): setpoints
+    # exactly on the window's edge (multiples of GAP) are inside it
+    check_fit(window_gaps, capacity, gaps, general=True)
 
 
 @pytest.mark.parametrize('noise', [1e-6, 3e-5])
@@ -74,11 +77,15 @@ def test_a_window_grown_for_noise_is_fitted_as_it_says(noise):
     assert ref.fit_window_now > 10 * GAP  # it grew
 
 
-def check_fit(window_gaps, capacity, gaps, *, max_window_s=None, noise=1e-6, samples=90):
+def check_fit(
+    window_gaps, capacity, gaps, *, max_window_s=None, noise=1e-6, samples=90, general=False
+):
     """Compare the reference with numpy's least squares after every setpoint; return it."""
     rng = np.random.default_rng(int(window_gaps * 10) + capacity)
     window_s = window_gaps * GAP
     ref = StreamReference(2, window_s=window_s, capacity=capacity, max_window_s=max_window_s)
+    if general:
+        ref._slide = lambda *args: False
     ref.acceleration_target = [0.02, 0.02]  # m/s^2: reached only with a longer window
     times, values = [], []
     t = 0.0
@@ -192,8 +199,12 @@ def test_a_moving_stream_that_holds_is_stationary_at_its_third_equal_setpoint():
     assert not ref.stationary
     ref.add(t + GAP, (q,))  # the second equal one
     assert not ref.stationary
+    assert ref.kinks == 0
     ref.add(t + 2 * GAP, (q,))  # the third
     assert ref.stationary and ref.evaluate(t + 5 * GAP) == ([q], [0.0], [0.0])
+    assert ref.kinks == 1  # the stop begins a stationary piece: one kink
+    ref.add(t + 3 * GAP, (q,))
+    assert ref.stationary and ref.kinks == 1
 
 
 def test_a_new_reference_holds_nothing_and_a_reset_one_holds_its_point():
@@ -202,6 +213,8 @@ def test_a_new_reference_holds_nothing_and_a_reset_one_holds_its_point():
     assert len(ref) == 0 and ref.newest is None and ref.newest_t == -math.inf
     assert ref.stationary and ref.jerk == [0.0] * 3 and ref.period_s is None
     assert ref.standard_errors == [(0.0, 0.0, 0.0)] * 3
+    assert ref.evaluate(1.0) == ([], [], []) and ref.predict(1.0) == []  # nothing to say
+    assert ref.history_s == 0.0 and ref.bandwidth_hz == 0.0  # no past pieces, no jerk
     t, q = 0.0, [0.15, 0.16, 0.14]
     rng = random.Random(3)
     for _ in range(60):  # a noisy moving stream: the noise is learnt
@@ -210,11 +223,21 @@ def test_a_new_reference_holds_nothing_and_a_reset_one_holds_its_point():
         ref.add(t, q)
     assert not ref.stationary and all(s > 0.0 for s, _, _ in ref.standard_errors)
     point = (0.151, 0.159, 0.141)
+    noise = list(ref._sigma)
     ref.reset(t + GAP, point)
     assert len(ref) == 1 and ref.newest == point and ref.newest_t == t + GAP
     assert ref.stationary and ref.jerk == [0.0] * 3 and ref.period_s is None
     assert ref.evaluate(t + 5 * GAP) == (list(point), [0.0] * 3, [0.0] * 3)
     assert ref.predict(t + 5 * GAP) == list(point)
+    # a point and a line teach the noise nothing: what was learnt stays as it was
+    ref.add(t + 2 * GAP, tuple(v + 1e-5 for v in point))
+    assert ref._kind == 'line' and ref._sigma == noise
+    ref.reset(t + GAP, point)
+    assert ref._sigma == noise
+    # a stream resumed on the setpoint it held is a point there too
+    ref.reset(t + 2 * GAP, point)
+    assert len(ref) == 1 and ref.newest == point and ref.stationary
+    ref.reset(t + GAP, point)
     # the next setpoints start a fit from the point alone, as a new reference's would
     fresh = StreamReference(3, window_s=10 * GAP)
     fresh.add(t + GAP, point)
@@ -1004,19 +1027,20 @@ def numpy_fit(tau, values):
 
 
 @pytest.mark.parametrize(
-    'window_gaps, gaps, jerk_noise_limit, max_window_gaps, unit',
+    'window_gaps, gaps, jerk_noise_limit, max_window_gaps, unit, bandwidth_gap',
     [
-        (8, (1.0,), math.inf, None, GAP),  # the window slides by one: the per-setpoint path
-        (8, (1.0,), 0.5, None, GAP),  # the jerk estimate's gain cut: its noise passes the limit
-        (6.5, (1.0, 2.0, 0.5), 2.0, None, GAP),  # irregular stamps: the general path too
-        (2.5, (1.0, 0.5, 0.5, 2.0), math.inf, None, GAP),  # the minimum three
-        (6, (1.0,), math.inf, 40, GAP),  # the window grows for the noise
-        (6, (1.0, 3.0), math.inf, 40, GAP),
-        (30, (1.0,), math.inf, None, 0.125),  # a slow stream: a window of seconds
+        (8, (1.0,), math.inf, None, GAP, 30.0),  # the window slides by one: the per-setpoint path
+        (8, (1.0,), 0.5, None, GAP, 30.0),  # the jerk gain cut: its noise passes the limit
+        (6.5, (1.0, 2.0, 0.5), 2.0, None, GAP, 30.0),  # irregular stamps: the general path too
+        (2.5, (1.0, 0.5, 0.5, 2.0), math.inf, None, GAP, 30.0),  # the minimum three
+        (6, (1.0,), math.inf, 40, GAP, 30.0),  # the window grows for the noise
+        (6, (1.0, 3.0), math.inf, 40, GAP, 30.0),
+        (30, (1.0,), math.inf, None, 0.125, 30.0),  # a slow stream: a window of seconds
+        (8, (1.0, 1.0, 2.0), math.inf, None, GAP, 250.0),  # alpha = 2 pi bw gap capped at 1
     ],
 )
 def test_each_fit_with_a_jerk_estimate_is_numpys_with_its_errors_noise_and_jerk(
-    window_gaps, gaps, jerk_noise_limit, max_window_gaps, unit
+    window_gaps, gaps, jerk_noise_limit, max_window_gaps, unit, bandwidth_gap
 ):
     """
     A noisy cubic stream, the jerk estimated (``bandwidth_hz``), after every setpoint.
@@ -1033,9 +1057,10 @@ def test_each_fit_with_a_jerk_estimate_is_numpys_with_its_errors_noise_and_jerk(
       acceleration standard error (the noise before this residual) to its target, as
       ``W ratio^0.4``, between ``window_s`` and ``max_window_s``.
 
-    ``unit``: the time unit the stream's stamps are in (the same stream, slower).
+    ``unit``: the time unit the stream's stamps are in (the same stream, slower);
+    ``bandwidth_gap``: the jerk bandwidth for stamps a GAP apart (scaled with ``unit``).
     """
-    bandwidth = 30.0 * GAP / unit
+    bandwidth = bandwidth_gap * GAP / unit
     window_s = window_gaps * unit
     max_window_s = None if max_window_gaps is None else max_window_gaps * unit
     ref = StreamReference(2, window_s=window_s, bandwidth_hz=bandwidth, max_window_s=max_window_s)
@@ -1062,6 +1087,8 @@ def test_each_fit_with_a_jerk_estimate_is_numpys_with_its_errors_noise_and_jerk(
         n = window_count(times, t, window_now, 128)
         if n < 3:
             continue
+        if max_window_s and n <= 3:  # a fit of three has no noise to adapt the window to
+            assert ref.fit_window_now == window_now, f'setpoint {k}'
         tau = np.array(times[-n:]) - t
         v = np.array(values[-n:])
         raw, cov = numpy_fit(tau, v)
@@ -1121,11 +1148,18 @@ def test_each_fit_with_a_jerk_estimate_is_numpys_with_its_errors_noise_and_jerk(
 
 
 @pytest.mark.parametrize(
-    'step_accel, probe_reach',
-    [(0.0, False), (0.6, False), (1.5, False), (3.0, False), (0.0, True)],
+    'step_accel, probe_reach, window_gaps',
+    [
+        (0.0, False, 8),
+        (0.6, False, 8),
+        (1.5, False, 8),
+        (3.0, False, 8),
+        (0.0, True, 8),
+        (0.0, False, 40),  # a long window: a prediction's leverage below 1
+    ],
 )
 def test_each_innovation_teaches_the_noise_and_finds_suspects_and_kinks_by_the_rule(
-    step_accel, probe_reach
+    step_accel, probe_reach, window_gaps
 ):
     """
     Each setpoint's deviation from the prediction, against the test's own leverage and rule.
@@ -1143,13 +1177,13 @@ def test_each_innovation_teaches_the_noise_and_finds_suspects_and_kinks_by_the_r
     the reach decides suspects and the clip on both sides of it.
     """
     rng = np.random.default_rng(11)
-    ref = StreamReference(2, window_s=8 * GAP)
+    ref = StreamReference(2, window_s=window_gaps * GAP)
     kink_jerk = [20.0, 20.0]
     ref.kink_jerk, ref.kink_accel = list(kink_jerk), [KINK_ACCEL, KINK_ACCEL]
     p, v, a = np.array([0.15, 0.16]), np.array([0.01, -0.02]), np.array([0.2, 0.0])
     t, learnt = 0.0, 0
     mean = [0.0, 0.0]
-    kinds, suspects, kinks = set(), 0, 0
+    kinds, suspects, kinks, leverages = set(), 0, 0, []
     for k in range(240):
         gap = (1.0, 1.0, 2.0)[k % 3] * GAP
         if k == 122:  # before a long gap: the step shows at once
@@ -1174,6 +1208,7 @@ def test_each_innovation_teaches_the_noise_and_finds_suspects_and_kinks_by_the_r
                 u = np.array(list(ref._times)[-n_fit:]) - t  # the setpoints the fit holds
                 x = np.stack([np.ones_like(u), u, 0.5 * u * u], axis=1)
                 h = float(np.array([1.0, 0.0, 0.0]) @ np.linalg.inv(x.T @ x) @ [1.0, 0.0, 0.0])
+                leverages.append(h)
             root = math.sqrt(1.0 + h)
             learnt += 1
             expect_suspect = expect_kink = False
@@ -1202,6 +1237,8 @@ def test_each_innovation_teaches_the_noise_and_finds_suspects_and_kinks_by_the_r
             suspects += expect_suspect
             kinks += expect_kink
     assert 'free' in kinds
+    if window_gaps > 20:
+        assert min(leverages) < 0.5
     if step_accel == 0.0:
         assert kinks == 0 and ref.kinks == 0
     else:
@@ -1241,3 +1278,145 @@ def test_each_fit_is_of_the_kind_its_setpoints_allow():
             p, v = p + v * GAP + 0.5 * a * GAP * GAP, v + a * GAP
             values.append(p)
         assert kinds_along(values) == ['point', 'line'] + ['free'] * 18 + [kind] + ['free'] * 11
+
+
+@pytest.mark.parametrize('capacity, kept', [(128, 128), (1, 4), (4, 4), (9, 9)])
+def test_a_reference_keeps_its_capacity_of_setpoints_and_at_least_four(capacity, kept):
+    ref = StreamReference(1, window_s=1.0, capacity=capacity)
+    for k in range(200):
+        ref.add(k * GAP, (0.15 + 1e-5 * k,))
+    assert len(ref) == kept
+    default = StreamReference(1, window_s=1.0)
+    for k in range(200):
+        default.add(k * GAP, (0.15 + 1e-5 * k,))
+    assert len(default) == 128
+
+
+@pytest.mark.parametrize('kind', [list, np.array])
+def test_setpoints_of_any_sequence_are_kept_as_tuples_of_floats(kind):
+    """A tuple is taken as it is (the controller's own, of floats); anything else is made one."""
+    ref = StreamReference(2, window_s=8 * GAP)
+    for k in range(6):
+        q = kind([0.15 + 1e-5 * k, np.float32(0.16)])
+        ref.add(k * GAP, q)
+        assert type(ref.newest) is tuple and all(type(v) is float for v in ref.newest)
+        assert ref.newest == (0.15 + 1e-5 * k, float(np.float32(0.16)))
+    assert not ref.stationary
+
+
+def test_a_jerk_estimate_switched_off_is_dropped_at_once_and_the_fit_is_plain_again():
+    """``bandwidth_hz`` 0 means no jerk estimate: the one held goes, not only its updates."""
+    ref, newest = cubic_stream_reference()
+    ref.bandwidth_hz = 0.0
+    assert ref.jerk == [0.0, 0.0]
+    times = [k * GAP for k in range(400, 440)]
+    for t in times:
+        ref.add(t, (0.15 + 0.01 * t + 0.1 * t * t + 0.5 * t**3, 0.16 - t**3 / 12.0))
+        assert ref.jerk == [0.0, 0.0]
+    n = window_count([k * GAP for k in range(440)], times[-1], ref.fit_window_now, 128)
+    tau = np.array([k * GAP for k in range(440)][-n:]) - times[-1]
+    want, _ = numpy_fit(
+        tau,
+        np.array(
+            [
+                (0.15 + 0.01 * t + 0.1 * t * t + 0.5 * t**3, 0.16 - t**3 / 12.0)
+                for t in tau + times[-1]
+            ]
+        ),
+    )
+    p, v, a = ref.evaluate(times[-1])
+    np.testing.assert_allclose(p, want[0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(a, want[2], rtol=1e-6)
+    # the tracker's settings switch it off so too
+    tracker = StreamTracker(LIMITS, BOUNDS, cycle_time_s=0.002)
+    tracker.reference.bandwidth_hz = 30.0
+    tracker.reference.jerk = [1.0, 2.0, 3.0]
+    tracker.set_settings(StreamSettings(jerk_bandwidth_hz=0.0))
+    assert tracker.reference.bandwidth_hz == 0.0 and tracker.reference.jerk == [0.0] * 3
+
+
+def learnt_reference(samples=80):
+    """Return a one-joint reference that has learnt its noise (1e-7) on a moving stream."""
+    rng = np.random.default_rng(5)
+    ref = StreamReference(1, window_s=8 * GAP)
+    ref.kink_jerk, ref.kink_accel = [20.0], [KINK_ACCEL]
+    for k in range(samples):
+        t = k * GAP
+        ref.add(t, (0.15 + 0.01 * t + 0.1 * t * t + rng.normal(0.0, 1e-7),))
+    return ref, (samples - 1) * GAP
+
+
+def deviating(ref, t, sigmas):
+    """Return the setpoint at ``t`` that many of a prediction's standard deviations off it."""
+    u = np.array(list(ref._times)[-ref._fit_n:]) - t
+    x = np.stack([np.ones_like(u), u, 0.5 * u * u], axis=1)
+    root = math.sqrt(1.0 + np.linalg.inv(x.T @ x)[0, 0])
+    sd = ref._noise[0] / tracking.NOISE_MEAN_ABS * root
+    return (ref.predict(t)[0] + sigmas * sd,)
+
+
+@pytest.mark.parametrize('suspects', [0, 1, 2, 3, 5])
+def test_a_kink_begins_at_the_first_of_the_suspects_before_it_as_many_as_kink_backtrack(suspects):
+    """
+    Setpoints 5 deviations off are suspects (counted in a row); one 30 off is a kink.
+
+    Its piece begins at the setpoint before the first suspect (``KINK_BACKTRACK`` of them at most):
+    with suspects before it, the new piece is fitted freely from there (numpy's quadratic of
+    its setpoints); without, the kink's own two (continued, or the newest three).
+    """
+    ref, t = learnt_reference()
+    for k in range(suspects):
+        t += GAP
+        ref.add(t, deviating(ref, t, 5.0))
+        assert ref._suspect and ref._suspects == k + 1 and ref.kinks == 0
+    t += GAP
+    ref.add(t, deviating(ref, t, 30.0))
+    assert ref.kinks == 1 and ref._suspects == 0
+    back = min(suspects, tracking.KINK_BACKTRACK)
+    assert ref._piece_n == 2 + back
+    if back:
+        assert ref._kind == 'free' and ref._fit_n == 2 + back
+        times = np.array(list(ref._times)[-(2 + back):]) - t
+        values = np.array(list(ref._values)[-(2 + back):])
+        want, _ = numpy_fit(times, values)
+        p, v, a = ref.evaluate(t)
+        np.testing.assert_allclose([p[0], v[0], a[0]], want[:, 0], rtol=1e-6, atol=1e-12)
+    else:
+        assert ref._kind in ('kink', 'few')
+
+
+def test_a_kink_right_after_a_reset_has_no_suspects_before_it():
+    """A reset stream's first fits (a point, a line) are judged by nothing: no suspects."""
+    ref, t = learnt_reference()
+    ref.reset(t + GAP, (0.2,))
+    for k in range(2, 4):  # the line, then the first free fit
+        ref.add(t + k * GAP, (0.2 + 1e-5 * (k - 1),))
+    assert ref._kind == 'free' and ref._suspects == 0
+    t += 4 * GAP
+    ref.add(t, deviating(ref, t, 200.0))  # its fourth setpoint: a kink at once
+    assert ref.kinks == 1 and ref._piece_n == 2  # nothing to backtrack to
+
+
+def test_a_kink_just_after_a_stop_backtracks_no_further_than_the_stop():
+    """
+    A slow stream stops: its held setpoints deviate (suspects) and begin a stationary piece.
+
+    Moving on at once, the next setpoint is a kink with two suspects before it, but the piece
+    that began at the stop holds three setpoints: the new one begins at the last of them.
+    """
+    rng = np.random.default_rng(5)
+    ref = StreamReference(1, window_s=8 * GAP)
+    ref.kink_jerk, ref.kink_accel = [20.0], [KINK_ACCEL]
+    q = 0.15
+    for k in range(80):
+        q += 7e-4 * GAP
+        ref.add(k * GAP, (q + rng.normal(0.0, 1e-7),))
+    held, t = ref.newest, 79 * GAP
+    for _ in range(2):
+        t += GAP
+        ref.add(t, held)
+    assert ref.kinks == 1 and ref._piece_n == tracking.STILL_SAMPLES and ref.stationary
+    assert ref._suspects == 2  # the premise: both held setpoints deviated
+    ref.add(t + GAP, (held[0] + 2e-5,))
+    assert ref.kinks == 2 and ref._piece_n == 3  # the new piece: the last held one, on
+    assert ref._kind == 'free' and not ref.stationary
