@@ -1247,14 +1247,19 @@ def test_each_innovation_teaches_the_noise_and_finds_suspects_and_kinks_by_the_r
         assert 'kink' in kinds  # a kink at once, continued: it judged the next setpoint
 
 
-def kinds_along(values):
+def kinds_along(values, general=False):
     """Return the fit's kind after each setpoint of ``values`` (one joint, one GAP apart)."""
     ref = StreamReference(1, window_s=8 * GAP)
     ref.kink_jerk, ref.kink_accel = [20.0], [KINK_ACCEL]
+    if general:  # not the per-setpoint shortcut
+        ref._slide = lambda *args: False
     out = []
     for k, q in enumerate(values):
         ref.add(k * GAP, (q,))
         out.append(ref._kind)
+        # a bool, at rest exactly where every setpoint the fit holds is one value
+        held = set(list(ref._values)[-ref._fit_n:])
+        assert ref.stationary is (len(held) == 1), f'setpoint {k}'
     return out
 
 
@@ -1268,8 +1273,9 @@ def test_each_fit_is_of_the_kind_its_setpoints_allow():
     free again at the next.
     """
     t = np.arange(30) * GAP
-    assert kinds_along(0.15 + 0.01 * t) == ['point', 'line'] + ['free'] * 28
-    held = [0.15] * 2 + list(0.15 + 0.01 * t[:28])
+    for general in (False, True):
+        assert kinds_along(0.15 + 0.01 * t, general) == ['point', 'line'] + ['free'] * 28
+    held = [0.15] * 3 + list(0.15 + 0.01 * t[1:28])
     assert kinds_along(held) == ['point', 'few'] + ['free'] * 28
     for new_accel, kind in ((1.5, 'kink'), (30.0, 'few')):
         p, v, a, values = 0.15, 0.01, 0.2, []
