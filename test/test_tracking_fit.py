@@ -205,6 +205,12 @@ def test_a_moving_stream_that_holds_is_stationary_at_its_third_equal_setpoint():
     assert ref.kinks == 1  # the stop begins a stationary piece: one kink
     ref.add(t + 3 * GAP, (q,))
     assert ref.stationary and ref.kinks == 1
+    for k in range(4, 20):  # on again (no kink: this reference looks for none), and a stop
+        ref.add(t + k * GAP, (q + 1e-5 * (k - 3),))
+    assert not ref.stationary and ref.kinks == 1
+    for k in range(20, 23):
+        ref.add(t + k * GAP, (q + 1e-5 * 16,))
+    assert ref.stationary and ref.kinks == 2  # each stop counts
 
 
 def test_a_new_reference_holds_nothing_and_a_reset_one_holds_its_point():
