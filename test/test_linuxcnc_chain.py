@@ -30,8 +30,8 @@ host stalls every process, real-time ones too, for 100 ms), the error is the sta
 chain's: a watcher process records them (:class:`StallWatch`), and poses from a stall's
 start to 0.5 s after its end do not count, nor those after a hole in the goal stream itself (the
 bridge dropped late samples, as in test_processes_stream.py), after goals that arrived late (the
-bridge or DDS held them up: the bridge records each sample's latency, the probe each goal's
-arrival; a stream held up beyond ``stream.timeout_s`` has ended for the node, which then
+bridge or DDS held them up: the bridge records each sample's latency, the node warns of a
+flood; a stream held up beyond ``stream.timeout_s`` has ended for the node, which then
 catches up from rest) or in the node's poses (it ran late). The limits, the samples and the
 stream's end are checked everywhere.
 """
@@ -82,8 +82,8 @@ TIP_MAX_M = 1.0e-2
 
 #: Poses this long after a stall or a hole do not count (the node's stream re-engages).
 SETTLE_NS = 500_000_000
-#: A goal that arrives this much after its stamp (at the bridge, or at the probe over DDS) was
-#: held up: the node could not follow it on time (the node's own late poses use the same bound).
+#: A sample the bridge reads this much after its stamp was held up: the node could not follow it
+#: on time (the node's own late poses use the same bound).
 LATE_NS = 20_000_000
 #: A flood of goals at a cycle was held up for at most about this long before it (the bridge
 #: publishes samples up to 0.25 s late; a stream longer held up has ended for the node).

@@ -357,11 +357,15 @@ def test_a_stream_that_stops_dead_is_the_newest_three_not_a_continued_reversal()
 
 
 # ---------------------------------------------------------------- the cubic
+def cubic_setpoint(t):
+    """Return the setpoint at ``t`` of a two-joint stream with the jerk (3, -0.5)."""
+    return (0.15 + 0.01 * t + 0.1 * t * t + 0.5 * t**3, 0.16 - t**3 / 12.0)
+
+
 def cubic_stream_reference():
     ref = StreamReference(2, window_s=0.03, bandwidth_hz=30.0, max_window_s=0.1)
     for k in range(400):
-        t = k * GAP
-        ref.add(t, (0.15 + 0.01 * t + 0.1 * t * t + 0.5 * t**3, 0.16 - t**3 / 12.0))
+        ref.add(k * GAP, cubic_setpoint(k * GAP))
     assert ref.jerk == pytest.approx([3.0, -0.5], rel=1e-6)  # estimated: the premise
     return ref, 399 * GAP
 
@@ -1032,6 +1036,12 @@ def numpy_fit(tau, values):
     return coef, np.linalg.inv(x.T @ x)
 
 
+def prediction_leverage(ref, t):
+    """Return the leverage at ``t`` of the setpoints ``ref``'s fit holds, by numpy."""
+    u = np.array(list(ref._times)[-ref._fit_n:]) - t
+    return float(numpy_fit(u, np.zeros(len(u)))[1][0, 0])
+
+
 @pytest.mark.parametrize(
     'window_gaps, gaps, jerk_noise_limit, max_window_gaps, unit, bandwidth_gap',
     [
@@ -1200,20 +1210,18 @@ def test_each_innovation_teaches_the_noise_and_finds_suspects_and_kinks_by_the_r
         if probe_reach and k % 7 == 3:
             q[0] += 5e-7
         q = tuple(q)
-        kind, n_fit = ref._kind, ref._fit_n
+        kind = ref._kind
         judged = kind in ('free', 'kink')
         if judged:
             predicted = ref.predict(t)
             if probe_reach:  # the reach (kink_jerk gap^3 / 6) this many times the innovation
                 f = (0.5, 0.95, 1.05, 1.3, 2.0, 0.9)[k % 6]
-                kink_jerk = [f * abs(a - b) * 6.0 / gap**3 for a, b in zip(q, predicted)]
+                kink_jerk = [f * abs(qi - pi) * 6.0 / gap**3 for qi, pi in zip(q, predicted)]
                 ref.kink_jerk = list(kink_jerk)
             if kind == 'kink':
                 h = tracking.KINK_LEVERAGE
             else:
-                u = np.array(list(ref._times)[-n_fit:]) - t  # the setpoints the fit holds
-                x = np.stack([np.ones_like(u), u, 0.5 * u * u], axis=1)
-                h = float(np.array([1.0, 0.0, 0.0]) @ np.linalg.inv(x.T @ x) @ [1.0, 0.0, 0.0])
+                h = prediction_leverage(ref, t)
                 leverages.append(h)
             root = math.sqrt(1.0 + h)
             learnt += 1
@@ -1284,12 +1292,8 @@ def test_each_fit_is_of_the_kind_its_setpoints_allow():
     held = [0.15] * 3 + list(0.15 + 0.01 * t[1:28])
     assert kinds_along(held) == ['point', 'few'] + ['free'] * 28
     for new_accel, kind in ((1.5, 'kink'), (30.0, 'few')):
-        p, v, a, values = 0.15, 0.01, 0.2, []
-        for k in range(32):
-            a = new_accel if k == 20 else a
-            p, v = p + v * GAP + 0.5 * a * GAP * GAP, v + a * GAP
-            values.append(p)
-        assert kinds_along(values) == ['point', 'line'] + ['free'] * 18 + [kind] + ['free'] * 11
+        values = [p for _, p, _, _ in stream({0: 0.2, 20: new_accel}, 32)]
+        assert kinds_along(values) == ['point', 'line'] + ['free'] * 19 + [kind] + ['free'] * 10
 
 
 @pytest.mark.parametrize('capacity, kept', [(128, 128), (1, 4), (4, 4), (9, 9)])
@@ -1321,21 +1325,14 @@ def test_a_jerk_estimate_switched_off_is_dropped_at_once_and_the_fit_is_plain_ag
     ref, newest = cubic_stream_reference()
     ref.bandwidth_hz = 0.0
     assert ref.jerk == [0.0, 0.0]
-    times = [k * GAP for k in range(400, 440)]
-    for t in times:
-        ref.add(t, (0.15 + 0.01 * t + 0.1 * t * t + 0.5 * t**3, 0.16 - t**3 / 12.0))
+    times = [k * GAP for k in range(440)]
+    for t in times[400:]:
+        ref.add(t, cubic_setpoint(t))
         assert ref.jerk == [0.0, 0.0]
-    n = window_count([k * GAP for k in range(440)], times[-1], ref.fit_window_now, 128)
-    tau = np.array([k * GAP for k in range(440)][-n:]) - times[-1]
-    want, _ = numpy_fit(
-        tau,
-        np.array(
-            [
-                (0.15 + 0.01 * t + 0.1 * t * t + 0.5 * t**3, 0.16 - t**3 / 12.0)
-                for t in tau + times[-1]
-            ]
-        ),
-    )
+    n = window_count(times, times[-1], ref.fit_window_now, 128)
+    window = times[-n:]
+    values = np.array([cubic_setpoint(t) for t in window])
+    want, _ = numpy_fit(np.array(window) - times[-1], values)
     p, v, a = ref.evaluate(times[-1])
     np.testing.assert_allclose(p, want[0], rtol=0, atol=1e-12)
     np.testing.assert_allclose(a, want[2], rtol=1e-6)
@@ -1360,9 +1357,7 @@ def learnt_reference(samples=80):
 
 def deviating(ref, t, sigmas):
     """Return the setpoint at ``t`` that many of a prediction's standard deviations off it."""
-    u = np.array(list(ref._times)[-ref._fit_n:]) - t
-    x = np.stack([np.ones_like(u), u, 0.5 * u * u], axis=1)
-    root = math.sqrt(1.0 + np.linalg.inv(x.T @ x)[0, 0])
+    root = math.sqrt(1.0 + prediction_leverage(ref, t))
     sd = ref._noise[0] / tracking.NOISE_MEAN_ABS * root
     return (ref.predict(t)[0] + sigmas * sd,)
 
