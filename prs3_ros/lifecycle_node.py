@@ -60,6 +60,22 @@ class Prs3LifecycleNode(LifecycleNodeMixin, Prs3Node):
     def _destroy_publisher(self, publisher) -> None:
         self.destroy_lifecycle_publisher(publisher)
 
+    def destroy_node(self) -> None:
+        """
+        Destroy the node and its lifecycle state machine, so that it leaves the ROS graph now.
+
+        rclpy's mixin leaves the state machine, which holds the node's handle, to the garbage
+        collector: until then the destroyed node and its lifecycle services stay in the graph of
+        every process on the domain, beside any new ``prs3_kinematics`` started there.
+        """
+        super().destroy_node()
+        state_machine = getattr(self, '_state_machine', None)
+        if state_machine is not None:
+            # a transition asked for afterwards meets None (an AttributeError), not a destroyed
+            # state machine (which crashed the process: exit 139)
+            self._state_machine = None
+            state_machine.destroy_when_not_in_use()
+
     # ------------------------------------------------------------------ transitions
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Build everything from the parameters; a bad configuration fails the transition."""

@@ -21,7 +21,10 @@ it: so a timer event queued behind the transition meets the torn-down node, as i
 (``cannot use Destroyable because destruction was requested``, one round in eight).
 """
 
+import gc
 import math
+import subprocess
+import sys
 import threading
 import time
 
@@ -147,3 +150,63 @@ def test_a_shutdown_from_active_while_moving_brakes_to_rest_and_never_fails():
         assert moving and moving[-1] < len(commands) - 1
         first = moving[0]
         assert_command_limits(commands[first:], LIMITS, [MECH.stroke] * 3)
+
+
+def test_a_destroyed_lifecycle_node_leaves_the_graph_at_once():
+    """
+    destroy_node() takes the node and its lifecycle services out of the graph, not the collector.
+
+    rclpy's mixin keeps the state machine, which holds the node's handle, until it is collected:
+    the node then stayed in the graph beside the next round's node on the same domain (this file's
+    rounds once waited 30 s for a ``change_state`` service that a running node offered).
+    """
+    domain = domain_id(71)
+    ctx, watch_ctx = Context(), Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    rclpy.init(context=watch_ctx, domain_id=domain)
+    watcher = rclpy.create_node('prs3_test_watcher', context=watch_ctx)
+
+    def in_graph() -> bool:
+        names = watcher.get_node_names_and_namespaces()
+        services = dict(watcher.get_service_names_and_types())
+        return ('prs3_kinematics', '/') in names or '/prs3_kinematics/change_state' in services
+
+    gc.disable()  # what is tested is the teardown's own work, not a collection that may follow it
+    try:
+        node = Prs3LifecycleNode(
+            context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in PARAMS.items()]
+        )
+        wait(in_graph, 30.0, 'the node in the graph')
+        node.destroy_node()
+        wait(lambda: not in_graph(), 10.0, 'the destroyed node gone from the graph')
+    finally:
+        gc.enable()
+        watcher.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+        rclpy.try_shutdown(context=watch_ctx)
+
+
+AFTER_DESTROY = """
+import rclpy
+from rclpy.context import Context
+from prs3_ros.lifecycle_node import Prs3LifecycleNode
+ctx = Context()
+rclpy.init(context=ctx, domain_id=DOMAIN)
+node = Prs3LifecycleNode(context=ctx)
+node.destroy_node()
+try:
+    node.trigger_shutdown()
+except AttributeError:
+    print('refused')
+rclpy.try_shutdown(context=ctx)
+"""
+
+
+def test_a_transition_asked_of_a_destroyed_lifecycle_node_fails_in_python_not_the_process():
+    """The destroyed state machine is let go: a late transition raises, it does not crash (139)."""
+    script = AFTER_DESTROY.replace('DOMAIN', str(domain_id(72)))
+    done = subprocess.run(
+        [sys.executable, '-c', script], capture_output=True, text=True, timeout=120, cwd=REPO
+    )
+    assert done.returncode == 0, (done.returncode, done.stderr[-2000:])
+    assert done.stdout.strip().endswith('refused'), done.stdout
