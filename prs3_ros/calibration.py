@@ -449,29 +449,41 @@ def solve_poses(
     mode). Raises :class:`ConvergenceError` naming the samples that do not converge.
     """
     q = np.array(seed, float, copy=True)
-    for _ in range(max_iterations):
-        f = constraints(q, g, d)
-        err = np.abs(f).max(axis=1)
-        if err.max() <= tol_m:
-            return q
-        active = err > tol_m
-        step = np.linalg.solve(
-            _constraint_jacobian(q[active], g, d[active]), f[active][:, :, None]
-        )[:, :, 0]
-        q[active] -= step
-        if not np.all(np.isfinite(q)):
-            break
-    f = np.abs(constraints(q, g, d)).max(axis=1)
-    bad = np.flatnonzero(~(f <= tol_m * 10))
-    if len(bad):
-        raise ConvergenceError(
-            f'forward kinematics did not converge for {len(bad)} sample(s) (first: index '
-            f'{bad[0]}, residual {f[bad[0]]:.3g} m)',
-            reason='max_iterations',
-            iterations=max_iterations,
-            residual=float(f[bad[0]]),
-        )
-    return q
+    # a sample whose iterate leaves the finite numbers stops there (and is named below); the
+    # others go on: one diverging sample used to stop them all, and the error named the first
+    # sample not yet converged, not the one that diverged
+    finite = np.all(np.isfinite(q), axis=1)
+    with np.errstate(over='ignore', invalid='ignore'):  # what leaves the numbers is handled
+        for _ in range(max_iterations):
+            f = constraints(q, g, d)
+            err = np.abs(f).max(axis=1)
+            active = finite & (err > tol_m)
+            if not active.any():
+                break
+            jac, rhs = _constraint_jacobian(q[active], g, d[active]), f[active][:, :, None]
+            try:
+                step = np.linalg.solve(jac, rhs)[:, :, 0]
+            except np.linalg.LinAlgError:  # one singular Jacobian fails the stack: each on its own
+                step = np.full((len(jac), 6), math.nan)
+                for k in range(len(jac)):
+                    try:
+                        step[k] = np.linalg.solve(jac[k], rhs[k])[:, 0]
+                    except np.linalg.LinAlgError:
+                        pass  # that sample stops here (NaN), and is named below
+            q[active] -= step
+            finite &= np.all(np.isfinite(q), axis=1)
+        f = np.abs(constraints(q, g, d)).max(axis=1)
+        bad = np.flatnonzero(~(f <= tol_m * 10))
+        if len(bad):
+            stopped = not np.all(np.isfinite(q[bad]))
+            raise ConvergenceError(
+                f'forward kinematics did not converge for {len(bad)} sample(s) (first: index '
+                f'{bad[0]}, residual {f[bad[0]]:.3g} m)',
+                reason='diverged' if stopped else 'max_iterations',
+                iterations=max_iterations,
+                residual=float(f[bad[0]]),
+            )
+        return q
 
 
 def _angular_jacobian(q: np.ndarray) -> np.ndarray:

@@ -22,6 +22,7 @@ weights and statistics against their formulas written out here, every refusal wo
 """
 
 import math
+import warnings
 
 import numpy as np
 from prs3_ros import calibration as cal
@@ -66,6 +67,22 @@ def test_an_error_names_its_line_when_it_has_one():
     assert str(cal.CalibrationError('bad')) == 'bad' and cal.CalibrationError('bad').line is None
 
 
+def test_samples_are_made_of_floats_from_integers_and_lines_of_integers():
+    s = cal.Samples.make(
+        [[1, 2, 3]], [[0, 0, 1]], [[[1, 0, 0], [0, 1, 0], [0, 0, 1]]], [[2, 3, 4]], lines=[7.0]
+    )
+    for values in (s.d, s.position, s.rotation, s.tip):
+        assert values.dtype == np.float64
+    assert s.lines.dtype.kind == 'i' and s.lines.tolist() == [7]
+    assert (s.d.shape, s.position.shape, s.rotation.shape, s.tip.shape) == (
+        (1, 3), (1, 3), (1, 3, 3), (1, 3)
+    )
+    # floats, not integers: a measured value keeps its fraction when a sample is changed
+    s.d[0, 0] += 0.5
+    s.tip[0, 2] /= 3
+    assert s.d[0, 0] == 1.5 and s.tip[0, 2] == 4 / 3
+
+
 def test_samples_are_made_with_nan_where_a_kind_has_no_value():
     d = [[0.15, 0.16, 0.17], [0.14, 0.15, 0.16]]
     s = cal.Samples.make(d, position=[[1, 2, 3], [np.nan] * 3], tip=[[np.nan] * 3, [4, 5, 6]])
@@ -95,14 +112,56 @@ def test_quaternions_both_ways_in_every_branch_against_scipy(seed):
         np.testing.assert_allclose(back, quat if quat[3] >= 0 else -quat, atol=1e-12)
 
 
+H = math.sqrt(0.5)
+
+
+@pytest.mark.parametrize('angle', [math.pi, math.pi - 1e-9, math.pi - 1e-3, 1e-9])
+@pytest.mark.parametrize(
+    'axis',
+    [
+        (1, 0, 0),
+        (0, 1, 0),
+        (0, 0, 1),
+        (0.6, 0.0, -0.8),
+        (0, H, H),
+        (0, H, -H),
+        (H, 0, H),
+        (-H, 0, H),
+    ],
+)
+def test_quaternions_take_the_branch_that_keeps_their_precision(axis, angle):
+    # Near pi w is (nearly) zero and so is the component across the axis: a branch dividing by
+    # one of those (Shepperd's w branch divides by 4 w ~ 2e-9) errs by 1e-8 or fails; the
+    # largest diagonal's branch is exact. The diagonal axes make off-diagonal entries tie with
+    # or beat the diagonal ones, which a branch picked from the wrong entries would follow.
+    rot = Rotation.from_rotvec(np.array(axis, float) / np.linalg.norm(axis) * angle)
+    quat = rot.as_quat()
+    quat = quat if quat[3] > 0 else -quat
+    back = np.array(cal._matrix_quaternion(rot.as_matrix()))
+    assert back[3] >= 0.0
+    if angle == math.pi:  # w = 0: q and -q are the same rotation
+        back = back if np.dot(back, quat) >= 0 else -back
+    np.testing.assert_allclose(back, quat, atol=1e-15, rtol=0)
+
+
 def test_rotation_vectors_both_ways_against_scipy():
     rng = np.random.default_rng(2)
     for v in [*rng.normal(0, 0.5, (6, 3)), np.array([1e-13, -2e-13, 3e-13]), np.zeros(3)]:
         np.testing.assert_allclose(
             cal._rodrigues(v), Rotation.from_rotvec(v).as_matrix(), atol=1e-15
         )
+    # below 1e-12 rad the series: its second-order term is what the off-diagonal entries hold
+    # beyond the first (6e-13 of them here), and scipy's to the bit
+    tiny = np.array([1e-13, -2e-13, 3e-13])
+    np.testing.assert_allclose(
+        cal._rodrigues(tiny), Rotation.from_rotvec(tiny).as_matrix(), rtol=1e-15, atol=0
+    )
     v = np.vstack([rng.normal(0, 0.8, (5, 3)), [[2.9, 0.3, -0.2]], [[1e-10, 0, 0]], [[0, 0, 0]]])
     np.testing.assert_allclose(cal._rotvec(Rotation.from_rotvec(v).as_matrix()), v, atol=1e-9)
+    # one matrix as well as a stack of them
+    one = cal._rotvec(Rotation.from_rotvec(v[0]).as_matrix())
+    assert one.shape == (3,)
+    np.testing.assert_allclose(one, v[0], atol=1e-9)
 
 
 def write(tmp_path, text, name='s.csv'):
@@ -167,14 +226,22 @@ def test_a_sample_file_is_read_as_written(tmp_path):
         '0.15,0.16,0.17,0.001,-0.002,0.34,0,0,0.0000005,1.0,,,\n'
         '\n'
         '0.14,0.15,0.18,,,,,,,,0.01,0.02,0.2\n'
+        '0.15,0.16,0.17,0,0,0.34,0.6000006,0,0,0.8000008,,,\n'
     )
     s = cal.read_samples(write(tmp_path, text), PM1)
-    assert list(s.lines) == [2, 4] and list(s.is_pose) == [True, False]
-    assert s.d.tolist() == [[0.15, 0.16, 0.17], [0.14, 0.15, 0.18]]
+    assert list(s.lines) == [2, 4, 5] and list(s.is_pose) == [True, False, True]
+    assert s.d.tolist() == [[0.15, 0.16, 0.17], [0.14, 0.15, 0.18], [0.15, 0.16, 0.17]]
     assert s.position[0].tolist() == [0.001, -0.002, 0.34] and np.isnan(s.position[1]).all()
     q = np.array([0, 0, 5e-7, 1.0]) / np.linalg.norm([0, 0, 5e-7, 1.0])  # normalised
     np.testing.assert_allclose(s.rotation[0], Rotation.from_quat(q).as_matrix(), atol=1e-16)
+    assert s.rotation.dtype == np.float64 and np.isnan(s.rotation[1]).all()
+    # 1e-6 off unit length, within the tolerance: divided by its length, a rotation again
+    np.testing.assert_allclose(s.rotation[2], Rotation.from_quat([0.6, 0, 0, 0.8]).as_matrix(),
+                               atol=1e-15)  # fmt: skip
     assert s.tip[1].tolist() == [0.01, 0.02, 0.2] and np.isnan(s.tip[0]).all()
+    # a reading exactly at an end of the stroke is inside it
+    ends = write(tmp_path, HEADER + '\n0.105,0.195,0.15,0,0,0.3,0,0,0,1\n', 'ends.csv')
+    assert cal.read_samples(ends, PM1).d.tolist() == [[0.105, 0.195, 0.15]]
     # no stroke check without a head
     wide = write(tmp_path, HEADER + '\n0.05,0.3,0.15,0,0,0.3,0,0,0,1\n', 'w.csv')
     assert cal.read_samples(wide).d.tolist() == [[0.05, 0.3, 0.15]]
@@ -203,6 +270,7 @@ def test_written_samples_have_the_columns_their_kinds_need(tmp_path):
     lines = path.read_text().splitlines()
     assert lines[0] == HEADER + ',tip_x,tip_y,tip_z'
     assert lines[1].endswith(',,,') and lines[2].split(',')[3:10] == [''] * 7
+    assert [len(line.split(',')) for line in lines] == [13] * 3  # every row as wide as its header
     q = cal._matrix_quaternion(rot)
     assert lines[1].split(',')[6:10] == [repr(float(v)) for v in q]
 
@@ -253,14 +321,15 @@ def test_each_parameter_moves_its_own_part_of_its_own_leg():
         assert head.legs[i].length == g.length[i]
 
 
-def test_the_mechanism_keeps_the_nominal_limits():
-    nominal = pm1(stroke=(0.1, 0.2), tilt_max=(0.3, 0.4), cone_max=1.0, mode='above')
+@pytest.mark.parametrize('mode', ['above', 'below'])
+def test_the_mechanism_keeps_the_nominal_limits(mode):
+    nominal = pm1(stroke=(0.1, 0.2), tilt_max=(0.3, 0.4), cone_max=1.0, mode=mode)
     head = cal.Model(nominal).mechanism(np.zeros(cal.N_PARAMS))
     assert (head.stroke, head.tilt_max, head.cone_max, head.mode, head.name) == (
         (0.1, 0.2),
         (0.3, 0.4),
         1.0,
-        'above',
+        mode,
         'calibrated',
     )
 
@@ -326,6 +395,30 @@ def test_sliders_no_pose_has_do_not_converge_and_say_which():
     # a tolerance met only loosely (within 10 times) is accepted at the end
     q = cal.solve_poses(g, d[[0, 2]], seed[[0, 2]], tol_m=2e-17, max_iterations=3)
     np.testing.assert_allclose(q, reference_poses(PM1, d[[0, 2]], poses[[0, 2]]), atol=1e-12)
+
+
+def test_a_solve_that_leaves_the_finite_numbers_says_so_and_leaves_its_seed_alone():
+    poses, d = poses_of(PM1, 3, seed=6)
+    seed = reference_poses(PM1, d, poses) + 1e-3
+    before = seed.copy()
+    geometry = cal.Model(PM1).geometry(np.zeros(cal.N_PARAMS))
+    cal.solve_poses(geometry, d, seed)
+    np.testing.assert_array_equal(seed, before)  # the seed is copied, not solved in place
+    seed[1, 2] = np.nan
+    # that sample alone is named: the others went on to converge
+    named = r'did not converge for 1 sample\(s\) \(first: index 1'
+    with pytest.raises(ConvergenceError, match=named) as err:
+        cal.solve_poses(geometry, d, seed)
+    assert err.value.reason == 'diverged'
+    # a sample run off to a huge but finite height: its Jacobian is singular (q + 1e-6 == q),
+    # which failed the whole stack's solve naming no sample; now that sample alone stops
+    seed = reference_poses(PM1, d, poses) + 1e-3
+    seed[2, 2] = 1e200
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')  # numpy's overflow on that path is handled, not warned of
+        with pytest.raises(ConvergenceError, match=r'for 1 sample\(s\) \(first: index 2') as err:
+            cal.solve_poses(geometry, d, seed)
+    assert err.value.reason == 'diverged'
 
 
 def test_the_angular_jacobian_is_the_platforms_angular_velocity():
@@ -421,8 +514,11 @@ def test_the_residual_jacobian_is_the_derivative_of_the_residuals():
         )
         np.testing.assert_allclose(jac[:, :, k], (hi - lo) / 2e-6, atol=2e-3, err_msg=str(k))
     assert np.all(jac[2:, 3:] == 0.0)
-    with pytest.raises(cal.CalibrationError, match=r'^tip samples need the tool offset'):
-        cal.residual_jacobian(samples, q0, cal.pose_sensitivity(model, p0, q0, d), None, noise)
+    sens = cal.pose_sensitivity(model, p0, q0, d)
+    assert refusal(cal.residual_jacobian, samples, q0, sens, None, noise) == (
+        None,
+        'tip samples need the tool offset (--tool-offset X Y Z)',
+    )
 
 
 @pytest.mark.parametrize('loss', ['linear', 'huber', 'cauchy'])
@@ -445,6 +541,12 @@ def test_huber_weighs_a_residual_at_its_threshold_fully_and_a_zero_one_too():
     e = np.array([0.0, 0.1, 0.2, 2.0, 2.0000001])
     weights, scale = cal.robust_weights(e, 'huber', 2.0)
     assert scale == 1.0 and weights[:4].tolist() == [1.0] * 4 and weights[4] < 1.0
+    # beyond a threshold below the stated noise: c / e still (0.5 / 0.8)
+    assert cal.robust_weights(np.array([0.1, 0.2, 0.8]), 'huber', 0.5)[0].tolist() == [
+        1.0,
+        1.0,
+        0.5 / 0.8,
+    ]
     assert refusal(cal.robust_weights, np.ones(3), 'l2', 3.0) == (
         None,
         "loss must be one of ('cauchy', 'huber', 'linear'), got 'l2'",
@@ -482,10 +584,11 @@ def test_a_seed_that_does_not_converge_is_tried_again_from_home():
 def test_errors_are_the_rms_and_max_of_each_kind():
     q = np.array([[0.1, -0.2, 0.33, 0.001, -0.002, 0.03]] * 3)
     p, r, tip = cal.predictions(q, TOOL)
+    turned = Rotation.from_rotvec([1.2e-5, 1.6e-5, 0]).as_matrix() @ r[0]  # by 2e-5 rad
     samples = cal.Samples.make(
         [[0.15] * 3] * 3,
         [p[0] + [3e-6, 0, 4e-6], p[1] + [0, 1e-6, 0], [np.nan] * 3],
-        [Rotation.from_rotvec([0, 2e-5, 0]).as_matrix() @ r[0], r[1], np.full((3, 3), np.nan)],
+        [turned, r[1], np.full((3, 3), np.nan)],
         [[np.nan] * 3, [np.nan] * 3, tip[2] + [0, 0, -7e-6]],
     )
     out = cal.errors(samples, q, TOOL)
@@ -499,6 +602,15 @@ def test_errors_are_the_rms_and_max_of_each_kind():
     assert set(only_tips) == {'samples', 'pose_samples', 'tip_rms_m', 'tip_max_m'}
     only_poses = cal.errors(samples.subset([0, 1]), q[:2], TOOL)
     assert 'tip_rms_m' not in only_poses and only_poses['pose_samples'] == 2
+    # two tip samples: each its own error
+    tips = cal.Samples.make(
+        [[0.15] * 3] * 2,
+        tip=[tip[0] + [0, 0, -7e-6], tip[1] + [3e-6, -4e-6, 0]],
+    )
+    two = cal.errors(tips, q[:2], TOOL)
+    assert (two['tip_rms_m'], two['tip_max_m']) == pytest.approx(
+        (math.sqrt((49e-12 + 25e-12) / 2), 7e-6), rel=1e-9
+    )
 
 
 def test_a_split_is_reproducible_disjoint_and_of_its_share():
@@ -511,6 +623,7 @@ def test_a_split_is_reproducible_disjoint_and_of_its_share():
     order = np.random.default_rng(3).permutation(20)
     assert val.tolist() == sorted(order[:4].tolist())
     assert len(cal.split(10, 0.25)[1]) == 2  # round(2.5) = 2
+    assert [a.tolist() for a in cal.split(20, 0.2)] == [a.tolist() for a in cal.split(20, 0.2, 0)]
     assert len(cal.split(10, 0.0)[1]) == 0
     for bad in (-0.1, 1.0):
         assert refusal(cal.split, 10, bad) == (
@@ -559,6 +672,18 @@ def test_noise_free_samples_give_the_as_built_head_back():
     scaled = result.params * result.model.scale
     held = result.basis[result.identifiable :]  # noqa: E203
     assert np.abs(held @ scaled).max() < 1e-12
+    # the report holds them under its documented keys, and nothing else
+    report = result.report()
+    assert set(report) == {
+        'parameters', 'identifiable_combinations', 'held_at_nominal', 'combination_std_m',
+        'angle_scale_m_per_rad', 'iterations', 'loss', 'outlier_lines',
+        'validation_outlier_lines', 'blunder_threshold', 'max_excluded_fraction', 'warnings',
+        'headline', 'residual_scale', 'variance_factor', 'train', 'validation', 'fit_seconds',
+        'noise',
+    }
+    assert report['held_at_nominal'] == result.held and len(report['held_at_nominal']) == 4
+    assert report['combination_std_m'] == [float(v) for v in result.singular_std_m]
+    assert report['warnings'] == [] and report['fit_seconds'] == result.seconds > 0.0
 
 
 @pytest.mark.parametrize('loss', ['linear', 'huber'])
@@ -640,6 +765,21 @@ def test_every_sample_beyond_the_threshold_is_a_model_error():
     assert cal._exclusion_warnings((('validation', 10, 3),), 0.2)[0].startswith(
         '3 of 10 validation samples (30 %) excluded as blunders, more than 20 %: the validation'
     )
+    # each split on its own: one without samples or exclusions, then one beyond the share; one
+    # sample, excluded, is every sample
+    assert cal._exclusion_warnings((('fit', 0, 0), ('validation', 10, 3)), 0.2) == (
+        cal._exclusion_warnings((('validation', 10, 3),), 0.2)
+    )
+    assert cal._exclusion_warnings((('fit', 12, 0), ('validation', 10, 3)), 0.2) == (
+        cal._exclusion_warnings((('validation', 10, 3),), 0.2)
+    )
+    assert cal._exclusion_warnings((('validation', 10, 7),), 0.6)[0].startswith(
+        '7 of 10 validation samples (70 %) excluded as blunders, more than 60 %: the validation'
+    )
+    assert cal._exclusion_warnings((('fit', 1, 1),), 0.2) == [
+        'every fit sample (1) is beyond the blunder threshold: the fitted model does not '
+        'describe these measurements'
+    ]
 
 
 def test_a_split_report_without_inliers_has_none_for_them():
@@ -664,7 +804,20 @@ def test_tip_samples_are_fitted_with_the_tool():
     result = cal.fit(PM1, samples, tool=TOOL, max_std_m=1.0)
     assert result.tool.tolist() == TOOL.tolist()
     assert result.train['calibrated']['tip_max_m'] < 1e-12
-    assert result.train['nominal']['tip_max_m'] > 1e-5
+    # the nominal head's figures are its tips with the tool, against the measured ones (the
+    # true head's, noise-free): the two heads' tip difference at the samples' sliders
+    nominal = cal.prediction_errors(PM1, truth, samples.d, tool=TOOL)
+    assert nominal > 1e-5
+    assert result.train['nominal']['tip_max_m'] == pytest.approx(nominal, rel=1e-6)
+    # and so with a validation split and the inliers' figures
+    more = measured(truth, count=32, seed=23, tool=TOOL)
+    split = cal.fit(PM1, more, tool=TOOL, max_std_m=1.0, validation_fraction=0.25, seed=3)
+    lines = more.lines.tolist()
+    val = more.subset(np.array([lines.index(k) for k in split.validation_lines]))
+    on_val = cal.prediction_errors(PM1, truth, val.d, tool=TOOL)
+    assert split.validation['nominal']['tip_max_m'] == pytest.approx(on_val, rel=1e-6)
+    assert split.validation['nominal_inliers']['tip_max_m'] == pytest.approx(on_val, rel=1e-6)
+    assert split.validation['calibrated_inliers']['tip_max_m'] < 1e-9
 
 
 def test_what_a_fit_refuses():
@@ -732,6 +885,12 @@ def test_a_perturbed_head_is_its_parameters_within_their_bounds():
     expected = rng.uniform(-1.0, 1.0, cal.N_PARAMS) * np.where(cal._ANGLE, 0.01, 1e-3)
     expected.reshape(3, -1)[:, 0] += rng.uniform(-1e-3, 1e-3, 3)
     np.testing.assert_array_equal(p, expected)
+    # its defaults: 0.5 mm and 0.3 degrees
+    default, _ = cal.perturbed(PM2, np.random.default_rng(29))
+    explicit, _ = cal.perturbed(
+        PM2, np.random.default_rng(29), max_m=5e-4, max_rad=math.radians(0.3)
+    )
+    np.testing.assert_array_equal(default, explicit)
 
 
 def test_measuring_a_head_is_its_forward_kinematics_plus_the_noise_drawn():
@@ -778,6 +937,11 @@ def test_the_workspace_draws_reachable_poses_in_their_span():
             raise cal.LimitError('unreachable', limit='reach')
 
     assert refusal(cal.workspace, Nowhere(), 3, rng)[1] == 'found only 0 of 3 reachable poses'
+    # each tilt within its own limit's span
+    uneven = pm1(stroke=(0.105, 0.195), tilt_max=(math.radians(15.0), math.radians(30.0)))
+    poses = cal.workspace(uneven, 60, rng, tilt_fraction=(0.0, 0.8))
+    frac = np.abs(poses[:, :2]) / np.array(uneven.tilt_max)
+    assert (frac <= 0.8).all() and frac[:, 0].max() > 0.6 and frac[:, 1].max() > 0.6
 
 
 def test_the_height_range_is_where_the_sliders_fit_at_zero_tilt():
@@ -789,7 +953,7 @@ def test_the_height_range_is_where_the_sliders_fit_at_zero_tilt():
             PM1.inverse(0.0, 0.0, z)
     # the sliders rise with the height: the ends are the stroke's, at home's offset
     offset = PM1.home_z - PM1.inverse_tuple(*PM1.home)[0]
-    assert (lo, hi) == pytest.approx((0.105 + offset, 0.195 + offset), abs=1e-9)
+    assert (lo, hi) == pytest.approx((0.105 + offset, 0.195 + offset), abs=1e-12)
 
 
 # ---------------------------------------------------------------- planning
@@ -821,6 +985,54 @@ def test_a_plan_picks_its_poses_for_information_and_reports_both_sets(tmp_path):
     )
 
 
+@pytest.mark.parametrize('kind, tool', [('pose', None), ('tip', TOOL)])
+def test_a_plans_poses_are_the_greedy_d_optimal_picks_of_its_pool(kind, tool):
+    """The plan against the test's own greedy D-optimal choice, from the same random draws."""
+    count, candidates, seed, draws = 7, 40, 5, 3
+    result = cal.plan(
+        PM1, count, kind=kind, tool=tool, candidates=candidates, seed=seed, random_draws=draws,
+        tilt_fraction=0.7, max_std_m=1e-3,
+    )
+    rng = np.random.default_rng(seed)
+    model = cal.Model(PM1)
+    noise = cal.Noise()
+    pool = cal.workspace(PM1, candidates, rng, tilt_fraction=(0.0, 0.7))
+    blocks = cal._information(model, pool, kind, tool, noise)
+    assert blocks.shape == (candidates, 3 if kind == 'tip' else 6, cal.N_PARAMS)
+    test_poses = cal.workspace(PM1, 200, rng, tilt_fraction=(0.0, 0.7))
+    test = cal._information(model, test_poses, kind, tool, noise)
+    # each step the pose whose block most raises log det of the regularised information
+    info = 1e-6 * np.sum(blocks**2) / candidates / cal.N_PARAMS * np.eye(cal.N_PARAMS)
+    chosen = []
+    for _ in range(count):
+        base = np.linalg.slogdet(info)[1]
+        gains = [
+            -np.inf if k in chosen else np.linalg.slogdet(info + b.T @ b)[1] - base
+            for k, b in enumerate(blocks)
+        ]
+        chosen.append(int(np.argmax(gains)))
+        info = info + blocks[chosen[-1]].T @ blocks[chosen[-1]]
+    np.testing.assert_array_equal(result.poses, pool[chosen])
+    assert result.planned == cal._quality(blocks[chosen], 1e-3, test)
+    picks = [rng.choice(candidates, count, replace=False) for _ in range(draws)]
+    figures = [cal._quality(blocks[k], 1e-3, test) for k in picks]
+    for key, value in result.random.items():
+        assert value == pytest.approx(np.mean([f[key] for f in figures]), rel=1e-12)
+    assert 0.0 < result.seconds < 60.0
+
+
+def test_a_plan_of_one_pose_and_the_plans_defaults():
+    one = cal.plan(PM1, 1, candidates=20, random_draws=1)
+    assert one.poses.shape == (1, 3)
+    default = cal.plan(PM1, 2)
+    explicit = cal.plan(
+        PM1, 2, kind='pose', candidates=2000, tilt_fraction=0.9, max_std_m=1e-4, seed=0,
+        random_draws=5,
+    )
+    np.testing.assert_array_equal(default.poses, explicit.poses)
+    assert (default.planned, default.random) == (explicit.planned, explicit.random)
+
+
 def test_what_a_plan_refuses():
     assert refusal(cal.plan, PM1, 5, kind='both') == (
         None,
@@ -849,6 +1061,11 @@ def test_the_quality_figures_are_those_of_the_jacobians_singular_values():
     assert keep.all()
     var = np.array([np.diag(t @ cov @ t.T)[:3].sum() for t in test])
     assert out['predicted_position_std_rms'] == pytest.approx(math.sqrt(var.mean()), rel=1e-9)
+    # a bound inside the singular values: the combinations below 1 / max_std_m are left out
+    bound = float(np.sqrt(s[10] * s[11]))
+    part = cal._quality(blocks, 1.0 / bound, test)
+    assert part['identifiable_combinations'] == 11
+    assert part['worst_combination_std_m'] == pytest.approx(1.0 / s[10], rel=1e-12)
 
 
 def test_the_information_of_a_pose_is_its_residual_jacobian_on_the_nominal_head():
@@ -877,3 +1094,16 @@ def test_prediction_errors_measure_two_heads_against_each_other():
     position, angle = cal.prediction_errors(PM1, higher, d)
     assert position == pytest.approx(1e-4, abs=1e-12) and angle < 1e-12
     assert cal.prediction_errors(PM1, higher, d, tool=TOOL) == pytest.approx(1e-4, abs=1e-12)
+    # one leg's rail displaced sideways: the platform turns, by a different angle at each sample;
+    # the largest of them, and of the position differences, against each head's own solve
+    p = np.zeros((3, 10))
+    p[0, 1] = 2e-4
+    turned = cal.Model(PM1).mechanism(p.ravel())
+    position, angle = cal.prediction_errors(PM1, turned, d)
+    ref_a, ref_b = cal.seed_poses(PM1, d), cal.seed_poses(turned, d)
+    pa, ra, _ = cal.predictions(ref_a, None)
+    pb, rb, _ = cal.predictions(ref_b, None)
+    angles = [Rotation.from_matrix(x @ y.T).magnitude() for x, y in zip(ra, rb)]
+    assert np.ptp(angles) > 0.1 * max(angles) > 0.0
+    assert angle == pytest.approx(max(angles), rel=1e-6)
+    assert position == pytest.approx(np.linalg.norm(pa - pb, axis=1).max(), rel=1e-9)
