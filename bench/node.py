@@ -79,6 +79,33 @@ def circle_goal(k: int, rate_hz: float, z: float) -> tuple[float, float, float]:
     return 0.2 * math.sin(2 * math.pi * t / 4.0), 0.2 * math.cos(2 * math.pi * t / 4.0), z
 
 
+def node_in_process(params: dict, rate_hz: float, domain: int):
+    """
+    Return ``(context, node, clock)``: a node whose control step the bench calls itself.
+
+    ``clock`` is the node's clock, ``[ns]``, for the bench to advance; the node commands from
+    home (no drive in these benches) and has no timer.
+    """
+    context = Context()
+    rclpy.init(context=context, domain_id=domain)
+    clock = [1_000_000_000_000]
+    node = Prs3Node(
+        context=context,
+        now_ns=lambda: clock[0],
+        parameter_overrides=[
+            rclpy.parameter.Parameter(k, value=v)
+            for k, v in params.items()
+            if k not in ('control_rate_hz', 'start_from')
+        ]
+        + [
+            rclpy.parameter.Parameter('control_rate_hz', value=rate_hz),
+            rclpy.parameter.Parameter('start_from', value='home'),
+        ],
+    )
+    node.destroy_timer(node._timer)
+    return context, node, clock
+
+
 def in_process(rate_hz: float, cycles: int) -> None:
     params = load_parameters(CONFIG)
     mech = mechanism_from_params(params)
@@ -115,24 +142,8 @@ def in_process(rate_hz: float, cycles: int) -> None:
         out.pass_to_input(inp)
         bare_s.append(time.perf_counter() - t0)
 
-    context = Context()
-    rclpy.init(context=context, domain_id=domain_id(40))
-    clock = [1_000_000_000_000]  # the node's clock, advanced a period per cycle
+    context, node, clock = node_in_process(params, rate_hz, domain_id(40))
     period_ns = round(1e9 / rate_hz)
-    node = Prs3Node(
-        context=context,
-        now_ns=lambda: clock[0],
-        parameter_overrides=[
-            rclpy.parameter.Parameter(k, value=v)
-            for k, v in params.items()
-            if k not in ('control_rate_hz', 'start_from')
-        ]
-        + [
-            rclpy.parameter.Parameter('control_rate_hz', value=rate_hz),
-            rclpy.parameter.Parameter('start_from', value='home'),  # no drive in this bench
-        ],
-    )
-    node.destroy_timer(node._timer)  # we call the control step ourselves
     node_s = []
     for k in range(cycles):
         clock[0] += period_ns
@@ -160,6 +171,51 @@ def in_process(rate_hz: float, cycles: int) -> None:
     )
     print(f'  goal handling (IK + stream fit, 200/s)  {stats_us(goal_s)}')
     print(f'  /diagnostics (build + publish, {len(diag)} in the run)  {stats_us(diag)}')
+
+
+def servo_stream(rate_hz: float, cycles: int) -> None:
+    """
+    Goals at LinuxCNC's servo rate, 1 kHz, as the raw subscription hands them over (bytes).
+
+    The node's goal handling per cycle (decode, checks, inverse kinematics, the stream fit of
+    every setpoint since the last cycle) divided by the setpoints it took, and its whole
+    control callback, against the bare ruckig cycle of the same run.
+    """
+    from rclpy.serialization import serialize_message
+
+    params = load_parameters(CONFIG)
+    mech = mechanism_from_params(params)
+    context, node, clock = node_in_process(params, rate_hz, domain_id(42))
+    t0_ns = clock[0]
+    period_ns = round(1e9 / rate_hz)
+    msg = pose_goal_msg(0.0, 0.0, mech.home_z, frame_id='prs3_base')
+    k_goal = 0
+    callback_s, per_goal_s = [], []
+    warm = cycles // 10
+    for k in range(cycles + warm):
+        clock[0] += period_ns
+        taken = 0
+        while (k_goal + 1) * 1_000_000 <= clock[0] - t0_ns:  # the setpoints due by now
+            k_goal += 1
+            stamp_ns = t0_ns + k_goal * 1_000_000
+            pose_goal_msg(*circle_goal(k_goal, 1000.0, mech.home_z), frame_id='prs3_base', out=msg)
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+            node._on_goal(serialize_message(msg))
+            taken += 1
+        node._goal_cost.clear()  # this cycle's goal handling alone
+        t0 = time.perf_counter()
+        node._on_cycle()
+        elapsed = time.perf_counter() - t0
+        if k >= warm:
+            callback_s.append(elapsed)
+            if taken and len(node._goal_cost):
+                per_goal_s.append(node._goal_cost.values()[0] / taken)
+    status = node.controller.stream_status()
+    node.destroy_node()
+    rclpy.try_shutdown(context=context)
+    assert status['stream_active'] and not status['stream_steps'], status
+    print(f'  node control callback   {stats_us(callback_s)}')
+    print(f'  goal handling per setpoint (decode, checks, IK, fit)  {stats_us(per_goal_s)}')
 
 
 def five_axis(rate_hz: float, cycles: int) -> None:
@@ -394,6 +450,19 @@ def stream_1k(seconds: float) -> None:
         )
 
 
+def soak(seconds: float) -> None:
+    """Run 1 kHz control long under a 200 Hz stream, normal scheduling, with the floor."""
+    floor = over_dds('floor', 1000.0, seconds, 0)
+    node = over_dds('node', 1000.0, seconds, 0)
+    print(row('floor', floor, 1000.0))
+    print(row('node', node, 1000.0))
+    share = [100.0 * r['late'] / max(1, r['cycles']) for r in (node, floor)]
+    print(
+        f"  late {share[0]:.2f} % against the floor's {share[1]:.2f} % "
+        f'({share[0] / max(share[1], 1e-9):.2f}x)'
+    )
+
+
 def latency(rate_hz: float, seconds: float) -> None:
     """Goal published here -> first joint command moving towards it (step goals from rest)."""
     params = load_parameters(CONFIG)
@@ -495,8 +564,18 @@ def main() -> int:
     parser.add_argument('--seconds', type=float, default=8.0, help='DDS part: seconds per run')
     parser.add_argument(
         '--only',
-        choices=('in-process', 'five-axis', 'floor', 'executors', 'latency', 'flood', 'stream1k'),
+        choices=(
+            'in-process',
+            'five-axis',
+            'floor',
+            'executors',
+            'latency',
+            'flood',
+            'stream1k',
+            'soak',
+        ),
     )
+    parser.add_argument('--soak-seconds', type=float, default=40.0)
     args = parser.parse_args()
     print(
         f'machine: {platform.machine()}, '
@@ -510,6 +589,8 @@ def main() -> int:
                 'circle-goal stream'
             )
             in_process(rate, args.cycles)
+            print(f'\n== {rate:g} Hz, in process, {args.cycles} cycles, a 1 kHz setpoint stream')
+            servo_stream(rate, args.cycles)
     if args.only in (None, 'five-axis'):
         for rate in (500.0, 1000.0):
             print(
@@ -533,6 +614,9 @@ def main() -> int:
     if args.only in (None, 'stream1k'):
         print(f'\n== a 1 kHz goal stream over DDS, {args.seconds:g} s each')
         stream_1k(args.seconds)
+    if args.only in (None, 'soak'):
+        print(f'\n== a {args.soak_seconds:g} s soak over DDS: 1 kHz control, a 200 Hz goal stream')
+        soak(args.soak_seconds)
     if args.only in (None, 'latency'):
         print('\n== latency over DDS, step goals')
         for rate in (500.0, 1000.0):

@@ -16,8 +16,9 @@
 The one place that turns ROS messages into plain values and back.
 
 Goals and measured states in, every cycle's commands and poses out (:class:`CycleMessages`, built
-once and filled in place), statuses into ``/diagnostics`` (:class:`DiagnosticsMessage`), the
-parameter schema into ROS parameter descriptors, markers and trajectories.
+once as serialized bytes whose numbers each cycle rewrites), statuses into ``/diagnostics``
+(:class:`DiagnosticsMessage`), the parameter schema into ROS parameter descriptors, markers and
+trajectories.
 
 Pose goals: the tilt ``(psi, theta)`` comes from the tool axis, the third column of the orientation
 ``T = Ry(theta) Rx(psi) Rz(phi)``, which is ``(sin(theta) cos(psi), -sin(psi), cos(theta)
@@ -49,13 +50,19 @@ from .parameters import ParamSpec
 from .status import Status
 
 __all__ = [
+    'CdrImage',
     'CycleMessages',
+    'MessageImage',
+    'message_image',
     'DiagnosticsMessage',
     'InvalidMessage',
-    'pose_stamped_from_cdr',
+    'pose_fields',
+    'pose_fields_from_cdr',
     'parameter_descriptor',
+    'goal_from_fields',
     'goal_from_pose',
     'quaternion_from_angles',
+    'tool_goal_from_fields',
     'tool_goal_from_pose',
     'joint_state_msg',
     'marker_array_msg',
@@ -117,19 +124,30 @@ _STAMP_LE, _STAMP_BE = struct.Struct('<iII').unpack_from, struct.Struct('>iII').
 _POSE_LE, _POSE_BE = struct.Struct('<7d').unpack_from, struct.Struct('>7d').unpack_from
 
 
-def pose_stamped_from_cdr(data: bytes, out: PoseStamped | None = None) -> PoseStamped:
+def pose_fields(msg: PoseStamped) -> tuple:
     """
-    Return the PoseStamped a serialized (CDR) message holds, filled into ``out`` when given.
+    Return a PoseStamped's fields as one flat tuple, what goal checks read.
+
+    ``(sec, nanosec, frame_id, px, py, pz, qx, qy, qz, qw)``: the stamp, the frame, the position
+    and the orientation quaternion, as :func:`pose_fields_from_cdr` reads them from bytes.
+    """
+    h, p, q = msg.header, msg.pose.position, msg.pose.orientation
+    return (h.stamp.sec, h.stamp.nanosec, h.frame_id, p.x, p.y, p.z, q.x, q.y, q.z, q.w)
+
+
+def pose_fields_from_cdr(data: bytes) -> tuple:
+    """
+    Return the :func:`pose_fields` of a serialized (CDR) PoseStamped.
 
     What a raw subscription hands over (``create_subscription(..., raw=True)``): the node takes
     goals that way and decodes only those its cycle takes, so a goal a flood brings beyond what a
-    cycle works off costs no Python message at all. Plain CDR is read directly (the header's
-    stamp, the frame as UTF-8 with its terminating NUL, the seven doubles at the next multiple of
-    8 from the start of the data after the 4-byte encapsulation): the same values as
-    ``rclpy.serialization.deserialize_message``, in about a tenth of its 25 us. Any other
-    encoding (and a frame with a NUL inside) is left to that function, whose message is then
-    returned (``out`` untouched). Raises :class:`InvalidMessage` (limit ``'encoding'``) for
-    data that is no PoseStamped.
+    cycle works off costs no decoding at all, and one it takes costs no Python message. Plain CDR
+    is read directly (the header's stamp, the frame as UTF-8 with its terminating NUL, the seven
+    doubles at the next multiple of 8 from the start of the data after the 4-byte
+    encapsulation): the same values as ``rclpy.serialization.deserialize_message``, in about a
+    tenth of its 25 us. Any other encoding (and a frame with a NUL inside) is left to that
+    function. Raises :class:`InvalidMessage` (limit ``'encoding'``) for data that is no
+    PoseStamped.
     """
     data = bytes(data)
     kind = data[:2]
@@ -142,44 +160,41 @@ def pose_stamped_from_cdr(data: bytes, out: PoseStamped | None = None) -> PoseSt
             # a NUL inside the frame: rclpy reads the frame as a C string (up to the first NUL):
             # left to it
             if size >= 1 and len(data) >= start + 56 and data.find(0, 16, end) == end - 1:
-                frame = data[16:end - 1].decode('utf-8')
-                px, py, pz, qx, qy, qz, qw = pose(data, start)
-                msg = PoseStamped() if out is None else out
-                header = msg.header
-                header.stamp.sec, header.stamp.nanosec, header.frame_id = sec, nanosec, frame
-                p, q = msg.pose.position, msg.pose.orientation
-                p.x, p.y, p.z = px, py, pz
-                q.x, q.y, q.z, q.w = qx, qy, qz, qw
-                return msg
+                return (sec, nanosec, data[16:end - 1].decode('utf-8')) + pose(data, start)
         except (struct.error, UnicodeDecodeError):
             pass
     from rclpy.serialization import deserialize_message
 
     try:
-        return deserialize_message(data, PoseStamped)
+        return pose_fields(deserialize_message(data, PoseStamped))
     except Exception as exc:  # rclpy raises its own errors for data it cannot read
         raise InvalidMessage(
             f'undecodable goal message ({len(data)} bytes): {exc}', limit='encoding'
         ) from None
 
 
-def _checked_pose(msg: PoseStamped, frame: str, frame_kind: str, what: str):
-    """Return ``((x, y, z), psi, theta)`` of a goal in ``frame``, or raise InvalidMessage."""
-    if msg.header.frame_id != frame:
+def _checked_pose(fields: tuple, frame: str, frame_kind: str, what: str):
+    """Return ``((x, y, z), psi, theta)`` of a goal's fields in ``frame``, or InvalidMessage."""
+    _, _, frame_id, x, y, z, qx, qy, qz, qw = fields
+    if frame_id != frame:
         raise InvalidMessage(
-            f"{what} frame '{msg.header.frame_id}' is not the {frame_kind} frame '{frame}'",
+            f"{what} frame '{frame_id}' is not the {frame_kind} frame '{frame}'",
             limit='frame',
         )
-    p = msg.pose.position
-    if not all(math.isfinite(v) for v in (p.x, p.y, p.z)):
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
         raise InvalidMessage(
             f'non-finite {"tool tip" if what == "tool goal" else "goal position"} '
-            f'({p.x:.6g}, {p.y:.6g}, {p.z:.6g})',
+            f'({x:.6g}, {y:.6g}, {z:.6g})',
             limit='non_finite',
         )
-    q = msg.pose.orientation
-    psi, theta = tilt_from_quaternion(q.x, q.y, q.z, q.w)
-    return (p.x, p.y, p.z), psi, theta
+    psi, theta = tilt_from_quaternion(qx, qy, qz, qw)
+    return (x, y, z), psi, theta
+
+
+def goal_from_fields(fields: tuple, *, base_frame: str) -> tuple[float, float, float]:
+    """:func:`goal_from_pose` of a goal's :func:`pose_fields` (the node's path)."""
+    position, psi, theta = _checked_pose(fields, base_frame, 'base', 'goal')
+    return psi, theta, position[2]
 
 
 def goal_from_pose(msg: PoseStamped, *, base_frame: str) -> tuple[float, float, float]:
@@ -191,8 +206,7 @@ def goal_from_pose(msg: PoseStamped, *, base_frame: str) -> tuple[float, float, 
 
     An empty ``frame_id`` is refused too: a goal must say its frame.
     """
-    position, psi, theta = _checked_pose(msg, base_frame, 'base', 'goal')
-    return psi, theta, position[2]
+    return goal_from_fields(pose_fields(msg), base_frame=base_frame)
 
 
 def quaternion_from_matrix(m) -> tuple[float, float, float, float]:
@@ -350,7 +364,14 @@ def tool_goal_from_pose(
 
     Raises :class:`InvalidMessage` like :func:`goal_from_pose`.
     """
-    return _checked_pose(msg, machine_frame, 'machine', 'tool goal')
+    return tool_goal_from_fields(pose_fields(msg), machine_frame=machine_frame)
+
+
+def tool_goal_from_fields(
+    fields: tuple, *, machine_frame: str
+) -> tuple[tuple[float, float, float], float, float]:
+    """:func:`tool_goal_from_pose` of a goal's :func:`pose_fields` (the node's path)."""
+    return _checked_pose(fields, machine_frame, 'machine', 'tool goal')
 
 
 def positions_from_joint_state(msg: JointState, names: Sequence[str]) -> tuple[float, ...] | None:
@@ -451,40 +472,179 @@ def set_stamp(stamp: TimeMsg, ns: int) -> None:
     stamp.sec, stamp.nanosec = divmod(ns, 1_000_000_000)
 
 
+#: Stamp values no cycle writes: an image finds where the stamp goes by them.
+_STAMP_SENTINEL = (0x3C5AA569, 0x1E2D3C4B)
+
+
+def _double_sentinel(i: int) -> float:
+    """Return the ``i``-th double no cycle writes (finite, about 1e300, unlikely bits)."""
+    return struct.unpack('<d', bytes((0xA5, i & 0xFF, 0x5A, 0xC3, 0x3C, 0x96, 0x69, 0x7E)))[0]
+
+
+class CdrImage:
+    """
+    A message's serialized (CDR) bytes and where its changing numbers lie in them.
+
+    A control loop publishes the same message every cycle with new numbers only; rclpy's
+    conversion of a Python message into its C form costs more than everything else a publish
+    does. An image is built once: ``place(msg, values)`` (which writes ``values``, a stamp's
+    ``sec, nanosec`` first where ``stamped``, then doubles, into a message in the order they
+    are serialized) runs with a distinct sentinel in each place, rclpy serializes the message
+    (the rmw's own type support) and the bytes show where each value goes; adjacent ones are
+    written by one precompiled struct. :meth:`write` then returns the bytes of the message
+    with new values, ready for ``Publisher.publish`` (which sends bytes as they are).
+
+    The image checks itself when built: a write of other values must be as long as rclpy's
+    serialization and decode into the message with those values placed into it (not compared
+    byte for byte: rclpy leaves the alignment padding uninitialised). Raises ValueError where
+    it does not, or where a sentinel is not found once, the values are not in serialized order
+    or the encapsulation is unknown: the caller then publishes messages (:class:`MessageImage`).
+    """
+
+    def __init__(self, msg, place, count: int, *, stamped: bool = True) -> None:
+        from rclpy.serialization import deserialize_message, serialize_message
+
+        self.msg_type = type(msg)
+        codes = ('i', 'I') if stamped else ()
+        sentinel = (_STAMP_SENTINEL if stamped else ()) + tuple(
+            _double_sentinel(i) for i in range(count)
+        )
+        codes += ('d',) * count
+        place(msg, sentinel)
+        data = serialize_message(msg)
+        kinds = {_CDR_LE: '<', _CDR_BE: '>'}
+        if data[:2] not in kinds:
+            raise ValueError(f'unknown CDR encapsulation {data[:2]!r}')
+        order = kinds[data[:2]]
+        offsets = []
+        for code, value in zip(codes, sentinel):
+            pattern = struct.pack(order + code, value)
+            at = data.find(pattern)
+            if at < 0 or data.find(pattern, at + 1) >= 0:
+                raise ValueError(f'value {len(offsets)} is not found once in the serialization')
+            offsets.append(at)
+        if any(b < a + struct.calcsize(c) for a, b, c in zip(offsets, offsets[1:], codes)):
+            raise ValueError('the values are not in serialized order')
+        runs, first = [], 0
+        for i in range(1, len(codes) + 1):
+            if i == len(codes) or offsets[i] != offsets[i - 1] + struct.calcsize(codes[i - 1]):
+                fmt = struct.Struct(order + ''.join(codes[first:i]))
+                runs.append((fmt.pack_into, offsets[first], first, i))
+                first = i
+        self._runs = tuple(runs)
+        self._buffer = bytearray(data)
+        # the check: the image's message against the one placed, for values unlike the
+        # sentinels (compared decoded: rclpy leaves the alignment padding uninitialised)
+        probe = ((1_234_567, 89_012_345) if stamped else ()) + tuple(
+            (-1.0) ** i * (i + 0.375) / 7.0 for i in range(count)
+        )
+        place(msg, probe)
+        written = self.write(probe)
+        if len(written) != len(data) or deserialize_message(written, self.msg_type) != msg:
+            raise ValueError('the image does not serialize as rclpy does')
+
+    def write(self, values) -> bytes:
+        """Return the message's bytes with ``values`` (a stamp's two first where stamped)."""
+        buffer = self._buffer
+        for pack_into, offset, a, b in self._runs:
+            pack_into(buffer, offset, *values[a:b])
+        return bytes(buffer)
+
+
+class MessageImage:
+    """:class:`CdrImage`'s stand-in where a message cannot be imaged: the message, placed."""
+
+    def __init__(self, msg, place) -> None:
+        self._msg, self._place = msg, place
+
+    def write(self, values):
+        """Place ``values`` into the message and return it (publishers take either)."""
+        self._place(self._msg, values)
+        return self._msg
+
+
+def message_image(msg, place, count: int, *, stamped: bool = True) -> CdrImage | MessageImage:
+    """Return a :class:`CdrImage` of ``msg``, or its :class:`MessageImage` where none can be."""
+    try:
+        return CdrImage(msg, place, count, stamped=stamped)
+    except ValueError:
+        return MessageImage(msg, place)
+
+
+def _place_joints(msg: JointState, values) -> None:
+    msg.header.stamp.sec, msg.header.stamp.nanosec = values[0], values[1]
+    n = len(msg.position)
+    position, velocity = msg.position, msg.velocity
+    for i in range(n):
+        position[i] = values[2 + i]
+        velocity[i] = values[2 + n + i]
+
+
+def _place_pose(msg: PoseStamped, values) -> None:
+    msg.header.stamp.sec, msg.header.stamp.nanosec = values[0], values[1]
+    p, q = msg.pose.position, msg.pose.orientation
+    p.x, p.y, p.z, q.x, q.y, q.z, q.w = values[2:9]
+
+
+def _pose_image(frame_id: str) -> CdrImage | MessageImage:
+    """Return the image of a PoseStamped in ``frame_id`` (the stamp and seven doubles change)."""
+    msg = PoseStamped()
+    msg.header.frame_id = frame_id
+    return message_image(msg, _place_pose, 7)
+
+
+def _place_array(msg: Float64MultiArray, values) -> None:
+    data = msg.data
+    for i, v in enumerate(values):
+        data[i] = v
+
+
 class CycleMessages:
     """
     The messages every control cycle publishes, built once; each cycle only writes numbers.
 
-    Every header shares one stamp object (filled in place per cycle), names and frames are set
-    here, and the position and velocity arrays are the messages' own ``array('d')``, overwritten
-    element by element: no message, list or array is allocated per cycle.
+    Each message is a :class:`CdrImage` (its serialized bytes, the numbers written into them in
+    place: no message, list or array is allocated per cycle, and rclpy has no Python message to
+    convert) or, where that cannot be, the message itself filled in place. After :meth:`fill`
+    the ``*_out`` attributes hold what to publish (bytes or the message); the properties of the
+    same names without ``_out`` decode it into a message, for a reader (not for the loop).
 
-    :ivar joints: ``joint_commands`` (JointState: positions and velocities).
-    :ivar offset: ``parasitic_offset`` (x, y, z = 0 and the rotation phi about Z).
-    :ivar pose: ``platform_pose``; :ivar tcp: ``tcp_pose`` (the tip, in the machine frame).
-    :ivar commands: the ros2_control ``Float64MultiArray`` of the positions.
+    :ivar joints_out: ``joint_commands`` (JointState: positions and velocities).
+    :ivar offset_out: ``parasitic_offset`` (x, y, z = 0 and the rotation phi about Z).
+    :ivar pose_out: ``platform_pose``; :ivar tcp_out: ``tcp_pose`` (the tip, machine frame).
+    :ivar commands_out: the ros2_control ``Float64MultiArray`` of the positions.
     """
 
     def __init__(
         self, joint_names: Sequence[str], *, base_frame: str, machine_frame: str
     ) -> None:
-        self.stamp = stamp = TimeMsg()
         n = len(joint_names)
         joints = JointState()
-        joints.header.stamp, joints.header.frame_id = stamp, base_frame
+        joints.header.frame_id = base_frame
         joints.name = list(joint_names)
         joints.position = array.array('d', [0.0] * n)
         joints.velocity = array.array('d', [0.0] * n)
-        self.joints = joints
-        self.offset = offset_msg(0.0, 0.0, 0.0, frame_id=base_frame, stamp=stamp)
-        self.pose = pose_msg(
-            (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), frame_id=base_frame, stamp=stamp
+        self._joints = message_image(joints, _place_joints, 2 * n)
+        self._offset = _pose_image(base_frame)
+        self._pose = _pose_image(base_frame)
+        self._tcp = _pose_image(machine_frame)
+        commands = float64_array_msg(joint_names, [0.0] * n)
+        commands.data = array.array('d', [0.0] * n)
+        self._commands = message_image(commands, _place_array, n, stamped=False)
+        zero_pose = (0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+        self.joints_out = self._joints.write((0, 0) + (0.0,) * (2 * n))
+        self.offset_out = self._offset.write(zero_pose)
+        self.pose_out = self._pose.write(zero_pose)
+        self.tcp_out = self._tcp.write(zero_pose)
+        self.commands_out = self._commands.write((0.0,) * n)
+
+    @property
+    def raw(self) -> bool:
+        """Tell whether every message goes out as bytes (no image fell back to its message)."""
+        return all(
+            isinstance(image, CdrImage)
+            for image in (self._joints, self._offset, self._pose, self._tcp, self._commands)
         )
-        self.tcp = pose_msg(
-            (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), frame_id=machine_frame, stamp=stamp
-        )
-        self.commands = float64_array_msg(joint_names, [0.0] * n)
-        self.commands.data = array.array('d', [0.0] * n)
 
     def fill(self, out, stamp_ns: int, *, commands: bool = False) -> None:
         """
@@ -493,32 +653,54 @@ class CycleMessages:
         The joints, the offset and the platform pose always; ``commands`` the ros2_control
         array too; the tip where the output has one (five-axis).
         """
-        set_stamp(self.stamp, stamp_ns)
+        sec, nanosec = divmod(stamp_ns, 1_000_000_000)
         state = out.state
-        position, velocity = self.joints.position, self.joints.velocity
-        for i, v in enumerate(state.position):
-            position[i] = v
-        for i, v in enumerate(state.velocity):
-            velocity[i] = v
+        self.joints_out = self._joints.write((sec, nanosec, *state.position, *state.velocity))
         half = 0.5 * out.phi
-        offset = self.offset.pose
-        offset.position.x, offset.position.y = out.x, out.y
-        offset.orientation.z, offset.orientation.w = math.sin(half), math.cos(half)
+        x, y = out.x, out.y
+        self.offset_out = self._offset.write(
+            (sec, nanosec, x, y, 0.0, 0.0, 0.0, math.sin(half), math.cos(half))
+        )
         q = quaternion_from_angles(out.psi, out.theta, out.phi)
-        pose = self.pose.pose
-        pose.position.x, pose.position.y, pose.position.z = out.x, out.y, out.z
-        o = pose.orientation
-        o.x, o.y, o.z, o.w = q
+        self.pose_out = self._pose.write((sec, nanosec, x, y, out.z, *q))
         if commands:
-            data = self.commands.data
-            for i, v in enumerate(state.position):
-                data[i] = v
+            self.commands_out = self._commands.write(state.position)
         tip = getattr(out, 'tip', None)
         if tip is not None:
-            tcp = self.tcp.pose
-            tcp.position.x, tcp.position.y, tcp.position.z = tip
-            o = tcp.orientation
-            o.x, o.y, o.z, o.w = q
+            self.tcp_out = self._tcp.write((sec, nanosec, *tip, *q))
+
+    @staticmethod
+    def _decoded(data, image):
+        if isinstance(image, CdrImage):
+            from rclpy.serialization import deserialize_message
+
+            return deserialize_message(data, image.msg_type)
+        return data  # the message itself
+
+    @property
+    def joints(self) -> JointState:
+        """Return the last ``joint_commands`` as a message."""
+        return self._decoded(self.joints_out, self._joints)
+
+    @property
+    def offset(self) -> PoseStamped:
+        """Return the last ``parasitic_offset`` as a message."""
+        return self._decoded(self.offset_out, self._offset)
+
+    @property
+    def pose(self) -> PoseStamped:
+        """Return the last ``platform_pose`` as a message."""
+        return self._decoded(self.pose_out, self._pose)
+
+    @property
+    def tcp(self) -> PoseStamped:
+        """Return the last ``tcp_pose`` as a message."""
+        return self._decoded(self.tcp_out, self._tcp)
+
+    @property
+    def commands(self) -> Float64MultiArray:
+        """Return the last ros2_control command array as a message."""
+        return self._decoded(self.commands_out, self._commands)
 
 
 #: ``diagnostic_msgs/DiagnosticStatus`` levels by :mod:`prs3_ros.status`'s numbers.

@@ -218,10 +218,9 @@ class Prs3Node(Node):
         self._pub_command = None
         self._make_command_publisher()
         goals = QoSProfile(depth=100)
-        # raw: a goal stays its serialized bytes until a cycle takes it (decoded then, by
-        # conversions.pose_stamped_from_cdr): rclpy's conversion into a Python message costs
-        # about 40 us, for every goal of a flood, the dropped ones too
-        self._goal_msg = PoseStamped()  # the one the taken goals are decoded into, reused
+        # raw: a goal stays its serialized bytes until a cycle takes it (decoded then into plain
+        # values, by conversions.pose_fields_from_cdr): rclpy's conversion into a Python message
+        # costs about 40 us, for every goal of a flood, the dropped ones too
         self._own(
             self.create_subscription(PoseStamped, 'pose_goal', self._on_goal, goals, raw=True)
         )
@@ -477,9 +476,13 @@ class Prs3Node(Node):
         goals = []
         for msg, tool, arrival_ns in items:
             try:
-                if not isinstance(msg, PoseStamped):  # as the raw subscription hands it over
-                    msg = conv.pose_stamped_from_cdr(msg, self._goal_msg)
-                goals.append((self._convert(msg, tool=tool), self._goal_time(msg, arrival_ns)))
+                if isinstance(msg, PoseStamped):  # handed over in process
+                    fields = conv.pose_fields(msg)
+                else:  # as the raw subscription hands it over
+                    fields = conv.pose_fields_from_cdr(msg)
+                goals.append(
+                    (self._convert(fields, tool=tool), self._goal_time(fields, arrival_ns))
+                )
             except conv.InvalidMessage as exc:
                 self._rejected(self.controller.reject(str(exc), limit=exc.limit))
         if not goals:
@@ -493,7 +496,7 @@ class Prs3Node(Node):
         if accepted:
             self._publish_trajectory()
 
-    def _convert(self, msg: PoseStamped, *, tool: bool) -> tuple:
+    def _convert(self, fields: tuple, *, tool: bool) -> tuple:
         """Return a goal's values for the controller; InvalidMessage says why it cannot be one."""
         if tool != self.five_axis:
             raise conv.InvalidMessage(
@@ -514,8 +517,8 @@ class Prs3Node(Node):
                 f'no command yet: {self.mode} on {topic}', limit='waiting'
             )
         if tool:
-            return conv.tool_goal_from_pose(msg, machine_frame=self._settings.machine_frame)
-        return conv.goal_from_pose(msg, base_frame=self._settings.base_frame)
+            return conv.tool_goal_from_fields(fields, machine_frame=self._settings.machine_frame)
+        return conv.goal_from_fields(fields, base_frame=self._settings.base_frame)
 
     def _now_ns(self) -> int:
         """Read the node's clock (ROS time, or sim time): the one place the node reads it."""
@@ -526,12 +529,12 @@ class Prs3Node(Node):
         ns = self._now_ns() if stamp_ns is None else stamp_ns
         return (ns - self._t0_ns) * 1e-9
 
-    def _goal_time(self, msg: PoseStamped, arrival_ns: int) -> float:
+    def _goal_time(self, fields: tuple, arrival_ns: int) -> float:
         """Return a goal's time on the node's clock: its stamp, or its arrival where that fails."""
-        stamp = msg.header.stamp
+        sec, nanosec = fields[0], fields[1]
         given = None
-        if stamp.sec or stamp.nanosec:
-            given = self._clock_s(stamp.sec * 1_000_000_000 + stamp.nanosec)
+        if sec or nanosec:
+            given = self._clock_s(sec * 1_000_000_000 + nanosec)
         t, problem = self._stamps.time_of(given, self._clock_s(arrival_ns))
         if problem is not None:
             self._log_throttled('stamp', f'goal stamp {problem}')
@@ -763,18 +766,18 @@ class Prs3Node(Node):
             self._marker_slice(now_ns)
 
     def _publish_cycle(self, out, now_ns: int) -> None:
-        """Fill the cycle's messages in place and publish them."""
+        """Write the cycle's numbers into its messages (serialized: no conversion); publish."""
         messages = self._messages
         array_out = self._settings.command_out_type == 'Float64MultiArray'
         messages.fill(out, now_ns, commands=array_out)
-        self._pub_joints.publish(messages.joints)
+        self._pub_joints.publish(messages.joints_out)
         self.commands_published += 1
-        self._pub_offset.publish(messages.offset)
-        self._pub_pose.publish(messages.pose)
+        self._pub_offset.publish(messages.offset_out)
+        self._pub_pose.publish(messages.pose_out)
         if array_out:
-            self._pub_command.publish(messages.commands)
+            self._pub_command.publish(messages.commands_out)
         if self.five_axis:
-            self._pub_tcp.publish(messages.tcp)
+            self._pub_tcp.publish(messages.tcp_out)
             if self.controller.moves_completed != self._moves_reported:
                 self._moves_reported = self.controller.moves_completed
                 self._pub_deviation.publish(

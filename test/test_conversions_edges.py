@@ -20,9 +20,11 @@ against the :class:`~prs3_ros.status.Status` given, descriptors against the sche
 """
 
 import math
+import struct
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
+from hypothesis import given, settings, strategies as st
 import numpy as np
 from prs3_ros import conversions as conv
 from prs3_ros.datatypes import SliderState
@@ -31,6 +33,7 @@ from prs3_ros.markers import head_geometry
 from prs3_ros.parameters import ParamSpec
 from prs3_ros.status import Status
 import pytest
+from rclpy.serialization import deserialize_message, serialize_message
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -298,8 +301,17 @@ def test_every_cycle_message_gets_the_outputs_numbers_and_one_stamp():
     assert list(msgs.joints.name) == ['a', 'b', 'c']
     assert msgs.joints.header.frame_id == msgs.offset.header.frame_id == 'base'
     assert msgs.pose.header.frame_id == 'base' and msgs.tcp.header.frame_id == 'machine'
-    msgs.fill(Out(), 12_345_678_901_234)
+    assert msgs.raw  # rmw_fastrtps' CDR: every message goes out as bytes
+    # before any cycle: everything zero, the rotations the identity
     for m in (msgs.joints, msgs.offset, msgs.pose, msgs.tcp):
+        assert (m.header.stamp.sec, m.header.stamp.nanosec) == (0, 0)
+    assert list(msgs.joints.position) == list(msgs.joints.velocity) == [0.0] * 3
+    for m in (msgs.offset, msgs.pose, msgs.tcp):
+        p, q = m.pose.position, m.pose.orientation
+        assert (p.x, p.y, p.z, q.x, q.y, q.z, q.w) == (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+    assert list(msgs.commands.data) == [0.0] * 3
+    msgs.fill(Out(), 12_345_678_901_234)
+    for m in (msgs.joints, msgs.offset, msgs.pose):
         assert (m.header.stamp.sec, m.header.stamp.nanosec) == (12_345, 678_901_234)
     assert list(msgs.joints.position) == [0.11, 0.12, 0.13]
     assert list(msgs.joints.velocity) == [0.01, 0.02, -0.03]
@@ -318,7 +330,142 @@ def test_every_cycle_message_gets_the_outputs_numbers_and_one_stamp():
     tcp = msgs.tcp.pose
     assert (tcp.position.x, tcp.position.y, tcp.position.z) == (0.5, -0.6, 0.7)
     assert (tcp.orientation.x, tcp.orientation.w) == (pose.orientation.x, pose.orientation.w)
-    assert (msgs.joints.header.stamp.sec, msgs.joints.header.stamp.nanosec) == (0, 1)
+    for m in (msgs.joints, msgs.tcp):
+        assert (m.header.stamp.sec, m.header.stamp.nanosec) == (0, 1)
+    assert msgs.tcp.header.frame_id == 'machine'
+
+
+# no NUL (rclpy reads strings as C strings: such a message falls back, the test below) and
+# no lone surrogate (no UTF-8 for it)
+TEXT = st.characters(blacklist_categories=('Cs',), blacklist_characters='\x00')
+NAMES = st.lists(st.text(TEXT, max_size=12), min_size=1, max_size=6)
+FRAMES = st.text(TEXT, max_size=30)
+ANY_DOUBLE = st.floats(allow_nan=True, allow_infinity=True, width=64)
+SEC, NANOSEC = st.integers(-(2**31), 2**31 - 1), st.integers(0, 2**32 - 1)
+
+
+def joint_fields(msg: JointState):
+    """Every field of a JointState, doubles as their bits (NaN compares by payload)."""
+    h = msg.header
+    bits = [struct.pack(f'<{len(v)}d', *v) for v in (msg.position, msg.velocity, msg.effort)]
+    return (h.stamp.sec, h.stamp.nanosec, h.frame_id, list(msg.name), *bits)
+
+
+def pose_fields(msg: PoseStamped):
+    h, p, q = msg.header, msg.pose.position, msg.pose.orientation
+    doubles = struct.pack('<7d', p.x, p.y, p.z, q.x, q.y, q.z, q.w)
+    return (h.stamp.sec, h.stamp.nanosec, h.frame_id, doubles)
+
+
+def same_message(got: bytes, reference, fields) -> bool:
+    """
+    Tell whether bytes are rclpy's serialization of ``reference``: as long, and decoding to it.
+
+    Not bit for bit: rclpy leaves the alignment padding uninitialised, so two serializations
+    of one message differ there.
+    """
+    expected = serialize_message(reference)
+    decoded = deserialize_message(got, type(reference))
+    return len(got) == len(expected) and fields(decoded) == fields(reference)
+
+
+@settings(max_examples=150, deadline=None)
+@given(names=NAMES, frame=FRAMES, data=st.data())
+def test_a_joint_state_image_writes_the_bytes_rclpy_serializes(names, frame, data):
+    """Every name list and frame (each alignment), any doubles, repeated writes on one image."""
+    msgs = conv.CycleMessages(names, base_frame=frame, machine_frame='m')
+    n = len(names)
+    for _ in range(3):
+        sec, nanosec = data.draw(SEC), data.draw(NANOSEC)
+        values = data.draw(st.lists(ANY_DOUBLE, min_size=2 * n, max_size=2 * n))
+        got = msgs._joints.write((sec, nanosec, *values))
+        assert type(got) is bytes
+        reference = JointState(name=list(names), position=values[:n], velocity=values[n:])
+        reference.header.frame_id = frame
+        reference.header.stamp.sec, reference.header.stamp.nanosec = sec, nanosec
+        assert same_message(got, reference, joint_fields)
+
+
+@settings(max_examples=150, deadline=None)
+@given(frame=FRAMES, sec=SEC, nanosec=NANOSEC, doubles=st.tuples(*[ANY_DOUBLE] * 7))
+def test_a_pose_image_writes_the_bytes_rclpy_serializes(frame, sec, nanosec, doubles):
+    msgs = conv.CycleMessages(['a'], base_frame=frame, machine_frame=frame)
+    msg = PoseStamped()
+    msg.header.frame_id, msg.header.stamp.sec, msg.header.stamp.nanosec = frame, sec, nanosec
+    p, q = msg.pose.position, msg.pose.orientation
+    p.x, p.y, p.z, q.x, q.y, q.z, q.w = doubles
+    for image in (msgs._offset, msgs._pose, msgs._tcp):
+        assert same_message(image.write((sec, nanosec, *doubles)), msg, pose_fields)
+
+
+def test_a_command_array_image_writes_the_bytes_rclpy_serializes():
+    msgs = conv.CycleMessages(['a', 'b', 'c'], base_frame='b', machine_frame='m')
+    msgs.fill(Out(), 5, commands=True)
+    reference = conv.float64_array_msg(['a', 'b', 'c'], [0.11, 0.12, 0.13])
+    expected = serialize_message(reference)
+    assert len(msgs.commands_out) == len(expected)
+    assert deserialize_message(msgs.commands_out, Float64MultiArray) == reference
+
+
+def test_a_message_that_cannot_be_imaged_is_published_as_a_message():
+    """A layout the image cannot account for falls back to the message, filled in place."""
+
+    def place_twice(msg, values):  # one value in two places: not found once
+        msg.header.stamp.sec, msg.header.stamp.nanosec = values[0], values[1]
+        msg.pose.position.x = msg.pose.position.y = values[2]
+
+    def place_reversed(msg, values):  # values not in serialized order
+        msg.header.stamp.sec, msg.header.stamp.nanosec = values[0], values[1]
+        msg.pose.position.y, msg.pose.position.x = values[2], values[3]
+
+    def place_lossy(msg, values):  # a value changed on the way: the check finds it
+        msg.header.stamp.sec, msg.header.stamp.nanosec = values[0], values[1]
+        msg.pose.position.x = values[2] if values[2] > 1e299 else 0.0
+        msg.pose.position.y = 1.0  # and the image cannot know (nothing of it in values)
+
+    for place, count, why, x in (
+        (place_twice, 1, r'^value 2 is not found once in the serialization$', 0.5),
+        (place_reversed, 2, r'^the values are not in serialized order$', 0.25),
+        (place_lossy, 1, r'^the image does not serialize as rclpy does$', 0.0),
+    ):
+        with pytest.raises(ValueError, match=why):
+            conv.CdrImage(PoseStamped(), place, count)
+        image = conv.message_image(PoseStamped(), place, count)
+        assert isinstance(image, conv.MessageImage)
+        out = image.write((3, 4, 0.5, 0.25)[: 2 + count])
+        assert isinstance(out, PoseStamped)
+        assert (out.header.stamp.sec, out.header.stamp.nanosec, out.pose.position.x) == (3, 4, x)
+        assert image.write((5, 6, 0.5, 0.25)[: 2 + count]) is out  # the one message, reused
+    assert isinstance(conv.message_image(PoseStamped(), conv._place_pose, 7), conv.CdrImage)
+    assert len(conv.message_image(PoseStamped(), conv._place_pose, 7)._runs) == 2  # stamp, pose
+    nul = conv.CycleMessages(['a\x00b'], base_frame='b', machine_frame='m')  # decodes as 'a'
+    assert not nul.raw and isinstance(nul._joints, conv.MessageImage)
+    nul.fill(Out(), 7)
+    assert list(nul.joints_out.name) == ['a\x00b'] and nul.joints_out.position[0] == 0.11
+
+
+def test_an_image_writes_each_run_of_adjacent_numbers_with_one_struct():
+    """JointState: the stamp, the positions, the velocities; the array: its data."""
+    msgs = conv.CycleMessages(['a', 'bb', 'ccc'], base_frame='base', machine_frame='m')
+    runs = [(offset, a, b) for _, offset, a, b in msgs._joints._runs]
+    assert [(a, b) for _, a, b in runs] == [(0, 2), (2, 5), (5, 8)]
+    assert runs[0][0] == 4  # after the encapsulation
+    # three doubles, then the next sequence's length (and the doubles' alignment)
+    assert runs[2][0] - (runs[1][0] + 3 * 8) in (4, 8)
+    assert [(a, b) for _, _, a, b in msgs._commands._runs] == [(0, 3)]
+
+
+def test_an_encapsulation_the_image_does_not_know_is_refused(monkeypatch):
+    """A serialization that is no plain CDR (XCDR2, 0x0007 here): the message is published."""
+    from rclpy import serialization
+
+    real = serialization.serialize_message
+    monkeypatch.setattr(
+        serialization, 'serialize_message', lambda msg: b'\x00\x07' + real(msg)[2:]
+    )
+    with pytest.raises(ValueError, match=r"^unknown CDR encapsulation b'\\x00\\x07'$"):
+        conv.CdrImage(PoseStamped(), conv._place_pose, 7)
+    assert isinstance(conv.message_image(PoseStamped(), conv._place_pose, 7), conv.MessageImage)
 
 
 def test_set_stamp_splits_nanoseconds():

@@ -41,6 +41,13 @@ def fields(msg):
     return (h.stamp.sec, h.stamp.nanosec, h.frame_id, struct.pack('<7d', *doubles))
 
 
+def decoded(data):
+    """Return what the node reads from bytes, laid out as :func:`fields` (a flat tuple first)."""
+    got = conv.pose_fields_from_cdr(data)
+    assert len(got) == 10 and all(type(v) is float for v in got[3:])
+    return (got[0], got[1], got[2], struct.pack('<7d', *got[3:]))
+
+
 def message(sec, nanosec, frame, doubles):
     msg = PoseStamped()
     msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id = sec, nanosec, frame
@@ -78,28 +85,30 @@ def test_decoded_as_rclpy_decodes_it_bit_for_bit(sec, nanosec, frame, doubles):
     msg = message(sec, nanosec, frame, doubles)
     data = serialize_message(msg)
     reference = fields(deserialize_message(data, PoseStamped))
-    assert fields(conv.pose_stamped_from_cdr(data)) == reference
-    reused = PoseStamped()
-    assert conv.pose_stamped_from_cdr(data, reused) is reused
-    assert fields(reused) == reference
-    assert fields(conv.pose_stamped_from_cdr(big_endian(data))) == reference
+    assert decoded(data) == reference
+    assert decoded(big_endian(data)) == reference
+    as_given = conv.pose_fields(msg)  # a goal handed over in process: the message's fields
+    assert (*as_given[:3], struct.pack('<7d', *as_given[3:])) == fields(msg)
 
 
 @pytest.mark.parametrize('length', range(0, 17))
-def test_every_alignment_of_the_pose_after_the_frame(length):
-    """Frames of 0..16 bytes put the doubles after 0..7 bytes of padding (NaN payload kept)."""
+def test_every_alignment_of_the_pose_after_the_frame(length, monkeypatch):
+    """
+    Frames of 0..16 bytes put the doubles after 0..7 bytes of padding (NaN payload kept).
+
+    Plain CDR, either byte order, is read without rclpy (its deserializer, 20 times the cost,
+    is what a goal of any other encoding costs): made to fail here, it is never called.
+    """
     nan = struct.unpack('<d', struct.pack('<Q', 0x7FF8_0000_0000_1234))[0]
     msg = message(7, 8, 'f' * length, (1.5, -2.5, nan, 0.0, 0.0, 0.6, 0.8))
     data = serialize_message(msg)
-    assert fields(conv.pose_stamped_from_cdr(data)) == fields(msg)
 
+    def refused(*args):
+        raise AssertionError('plain CDR went to rclpy')
 
-def test_a_reused_message_keeps_nothing_of_the_goal_before():
-    out = conv.pose_stamped_from_cdr(
-        serialize_message(message(1, 2, 'a_long_frame_name', (1.0,) * 7))
-    )
-    conv.pose_stamped_from_cdr(serialize_message(message(3, 4, '', (2.0,) * 7)), out)
-    assert fields(out) == fields(message(3, 4, '', (2.0,) * 7))
+    monkeypatch.setattr('rclpy.serialization.deserialize_message', refused)
+    assert decoded(data) == fields(msg)
+    assert decoded(big_endian(data)) == fields(msg)
 
 
 @pytest.mark.parametrize(
@@ -115,7 +124,7 @@ def test_a_reused_message_keeps_nothing_of_the_goal_before():
 )
 def test_data_that_is_no_pose_stamped_is_refused_with_a_reason(data):
     with pytest.raises(conv.InvalidMessage, match=r'undecodable goal message \(\d+ bytes\)') as e:
-        conv.pose_stamped_from_cdr(data)
+        conv.pose_fields_from_cdr(data)
     assert e.value.limit == 'encoding'
 
 
@@ -123,7 +132,7 @@ def test_a_truncated_message_is_refused():
     data = serialize_message(message(1, 2, 'prs3_base', (0.0,) * 7))
     for cut in (len(data) - 1, len(data) - 8, 20):
         with pytest.raises(conv.InvalidMessage):
-            conv.pose_stamped_from_cdr(data[:cut])
+            conv.pose_fields_from_cdr(data[:cut])
 
 
 def test_a_frame_without_its_nul_is_read_as_rclpy_reads_it():
@@ -132,7 +141,7 @@ def test_a_frame_without_its_nul_is_read_as_rclpy_reads_it():
     data[16 + 3] = ord('d')  # the NUL of 'abc'
     data = bytes(data)
     reference = deserialize_message(data, PoseStamped)
-    assert fields(conv.pose_stamped_from_cdr(data)) == fields(reference)
+    assert decoded(data) == fields(reference)
 
 
 @pytest.fixture
@@ -174,9 +183,9 @@ def test_any_other_encapsulation_is_rclpys_to_read(kind):
             reference = fields(deserialize_message(data, PoseStamped))
         except Exception:  # noqa: B902 - rclpy's own error types
             with pytest.raises(conv.InvalidMessage, match='undecodable goal message'):
-                conv.pose_stamped_from_cdr(data)
+                conv.pose_fields_from_cdr(data)
         else:
-            assert fields(conv.pose_stamped_from_cdr(data)) == reference
+            assert decoded(data) == reference
 
 
 @pytest.mark.parametrize('frame', [b'base\x00junk', b'\x00base', b'a\x00'])
@@ -186,5 +195,5 @@ def test_a_nul_inside_the_frame_is_read_as_rclpy_reads_it(frame):
     data[16:16 + len(frame)] = frame
     data = bytes(data)
     reference = fields(deserialize_message(data, PoseStamped))
-    assert fields(conv.pose_stamped_from_cdr(data)) == reference
+    assert decoded(data) == reference
     assert '\x00' not in reference[2]
