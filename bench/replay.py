@@ -65,6 +65,7 @@ PROGRAMS = {
     'lines': 'config/pm1.yaml',
     'rtcp': 'config/pm1_xy.yaml',
     'chamfer': 'config/pm1_xy.yaml',
+    'steps': 'config/pm1.yaml',
 }
 #: The programs that end in a G0 (cone ends with a G1 back to zero tilt).
 FINAL_RAPID = {'lines', 'rtcp', 'chamfer'}
@@ -440,6 +441,7 @@ def replay(
         'brakes': tr.brakes,
         'fallbacks': tr.fallbacks,
         'linear': tr.linear_cycles,
+        'damped': tr.damped_cycles,
         'ruckig': tr.ruckig_cycles,
     }
     for extra in ('settles',):  # what newer trackers count, where they do

@@ -206,7 +206,7 @@ def tracking_table(rate: float) -> dict:
                 f' (v {use["v"]:.3f} a {use["a"]:.3f} j {use["j"]:.3f}), step p50 {p50:.0f} us'
                 f' p99 {p99:.0f} us'
                 + (
-                    f', linear/ruckig cycles {tr.linear_cycles}/'
+                    f', linear/damped/ruckig cycles {tr.linear_cycles}/{tr.damped_cycles}/'
                     f'{tr.ruckig_cycles}, fallbacks {tr.fallbacks}'
                     f' brakes {tr.brakes}'
                     if mode == 'stream'

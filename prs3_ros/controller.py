@@ -388,6 +388,7 @@ class ControllerBase:
             'stream_last_brake': '' if t.last_brake is None else ': '.join(t.last_brake),
             'stream_ends': t.stream_ends,
             'stream_fallbacks': t.fallbacks,
+            'stream_matched': t.matched,
         }
 
     # ------------------------------------------------------------------ configuration

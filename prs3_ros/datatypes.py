@@ -102,7 +102,8 @@ class StreamSettings:
     :param step_threshold_m: a setpoint further than this from the stream's prediction, in any
         joint, is a step: planned rest-to-rest, and a new stream starts at it.
     :param bandwidth_hz: bandwidth of the small-error correction and of the jerk estimate: higher
-        follows each fit more tightly, lower rejects setpoint noise better (0: always ruckig).
+        follows each fit more tightly, lower rejects setpoint noise better (0: always ruckig,
+        neither the linear nor the damped law).
     """
 
     fit_window_s: float = 0.03

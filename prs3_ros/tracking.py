@@ -37,15 +37,27 @@ commanded joints follow it.
   noise and each new fit make, get a linear law: critically damped feedback at ``bandwidth_hz``
   on top of the reference's jerk. A time-optimal law (what a ruckig plan to zero error is) would
   answer them with bang-bang jerk, and sampled once a cycle it turns setpoint noise into chatter.
-  Large errors (a stream joined from rest, a late cycle caught up, an acceleration step) get the
-  first cycle of a ruckig plan of the error to zero, with the velocity and acceleration limits
-  shifted by the reference's own and the jerk limit less the reference's jerk, so the commanded
-  joints stay within every limit. At an acceleration step ``da`` that plan lags the stream by
-  ``2 da^3 / (3 j^2)`` at most, which no jerk-limited follower that learns of the step when it
-  comes avoids (its acceleration rises no faster than ``j t``: the velocity has caught up at
-  ``t = 2 da / j``, when the lag peaks). A candidate still beyond a limit (possible only where the
-  reference itself is not feasible) falls back to a plan in the joints' own frame, and one from
-  which the head could not stop inside its bounds is replaced by the fastest stop.
+  Errors up to what the damped law closes in ``DAMPED_RANGE_S`` at its velocity (0.5 mm at PM
+  I's 0.1 m/s; an acceleration step, what a fit's kink leaves) get a damped law: saturated
+  proportional loops from the error's position to its velocity, to its acceleration, to its
+  jerk (:meth:`StreamTracker._damped`). It meets a step at the jerk limit as the time-optimal
+  plan does, then brings the error back without that plan's overshoot of the stream's
+  acceleration: on short moves (three steps as far apart as a catch-up takes) the plan met each
+  step with the last one's catch-up and swung further each time. Larger errors (a stream joined
+  from afar, a late cycle caught up) get the first cycle of a ruckig plan of the error to zero,
+  with the velocity and acceleration limits shifted by the reference's own and the jerk limit
+  less the reference's jerk, so the commanded joints stay within every limit. At an
+  acceleration step ``da`` the plan lags the stream by ``2 da^3 / (3 j^2)`` at most, which no
+  jerk-limited follower that learns of the step when it comes avoids (its acceleration rises no
+  faster than ``j t``: the velocity has caught up at ``t = 2 da / j``, when the lag peaks); the
+  damped law lags a step of 0.2-1 m/s^2 (j 20 m/s^3) as much, a smaller one more (1.2 times that
+  bound at 0.1 m/s^2, 1.9 at 0.05, 4 at 0.03: 0.4 and 0.2 micrometres). Where that plan fails, a
+  reference that leaves a joint (nearly) no acceleration to catch up with (accelerating at its
+  limit or beyond) has its motion
+  matched instead, its velocity reached as fast as the limits allow, the lag caught up once it
+  eases. A candidate still beyond a limit (possible only where the reference itself is not
+  feasible) falls back to a plan in the joints' own frame, and one from which the head could not
+  stop inside its bounds is replaced by the fastest stop.
 * ``stream.delay_s`` (``d``) makes the reference the stream averaged over ``2 h`` around ``now -
   d``, ``h = min(d - L, d / 2)`` (``L`` how late the setpoints arrive, its upper envelope learnt at
   each cycle; a wider window only adds path error): every setpoint of that window is known, so an
@@ -111,6 +123,33 @@ LATENCY_DECAY = 0.05
 #: With a delay, the averaged stream's jerk is followed up to this fraction of the jerk limit
 #: (the rest of the limit corrects the error that a steeper stream leaves).
 FEASIBLE_JERK_FRACTION = 0.8
+#: The damped law (:meth:`StreamTracker._damped`) between the linear law and the plan of the
+#: error to zero: a cascade of saturated proportional loops, the error's velocity commanded from
+#: its position, its acceleration from that velocity, its jerk from that acceleration. The inner
+#: gain (1/s), at most :data:`DAMPED_GAIN_CYCLE` over the control period, and the ratios of each
+#: outer gain to the one inside it: poles at -70 and -165 +- 40j at 400/s.
+DAMPED_GAIN = 400.0
+DAMPED_GAIN_CYCLE = 0.8
+DAMPED_VELOCITY_RATIO = 0.325
+DAMPED_POSITION_RATIO = 0.3
+#: The error's velocity and acceleration the damped law commands at most, as fractions of the
+#: joint's limits. On LinuxCNC's short moves under G61 (``steps.ngc``: three acceleration steps
+#: 14-140 ms apart, about a catch-up's time) the time-optimal plan met each step with its own
+#: catch-up's acceleration and swung further at each (a slider 675 um off a stream moving 100 um,
+#: 6.1e-3 rad at 500 Hz); the saturated loops bring what a step leaves back without that swing
+#: (2.2e-3 rad), and a step alone they lag as the plan did, within 3 % from 0.2 to 1 m/s^2 (at
+#: 0.1 m/s^2 2.4 times ``a^3 / (3 j^2)`` against 2.1). Measured beside: an acceleration cap of
+#: 0.15 lagged a lone 0.5 m/s^2 step 3.4 times; 0.5, or a velocity cap of 0.05, left steps.ngc
+#: 2.7e-3 rad.
+DAMPED_VELOCITY_FRACTION = 0.02
+DAMPED_ACCEL_FRACTION = 0.3
+#: Errors beyond what the damped law closes in this long at its velocity are the plan's (a stream
+#: joined from afar, a late cycle caught up): time-optimal there, as the law would take long.
+DAMPED_RANGE_S = 0.25
+#: Where the plan of the error to zero fails, a reference that leaves a joint less than this
+#: fraction of its acceleration limit has its motion matched (:meth:`StreamTracker._match`)
+#: instead of a plan to its state of the cycle.
+CATCH_UP_ROOM = 0.05
 #: Relative rounding :func:`viable` allows on the limits: a plan that meets the velocity limit
 #: exactly (acceleration zero as the velocity reaches it) is viable; 1e-17 over it was not, and
 #: the head braked at the limit for nothing.
@@ -1022,6 +1061,9 @@ class StreamTracker:
         self._stop.control_interface = ControlInterface.Velocity
         self._stop.target_velocity = [0.0] * self.dofs
         self._stop.target_acceleration = [0.0] * self.dofs
+        self._follow = InputParameter(self.dofs)  # a reference's motion matched
+        self._follow.control_interface = ControlInterface.Velocity
+        self._follow.target_acceleration = [0.0] * self.dofs  # the matched velocity, held
         self.cycle_time_s = float(cycle_time_s)
         self._brake = SliderTrajectory(
             limits, bounds, cycle_time_s=cycle_time_s, start=[0.5 * (lo + hi) for lo, hi in bounds]
@@ -1047,7 +1089,9 @@ class StreamTracker:
         self.stream_ends = 0
         self.settles = 0  # streams followed to rest where they stopped
         self.fallbacks = 0
+        self.matched = 0  # cycles that matched a reference with no room to catch up
         self.linear_cycles = 0
+        self.damped_cycles = 0
         self.ruckig_cycles = 0
         self.last_step_m = 0.0
 
@@ -1065,9 +1109,10 @@ class StreamTracker:
             NOISE_JERK_FRACTION * j / (3.0 * w) for j in limits.max_jerk
         ]
         self.bounds = [tuple(b) for b in bounds]
-        self._stop.max_velocity = list(limits.max_velocity)
-        self._stop.max_acceleration = list(limits.max_acceleration)
-        self._stop.max_jerk = list(limits.max_jerk)
+        for inp in (self._stop, self._follow):
+            inp.max_velocity = list(limits.max_velocity)
+            inp.max_acceleration = list(limits.max_acceleration)
+            inp.max_jerk = list(limits.max_jerk)
         self._brake.set_limits(limits, self.bounds)
 
     def set_cycle_time(self, cycle_time_s: float) -> None:
@@ -1252,7 +1297,7 @@ class StreamTracker:
 
     def _track(self, t0: float, s: SliderState, dt: float) -> SliderState | None:
         """
-        One cycle from ``s`` at ``t0`` to ``t0 + dt``: the linear law, else ruckig.
+        One cycle from ``s`` at ``t0`` to ``t0 + dt``: the linear law, the damped one, else ruckig.
 
         With ``stream.delay_s`` the reference is the stream averaged over twice the delay,
         centred on ``t0``: every setpoint in that window is known, so an acceleration step
@@ -1295,10 +1340,15 @@ class StreamTracker:
         # towards a stationary stream the plan to zero error (to rest on it, time-optimal)
         # arrives exactly; the linear law would only converge
         still = self._stationary_at(t0)
-        out = None if still else self._linear(e, ev, ea, r1, rv1, ra1, dt, jerk)
-        if out is not None:
-            self.linear_cycles += 1
-            return out
+        if not still:
+            out = self._linear(e, ev, ea, r1, rv1, ra1, dt, jerk)
+            if out is not None:
+                self.linear_cycles += 1
+                return out
+            out = self._damped(e, ev, ea, r1, rv1, ra1, dt, jerk)
+            if out is not None:
+                self.damped_cycles += 1
+                return out
         self.ruckig_cycles += 1
         return self._ruckig(s, e, ev, ea, (r0, rv0, ra0), (r1, rv1, ra1), dt, jerk)
 
@@ -1319,18 +1369,63 @@ class StreamTracker:
         if w_max <= 0.0:
             return None
         lim = self.limits
-        pos, vel, acc = [], [], []
+        jerks = []
         for i, j_ref in enumerate(jerk_ref):
             w = self._bandwidths[i]
             j = -(w * w * w * e[i] + 3.0 * w * w * ev[i] + 3.0 * w * ea[i])
             j_max = lim.max_jerk[i]
             if abs(j) > LINEAR_JERK_FRACTION * j_max or abs(j + j_ref) > j_max:
                 return None
-            # the error, integrated over the cycle at constant jerk
+            jerks.append(j)
+        return self._corrected(e, ev, ea, r1, rv1, ra1, dt, jerk_ref, jerks)
+
+    def _damped(self, e, ev, ea, r1, rv1, ra1, dt, jerk_ref) -> SliderState | None:
+        """
+        Return the damped law's command, or None where it does not apply.
+
+        Three saturated proportional loops on the error: its velocity is to be ``-k_p e``, at
+        most :data:`DAMPED_VELOCITY_FRACTION` of the velocity limit; its acceleration ``k_v``
+        times that velocity's error, at most :data:`DAMPED_ACCEL_FRACTION` of the acceleration
+        limit; its jerk ``k_a`` times that acceleration's error, within what the reference's jerk
+        leaves of the jerk limit. Linear near zero (a stable third-order loop), it answers an
+        acceleration step at the jerk limit as the time-optimal plan does, but brings the error
+        back without that plan's overshoot of the stream's acceleration, which the next step of
+        a short move met (see :data:`DAMPED_ACCEL_FRACTION`). None for an error beyond
+        :data:`DAMPED_RANGE_S` at the law's velocity (or not a number), or a command beyond a
+        limit; None too without a bandwidth (``bandwidth_hz`` 0: every large error is the plan's).
+        """
+        if self.settings.bandwidth_hz <= 0.0:
+            return None
+        lim = self.limits
+        k_a = min(DAMPED_GAIN, DAMPED_GAIN_CYCLE / dt)
+        k_v = DAMPED_VELOCITY_RATIO * k_a
+        k_p = DAMPED_POSITION_RATIO * k_v
+        jerks = []
+        for i, j_ref in enumerate(jerk_ref):
+            v_cap = DAMPED_VELOCITY_FRACTION * lim.max_velocity[i]
+            room = lim.max_jerk[i] - abs(j_ref)
+            if not abs(e[i]) <= DAMPED_RANGE_S * v_cap or room <= 0.0:  # a NaN error too
+                return None
+            a_cap = DAMPED_ACCEL_FRACTION * lim.max_acceleration[i]
+            v_target = max(-v_cap, min(v_cap, -k_p * e[i]))
+            a_target = max(-a_cap, min(a_cap, k_v * (v_target - ev[i])))
+            jerks.append(max(-room, min(room, k_a * (a_target - ea[i]))))
+        return self._corrected(e, ev, ea, r1, rv1, ra1, dt, jerk_ref, jerks)
+
+    def _corrected(self, e, ev, ea, r1, rv1, ra1, dt, jerk_ref, jerks) -> SliderState | None:
+        """
+        Return the reference at the cycle's end plus the error moved by ``jerks`` for the cycle.
+
+        The error is integrated at its constant jerk, the reference keeps its own; None where the
+        command would exceed a limit (at the cycle's end, or its velocity's peak inside it).
+        """
+        lim = self.limits
+        pos, vel, acc = [], [], []
+        for i, (j, j_ref) in enumerate(zip(jerks, jerk_ref)):
             e1 = e[i] + dt * (ev[i] + dt * (0.5 * ea[i] + dt * j / 6.0))
             ev1 = ev[i] + dt * (ea[i] + 0.5 * dt * j)
             v, a = rv1[i] + ev1, ra1[i] + ea[i] + dt * j
-            if not viable(v, a, lim.max_velocity[i], lim.max_acceleration[i], j_max):
+            if not viable(v, a, lim.max_velocity[i], lim.max_acceleration[i], lim.max_jerk[i]):
                 return None
             # the velocity is a parabola in the cycle: its peak, where the acceleration crosses 0
             a0, jc = a - dt * (j + j_ref), j + j_ref
@@ -1356,7 +1451,7 @@ class StreamTracker:
         vhi, vlo, ahi, alo, jerk = [], [], [], [], []
         for i, j_ref in enumerate(jerk_ref):
             if abs(j_ref) >= lim.max_jerk[i]:  # no frame moving like that keeps the jerk limit
-                return self._fallback(s, r1, rv1, dt)
+                return self._fallback(s, e, (r1, rv1, ra1), dt)
             v_max, a_max = lim.max_velocity[i], lim.max_acceleration[i]
             vhi.append(max(v_max - max(rv0[i], rv1[i]), eps))
             vlo.append(min(-v_max - min(rv0[i], rv1[i]), -eps))
@@ -1371,21 +1466,68 @@ class StreamTracker:
         try:
             pe, pv, pa = calculate(self._otg, inp, self.dofs).at_time(dt)
         except PlanError:
-            return self._fallback(s, r1, rv1, dt)
+            return self._fallback(s, e, (r1, rv1, ra1), dt)
         pos, vel, acc = [], [], []
         for i in range(self.dofs):
             v, a = rv1[i] + pv[i], ra1[i] + pa[i]
             if not viable(v, a, lim.max_velocity[i], lim.max_acceleration[i], lim.max_jerk[i]):
-                return self._fallback(s, r1, rv1, dt)
+                return self._fallback(s, e, (r1, rv1, ra1), dt)
             pos.append(r1[i] + pe[i])
             vel.append(v)
             acc.append(a)
         return SliderState(tuple(pos), tuple(vel), tuple(acc))
 
-    def _fallback(self, s: SliderState, r1, rv1, dt: float) -> SliderState | None:
-        """Plan in the joints' own frame towards the reference, which ruckig keeps in limits."""
+    def _match(self, s: SliderState, e, rv1, dt: float) -> SliderState | None:
+        """
+        Match the reference's motion as fast as the limits allow, taking its error back.
+
+        Where the reference uses (nearly) a joint's whole acceleration, no command within the
+        limits catches up an error: a plan of the error to zero in the moving frame has (nearly)
+        no room and can fail, and one in the joints' own frame to the reference's state of this
+        cycle (a target it will have left) backs away from a target only just ahead to reach it
+        at speed (a stream accelerating at the limit from rest was followed backwards at 25
+        mm/s). Matching the velocity keeps the error from growing, and the error term takes it
+        back as fast as the acceleration left allows; the plan of the error to zero takes over
+        once the reference leaves room again.
+        """
+        self.matched += 1
+        lim = self.limits
+        inp = self._follow
+        inp.current_position = list(s.position)
+        inp.current_velocity = list(s.velocity)
+        inp.current_acceleration = list(s.acceleration)
+        # the reference's velocity, plus the error taken back over the time a catch-up at the
+        # whole acceleration takes (``2 a_max / j``), held there (acceleration 0): a plan to
+        # the reference's velocity and acceleration together would first back away to arrive
+        # at both, and a target ahead of its velocity (where it will be) turns the noise of a
+        # fitted acceleration into velocity (the mock's random walk drifted 20 mm off)
+        target = []
+        for v_max, w, j, a_max, err in zip(
+            lim.max_velocity, rv1, lim.max_jerk, lim.max_acceleration, e
+        ):
+            w -= err * j / (2.0 * a_max)
+            target.append(max(-v_max, min(v_max, w)))  # ruckig takes a target within the limit
+        inp.target_velocity = target
+        try:
+            pos, vel, acc = calculate(self._otg, inp, self.dofs).at_time(dt)
+        except PlanError as exc:
+            self._why = f'no plan matching the stream: {exc}'
+            return None
+        return SliderState(tuple(pos), tuple(vel), tuple(acc))
+
+    def _fallback(self, s: SliderState, e, at1, dt: float) -> SliderState | None:
+        """
+        Plan in the joints' own frame towards the reference, which ruckig keeps in limits.
+
+        Where the reference accelerates at (nearly) a joint's whole limit, its motion is matched
+        instead (:meth:`_match`).
+        """
         self.fallbacks += 1
         lim = self.limits
+        r1, rv1, ra1 = at1
+        for a, a_max in zip(ra1, lim.max_acceleration):
+            if abs(a) > (1.0 - CATCH_UP_ROOM) * a_max:
+                return self._match(s, e, rv1, dt)
         inp = InputParameter(self.dofs)
         inp.current_position = list(s.position)
         inp.current_velocity = list(s.velocity)

@@ -214,8 +214,10 @@ def test_the_extrapolated_seed_saves_forward_kinematics_iterations():
             iterations.append(ctl.step(t).fk_iterations)
         steady = np.array(iterations[200:])
         assert (steady >= 0).all() and steady.max() <= 2
-        # from the plain previous solution one step suffices on under 5 % of these cycles
-        assert np.mean(steady == 1) > 0.25, np.bincount(steady)
+        # from the plain previous solution one step suffices on under 5 % of these cycles; the
+        # sweep is beyond the sliders' acceleration (24-31 % of the cycles in one step since
+        # the tracker matches such a reference's motion, 36-47 % before)
+        assert np.mean(steady == 1) > 0.2, np.bincount(steady)
 
 
 def test_ruckig_error_makes_the_head_hold():

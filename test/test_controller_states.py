@@ -76,6 +76,7 @@ def test_stream_status_of_an_idle_controller():
         'stream_last_brake': '',
         'stream_ends': 0,
         'stream_fallbacks': 0,
+        'stream_matched': 0,
     }
     assert controller(tracking='point').stream_status()['tracking'] == 'point'
 
@@ -92,8 +93,8 @@ def test_stream_status_follows_a_stream_and_its_end():
     assert ctl.stream_status(clock + 0.25)['stream_extrapolation_age_s'] == pytest.approx(
         clock + 0.25 - newest, abs=1e-12
     )
-    counts = ('stream_steps', 'stream_brakes', 'stream_ends', 'stream_fallbacks')
-    assert [status[k] for k in counts] == [0, 0, 0, 0]
+    counts = ('stream_steps', 'stream_brakes', 'stream_ends', 'stream_fallbacks', 'stream_matched')
+    assert [status[k] for k in counts] == [0, 0, 0, 0, 0]
     # the setpoints stop: after the timeout the stream has ended, and the head rests on the last
     for _ in range(round(0.2 / DT)):
         ctl.step(now)

@@ -48,7 +48,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 DATA = REPO / 'test' / 'data' / 'linuxcnc'
-PROGRAMS = ('cone', 'lines', 'rtcp', 'chamfer')
+PROGRAMS = ('cone', 'lines', 'rtcp', 'chamfer', 'steps')
 PERIOD = 1e-3
 
 

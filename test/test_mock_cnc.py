@@ -103,7 +103,8 @@ def test_the_mocks_random_walk_is_followed_without_drifting_off_it(config):
     ctl, outputs, distance = run_mock_stream(config, '--pattern', 'random', seconds=8.0)
     status = ctl.stream_status()
     assert status['stream_brakes'] == 0, status['stream_last_brake']
-    assert ctl.tracker.linear_cycles + ctl.tracker.ruckig_cycles > 3000  # followed as a stream
+    tr = ctl.tracker
+    assert tr.linear_cycles + tr.damped_cycles + tr.ruckig_cycles > 3000  # followed as a stream
     assert max(distance[600:]) < 15e-3, max(distance)
     assert all(math.isfinite(v) for out in outputs for v in out.state.position)
 

@@ -341,8 +341,9 @@ def test_the_mock_random_walk_near_the_velocity_limit_keeps_it():
     from prs3_ros.mock_cnc import random_walk
 
     # 5 mrad a goal: the walk drives the head to its velocity limit (4 mrad reached 0.981 of
-    # it once the noise estimate was taken from the fit's residuals, 0.991 before)
-    walk = random_walk(MECH, seed=1, step_rad=0.005, z=MECH.home_z)
+    # it once the noise estimate was taken from the fit's residuals, 0.991 before; seed 1 0.90
+    # since a reference at the acceleration limit is matched, seed 2 the whole limit)
+    walk = random_walk(MECH, seed=2, step_rad=0.005, z=MECH.home_z)
     goals = [(k / 300.0, *next(walk)) for k in range(900)]
     ctl, t, q, v, a = drive('stream', goals, 3.2, start=MECH.inverse_tuple(*MECH.home))
     assert_limits(q, v, a, bounds=[MECH.stroke] * 3)

@@ -714,9 +714,14 @@ def engaged_on_a_ramp(delay_s=0.0):
     return tracker, now
 
 
+def sub_steps(tracker):
+    """Return the sub-steps a tracker has run, whichever law ran each."""
+    return tracker.linear_cycles + tracker.damped_cycles + tracker.ruckig_cycles
+
+
 def test_each_cycle_is_one_sub_step_and_a_late_one_as_many_as_the_periods_it_stands_for():
     tracker, now = engaged_on_a_ramp()
-    steps = tracker.linear_cycles + tracker.ruckig_cycles
+    steps = sub_steps(tracker)
     assert steps == 49  # one per cycle since the engagement (the first setpoint engages)
     for late in (3, 1, 7, 2):
         for _ in range(late):  # the setpoints came on time
@@ -724,7 +729,7 @@ def test_each_cycle_is_one_sub_step_and_a_late_one_as_many_as_the_periods_it_sta
             tracker.offer(t, (0.5 + 0.05 * t,) * 3)
             now = t
         tracker.step(now)
-        assert tracker.linear_cycles + tracker.ruckig_cycles - steps == late
+        assert sub_steps(tracker) - steps == late
         steps += late
 
 
@@ -736,7 +741,7 @@ def test_a_cycle_very_late_advances_the_command_by_at_most_max_late_periods():
         tracker.offer(now, (0.5 + 0.05 * now,) * 3)
     after = tracker.step(now)
     cap = tracking.MAX_LATE_PERIODS * 0.002
-    assert tracker.linear_cycles + tracker.ruckig_cycles == 49 + tracking.MAX_LATE_PERIODS
+    assert sub_steps(tracker) == 49 + tracking.MAX_LATE_PERIODS
     for p0, p1, v0 in zip(before.position, after.position, before.velocity):
         assert v0 * cap < abs(p1 - p0) <= 0.1 * cap  # catching up, within the capped time
 

@@ -221,6 +221,36 @@ def test_lines_stream_is_far_below_point(lines):
 
 
 @pytest.mark.parametrize('rate', [500.0, 1000.0])
+def test_short_moves_are_followed_without_a_swing_and_with_a_delay_within_1e4_rad(rate):
+    """
+    ``steps.ngc``: moves of 0.02 to 2 degrees under G61, three acceleration steps 14-140 ms apart.
+
+    The second step of a move (its acceleration reversing at the middle) comes while the first is
+    still being caught up. The time-optimal catch-up met it with its own acceleration above the
+    stream's, and steps in a row swung the command further each time: 6.1e-3 rad at 500 Hz (a
+    slider 675 um off a stream moving 100 um). The damped law takes those errors: 2.2e-3 rad.
+    Still beyond twice the lag of a step alone where the steps come that close (README); with
+    ``stream.delay_s`` 20 ms each step is a ramp the jerk follows.
+    """
+    causal = replay.replay('steps', rate_hz=rate)
+    assert held(causal), causal.use
+    assert causal.counters['steps'] == 0 and causal.counters['stream_ends'] == 0
+    assert causal.counters['brakes'] == 0
+    assert causal.final_error_m <= 1e-12 and causal.at_rest
+    assert causal.counters['damped'] > causal.counters['ruckig']
+    assert causal.tilt_error.max() <= 2.5e-3, causal.peak()
+    delayed = replay.replay('steps', rate_hz=rate, delay_s=0.02)
+    assert held(delayed), delayed.use
+    assert delayed.counters['steps'] == 0 and delayed.counters['stream_ends'] == 0
+    assert delayed.final_error_m <= 1e-12 and delayed.at_rest
+    assert delayed.tilt_error.max() <= 1e-4, delayed.peak()
+    # a re-plan to rest at every setpoint is far behind
+    point = replay.replay('steps', rate_hz=rate, tracking='point')
+    assert held(point)
+    assert point.tilt_error.max() > 20.0 * delayed.tilt_error.max()
+
+
+@pytest.mark.parametrize('rate', [500.0, 1000.0])
 def test_the_cone_is_followed_within_1e4_rad(rate):
     r = replay.replay('cone', rate_hz=rate)
     assert held(r)
