@@ -20,8 +20,9 @@ between goals (the mapping is non-linear), and each move's largest deviation fro
 measured. ``interpolation="tool"``: ruckig plans the tip and the tilt ``(x, y, z, psi, theta)``
 phase-synchronised (a straight line from rest to rest) and every cycle solves the inverse for all
 five joints, so the tip follows the planned path exactly. Before such a plan starts, the joints'
-velocities and accelerations along it are checked at the control period; where a joint would exceed
-its limits, the tool-space limits are scaled down (a slower copy of the same path) until none does.
+velocities, accelerations and jerks along it are checked at the control period; where a joint
+would exceed its limits, the tool-space limits are scaled down (a slower copy of the same path)
+until none does.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ from .controller import bounds_violation, ControllerBase, near_limit_notes
 from .datatypes import MotionLimits, SliderState, StreamSettings
 from .kinematics import ConvergenceError, WorkspaceError
 from .machine import Machine
-from .trajectory import PlanError, SliderTrajectory
+from .trajectory import phase_starts, PlanError, SliderTrajectory
 
 if TYPE_CHECKING:  # for annotations only: the configuration is built above this layer
     from .config import Settings
@@ -292,10 +293,15 @@ class FiveAxisController(ControllerBase):
         scale = 1.0
         for _ in range(6):
             trajectory = self.tool.preview(target, limits)
-            ratio = self._joint_limit_ratio(trajectory)
-            if LIMIT_REFINE_ABOVE < ratio <= 1.0:
+            motion, jerk = self._joint_limit_ratios(trajectory)
+            if LIMIT_REFINE_ABOVE < motion <= 1.0 and jerk <= 1.0:
                 # close to a limit: a peak between the samples could pass it, so look closer
-                ratio = max(ratio, self._joint_limit_ratio(trajectory, 4 * LIMIT_CHECK_SAMPLES))
+                # (the jerk was taken in every phase: no closer look needed)
+                refined = self._joint_limit_ratios(
+                    trajectory, 4 * LIMIT_CHECK_SAMPLES, jerk=False
+                )[0]
+                motion = max(motion, refined)
+            ratio = max(motion, jerk)
             if ratio <= 1.0:
                 self.tool.start(trajectory, target)
                 self.last_limit_scale = scale
@@ -309,41 +315,75 @@ class FiveAxisController(ControllerBase):
             reason='joint_limits',
         )
 
-    def _joint_limit_ratio(self, trajectory, samples: int = LIMIT_CHECK_SAMPLES) -> float:
+    def _joint_limit_ratio(self, trajectory) -> float:
+        """Return the largest ratio of a joint's velocity, acceleration or jerk to its limit."""
+        return max(self._joint_limit_ratios(trajectory))
+
+    def _joint_limit_ratios(
+        self, trajectory, samples: int = LIMIT_CHECK_SAMPLES, *, jerk: bool = True
+    ) -> tuple[float, float]:
         """
-        Return the largest ratio of a joint's velocity or acceleration to its limit.
+        Return the largest ratios of the joints' velocities or accelerations, and jerks, to limits.
 
-        Along ``trajectory``; accelerations as a square root: the time scale that would fix them.
+        Along ``trajectory``; accelerations as a square root and jerks as a cube root: the time
+        scale that would fix them (a copy of the plan slowed by ``k`` has ``k^2`` times the
+        accelerations and ``k^3`` the jerks).
 
-        Raises ``WorkspaceError`` where the path leaves the workspace.
+        Raises ``WorkspaceError`` where the path leaves the workspace. ``jerk=False``: the
+        jerks are not taken (0).
 
-        Sampled at no more than ``samples`` points (a goal stream re-plans hundreds
-        of times a second), each with central differences over one control period around it, so the
-        figures are the ones the cycle will command; :data:`LIMIT_CHECK_MARGIN` covers the peaks
-        between samples.
+        Sampled at no more than ``samples`` points (a goal stream re-plans hundreds of times a
+        second), each with differences over one control period around it, so the figures are
+        the ones the cycle will command; :data:`LIMIT_CHECK_MARGIN` covers the peaks between
+        samples. The jerk is also taken in the middle of every phase of the plan's jerk
+        profiles (:func:`~prs3_ros.trajectory.phase_starts`), where it is constant in tool space:
+        a phase shorter than the spacing of the samples would go unseen, and the tilt's and the
+        tip's jerks, each within its tool limit, add up in a slider (23 m/s^3 against 20 at a
+        reversal of the tilt and the height together, before this check).
         """
         dt = self.tool.cycle_time_s
         duration = trajectory.duration
         count = max(1, min(samples, int(math.ceil(duration / dt))))
         spacing = duration / count
         vmax, amax = self.joint_limits.max_velocity, self.joint_limits.max_acceleration
+        jmax = self.joint_limits.max_jerk
         inverse = self.machine.inverse
 
         def joints(t: float, check: bool = False):
             pos = trajectory.at_time(min(max(t, 0.0), duration))[0]
             return inverse(pos[:3], pos[3], pos[4], check=check)
 
-        worst = 0.0
+        worst = worst_jerk = 0.0
         # the first cycle too: a plan from a moving state starts at its largest acceleration
         times = [min(dt, duration)] + [k * spacing for k in range(1, count + 1)]
+        dt3 = dt * dt * dt
         for t in times:
             q = joints(t, check=True)  # every sampled pose inside the limits
             qa, qb = joints(t + dt), joints(t - dt)
+            # the jerk between t and t + dt, from the cycles either side (none before the
+            # plan's start: the joints there follow the motion the plan starts from)
+            qc = joints(t + 2.0 * dt) if jerk and t >= dt else None
             for i in range(5):
                 v = (qa[i] - qb[i]) / (2.0 * dt)
                 a = (qa[i] - 2.0 * q[i] + qb[i]) / (dt * dt)
                 worst = max(worst, abs(v) / vmax[i], math.sqrt(abs(a) / amax[i]))
-        return worst / LIMIT_CHECK_MARGIN
+                if qc is not None:
+                    j = (qc[i] - 3.0 * qa[i] + 3.0 * q[i] - qb[i]) / dt3
+                    worst_jerk = max(worst_jerk, (abs(j) / jmax[i]) ** (1.0 / 3.0))
+        if jerk:
+            # phases closer than the stencil's width are seen by one stencil
+            starts = [0.0]
+            for t in phase_starts(trajectory)[1:] + [duration]:
+                if t - starts[-1] >= 1.5 * dt or t == duration:
+                    starts.append(t)
+            for t0, t1 in zip(starts, starts[1:]):
+                # four cycles centred on the phase (inside the plan)
+                m = max(0.5 * (t0 + t1), 1.5 * dt)
+                q0, q1, q2, q3 = (joints(m + k * dt) for k in (-1.5, -0.5, 0.5, 1.5))
+                for i in range(5):
+                    j = (q3[i] - 3.0 * q2[i] + 3.0 * q1[i] - q0[i]) / dt3
+                    worst_jerk = max(worst_jerk, (abs(j) / jmax[i]) ** (1.0 / 3.0))
+        return worst / LIMIT_CHECK_MARGIN, worst_jerk / LIMIT_CHECK_MARGIN
 
     def _joints_at(self, pos, vel):
         """
@@ -446,7 +486,7 @@ class FiveAxisController(ControllerBase):
         Stop as fast as the limits allow.
 
         In tool interpolation the stop stays on the tool path (a feed hold) when that keeps every
-        joint inside its own velocity and acceleration limits; otherwise, and in joint
+        joint inside its own velocity, acceleration and jerk limits; otherwise, and in joint
         interpolation, it is a joint-space stop, which ruckig holds to the joint limits exactly.
         """
         if self.interpolation == 'tool' and not self._joints_drive:

@@ -49,6 +49,7 @@ __all__ = [
     'SliderTrajectory',
     'calculate',
     'check_plannable',
+    'phase_starts',
     'position_extrema',
 ]
 
@@ -167,6 +168,33 @@ def position_extrema(
         end = trajectory.duration  # the phases' sum may exceed it by rounding
         out.append(Extremum(found[0], min(found[1], end), found[2], min(found[3], end)))
     return out
+
+
+def phase_starts(trajectory: Trajectory) -> list[float]:
+    """
+    Return the times at which a phase of any joint's jerk profile starts, sorted, from 0.
+
+    Along a ruckig plan (its brake and acceleration pre-phases too): each joint's jerk is
+    constant between two of these times, so a check that must see every jerk phase samples
+    between them (a joint done before the plan's end holds still from there: a phase too). The
+    plan's end is not among them.
+    """
+    starts = set()
+    for profile in trajectory.profiles[0]:  # state-to-state plans have one section
+        start = 0.0
+        for part in (profile.brake, profile.accel):
+            if part.duration > 0.0:
+                for k in range(2):
+                    if part.t[k] > 0.0:
+                        starts.add(start)
+                        start += part.t[k]
+        for k in range(7):
+            if profile.t[k] > 0.0:
+                starts.add(start)
+                start += profile.t[k]
+        starts.add(start)  # a joint that ends before the others holds still from there
+    end = trajectory.duration
+    return sorted(t for t in starts if t < end)
 
 
 def _note(x: float, t: float, found: list) -> None:

@@ -67,6 +67,14 @@ def check_joint_limits(outs, limits=JOINT, dt=DT):
     assert (np.abs(acc) <= np.array(limits.max_acceleration) * (1 + 1e-6)).all(), np.abs(acc).max(
         axis=0
     )
+    # the jerk as a drive differentiating the commands sees it, from the velocities and from
+    # the commanded accelerations
+    jerk = np.diff(acc, axis=0) / dt
+    assert (np.abs(jerk) <= np.array(limits.max_jerk) * (1 + 1e-6)).all(), np.abs(jerk).max(axis=0)
+    commanded = np.diff([o.state.acceleration for o in outs], axis=0) / dt
+    assert (np.abs(commanded) <= np.array(limits.max_jerk) * (1 + 1e-6)).all(), np.abs(
+        commanded
+    ).max(axis=0)
 
 
 @pytest.mark.parametrize(
@@ -305,3 +313,25 @@ def test_a_forward_kinematics_failure_repeats_the_last_cycle(monkeypatch):
     assert out.moving  # the motion goes on: the next cycle solves again
     after = ctl.step()
     assert after.fk_iterations >= 0 and after.state != last.state
+
+
+def test_a_tool_plan_keeps_every_joints_jerk_where_tilt_and_tip_jerks_add_up():
+    """
+    The tool limits bound each tool coordinate's jerk; a slider's is the sum of their shares.
+
+    A goal that reverses the tilt while the head moves towards another: each tool coordinate's
+    jerk within its limit, a slider's 1.22 times its own before the joints' jerk was checked.
+    """
+    m = machine()
+    ctl = FiveAxisController(m, JOINT, TOOL, cycle_time_s=DT, interpolation='tool')
+    a = tip_at_home(m)
+    ctl.submit(a, 0.0, 0.0)
+    outs = run(ctl, 5)
+    ctl.submit((a[0] + 0.00506, a[1] + 0.01836, a[2] - 0.00261), 0.0316, 0.0564)
+    outs += run(ctl, 99)
+    ctl.submit((a[0] + 0.01393, a[1] - 0.01418, a[2] - 0.00187), 0.2460, -0.2742)
+    outs += run(ctl, 1500)
+    assert not outs[-1].moving
+    check_joint_limits(outs)
+    jerk = np.abs(np.diff([o.state.acceleration for o in outs], axis=0) / DT)
+    assert jerk.max(axis=0)[2:].max() > 0.8 * 20.0  # a slider near its jerk limit: not crawling

@@ -652,11 +652,11 @@ def test_a_tool_plan_no_slow_down_can_fix_is_refused_after_six_tries(monkeypatch
     ctl = controller(interpolation='tool')
     tries = []
 
-    def always_over(self, trajectory, samples=40):
+    def always_over(self, trajectory, samples=40, *, jerk=True):
         tries.append(samples)
-        return 2.0
+        return 2.0, 0.0
 
-    monkeypatch.setattr(FiveAxisController, '_joint_limit_ratio', always_over)
+    monkeypatch.setattr(FiveAxisController, '_joint_limit_ratios', always_over)
     a = tip_at_home(ctl.machine)
     with pytest.raises(GoalRejected) as err:
         ctl.submit((a[0] + 0.01, a[1], a[2]), 0.1, 0.0)

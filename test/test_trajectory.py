@@ -28,6 +28,7 @@ from prs3_ros.datatypes import MotionLimits
 from prs3_ros.trajectory import (
     calculate,
     check_plannable,
+    phase_starts,
     PlanError,
     position_extrema,
     SliderState,
@@ -375,6 +376,27 @@ def test_position_extrema_hold_every_point_of_the_plan_and_are_reached(interface
             assert 0.0 <= ext.t_lowest <= traj.duration and 0.0 <= ext.t_highest <= traj.duration
             assert traj.at_time(ext.t_lowest)[0][i] == pytest.approx(ext.lowest, abs=1e-12)
             assert traj.at_time(ext.t_highest)[0][i] == pytest.approx(ext.highest, abs=1e-12)
+
+
+@pytest.mark.parametrize('interface', ['position', 'velocity'])
+@pytest.mark.parametrize('sync', [Synchronization.Time, Synchronization.Phase, Synchronization.No])
+def test_phase_starts_leave_every_joints_jerk_constant_between_them(interface, sync):
+    """No phase boundary is missed: between two starts each joint's acceleration is linear."""
+    rng = random.Random(23)
+    for _ in range(60):
+        traj = random_plan(rng, interface, sync)
+        starts = phase_starts(traj)
+        assert starts[0] == 0.0 and starts == sorted(starts) and starts[-1] < traj.duration
+        ends = starts[1:] + [traj.duration]
+        for t0, t1 in zip(starts, ends):
+            if t1 - t0 < 1e-6:
+                continue
+            lo, hi = t0 + 1e-9 * (t1 - t0), t1 - 1e-9 * (t1 - t0)
+            a_lo, a_hi = traj.at_time(lo)[2], traj.at_time(hi)[2]
+            for f in (0.1, 0.37, 0.5, 0.81):
+                a = traj.at_time(lo + f * (hi - lo))[2]
+                for i in range(3):
+                    assert a[i] == pytest.approx(a_lo[i] + f * (a_hi[i] - a_lo[i]), abs=1e-9)
 
 
 def test_ruckigs_own_extrema_are_wrong_where_ours_are_exact():
