@@ -31,6 +31,8 @@ from dataclasses import dataclass
 import math
 from typing import Sequence, TYPE_CHECKING
 
+import numpy as np
+
 from .controller import bounds_violation, ControllerBase, near_limit_notes
 from .datatypes import MotionLimits, SliderState, StreamSettings
 from .kinematics import ConvergenceError, WorkspaceError
@@ -345,44 +347,55 @@ class FiveAxisController(ControllerBase):
         duration = trajectory.duration
         count = max(1, min(samples, int(math.ceil(duration / dt))))
         spacing = duration / count
-        vmax, amax = self.joint_limits.max_velocity, self.joint_limits.max_acceleration
-        jmax = self.joint_limits.max_jerk
-        inverse = self.machine.inverse
-
-        def joints(t: float, check: bool = False):
-            pos = trajectory.at_time(min(max(t, 0.0), duration))[0]
-            return inverse(pos[:3], pos[3], pos[4], check=check)
-
-        worst = worst_jerk = 0.0
         # the first cycle too: a plan from a moving state starts at its largest acceleration
         times = [min(dt, duration)] + [k * spacing for k in range(1, count + 1)]
-        dt3 = dt * dt * dt
-        for t in times:
-            q = joints(t, check=True)  # every sampled pose inside the limits
-            qa, qb = joints(t + dt), joints(t - dt)
-            # the jerk between t and t + dt, from the cycles either side (none before the
-            # plan's start: the joints there follow the motion the plan starts from)
-            qc = joints(t + 2.0 * dt) if jerk and t >= dt else None
-            for i in range(5):
-                v = (qa[i] - qb[i]) / (2.0 * dt)
-                a = (qa[i] - 2.0 * q[i] + qb[i]) / (dt * dt)
-                worst = max(worst, abs(v) / vmax[i], math.sqrt(abs(a) / amax[i]))
-                if qc is not None:
-                    j = (qc[i] - 3.0 * qa[i] + 3.0 * q[i] - qb[i]) / dt3
-                    worst_jerk = max(worst_jerk, (abs(j) / jmax[i]) ** (1.0 / 3.0))
+        n = len(times)
+        # each sample, a period after and before it and (for the jerk) two after, in blocks
+        shifts = (0.0, 1.0, -1.0, 2.0) if jerk else (0.0, 1.0, -1.0)
+        at = [t + k * dt for k in shifts for t in times]
+        phases = 0
         if jerk:
             # phases closer than the stencil's width are seen by one stencil
             starts = [0.0]
             for t in phase_starts(trajectory)[1:] + [duration]:
                 if t - starts[-1] >= 1.5 * dt or t == duration:
                     starts.append(t)
-            for t0, t1 in zip(starts, starts[1:]):
-                # four cycles centred on the phase (inside the plan)
-                m = max(0.5 * (t0 + t1), 1.5 * dt)
-                q0, q1, q2, q3 = (joints(m + k * dt) for k in (-1.5, -0.5, 0.5, 1.5))
-                for i in range(5):
-                    j = (q3[i] - 3.0 * q2[i] + 3.0 * q1[i] - q0[i]) / dt3
-                    worst_jerk = max(worst_jerk, (abs(j) / jmax[i]) ** (1.0 / 3.0))
+            # four cycles centred on each phase (inside the plan)
+            middles = [max(0.5 * (t0 + t1), 1.5 * dt) for t0, t1 in zip(starts, starts[1:])]
+            phases = len(middles)
+            at += [m + k * dt for k in (-1.5, -0.5, 0.5, 1.5) for m in middles]
+        pos = np.array([trajectory.at_time(min(max(t, 0.0), duration))[0] for t in at])
+        q, inside = self.machine.inverse_array(pos[:, :3], pos[:, 3], pos[:, 4])
+        beyond = np.flatnonzero(~inside[:n])
+        if len(beyond):  # every sampled pose inside the limits: the scalar inverse names the one
+            k = int(beyond[0])
+            self.machine.inverse(pos[k, :3], pos[k, 3], pos[k, 4])
+        lost = np.flatnonzero(~np.all(np.isfinite(q), axis=1))
+        if len(lost):
+            k = int(lost[0])
+            self.machine.inverse(pos[k, :3], pos[k, 3], pos[k, 4])
+            raise WorkspaceError(
+                f'the path leaves the workspace at t = {at[k]:.6g} s of the plan', limit='reach'
+            )
+        limits = self.joint_limits
+        vmax, amax = np.array(limits.max_velocity), np.array(limits.max_acceleration)
+        q0, qa, qb = q[:n], q[n:2 * n], q[2 * n:3 * n]
+        v = np.abs(qa - qb) / (2.0 * dt)
+        a = np.abs(qa - 2.0 * q0 + qb) / (dt * dt)
+        worst = max(float(np.max(v / vmax)), math.sqrt(float(np.max(a / amax))))
+        if not jerk:
+            return worst / LIMIT_CHECK_MARGIN, 0.0
+        jmax = np.array(limits.max_jerk)
+        dt3 = dt * dt * dt
+        # the jerk between t and t + dt, from the cycles either side (none before the plan's
+        # start: the joints there follow the motion the plan starts from)
+        late = np.array(times) >= dt
+        jerks = [np.abs(q[3 * n:4 * n][late] - 3.0 * qa[late] + 3.0 * q0[late] - qb[late]) / dt3]
+        if phases:
+            p0, p1, p2, p3 = (q[4 * n + k * phases:4 * n + (k + 1) * phases] for k in range(4))
+            jerks.append(np.abs(p3 - 3.0 * p2 + 3.0 * p1 - p0) / dt3)
+        jerks = np.concatenate(jerks)
+        worst_jerk = float(np.max(jerks / jmax)) ** (1.0 / 3.0) if len(jerks) else 0.0
         return worst / LIMIT_CHECK_MARGIN, worst_jerk / LIMIT_CHECK_MARGIN
 
     def _joints_at(self, pos, vel):

@@ -34,7 +34,9 @@ from dataclasses import dataclass
 import math
 from typing import NamedTuple, Sequence
 
-from .kinematics import ConvergenceError, Mechanism, rotate, WorkspaceError
+import numpy as np
+
+from .kinematics import ConvergenceError, Mechanism, rotate, rotation, Status, WorkspaceError
 
 __all__ = ['Machine', 'TipPose']
 
@@ -207,6 +209,51 @@ class Machine:
             float(psi), float(theta), pose[2], jacobian=False, check=False
         )
         return (pose[0], pose[1]) + d, pose
+
+    def inverse_array(self, tip, psi, theta) -> tuple[np.ndarray, np.ndarray]:
+        """
+        Return :meth:`inverse` for many tip goals at once, and which of them are inside the limits.
+
+        ``tip`` ``(N, 3)``, ``psi`` and ``theta`` ``(N,)``: the joints ``(N, 5)`` (NaN where a leg
+        cannot reach) and a boolean ``(N,)``, True where :meth:`inverse` would not raise (the
+        head's limits and the X/Y travel). The same values as :meth:`inverse` to rounding, for a
+        fraction of its cost per goal (a tool-space plan's limit check takes some 250 at once).
+        Raises ``ConvergenceError`` where the head height does not settle (as :meth:`inverse`).
+        """
+        tip = np.asarray(tip, float).reshape(-1, 3)
+        psi = np.asarray(psi, float).reshape(-1)
+        theta = np.asarray(theta, float).reshape(-1)
+        ox, oy, oz = self.base_offset
+        offset = np.asarray(self.tool_offset)
+        pz = tip[:, 2]
+        z = pz - oz - offset[2]
+        closed = self.head.closed_form != 'none'  # vertical leg planes: one pass is exact
+        with np.errstate(invalid='ignore'):
+            for _ in range(50):
+                x, y, phi = (
+                    np.broadcast_to(v, psi.shape) for v in self.head.parasitic(psi, theta, z)
+                )
+                lever = rotation(psi, theta, phi) @ offset
+                z_new = pz - oz - lever[:, 2]
+                change = np.abs(z_new - z)
+                if closed or not np.any(change > 1e-15):
+                    break
+                z = z_new
+            else:
+                worst = float(np.nanmax(change))
+                raise ConvergenceError(
+                    'tip goal: head height did not settle',
+                    reason='max_iterations',
+                    iterations=50,
+                    residual=worst,
+                )
+        X = tip[:, 0] - ox - x - lever[:, 0]
+        Y = tip[:, 1] - oy - y - lever[:, 1]
+        batch = self.head.inverse_batch(psi, theta, z_new)
+        joints = np.column_stack([X, Y, batch.d])
+        (xlo, xhi), (ylo, yhi) = self.x_travel, self.y_travel
+        inside = (batch.status == Status.OK) & (X >= xlo) & (X <= xhi) & (Y >= ylo) & (Y <= yhi)
+        return joints, inside & np.all(np.isfinite(joints), axis=1)
 
     def uncompensated(
         self, tip: Sequence[float], psi: float, theta: float

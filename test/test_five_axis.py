@@ -335,3 +335,57 @@ def test_a_tool_plan_keeps_every_joints_jerk_where_tilt_and_tip_jerks_add_up():
     check_joint_limits(outs)
     jerk = np.abs(np.diff([o.state.acceleration for o in outs], axis=0) / DT)
     assert jerk.max(axis=0)[2:].max() > 0.8 * 20.0  # a slider near its jerk limit: not crawling
+
+
+def scalar_limit_ratios(ctl, trajectory, samples=40):
+    """Return a tool plan's joint-limit ratios by their definition, one scalar inverse each."""
+    from prs3_ros.trajectory import phase_starts
+
+    dt, duration, lim = ctl.tool.cycle_time_s, trajectory.duration, ctl.joint_limits
+
+    def joints(t):
+        pos = trajectory.at_time(min(max(t, 0.0), duration))[0]
+        return np.array(ctl.machine.inverse(pos[:3], pos[3], pos[4], check=False))
+
+    count = max(1, min(samples, math.ceil(duration / dt)))
+    times = [min(dt, duration)] + [k * duration / count for k in range(1, count + 1)]
+    motion, jerk = 0.0, 0.0
+    for t in times:
+        q, qa, qb, qc = joints(t), joints(t + dt), joints(t - dt), joints(t + 2 * dt)
+        motion = max(
+            motion,
+            np.max(np.abs(qa - qb) / (2 * dt) / lim.max_velocity),
+            np.sqrt(np.max(np.abs(qa - 2 * q + qb) / dt**2 / lim.max_acceleration)),
+        )
+        if t >= dt:
+            jerk = max(jerk, np.max(np.abs(qc - 3 * qa + 3 * q - qb) / dt**3 / lim.max_jerk))
+    starts = [0.0]
+    for t in phase_starts(trajectory)[1:] + [duration]:
+        if t - starts[-1] >= 1.5 * dt or t == duration:
+            starts.append(t)
+    for t0, t1 in zip(starts, starts[1:]):
+        m = max(0.5 * (t0 + t1), 1.5 * dt)
+        q0, q1, q2, q3 = (joints(m + k * dt) for k in (-1.5, -0.5, 0.5, 1.5))
+        jerk = max(jerk, np.max(np.abs(q3 - 3 * q2 + 3 * q1 - q0) / dt**3 / lim.max_jerk))
+    return motion / 0.98, jerk ** (1 / 3) / 0.98
+
+
+def test_the_batched_joint_limit_check_is_its_scalar_definition():
+    m = machine()
+    rng = np.random.default_rng(8)
+    a = tip_at_home(m)
+    for _ in range(12):
+        ctl = FiveAxisController(m, JOINT, TOOL, cycle_time_s=DT, interpolation='tool')
+        ctl.submit(a, 0.0, 0.0)
+        run(ctl, 5)
+        tip = tuple(np.array(a) + rng.uniform(-1.0, 1.0, 3) * (0.02, 0.02, 0.005))
+        ctl.submit(tip, *rng.uniform(-0.3, 0.3, 2))
+        run(ctl, int(rng.integers(0, 60)))  # from rest or moving
+        target = tuple(np.array(a) + rng.uniform(-1.0, 1.0, 3) * (0.02, 0.02, 0.005))
+        trajectory = ctl.tool.preview(target + tuple(rng.uniform(-0.3, 0.3, 2)))
+        got = ctl._joint_limit_ratios(trajectory)
+        assert got == pytest.approx(scalar_limit_ratios(ctl, trajectory), rel=1e-9, abs=1e-12)
+        assert ctl._joint_limit_ratios(trajectory, jerk=False) == (
+            pytest.approx(got[0], rel=1e-12),
+            0.0,
+        )

@@ -232,3 +232,44 @@ def test_a_head_height_that_does_not_settle_is_a_convergence_error(monkeypatch):
     e = err.value
     assert str(e).startswith('tip goal: head height did not settle')
     assert e.reason == 'max_iterations' and e.iterations == 50 and 0.0 < e.residual < 1.0
+
+
+@pytest.mark.parametrize('name', list(MACHINES))
+def test_the_array_inverse_is_the_scalar_one_and_says_which_goals_it_would_refuse(name):
+    mach = MACHINES[name]
+    head = mach.head
+    rng = np.random.default_rng(5)
+    home = mach.tip_of(0.0, 0.0, 0.0, 0.0, head.home_z, 0.0, 0.0, 0.0)
+    n = 300
+    # some beyond the tilt range, the X travel, the stroke (a tip far up or down)
+    tip = np.array(home) + rng.uniform(-1.0, 1.0, (n, 3)) * (0.4, 0.1, 0.12)
+    psi, theta = rng.uniform(-0.7, 0.7, n), rng.uniform(-0.7, 0.7, n)
+    joints, inside = mach.inverse_array(tip, psi, theta)
+    assert joints.shape == (n, 5) and inside.dtype == bool
+    assert 0 < inside.sum() < n  # both kinds drawn
+    for k in range(n):
+        try:
+            expected = mach.inverse(tip[k], psi[k], theta[k])
+        except WorkspaceError:
+            assert not inside[k], k
+            continue
+        assert inside[k], k
+        np.testing.assert_allclose(joints[k], expected, rtol=0.0, atol=1e-14)
+
+
+def test_the_array_inverse_marks_a_goal_beyond_the_stroke_and_raises_where_z_does_not_settle(
+    monkeypatch,
+):
+    from prs3_ros.kinematics import ConvergenceError, Mechanism
+
+    mach = MACHINES['pm1']
+    home = mach.tip_of(0.0, 0.0, 0.0, 0.0, mach.head.home_z, 0.0, 0.0, 0.0)
+    far = (home[0], home[1], home[2] - 5.0)  # the sliders 4.85 m below their stroke
+    joints, inside = mach.inverse_array([home, far], [0.0, 0.0], [0.0, 0.0])
+    assert inside.tolist() == [True, False]
+    np.testing.assert_allclose(joints[1], mach.inverse(far, 0.0, 0.0, check=False), atol=1e-14)
+    skewed = Machine(MACHINES['skewed'].head, tool_offset=(0.05, 0.0, -0.1))
+    monkeypatch.setattr(Mechanism, 'parasitic', lambda self, psi, theta, z: (0.0, 0.0, 1e4 * z))
+    with pytest.raises(ConvergenceError) as err:
+        skewed.inverse_array([(0.0, 0.0, -0.3)], [0.3], [0.2])
+    assert err.value.reason == 'max_iterations' and err.value.iterations == 50
