@@ -135,8 +135,10 @@ def parse_line(
     Parse one halsampler line into a :class:`HalSample`.
 
     Raises :class:`LinuxCncLineError` (``line 1234: 4 values, expected 6``) for a blank, short,
-    long or non-numeric line, a negative or fractional index, a non-finite value, and for
-    halsampler's ``overrun`` marker (its ``message`` says so; :class:`LineParser` counts it).
+    long or non-numeric line, a fractional index or one beyond 32 bits, a non-finite value, a
+    character halsampler does not print (non-ASCII, ``_``), and for halsampler's ``overrun``
+    marker (its ``message`` says so; :class:`LineParser` counts it). The index is halsampler's
+    unsigned 32-bit counter, which it prints signed: read modulo ``2**32``.
     """
     fmt = fmt if fmt is not None else SampleFormat()
     fields = text.split()
@@ -151,14 +153,22 @@ def parse_line(
         raise LinuxCncLineError(
             f'{got} values, expected {fmt.values}', line_number=line_number, text=text
         )
+    if not text.isascii() or '_' in text:
+        # float() and int() read other digits and '1_000' too: halsampler prints none of them
+        raise LinuxCncLineError(
+            'characters halsampler does not print', line_number=line_number, text=text
+        )
     index = None
     if fmt.indexed:
         head = fields[0]
-        if not head.isdigit():
+        digits = head[1:] if head.startswith('-') else head
+        if not digits.isdigit() or len(digits) > 10 or not -(2**31) <= int(head) < 2**32:
             raise LinuxCncLineError(
-                f'index {head!r} is not a non-negative integer', line_number=line_number, text=text
+                f'index {head!r} is not a 32-bit integer', line_number=line_number, text=text
             )
-        index = int(head)
+        # halsampler prints its unsigned sample counter with %d: past 2**31 samples (24.9 days
+        # at 1 kHz) it reads negative; as the counter it is, modulo 2**32
+        index = int(head) % 2**32
         fields = fields[1:]
     try:
         values = tuple(float(v) for v in fields)
@@ -296,6 +306,9 @@ class AxisMapping:
             raise ValueError(f'AxisMapping.columns lacks {missing} for mode {self.mode!r}')
         if any(not isinstance(c, int) or c < 0 for c in columns.values()):
             raise ValueError(f'AxisMapping.columns must be non-negative integers: {columns}')
+        unknown = sorted(set(dict(self.signs)) - set('xyzab'))
+        if unknown:
+            raise ValueError(f'AxisMapping.signs: unknown axes {unknown} (keys x y z a b)')
         signs = {**dict.fromkeys('xyzab', 1.0), **dict(self.signs)}
         if any(s not in (1.0, -1.0) for s in signs.values()):
             raise ValueError(f'AxisMapping.signs must be +1 or -1: {signs}')
@@ -383,6 +396,11 @@ def eoffset_counts(offset_m: float, *, count_m: float, linear_unit_m: float = MM
 
 
 # ---------------------------------------------------------------------- the stream
+#: An index at most this far behind the last one is a line repeated or out of order (dropped);
+#: further back, or back to 0, LinuxCNC restarted (a new sampler counts from 0).
+RESTART_BACKSTEP = 1000
+
+
 @dataclass(frozen=True)
 class SampleStreamSettings:
     """
@@ -414,6 +432,16 @@ class SampleStreamSettings:
             raise ValueError(
                 'SampleStreamSettings: backlog_window_s must be > 0 and backlog_ratio in (0, 1]'
             )
+        fmt, mapping = self.line_format, self.mapping
+        used = ('z', 'a', 'b') if mapping.mode == 'head' else ('x', 'y', 'z', 'a', 'b')
+        for axis in used:
+            column = mapping._column[axis]
+            if column >= fmt.values or column == fmt.overruns_column:
+                raise ValueError(
+                    f'SampleStreamSettings: axis {axis} in column {column}, which the line '
+                    f'format ({fmt.values} values, overruns in {fmt.overruns_column}) has no '
+                    'setpoint in'
+                )
 
 
 class StreamSample(NamedTuple):
@@ -458,6 +486,7 @@ class StreamStats(NamedTuple):
     reanchors: int
     latency_s: float
     last_warning: str | None
+    out_of_order: int = 0
 
 
 class SampleStream:
@@ -467,8 +496,10 @@ class SampleStream:
     ``feed(line, arrival_s)`` returns a :class:`StreamSample`, or ``None`` for a line that is not
     a sample (counted). Lost samples: an index that skips (``lost_index_gaps``) and a rise of the
     overrun column (``lost_overruns``); both advance :attr:`StreamSample.cycle`, so stamps stay
-    on the servo clock across a loss. An index that goes back is a restart of LinuxCNC: the
-    clock re-anchors and ``restarts`` counts it. Warnings are queued for :meth:`pop_warnings`.
+    on the servo clock across a loss. An index that goes back further than
+    :data:`RESTART_BACKSTEP` is a restart of LinuxCNC: the clock re-anchors and ``restarts``
+    counts it; one that goes back less (a line repeated) is dropped and counted in
+    ``out_of_order``. Warnings are queued for :meth:`pop_warnings`.
     """
 
     def __init__(self, settings: SampleStreamSettings | None = None) -> None:
@@ -483,11 +514,15 @@ class SampleStream:
         self.lost_index_gaps = 0
         self.lost_overruns = 0
         self.restarts = 0
+        self.out_of_order = 0
         self._last_index: int | None = None
+        self._index_base = 0  # 2**32 per wrap of halsampler's counter
         self._last_overruns: int | None = None
         self._unindexed = -1
         self._latency_s = 0.0
+        self._run_backlog = 0  # this run's backlog lines (since the start or a restart)
         self._warnings: list[str] = []
+        self._last_warning: str | None = None
 
     def pop_warnings(self) -> list[str]:
         """Return and clear the queued warnings (lost samples, re-anchoring, restarts)."""
@@ -496,21 +531,36 @@ class SampleStream:
 
     def _warn(self, message: str) -> str:
         self._warnings.append(message)
+        self._last_warning = message
         return message
 
-    def _cycle(self, sample: HalSample) -> tuple[int, list[str]]:
-        """Return the servo cycle of a sample; count losses and restarts."""
+    def _cycle(self, sample: HalSample) -> tuple[int, list[str]] | None:
+        """Return the servo cycle of a sample; count losses and restarts (None: out of order)."""
         events = []
         index = sample.index
         if index is None:  # no -t: count the lines
             self._unindexed += 1
             index = self._unindexed
+        else:
+            index += self._index_base
         last = self._last_index
+        if last is not None and index <= last and last - index > 2**31:
+            # halsampler's 32-bit counter wrapped (after 49.7 days at 1 kHz): it goes on
+            self._index_base += 2**32
+            index += 2**32
+        if last is not None and last - RESTART_BACKSTEP < index <= last and sample.index != 0:
+            # a line repeated or a little out of order, not a restart (a new sampler starts its
+            # count at 0): dropped, counted
+            self.out_of_order += 1
+            return None
         if last is not None and index <= last:
             # a new LinuxCNC (or sampler): a new servo clock, a new FIFO and its backlog
             self.restarts += 1
             self._last_overruns = None
+            self._index_base = 0
+            index = sample.index if sample.index is not None else index
             self.backlog_drained = False
+            self._run_backlog = 0
             self._backlog.reset()
             events.append(
                 self._warn(f'sample index went back from {last} to {index}: LinuxCNC restarted?')
@@ -538,22 +588,37 @@ class SampleStream:
     def _lost_base(self) -> int:
         return self._last_overruns if self._last_overruns is not None else 0
 
-    def feed(self, line: str, arrival_s: float) -> StreamSample | None:
-        """Read one line that arrived at ``arrival_s`` (seconds on the caller's clock)."""
+    def feed(
+        self, line: str, arrival_s: float, *, more_waiting: bool = False
+    ) -> StreamSample | None:
+        """
+        Read one line that arrived at ``arrival_s`` (seconds on the caller's clock).
+
+        ``more_waiting``: the read that brought the line filled the reader's buffer, so more
+        lines were waiting behind it: a backlog, whatever the arrival times look like (a reader
+        slower than the backlog's delivery spaces its reads by its own work, and two reads a
+        few tens of milliseconds apart had looked paced).
+        """
         sample = self.parser.feed(line)
         if sample is None:
             return None
-        cycle, events = self._cycle(sample)
+        known = self._cycle(sample)
+        if known is None:
+            return None
+        cycle, events = known
         source_s = cycle * self.settings.period_s
         backlog = False
         if not self.backlog_drained:
-            if self._backlog.update(source_s, arrival_s):
+            if more_waiting:
+                self._backlog.reset()
+            if not more_waiting and self._backlog.update(source_s, arrival_s):
                 self.backlog_drained = True
                 events.append(
-                    f'backlog drained after {self.backlog_lines} samples (cycle {cycle})'
+                    f'backlog drained after {self._run_backlog} samples (cycle {cycle})'
                 )
             else:
                 self.backlog_lines += 1
+                self._run_backlog += 1
                 backlog = True
         if self.backlog_drained:
             update = self.clock.update(source_s, arrival_s)
@@ -597,5 +662,8 @@ class SampleStream:
             drift_ppm=self.clock.drift * 1e6,
             reanchors=self.clock.reanchors,
             latency_s=self._latency_s,
-            last_warning=self._warnings[-1] if self._warnings else self.clock.last_warning,
+            last_warning=(
+                self._last_warning if self._last_warning is not None else self.clock.last_warning
+            ),
+            out_of_order=self.out_of_order,
         )

@@ -63,6 +63,7 @@ import configparser
 import dataclasses
 import fcntl
 import json
+import math
 import os
 from pathlib import Path
 import shutil
@@ -103,6 +104,9 @@ MACHINE_FILES = ('prs3_head.ini', 'prs3_sampler.hal', 'prs3_head.tbl', 'run_prog
 FEEDER = 'eoffset_feeder.py'
 READER = 'sampler_reader.py'
 """The sampler FIFO reader polled every millisecond (halsampler waits 10 ms when it is empty)."""
+#: Bytes one read of the samples takes at most (a pipe's default capacity): a read that fills
+#: them had more waiting behind it.
+READ_BYTES = 1 << 16
 READERS = ('auto', 'hal', 'halsampler')
 READER_TEXT = {'hal': f'{READER} every 1 ms', 'halsampler': 'halsampler -t (10 ms bursts)'}
 DEFAULT_TOOL_LENGTH_M = 0.12
@@ -143,16 +147,32 @@ def default_machine_dir() -> Path | None:
 
 
 def read_ini(path: Path) -> configparser.ConfigParser:
-    """Read a LinuxCNC INI (repeated keys such as HALFILE: the last one wins)."""
+    """
+    Read a LinuxCNC INI (repeated keys such as HALFILE: the last one wins).
+
+    Raises :class:`ConfigError` (parameter ``--ini``) for a file that is no INI.
+    """
     ini = configparser.ConfigParser(strict=False, interpolation=None, inline_comment_prefixes=None)
     ini.optionxform = str  # keys as written
-    ini.read(path)
+    try:
+        ini.read(path)
+    except (configparser.Error, UnicodeDecodeError) as exc:
+        raise ConfigError(f'{path}: not a LinuxCNC INI: {exc}', parameter='--ini') from None
     return ini
 
 
 def ini_units(ini: configparser.ConfigParser) -> tuple[float, float, float]:
     """Return ``(servo period s, linear unit m, angular unit rad)`` of a LinuxCNC INI."""
-    period_ns = float(ini.get('EMCMOT', 'SERVO_PERIOD', fallback='1000000'))
+    text = ini.get('EMCMOT', 'SERVO_PERIOD', fallback='1000000')
+    try:
+        period_ns = float(text)
+    except ValueError:
+        period_ns = math.nan
+    if not (math.isfinite(period_ns) and period_ns > 0.0):
+        raise ConfigError(
+            f'[EMCMOT]SERVO_PERIOD {text!r} is not a positive number of nanoseconds',
+            parameter='--ini',
+        )
     linear = ini.get('TRAJ', 'LINEAR_UNITS', fallback='mm').strip().lower()
     angular = ini.get('TRAJ', 'ANGULAR_UNITS', fallback='degree').strip().lower()
     units = {'mm': MM_M, 'metric': MM_M, 'inch': INCH_M, 'in': INCH_M, 'imperial': INCH_M}
@@ -1033,17 +1053,23 @@ class LinuxCncBridge(Node):
         last_ns = -1  # the last published stamp
         while not self.stop_event.is_set():
             try:
-                chunk = os.read(fd, 1 << 16)
+                chunk = os.read(fd, READ_BYTES)
             except InterruptedError:
                 continue
             now_s = self._now_s()
             started = time.thread_time()
-            if not chunk:
-                break
-            pending += chunk
-            *lines, pending = pending.split(b'\n')
+            if not chunk:  # the end: a last line without its newline still counts
+                if not pending.strip():
+                    break
+                lines, pending = [pending], b''
+            else:
+                pending += chunk
+                *lines, pending = pending.split(b'\n')
+            # a read that filled the buffer left more behind it: a backlog being read, however
+            # far apart the reads (the reader's own work spaces them)
+            more = len(chunk) >= READ_BYTES
             for raw in lines:
-                sample = stream.feed(raw.decode(errors='replace'), now_s)
+                sample = stream.feed(raw.decode(errors='replace'), now_s, more_waiting=more)
                 if sample is None:
                     continue
                 if sample.event is not None:
@@ -1101,6 +1127,8 @@ class LinuxCncBridge(Node):
                 if self.first_sample_at is None:
                     self.first_sample_at = time.monotonic()
             self._cost_s += time.thread_time() - started
+            if not chunk:
+                break
 
     # ------------------------------------------------------------------ the end
     def _counts(self) -> dict:
@@ -1225,6 +1253,8 @@ class LinuxCncBridge(Node):
             level, message = WARN, f'{state}: sample clock not anchored yet'
         elif self.late_dropped:
             level, message = WARN, f'{state}: {self.late_dropped} late samples not published'
+        elif st.garbled:
+            level, message = WARN, f'{state}: {st.garbled} lines not read as samples'
         values = {
             'program state': state,
             'sample rate (Hz)': f'{self._sample_rate:.1f}',
@@ -1234,6 +1264,7 @@ class LinuxCncBridge(Node):
             'lost (index gaps)': str(st.lost_index_gaps),
             'lost (FIFO full)': str(st.lost_overruns),
             'garbled lines': str(st.garbled),
+            'out of order, dropped': str(st.out_of_order),
             'backlog drained': str(st.backlog_drained).lower(),
             'backlog not published': str(self.backlog_dropped),
             'before anchoring, not published': str(self.unanchored_dropped),

@@ -247,7 +247,13 @@ def test_garbled_and_partial_lines_are_counted_never_raised():
         ('12 0.0 0.0 0.0 0.0 0.0 0 7', 'line 3: 7 values, expected 6'),
         ('12 0.0 0.0 x 0.0 0.0 0', 'line 3: non-numeric'),
         ('12 0.0 0.0 nan 0.0 0.0 0', 'line 3: non-finite'),
-        ('-1 0.0 0.0 0.0 0.0 0.0 0', 'line 3: index'),
+        ('1.5 0.0 0.0 0.0 0.0 0.0 0', 'line 3: index'),
+        ('4294967296 0.0 0.0 0.0 0.0 0.0 0', 'line 3: index'),
+        ('-2147483649 0.0 0.0 0.0 0.0 0.0 0', 'line 3: index'),
+        ('1' * 400 + ' 0.0 0.0 0.0 0.0 0.0 0', 'line 3: index'),
+        ('\u00b2 0.0 0.0 0.0 0.0 0.0 0', 'line 3: characters'),
+        ('\u0661\u0662 0.0 0.0 0.0 0.0 0.0 0', 'line 3: characters'),
+        ('12 1_000.5 0.0 0.0 0.0 0.0 0', 'line 3: characters'),
         ('12 0.0 0.0 0.0 0.0 0.0 0.5', 'line 3: overrun count'),
         ('   ', 'line 3: empty'),
         ('overrun', 'line 3: halsampler overrun marker'),
@@ -432,3 +438,90 @@ def test_linuxcnc_runs_a_program_and_every_sample_arrives(tmp_path):
     stream, samples = feed_all(lines, arrivals)
     assert stream.backlog_lines > 300  # half a second of FIFO, delivered in a burst
     assert stream.stats.anchored and stream.stats.lost_overruns == 0
+
+
+# ---------------------------------------------------------------- adversarial streams
+def line(index, overruns=0):
+    """Return a halsampler line of sample ``index``, every axis at 0."""
+    return f'{index} 0.000000 0.000000 0.000000 0.000000 0.000000 {overruns} '
+
+
+def test_a_backlog_read_in_full_buffers_by_a_slow_reader_is_never_anchored():
+    """
+    Reads of a full buffer 60 ms apart (the reader's own work) carry a backlog, not a stream.
+
+    Judged by arrival times alone, two such reads had looked paced: 18000 of 20000 backlog
+    samples were anchored, published as current setpoints with 805 re-anchorings.
+    """
+    stream = SampleStream()
+    out = [
+        stream.feed(line(i), 100.0 + (i // 1000) * 0.060, more_waiting=True) for i in range(20000)
+    ]
+    assert not stream.backlog_drained and not any(s.anchored for s in out)
+    assert all(s.backlog for s in out) and stream.clock.reanchors == 0
+    # then the reads come back short: the stream is paced, drained after the window
+    t0 = 100.0 + 20 * 0.060
+    paced = [stream.feed(line(i), t0 + (i - 20000) * 1e-3) for i in range(20000, 21000)]
+    assert stream.backlog_drained and paced[-1].anchored
+    assert sum(s.backlog for s in paced) < 150
+
+
+def test_a_repeated_line_is_dropped_not_a_restart_and_a_restart_from_zero_still_is():
+    stream = SampleStream()
+    for i in range(2000):
+        stream.feed(line(i), 100 + i * 1e-3)
+    assert stream.feed(line(1999), 101.9995) is None  # a repeat
+    assert stream.feed(line(1500), 101.9996) is None  # a little back
+    assert stream.restarts == 0 and stream.stats.anchored and stream.stats.out_of_order == 2
+    assert stream.feed(line(2000), 102.0).anchored  # goes on
+    # a short run that restarts: back to 0 is a restart however near
+    short = SampleStream()
+    for i in range(300):
+        short.feed(line(i), i * 1e-3)
+    assert short.feed(line(0), 1.0) is not None and short.restarts == 1
+
+
+def test_the_index_past_2_31_and_its_wrap_at_2_32_go_on_as_the_counter_does():
+    stream = SampleStream()
+    start = 2**31 - 500
+    cycles = []
+    for k in range(2000):
+        counter = (start + k) % 2**32
+        printed = counter - 2**32 if counter >= 2**31 else counter  # halsampler's %d
+        cycles.append(stream.feed(line(printed), k * 1e-3).cycle)
+    assert cycles == list(range(start, start + 2000)) and stream.restarts == 0
+    wrap = SampleStream()
+    start = 2**32 - 500
+    cycles = [wrap.feed(line((start + k) % 2**32 - 2**32 * ((start + k) % 2**32 >= 2**31)),
+                        k * 1e-3).cycle for k in range(2000)]
+    assert cycles == list(range(start, start + 2000)) and wrap.restarts == 0
+    assert wrap.stats.lost_index_gaps == 0
+
+
+def test_the_last_warning_outlives_the_queue_the_bridge_empties():
+    stream = SampleStream()
+    for i in list(range(100)) + list(range(110, 200)):
+        stream.feed(line(i), i * 1e-3)
+        stream.pop_warnings()  # as the bridge does after every sample
+    assert stream.stats.lost_index_gaps == 10
+    assert '10 samples lost' in stream.stats.last_warning
+
+
+def test_the_backlog_message_counts_this_runs_backlog():
+    stream = SampleStream()
+    drained = []
+    for t0 in (0.0, 10.0):
+        for i in range(3000):
+            sample = stream.feed(line(i), t0 + (0.5 if i < 500 else i * 1e-3))
+            if sample.event and 'backlog drained' in sample.event:
+                drained.append(int(sample.event.split('after ')[1].split()[0]))
+    assert len(drained) == 2 and drained[0] == drained[1] and 500 <= drained[0] < 650
+
+
+def test_a_mapping_that_cannot_work_is_refused_when_made():
+    with pytest.raises(ValueError, match='unknown axes'):
+        AxisMapping(signs={'A': -1.0})  # upper case: had been ignored, A kept +1
+    with pytest.raises(ValueError, match='axis b in column 4'):
+        SampleStreamSettings(line_format=SampleFormat(values=4, overruns_column=None))
+    with pytest.raises(ValueError, match='axis b in column 4'):
+        SampleStreamSettings(line_format=SampleFormat(values=5, overruns_column=4))
