@@ -337,6 +337,8 @@ class CncRun:
     :param machine_dir: the sim machine's folder (``prs3_head.ini`` and its files).
     :param program: the G-code program (any readable path), None to attach to a running one.
     :param compensate: start the external-offset feeder, sample the applied offsets too.
+    :param linear_unit_m: the machine's linear unit (``[TRAJ]LINEAR_UNITS``), m: the feeder
+        scales its counts by it (inches on an inch machine).
     """
 
     def __init__(
@@ -347,6 +349,7 @@ class CncRun:
         compensate: bool,
         realtime_priority: int = 0,
         reader: str = 'auto',
+        linear_unit_m: float = MM_M,
     ) -> None:
         if reader not in READERS:
             raise ValueError(f'reader {reader!r}: one of {", ".join(READERS)}')
@@ -355,6 +358,7 @@ class CncRun:
         self.machine_dir = machine_dir
         self.program = program
         self.compensate = compensate
+        self.linear_unit_m = float(linear_unit_m)  # the machine's, for the offset feeder's scale
         self.state = 'not started'
         self.output: collections.deque[str] = collections.deque(maxlen=200)
         self.rundir: Path | None = None
@@ -560,6 +564,8 @@ class CncRun:
                     *env_prefix,
                     '/usr/bin/python3',
                     str(self.rundir / FEEDER),
+                    # an inch machine's offsets are in inches: the counts' scale follows
+                    f'--linear-unit-m={self.linear_unit_m!r}',
                 ],
                 stdin=subprocess.PIPE,
                 stdout=subprocess.DEVNULL,
@@ -884,6 +890,7 @@ class LinuxCncBridge(Node):
             compensate=args.compensate,
             realtime_priority=args.realtime_priority if args.realtime_scheduled else 0,
             reader=args.reader,
+            linear_unit_m=linear_m,
         )
         self.stop_event = threading.Event()
         self.done = False

@@ -151,3 +151,26 @@ def test_a_usable_ini_gives_its_period_and_units(tmp_path):
     path.write_text('[EMCMOT]\nSERVO_PERIOD = 500000\n[TRAJ]\nLINEAR_UNITS = inch\n')
     period, linear, angular = lb.ini_units(lb.read_ini(path))
     assert (period, linear) == (5e-4, 0.0254) and angular == pytest.approx(0.017453292519943295)
+
+
+@pytest.mark.parametrize('unit', [lb.MM_M, 0.0254])
+def test_the_offset_feeder_is_told_the_machines_linear_unit(monkeypatch, tmp_path, unit):
+    """An inch machine's external offsets are inches: with mm assumed they were 25.4 times."""
+    started = []
+
+    class Child:
+        stdout = stderr = stdin = None
+
+        def __init__(self, command, **kwargs):
+            started.append(command)
+
+    run = lb.CncRun(None, None, compensate=True, linear_unit_m=unit)
+    run.rundir = tmp_path
+    monkeypatch.setattr(run, '_user', lambda: None)
+    monkeypatch.setattr(run, '_env', lambda: [])
+    monkeypatch.setattr(run, '_reader_command', lambda prefix: ['true'])
+    monkeypatch.setattr(run, '_start_thread', lambda target: None)
+    monkeypatch.setattr(lb.subprocess, 'Popen', Child)
+    run.start(threading.Event())
+    feeder = [c for c in started if str(tmp_path / lb.FEEDER) in c]
+    assert len(feeder) == 1 and f'--linear-unit-m={unit!r}' in feeder[0]
