@@ -21,14 +21,21 @@ is there, oldest first, at most ``per_cycle`` of them: what a flood brings beyon
 from the oldest side (those goals are stale by the time the cycle could work them off: a goal
 planned to rest supersedes the ones before it, and a stream's fit looks at its newest setpoints),
 and counted; nothing is ever queued into a later cycle. Standard library only.
+
+:class:`GoalBudget` bounds what taking goals in costs the loop: a cycle whose goal handling took
+more than its share of a period (a tool-space plan, its joint limits checked, is some
+milliseconds) leaves the goals of the next cycles in the inbox until that time is paid back, so
+a flood of goals that each need a plan runs the loop at its rate, the goals thinned, instead of
+stretching every cycle.
 """
 
 from __future__ import annotations
 
 from collections import deque
+import math
 from typing import Any
 
-__all__ = ['GoalInbox']
+__all__ = ['GoalBudget', 'GoalInbox']
 
 
 class GoalInbox:
@@ -72,3 +79,52 @@ class GoalInbox:
         self.dropped += self.last_dropped
         self.taken += len(items)
         return items
+
+
+class GoalBudget:
+    """
+    Which cycles take goals in, so that goal handling uses at most ``share`` of the loop's time.
+
+    :param share: the fraction of the control periods goal handling may take, on average;
+        ``None``: no budget (every cycle takes goals in: cycles driven at times of their own,
+        not paced by the wall clock the cost is measured on).
+
+    After a take that cost ``c`` control periods, the next ``ceil(c / share) - 1`` cycles take
+    none (:meth:`ready` says so, counting them in :attr:`deferred`): a take within the share
+    costs nothing, a costlier one is paid back before the next. Goals wait in the inbox
+    meanwhile (the newest of a flood are taken then): a goal waits at most as long as the last
+    take cost, over the share.
+    """
+
+    __slots__ = ('share', 'deferred', 'paybacks', '_wait')
+
+    def __init__(self, share: float | None = 0.5) -> None:
+        if share is not None and not 0.0 < share <= 1.0:
+            raise ValueError(f'GoalBudget.share must be in (0, 1] or None, got {share!r}')
+        self.share = None if share is None else float(share)
+        self.deferred = 0  #: cycles that left their goals for a later one
+        self.paybacks = 0  #: takes that cost more than the share
+        self._wait = 0
+
+    def ready(self, pending: bool = True) -> bool:
+        """
+        Tell whether this cycle takes goals in; call it once every cycle.
+
+        ``pending``: goals are waiting (a cycle that says no to them counts as deferred).
+        """
+        if self._wait > 0:
+            self._wait -= 1
+            if pending:
+                self.deferred += 1
+            return False
+        return True
+
+    def spent(self, periods: float) -> int:
+        """Book a take that cost ``periods`` control periods; return the cycles it defers."""
+        if self.share is None or not periods > 0.0:
+            return 0
+        wait = max(0, math.ceil(periods / self.share) - 1)
+        if wait:
+            self.paybacks += 1
+        self._wait = wait
+        return wait

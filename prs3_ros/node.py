@@ -62,7 +62,7 @@ from . import conversions as conv
 from .config import build_settings, Settings
 from .controller import GoalRejected, MeasurementRejected, SpindleHeadController
 from .five_axis import FiveAxisController
-from .inbox import GoalInbox
+from .inbox import GoalBudget, GoalInbox
 from .kinematics import SINGULARITY_CONDITION_THRESHOLD
 from .markers import head_geometry
 from .parameters import coerce, ConfigError, PARAMETERS, unknown_message, unknown_parameters
@@ -89,6 +89,9 @@ TIMING_STATS = ('compute', 'goals', 'period', 'diagnostics', 'markers')
 BRAKE_TIMEOUT_S = 2.0
 #: Most goals one cycle takes (a 5 kHz flood brings 10 a cycle at 500 Hz); older ones are dropped.
 GOALS_PER_CYCLE = 16
+#: Share of the control periods that taking goals in may use on average (inbox.GoalBudget): a
+#: costlier cycle leaves the goals of the next ones waiting until it is paid back.
+GOAL_SHARE = 0.5
 #: Least time between two WARN/ERROR lines of one kind (refused goals, stamps, a flood) (s).
 LOG_THROTTLE_S = 1.0
 #: Parameters whose change waits until the head is at rest; every other applies at once.
@@ -135,6 +138,8 @@ class Prs3Node(Node):
         super().__init__(node_name, **kwargs)
         if now_ns is not None:
             self._now_ns = now_ns
+        # cycles paced by the wall clock that goal handling's cost is measured on (not a test's)
+        self._paced = now_ns is None
         self._built = False
         self._commanding = configure  # the managed node commands only while active
         self._validated: Settings | None = None
@@ -197,6 +202,7 @@ class Prs3Node(Node):
         self._cycle_s = 0.0  # node-clock seconds of the last cycle
         self._stamps = GoalStamps(tolerance_s=settings.stamp_tolerance_s)
         self._inbox = GoalInbox(per_cycle=GOALS_PER_CYCLE)
+        self._goal_budget = GoalBudget(GOAL_SHARE if self._paced else None)
         self._log_throttle = LogThrottle(LOG_THROTTLE_S)
         self._goal_cost = RingStats(2000)  # taking in one cycle's goals (s)
         self._last_brakes = 0
@@ -722,9 +728,20 @@ class Prs3Node(Node):
         now_ns = self._now_ns()  # one clock read: the controller's time, stamps, diagnostics
         self._cycle_s = now_s = (now_ns - self._t0_ns) * 1e-9
         ctl = self.controller
-        if len(self._inbox):
+        pending = len(self._inbox) > 0
+        if self._goal_budget.ready(pending) and pending:
             self._take_goals()
-            self._goal_cost.add(time.perf_counter() - started)
+            cost = time.perf_counter() - started
+            self._goal_cost.add(cost)
+            periods = cost * self._rate_hz
+            wait = self._goal_budget.spent(periods)
+            if wait:
+                self._log_throttled(
+                    'goal_budget',
+                    f'goal handling took {cost * 1e3:.2f} ms ({periods:.1f} control periods): '
+                    f'the next {wait} cycles leave goals waiting '
+                    f'({self._goal_budget.deferred} cycles so far)',
+                )
         if self.mode == RUNNING and self._commanding:
             out = ctl.step(now_s=now_s)
             if not ctl.check_output(out):
@@ -868,6 +885,7 @@ class Prs3Node(Node):
             'goals_taken': inbox.taken,
             'goals_dropped': inbox.dropped,
             'goals_superseded': self.controller.goals_superseded,
+            'goal_cycles_deferred': self._goal_budget.deferred,
         }
         stats = {
             'compute': self._compute,

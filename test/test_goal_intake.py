@@ -29,7 +29,7 @@ from prs3_ros.config import build_settings, load_parameters
 from prs3_ros.controller import GoalRejected, SpindleHeadController
 from prs3_ros.conversions import pose_goal_msg
 from prs3_ros.five_axis import FiveAxisController
-from prs3_ros.inbox import GoalInbox
+from prs3_ros.inbox import GoalBudget, GoalInbox
 import pytest
 from ros_probe import REPO
 
@@ -185,6 +185,70 @@ def test_after_a_ruckig_failure_the_head_brakes_and_nothing_older_is_planned():
     twin.reset(state.position, state.velocity, state.acceleration)
     stop = twin.stop_plan()
     assert ctl.trajectory.target == tuple(stop.at_time(stop.duration)[0]) != older
+
+
+# ---------------------------------------------------------------- the budget
+def test_a_take_within_the_share_defers_nothing_and_a_costlier_one_is_paid_back():
+    budget = GoalBudget(0.5)
+    assert budget.ready() and budget.spent(0.5) == 0 and budget.ready()
+    assert budget.spent(1.5) == 2  # 1.5 periods at half of each: two cycles more
+    assert [budget.ready() for _ in range(3)] == [False, False, True]
+    assert (budget.deferred, budget.paybacks) == (2, 1)
+    assert budget.spent(0.51) == 1 and not budget.ready(pending=False) and budget.ready()
+    assert budget.deferred == 2  # a cycle with nothing waiting defers nothing
+    assert budget.spent(0.0) == 0 and budget.spent(float('nan')) == 0
+
+
+def test_without_a_share_every_cycle_takes_goals_in():
+    budget = GoalBudget(None)
+    assert budget.spent(100.0) == 0 and budget.ready() and budget.deferred == 0
+    for share in (0.0, -0.5, 1.5, float('nan')):
+        with pytest.raises(ValueError):
+            GoalBudget(share)
+
+
+def test_goal_handling_over_its_share_leaves_the_next_cycles_goals_waiting(context, monkeypatch):
+    """
+    Each take costs 2.9 ms of a 2 ms period (a tool-space plan does): the next two take none.
+
+    The flood is thinned to the newest, the loop keeps its cycles, the last goal is reached. The
+    cost is the test's (perf_counter advanced in the take), so the figures are exact.
+    """
+    import time
+
+    from prs3_ros import node as node_module
+
+    node = make_node(context)
+    try:
+        node._goal_budget = GoalBudget(node_module.GOAL_SHARE)  # as a paced node has it
+        spent = [0.0]  # the test's time: only a take advances it
+        monkeypatch.setattr(time, 'perf_counter', lambda: spent[0])
+        take = node._take_goals
+
+        def costly():
+            take()
+            spent[0] += 2.9e-3  # 1.45 periods (off the boundary at 1.5: no rounding)
+
+        monkeypatch.setattr(node, '_take_goals', costly)
+        z = node.controller.mechanism.home_z
+        rng = random.Random(5)
+        goal = None
+        for k in range(30):
+            for _ in range(10):
+                goal = (rng.uniform(-0.2, 0.2), rng.uniform(-0.2, 0.2), z)
+                node._on_goal(pose_goal_msg(*goal, frame_id='prs3_base'))
+            cycles(node)
+        timing = node.timing(())
+        assert timing['goal_cycles_deferred'] == 20  # of 30 cycles, one in three took goals
+        # the first took the ten there, nine more the newest 16 of the 30 since
+        assert timing['goals_taken'] == 10 + 9 * 16 and timing['goals_received'] == 300
+        assert timing['goals_dropped'] == 300 - 154 - 20  # the last two cycles' goals wait
+        assert len(node._inbox) == 20
+        cycles(node)  # the payback is over: the newest goal is planned
+        assert node.controller.trajectory.target == node.controller.mechanism.inverse_tuple(*goal)
+        assert len(node._inbox) == 0
+    finally:
+        node.destroy_node()
 
 
 # ---------------------------------------------------------------- through the node
