@@ -345,6 +345,14 @@ def test_sample_covers_the_rest_of_the_plan_or_the_horizon():
 
 
 # ---------------------------------------------------------------- position extrema
+def every_plan_kind(test):
+    """Run ``test`` for position and velocity plans under each synchronisation."""
+    syncs = [Synchronization.Time, Synchronization.Phase, Synchronization.No]
+    return pytest.mark.parametrize('interface', ['position', 'velocity'])(
+        pytest.mark.parametrize('sync', syncs)(test)
+    )
+
+
 def random_plan(rng, interface, sync):
     """Return a 3-joint ruckig plan from a random moving state inside the stroke."""
     otg, inp = Ruckig(3), InputParameter(3)
@@ -361,8 +369,7 @@ def random_plan(rng, interface, sync):
     return calculate(otg, inp, 3)
 
 
-@pytest.mark.parametrize('interface', ['position', 'velocity'])
-@pytest.mark.parametrize('sync', [Synchronization.Time, Synchronization.Phase, Synchronization.No])
+@every_plan_kind
 def test_position_extrema_hold_every_point_of_the_plan_and_are_reached(interface, sync):
     """Every sampled position lies in the range, and each end of the range is a real point."""
     rng = random.Random(17)
@@ -378,8 +385,7 @@ def test_position_extrema_hold_every_point_of_the_plan_and_are_reached(interface
             assert traj.at_time(ext.t_highest)[0][i] == pytest.approx(ext.highest, abs=1e-12)
 
 
-@pytest.mark.parametrize('interface', ['position', 'velocity'])
-@pytest.mark.parametrize('sync', [Synchronization.Time, Synchronization.Phase, Synchronization.No])
+@every_plan_kind
 def test_phase_starts_leave_every_joints_jerk_constant_between_them(interface, sync):
     """No phase boundary is missed: between two starts each joint's acceleration is linear."""
     rng = random.Random(23)
