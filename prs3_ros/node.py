@@ -730,15 +730,19 @@ class Prs3Node(Node):
         ctl = self.controller
         pending = len(self._inbox) > 0
         if self._goal_budget.ready(pending) and pending:
+            cpu = time.thread_time()
             self._take_goals()
-            cost = time.perf_counter() - started
-            self._goal_cost.add(cost)
+            self._goal_cost.add(time.perf_counter() - started)
+            # the budget books the work itself (this thread's CPU time): a preemption or a wait
+            # for the GIL inside the take is not goal handling, and would defer goals for nothing
+            cost = time.thread_time() - cpu
             periods = cost * self._rate_hz
             wait = self._goal_budget.spent(periods)
             if wait:
                 self._log_throttled(
                     'goal_budget',
-                    f'goal handling took {cost * 1e3:.2f} ms ({periods:.1f} control periods): '
+                    f'goal handling took {cost * 1e3:.2f} ms of CPU ({periods:.1f} control '
+                    'periods): '
                     f'the next {wait} cycles leave goals waiting '
                     f'({self._goal_budget.deferred} cycles so far)',
                 )

@@ -69,8 +69,8 @@ BUGS = {
     ),
     'joint_limit_scaling_ignores_acceleration': (
         'prs3_ros/five_axis.py',
-        '                worst = max(worst, abs(v) / vmax[i], math.sqrt(abs(a) / amax[i]))',
-        '                worst = max(worst, abs(v) / vmax[i])',
+        '        worst = max(float(np.max(v / vmax)), math.sqrt(float(np.max(a / amax))))',
+        '        worst = float(np.max(v / vmax))',
         ['test/test_five_axis.py'],
     ),
     'stroke_check_1_mm_slack': (

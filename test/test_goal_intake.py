@@ -212,7 +212,7 @@ def test_goal_handling_over_its_share_leaves_the_next_cycles_goals_waiting(conte
     Each take costs 2.9 ms of a 2 ms period (a tool-space plan does): the next two take none.
 
     The flood is thinned to the newest, the loop keeps its cycles, the last goal is reached. The
-    cost is the test's (perf_counter advanced in the take), so the figures are exact.
+    cost is the test's (the thread's CPU time advanced in the take), so the figures are exact.
     """
     import time
 
@@ -221,8 +221,8 @@ def test_goal_handling_over_its_share_leaves_the_next_cycles_goals_waiting(conte
     node = make_node(context)
     try:
         node._goal_budget = GoalBudget(node_module.GOAL_SHARE)  # as a paced node has it
-        spent = [0.0]  # the test's time: only a take advances it
-        monkeypatch.setattr(time, 'perf_counter', lambda: spent[0])
+        spent = [0.0]  # the test's CPU time: only a take advances it
+        monkeypatch.setattr(time, 'thread_time', lambda: spent[0])
         take = node._take_goals
 
         def costly():
