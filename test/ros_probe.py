@@ -160,6 +160,47 @@ def assert_command_limits(joints, limits, bounds):
     return pos, vel
 
 
+class StallWatch:
+    """
+    Record the windows in which the machine stalled its processes.
+
+    A process of its own (so this one's callbacks and GIL do not count) sleeps 1 ms at a time; a
+    wake-up more than ``threshold_s`` late is a stall, kept as ``(start, end)`` in ns of the
+    system clock (ROS time: the stamps' clock). A loaded machine stalls processes now and then;
+    a VM whose host throttles it stalls them all at once, real-time ones too. ``prefix`` runs it
+    under another scheduling (``['chrt', '-f', '90']``: only stalls of the whole machine count).
+    """
+
+    CODE = (
+        'import sys, time\n'
+        'threshold = int(float(sys.argv[1]) * 1e9)\n'
+        'last = time.time_ns()\n'
+        'while True:\n'
+        '    time.sleep(0.001)\n'
+        '    now = time.time_ns()\n'
+        '    if now - last > threshold:\n'
+        '        print(last, now, flush=True)\n'
+        '    last = now\n'
+    )
+
+    def __init__(self, threshold_s: float = 0.02, prefix: tuple = ()) -> None:
+        self._proc = subprocess.Popen(
+            [*prefix, sys.executable, '-c', self.CODE, str(threshold_s)],
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        self.windows: list[tuple[int, int]] = []
+
+    def close(self) -> list[tuple[int, int]]:
+        """Stop watching; return the stalls seen."""
+        if self._proc.returncode is not None:
+            return list(self.windows)
+        self._proc.terminate()
+        out, _ = self._proc.communicate(timeout=10)
+        self.windows = [tuple(int(v) for v in line.split()) for line in out.splitlines()]
+        return list(self.windows)
+
+
 def stamp_ns(stamp) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec
 

@@ -60,6 +60,7 @@ from ros_probe import (
     Probe,
     REPO,
     ros_env,
+    StallWatch,
     stamp_ns,
     start,
     stop,
@@ -88,47 +89,6 @@ LATE_NS = 20_000_000
 #: A flood of goals at a cycle was held up for at most about this long before it (the bridge
 #: publishes samples up to 0.25 s late; a stream longer held up has ended for the node).
 FLOOD_BEFORE_NS = 300_000_000
-
-
-class StallWatch:
-    """
-    Record the windows in which the machine stalled its processes.
-
-    A process of its own (so this one's callbacks and GIL do not count) sleeps 1 ms at a time; a
-    wake-up more than ``threshold_s`` late is a stall, kept as ``(start, end)`` in ns of the
-    system clock (ROS time: the stamps' clock). A loaded machine stalls processes now and then;
-    a VM whose host throttles it stalls them all at once, real-time ones too. ``prefix`` runs it
-    under another scheduling (``['chrt', '-f', '90']``: only stalls of the whole machine count).
-    """
-
-    CODE = (
-        'import sys, time\n'
-        'threshold = int(float(sys.argv[1]) * 1e9)\n'
-        'last = time.time_ns()\n'
-        'while True:\n'
-        '    time.sleep(0.001)\n'
-        '    now = time.time_ns()\n'
-        '    if now - last > threshold:\n'
-        '        print(last, now, flush=True)\n'
-        '    last = now\n'
-    )
-
-    def __init__(self, threshold_s: float = 0.02, prefix: tuple = ()) -> None:
-        self._proc = subprocess.Popen(
-            [*prefix, sys.executable, '-c', self.CODE, str(threshold_s)],
-            stdout=subprocess.PIPE,
-            text=True,
-        )
-        self.windows: list[tuple[int, int]] = []
-
-    def close(self) -> list[tuple[int, int]]:
-        """Stop watching; return the stalls seen."""
-        if self._proc.returncode is not None:
-            return list(self.windows)
-        self._proc.terminate()
-        out, _ = self._proc.communicate(timeout=10)
-        self.windows = [tuple(int(v) for v in line.split()) for line in out.splitlines()]
-        return list(self.windows)
 
 
 class ChainProbe(Probe):
