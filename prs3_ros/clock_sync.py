@@ -161,6 +161,40 @@ class SettleDetector:
         return arrival_s - first_arrival >= self.ratio * span
 
 
+def envelope_slope(points) -> float | None:
+    """
+    Return the slope of the line below every ``(x, y)`` point that lies closest to them all.
+
+    The lower envelope of a delay's minima: the line under all the points with the least sum of
+    distances to them (the linear programme of clock-skew estimation, Moon et al. 1999), which
+    is the edge of their lower convex hull above the points' mean ``x``. Late points (a
+    congested block) lie above it and do not tilt it; it takes every point into account, not
+    two (the lowest of each half of the window had swung by over 100 ppm with 2 ms of reader
+    jitter). ``None`` with fewer than two distinct ``x``.
+    """
+    pts = sorted(points)
+    hull: list = []
+    for p in pts:
+        while len(hull) >= 2:
+            (x0, y0), (x1, y1) = hull[-2], hull[-1]
+            # keep the turn convex from below: drop the middle point when it lies above
+            if (x1 - x0) * (p[1] - y0) - (y1 - y0) * (p[0] - x0) <= 0.0:
+                hull.pop()
+            else:
+                break
+        if hull and hull[-1][0] == p[0]:
+            continue  # the same x, higher (sorted): never on the lower hull
+        hull.append(p)
+    if len(hull) < 2:
+        return None
+    mean_x = sum(x for x, _ in pts) / len(pts)
+    for (x0, y0), (x1, y1) in zip(hull, hull[1:]):
+        if x1 >= mean_x:
+            return (y1 - y0) / (x1 - x0)
+    (x0, y0), (x1, y1) = hull[-2], hull[-1]
+    return (y1 - y0) / (x1 - x0)
+
+
 class ClockSync:
     """
     Estimate ``stamp = offset + rate * source`` from (source, arrival) pairs, as a lower envelope.
@@ -341,13 +375,8 @@ class ClockSync:
         n = len(minima)
         rate = self.rate
         if n >= s.min_fit_blocks:
-            # the slope of the lower envelope: through the lowest block minimum of each half of
-            # the window (late blocks, a congested start, lie above it and do not tilt it)
-            half = n // 2
-            older = min(list(minima)[:half], key=lambda b: b[1])
-            newer = min(list(minima)[half:], key=lambda b: b[1])
-            if newer[0] > older[0]:
-                slope = (newer[1] - older[1]) / (newer[0] - older[0])
+            slope = envelope_slope(minima)
+            if slope is not None:
                 slope = max(-s.max_drift, min(s.max_drift, slope / s.nominal_rate))
                 rate = s.nominal_rate * (1.0 + slope)
         # the envelope line through the minima with that rate, lowered to touch the lowest

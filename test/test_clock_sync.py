@@ -233,3 +233,44 @@ def test_clock_sync_is_a_leaf_on_the_standard_library():
     )
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == '[]'
+
+
+def test_the_envelope_slope_is_the_line_under_all_points_closest_to_them():
+    """Against the brute force: every line through two points that stays under all of them."""
+    from prs3_ros.clock_sync import envelope_slope
+
+    rng = random.Random(4)
+    for _ in range(200):
+        n = rng.randint(2, 40)
+        pts = [(k * 0.25 + rng.uniform(0, 0.01), rng.uniform(0.0, 1e-3)) for k in range(n)]
+        best, best_sum = None, math.inf
+        for i in range(n):
+            for j in range(i + 1, n):
+                (x0, y0), (x1, y1) = pts[i], pts[j]
+                b = (y1 - y0) / (x1 - x0)
+                gaps = [y - (y0 + b * (x - x0)) for x, y in pts]
+                if min(gaps) >= -1e-15 and sum(gaps) < best_sum - 1e-15:
+                    best, best_sum = b, sum(gaps)
+        assert envelope_slope(pts) == pytest.approx(best, rel=1e-9, abs=1e-12)
+    assert envelope_slope([(1.0, 0.0)]) is None
+    assert envelope_slope([(1.0, 0.0), (1.0, 1.0)]) is None
+
+
+def test_the_drift_is_followed_within_20_ppm_through_10_ms_of_reader_jitter():
+    """
+    Bursts of 10 ms as halsampler's, each read up to 10 ms later again, a clock 100 ppm fast.
+
+    The slope through the lowest block of each half of the window had swung from 67 to 135 ppm.
+    """
+    from prs3_ros.linuxcnc import SampleStream
+
+    rng = random.Random(1)
+    stream = SampleStream()
+    seen = []
+    for i in range(60000):
+        if i % 10 == 0:
+            read = i * 1e-3 * (1 + 100e-6) + 0.010 + rng.uniform(0.0, 0.010)
+        stream.feed(f'{i} 0 0 0 0 0 0', read)
+        if i > 15000 and i % 500 == 0:
+            seen.append(stream.stats.drift_ppm)
+    assert max(abs(d - 100.0) for d in seen) < 20.0, (min(seen), max(seen))
