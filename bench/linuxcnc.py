@@ -82,7 +82,14 @@ from test_linuxcnc_chain import StallWatch  # noqa: E402
 HEAD = REPO / 'config' / 'pm1.yaml'
 HEAD_XY = REPO / 'config' / 'pm1_xy.yaml'
 PROGRAMS = REPO / 'linuxcnc' / 'programs'
-RUNS = (('cone', HEAD), ('lines', HEAD), ('steps', HEAD), ('rtcp', HEAD_XY), ('chamfer', HEAD_XY))
+RUNS = (
+    ('cone', HEAD),
+    ('lines', HEAD),
+    ('steps', HEAD),
+    ('rtcp', HEAD_XY),
+    ('chamfer', HEAD_XY),
+    ('helix', HEAD_XY),
+)
 TOOL_M = 0.12
 
 

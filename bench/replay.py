@@ -66,9 +66,10 @@ PROGRAMS = {
     'rtcp': 'config/pm1_xy.yaml',
     'chamfer': 'config/pm1_xy.yaml',
     'steps': 'config/pm1.yaml',
+    'helix': 'config/pm1_xy.yaml',
 }
 #: The programs that end in a G0 (cone ends with a G1 back to zero tilt).
-FINAL_RAPID = {'lines', 'rtcp', 'chamfer'}
+FINAL_RAPID = {'lines', 'rtcp', 'chamfer', 'helix'}
 #: The transitions a cycle can follow, in the table's order.
 KINDS = ('start', 'accel step', 'exact stop', 'reversal', 'stop', 'rapid', 'cruise', 'rest')
 #: A cycle follows the latest transition within this long before it (s).

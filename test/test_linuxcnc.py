@@ -48,7 +48,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 DATA = REPO / 'test' / 'data' / 'linuxcnc'
-PROGRAMS = ('cone', 'lines', 'rtcp', 'chamfer', 'steps')
+PROGRAMS = ('cone', 'lines', 'rtcp', 'chamfer', 'steps', 'helix')
 PERIOD = 1e-3
 
 

@@ -289,6 +289,23 @@ def test_setpoints_in_halsampler_bursts_with_a_delay_keep_every_limit(name):
         assert r.tip_error.max() <= 1e-5, r.peak(r.tip_error)
 
 
+@pytest.mark.parametrize('tracking', ['point', 'stream'])
+def test_helical_five_axis_arcs_keep_every_joints_jerk_at_the_servo_rate(tracking):
+    """
+    ``helix.ngc`` at 1 kHz: every joint starts, stops and reverses with the tip and the tilt.
+
+    A tool-space plan bounds each tool coordinate's jerk; a slider's is the sum of their shares:
+    under point tracking (a plan per setpoint) a slider had been commanded 1.12 times its jerk
+    limit, before the plans were checked against the joints' jerk too.
+    """
+    r = replay.replay('helix', rate_hz=1000.0, tracking=tracking)
+    assert held(r), r.use
+    assert r.final_error_m <= 1e-12 and r.at_rest
+    if tracking == 'stream':
+        assert r.counters['steps'] == 0 and r.counters['stream_ends'] == 0
+        assert r.tilt_error.max() <= 1e-4, r.peak()
+
+
 # ---------------------------------------------------------------------- a profile built here
 def profile():
     """
