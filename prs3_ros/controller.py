@@ -124,6 +124,7 @@ class ControllerBase:
         self.configurations_applied = 0
         self.refused_while_held = 0  # goals refused because the head held
         self.goals_superseded = 0  # accepted goals a newer one replaced before any cycle ran
+        self.plans_tried = 0  # goals planned to rest (or tried: a plan that failed counts too)
         #: cycles the last check refused (:meth:`check_output`)
         self.non_finite_cycles = 0
         self.out_of_bounds_cycles = 0
@@ -210,6 +211,7 @@ class ControllerBase:
                 deferred.append((i, target, context))
         while deferred:
             i, target, context = deferred.pop()
+            self.plans_tried += 1
             try:
                 self._plan_goal(target, context)
             except GoalRejected as exc:

@@ -730,12 +730,14 @@ class Prs3Node(Node):
         ctl = self.controller
         pending = len(self._inbox) > 0
         if self._goal_budget.ready(pending) and pending:
-            cpu = time.thread_time()
+            cpu, plans = time.thread_time(), ctl.plans_tried
             self._take_goals()
             self._goal_cost.add(time.perf_counter() - started)
-            # the budget books the work itself (this thread's CPU time): a preemption or a wait
-            # for the GIL inside the take is not goal handling, and would defer goals for nothing
-            cost = time.thread_time() - cpu
+            # the budget books takes that planned a goal to rest (a stream's setpoints are never
+            # held back: they feed its fit, and a stream at the servo rate would overflow the
+            # inbox), and the work itself (this thread's CPU time: a preemption or a wait for
+            # the GIL inside the take is not goal handling)
+            cost = time.thread_time() - cpu if ctl.plans_tried != plans else 0.0
             periods = cost * self._rate_hz
             wait = self._goal_budget.spent(periods)
             if wait:

@@ -251,6 +251,47 @@ def test_goal_handling_over_its_share_leaves_the_next_cycles_goals_waiting(conte
         node.destroy_node()
 
 
+def test_a_streams_setpoints_are_never_held_back_however_long_their_take(context, monkeypatch):
+    """
+    Only takes that plan a goal to rest are booked: a stream's setpoints feed its fit.
+
+    Live, a 1 kHz LinuxCNC stream in head_xy had takes of 1.4-3.5 ms of CPU booked, deferred,
+    and the inbox overflowed with the stream's own setpoints.
+    """
+    import time
+
+    from prs3_ros import node as node_module
+
+    node = make_node(context)
+    try:
+        node._goal_budget = GoalBudget(node_module.GOAL_SHARE)
+        spent = [0.0]
+        monkeypatch.setattr(time, 'thread_time', lambda: spent[0])
+        take = node._take_goals
+
+        def costly():
+            take()
+            spent[0] += 2.9e-3
+
+        monkeypatch.setattr(node, '_take_goals', costly)
+        z = node.controller.mechanism.home_z
+        for k in range(400):  # a 1 kHz ramp of the tilt, stamped, two setpoints a cycle
+            for j in (1, 2):
+                stamp = node.sim_clock.ns + j * 1_000_000
+                msg = pose_goal_msg(2e-5 * (2 * k + j), 0.0, z, frame_id='prs3_base')
+                msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+                node._on_goal(msg)
+            cycles(node)
+        timing = node.timing(())
+        planned = node.controller.plans_tried
+        assert node.controller.stream_status()['stream_active']
+        # the join from rest was planned, and paid back; the stream's takes never were
+        assert planned <= 2 and timing['goal_cycles_deferred'] <= 2 * planned
+        assert timing['goals_dropped'] == 0 and timing['goals_taken'] == 800
+    finally:
+        node.destroy_node()
+
+
 # ---------------------------------------------------------------- through the node
 def test_a_flood_between_two_cycles_is_thinned_and_the_newest_goal_reached(context):
     node = make_node(context)
