@@ -558,7 +558,7 @@ class SampleStream:
             self.restarts += 1
             self._last_overruns = None
             self._index_base = 0
-            index = sample.index if sample.index is not None else index
+            index = sample.index  # the new count (only an indexed line goes back: no base now)
             self.backlog_drained = False
             self._run_backlog = 0
             self._backlog.reset()
