@@ -45,7 +45,7 @@ from builtin_interfaces.msg import Time as TimeMsg  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
 from geometry_msgs.msg import PoseStamped  # noqa: E402
 from prs3_ros.realtime import make_realtime  # noqa: E402
-from prs3_ros.runtime import make_executor  # noqa: E402
+from prs3_ros.runtime import make_executor, spin_until  # noqa: E402
 from prs3_ros.signals import catch_signals  # noqa: E402
 from prs3_ros.timing import RingStats  # noqa: E402
 import rclpy  # noqa: E402
@@ -155,8 +155,7 @@ def main() -> int:
                 deadline += (behind // node.period_ns) * node.period_ns
     else:
         node.create_timer(node.period_ns * 1e-9, node.cycle)
-        while not stop.is_set() and rclpy.ok():
-            executor.spin_once(timeout_sec=0.05)
+        spin_until(executor, stop)  # as prs3_ros.runtime spins the node
     executor.remove_node(node)
     executor.shutdown()
     node.destroy_node()

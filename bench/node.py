@@ -411,6 +411,9 @@ def flood(rate_hz: float, goal_rate_hz: float, seconds: float, target: str = 'no
         'taken': loop.get('goals_taken', values.get('goals_accepted', '?')),
         'dropped': loop.get('goals_dropped', '?'),
         'superseded': loop.get('goals_superseded', '?'),
+        'deferred': loop.get('goal_cycles_deferred', '?'),
+        'compute_max_us': float(loop.get('compute_max_us', 'nan')),
+        'goals_max_us': float(loop.get('goals_max_us', 'nan')),
     }
 
 
@@ -427,7 +430,9 @@ def flood_report(rate_hz: float, goal_rate_hz: float, seconds: float) -> None:
         if target == 'node':
             line += (
                 f'; at rest on the last goal; goals taken {r["taken"]}, superseded '
-                f'{r["superseded"]}, dropped {r["dropped"]}'
+                f'{r["superseded"]}, dropped {r["dropped"]}, cycles that deferred goals '
+                f'{r["deferred"]}; longest cycle {r["compute_max_us"] / 1e3:.1f} ms (goal '
+                f'handling {r["goals_max_us"] / 1e3:.1f} ms)'
             )
         print(line)
 

@@ -20,8 +20,8 @@ How the package's executables start, spin and stop.
   :class:`~prs3_ros.config.ConfigError` from building the node is printed, not raised.
 * The executor is rclpy's ``EventsExecutor`` (a C++ event queue: a third of the CPU of the
   ``SingleThreadedExecutor``, whose wait set is rebuilt in Python for every callback; see the
-  README's Speed section), spun with a timeout so the loop sees the flag below. Where the
-  EventsExecutor is missing, the ``SingleThreadedExecutor``.
+  README's Speed section), spun in slices of :data:`SPIN_SLICE_S` (:func:`spin_until`) so the
+  loop sees the flag below. Where the EventsExecutor is missing, the ``SingleThreadedExecutor``.
 * Once the node is built, ``gc.freeze()``: the garbage collector's full collections no longer
   walk the hundreds of thousands of objects rclpy, numpy and ruckig leave, each a pause of
   milliseconds that a cycle would have waited for.
@@ -40,7 +40,15 @@ from typing import Callable, Sequence
 from .parameters import ConfigError, read_parameter_file
 from .signals import catch_signals
 
-__all__ = ['EXIT_CONFIG', 'check_params_files', 'make_executor', 'run', 'split_ros_args']
+__all__ = [
+    'EXIT_CONFIG',
+    'SPIN_SLICE_S',
+    'check_params_files',
+    'make_executor',
+    'run',
+    'spin_until',
+    'split_ros_args',
+]
 
 #: Exit code of a start-up refused for its configuration (as argparse uses for bad arguments).
 EXIT_CONFIG = 2
@@ -76,6 +84,42 @@ def make_executor(context):
     return EventsExecutor(context=context)
 
 
+#: How long the executor runs callbacks in C++ before :func:`spin_until` looks at its flags.
+SPIN_SLICE_S = 0.05
+
+
+def spin_until(
+    executor,
+    stop,
+    until: Callable | None = None,
+    *,
+    context=None,
+    slice_s: float = SPIN_SLICE_S,
+) -> None:
+    """
+    Run ``executor``'s callbacks until ``stop`` is set, ``context`` shuts down or ``until()``.
+
+    ``context``: rclpy's default context where None.
+
+    The executor runs for ``slice_s`` at a time (``spin_until_future_complete`` on a future that
+    never completes), not one callback per call: ``spin_once`` returns to Python after every
+    callback, and that round trip (about 16 us, ``rclpy.ok()`` and the executor's own context
+    check) was paid for every goal of a 1 kHz stream or a flood. ``stop`` and ``until`` are
+    therefore seen within ``slice_s``.
+    """
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.task import Future
+
+    ok = (context if context is not None else rclpy.get_default_context()).ok
+    while not stop.is_set() and ok() and not (until is not None and until()):
+        try:
+            # a fresh future each slice: the executor leaves a done callback on the one it is given
+            executor.spin_until_future_complete(Future(), timeout_sec=slice_s)
+        except ExternalShutdownException:  # the context went down during the slice
+            return
+
+
 def run(
     name: str,
     argv: Sequence[str],
@@ -92,7 +136,7 @@ def run(
     :param argv: the command line after the program name (own arguments already removed).
     :param make_node: builds the node once rclpy is initialised; a :class:`ConfigError` it raises
         ends the program with one line and :data:`EXIT_CONFIG`.
-    :param until: polled between callbacks; True ends the loop.
+    :param until: polled every :data:`SPIN_SLICE_S` at least; True ends the loop.
     :param spin: ``spin(node, stop)`` replaces the default loop (``stop`` is the
         ``threading.Event`` the signals set); it must return soon after ``stop`` is set.
     :param on_stop: ``on_stop(node)`` runs after SIGINT/SIGTERM ended the loop, before the node
@@ -132,8 +176,12 @@ def run(
             executor = make_executor(node.context)
             executor.add_node(node)
             try:
-                while not stop.is_set() and rclpy.ok() and not (until is not None and until(node)):
-                    executor.spin_once(timeout_sec=0.05)
+                spin_until(
+                    executor,
+                    stop,
+                    None if until is None else (lambda: until(node)),
+                    context=node.context,
+                )
             finally:
                 executor.remove_node(node)
                 executor.shutdown()

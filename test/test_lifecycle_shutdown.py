@@ -34,7 +34,7 @@ from lifecycle_msgs.srv import ChangeState
 from prs3_ros.config import load_parameters, mechanism_from_params, motion_limits_from_params
 from prs3_ros.conversions import pose_goal_msg
 from prs3_ros.lifecycle_node import Prs3LifecycleNode
-from prs3_ros.runtime import make_executor
+from prs3_ros.runtime import make_executor, spin_until
 import rclpy
 from rclpy.context import Context
 from rclpy.parameter import Parameter
@@ -83,8 +83,7 @@ def one_round(domain: int) -> tuple[list, list, bool]:
 
     def spin():
         try:
-            while not stop.is_set():
-                executor.spin_once(timeout_sec=0.05)
+            spin_until(executor, stop, context=ctx)  # as prs3_ros.runtime spins the node
         except Exception as exc:  # noqa: B902 - what a callback raised ends the round
             errors.append(repr(exc))
 
