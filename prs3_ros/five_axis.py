@@ -394,8 +394,8 @@ class FiveAxisController(ControllerBase):
         if phases:
             p0, p1, p2, p3 = (q[4 * n + k * phases:4 * n + (k + 1) * phases] for k in range(4))
             jerks.append(np.abs(p3 - 3.0 * p2 + 3.0 * p1 - p0) / dt3)
-        jerks = np.concatenate(jerks)
-        worst_jerk = float(np.max(jerks / jmax)) ** (1.0 / 3.0) if len(jerks) else 0.0
+        # never empty: a plan has one phase at least, and its middle's stencil is taken
+        worst_jerk = float(np.max(np.concatenate(jerks) / jmax)) ** (1.0 / 3.0)
         return worst / LIMIT_CHECK_MARGIN, worst_jerk / LIMIT_CHECK_MARGIN
 
     def _joints_at(self, pos, vel):

@@ -22,13 +22,15 @@ every joint inside its limits.
 import math
 
 import numpy as np
+from prs3_ros.config import build_settings, load_parameters
 from prs3_ros.controller import GoalRejected, MeasurementRejected
 from prs3_ros.datatypes import MotionLimits
 from prs3_ros.five_axis import FiveAxisController
-from prs3_ros.kinematics import pm1, pm2
+from prs3_ros.kinematics import pm1, pm2, WorkspaceError
 from prs3_ros.machine import Machine
 import pytest
 from references import central_velocity, segment_distance
+from ros_probe import REPO
 
 DT = 0.002
 JOINT = MotionLimits(
@@ -389,3 +391,100 @@ def test_the_batched_joint_limit_check_is_its_scalar_definition():
             pytest.approx(got[0], rel=1e-12),
             0.0,
         )
+
+
+class BrokenRow:
+    """
+    A machine whose array inverse marks one row of a limit check (``row``): NaN or outside.
+
+    Its scalar inverse raises for that row's pose where ``scalar_raises`` (as it would, the two
+    agreeing), and is the real one elsewhere; every call with the row's pose is counted.
+    """
+
+    def __init__(self, real, row, *, nan: bool, scalar_raises: bool) -> None:
+        self.real, self.row, self.nan, self.scalar_raises = real, row, nan, scalar_raises
+        self.pose = None
+        self.hits = 0
+
+    def inverse_array(self, tip, psi, theta):
+        q, inside = self.real.inverse_array(tip, psi, theta)
+        row = self.row if self.row >= 0 else len(q) + self.row
+        self.pose = (tuple(tip[row]), float(psi[row]), float(theta[row]))
+        if self.nan:
+            q[row] = np.nan
+        inside[row] = False
+        return q, inside
+
+    def inverse(self, tip, psi, theta, **kwargs):
+        if self.pose is not None and (tuple(tip), float(psi), float(theta)) == self.pose:
+            self.hits += 1
+            if self.scalar_raises:
+                raise WorkspaceError('injected: this pose is out of reach', limit='reach')
+        return self.real.inverse(tip, psi, theta, **kwargs)
+
+
+def a_tool_plan():
+    m = machine()
+    ctl = FiveAxisController(m, JOINT, TOOL, cycle_time_s=DT, interpolation='tool')
+    a = tip_at_home(m)
+    ctl.submit(a, 0.0, 0.0)
+    run(ctl, 5)
+    return m, ctl, ctl.tool.preview((a[0] + 0.01, a[1] - 0.01, a[2] - 0.002, 0.2, -0.1))
+
+
+@pytest.mark.parametrize('row', [3, -1], ids=['a sample', 'a phase middle stencil point'])
+def test_a_limit_check_pose_out_of_reach_is_named_by_the_scalar_inverse(row):
+    m, ctl, plan = a_tool_plan()
+    ctl.machine = broken = BrokenRow(m, row, nan=True, scalar_raises=True)
+    with pytest.raises(WorkspaceError, match='injected') as err:
+        ctl._joint_limit_ratios(plan)
+    assert err.value.limit == 'reach' and broken.hits == 1
+
+
+def test_one_sample_outside_the_limits_is_named_by_the_scalar_inverse():
+    m, ctl, plan = a_tool_plan()
+    ctl.machine = broken = BrokenRow(m, 3, nan=False, scalar_raises=True)  # finite, outside
+    with pytest.raises(WorkspaceError, match='injected'):
+        ctl._joint_limit_ratios(plan)
+    assert broken.hits == 1
+
+
+def test_a_pose_the_array_inverse_loses_refuses_the_plan_where_the_scalar_one_does_not():
+    """The two inverses disagreeing (they must not): the plan is still refused, never NaN."""
+    m, ctl, plan = a_tool_plan()
+    ctl.machine = broken = BrokenRow(m, -1, nan=True, scalar_raises=False)
+    with pytest.raises(WorkspaceError, match='the path leaves the workspace at t = ') as err:
+        ctl._joint_limit_ratios(plan)
+    assert err.value.limit == 'reach' and broken.hits == 1
+    # the time named is the lost pose's: the plan's tool pose there is the one given
+    t = float(str(err.value).split('t = ')[1].split(' s')[0])
+    pos = plan.at_time(min(max(t, 0.0), plan.duration))[0]
+    assert pos[:3] == pytest.approx(broken.pose[0], abs=1e-9)
+    assert (pos[3], pos[4]) == pytest.approx(broken.pose[1:], abs=1e-9)
+
+
+def test_from_settings_builds_the_controller_the_settings_describe():
+    params = load_parameters(REPO / 'config' / 'pm1_xy.yaml')
+    params.update(
+        {
+            'control_rate_hz': 250.0,
+            'interpolation': 'joint',
+            'tracking': 'point',
+            'stream.fit_window_s': 0.04,
+        }
+    )
+    settings = build_settings(params)
+    machine = settings.machine
+    start = (0.001, -0.002, 0.14, 0.15, 0.16)
+    ctl = FiveAxisController.from_settings(settings, start=start)
+    assert ctl.machine is machine
+    assert (ctl.joint_limits, ctl.tool_limits) == tuple(settings.five_axis_limits)
+    assert ctl.cycle_time_s == pytest.approx(1.0 / 250.0, rel=1e-15)
+    assert (ctl.interpolation, ctl.tracking) == ('joint', 'point')
+    assert ctl.tracker.settings == settings.stream and ctl.tracker.settings.fit_window_s == 0.04
+    assert ctl.joints.state.position == pytest.approx(start, abs=1e-15)
+    default = FiveAxisController.from_settings(
+        build_settings(load_parameters(REPO / 'config' / 'pm1_xy.yaml'))
+    )
+    assert (default.interpolation, default.tracking) == ('tool', 'stream')
+    assert default.cycle_time_s == pytest.approx(1.0 / 500.0, rel=1e-15)

@@ -272,4 +272,42 @@ def test_the_array_inverse_marks_a_goal_beyond_the_stroke_and_raises_where_z_doe
     monkeypatch.setattr(Mechanism, 'parasitic', lambda self, psi, theta, z: (0.0, 0.0, 1e4 * z))
     with pytest.raises(ConvergenceError) as err:
         skewed.inverse_array([(0.0, 0.0, -0.3)], [0.3], [0.2])
-    assert err.value.reason == 'max_iterations' and err.value.iterations == 50
+    e = err.value
+    assert str(e).startswith('tip goal: head height did not settle')
+    assert e.reason == 'max_iterations' and e.iterations == 50
+    assert math.isfinite(e.residual) and e.residual > 0.0  # the last change of the height
+
+
+def test_the_array_inverse_keeps_the_travel_ends_inside_as_the_scalar_one_does():
+    mach = MACHINES['pm1']
+    home = mach.tip_of(0.0, 0.0, 0.0, 0.0, mach.head.home_z, 0.0, 0.0, 0.0)
+    ox, oy, _ = mach.base_offset
+    # untilted, X and Y are the tip less the base offset exactly: each goal on a travel end
+    ends = [(x + ox, home[1], home[2]) for x in mach.x_travel]
+    ends += [(home[0], y + oy, home[2]) for y in mach.y_travel]
+    joints, inside = mach.inverse_array(ends, [0.0] * 4, [0.0] * 4)
+    assert [joints[0, 0], joints[1, 0], joints[2, 1], joints[3, 1]] == [
+        *mach.x_travel,
+        *mach.y_travel,
+    ]
+    assert inside.tolist() == [True] * 4
+    for tip in ends:
+        mach.inverse(tip, 0.0, 0.0)  # the scalar inverse takes them too
+
+
+def test_a_leg_that_cannot_reach_marks_only_its_own_goal_and_warns_nothing():
+    import warnings
+
+    mach = MACHINES['pm1']
+    home = mach.tip_of(0.0, 0.0, 0.0, 0.0, mach.head.home_z, 0.0, 0.0, 0.0)
+    lost = (0.0674, -0.0817, 0.4563)  # upside down: a link cannot reach its rail
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')  # numpy's invalid-value warnings are errors here
+        joints, inside = mach.inverse_array(
+            [home, lost, home], [0.0, 0.1733, 0.0], [0.0, -2.5594, 0.0]
+        )
+    assert inside.tolist() == [True, False, True]
+    assert np.isfinite(joints[[0, 2]]).all() and not np.isfinite(joints[1]).all()
+    with pytest.raises(WorkspaceError) as err:
+        mach.inverse(lost, 0.1733, -2.5594)
+    assert err.value.limit in ('reach', 'tilt')
