@@ -25,6 +25,13 @@ planning. ``--loop`` picks how cycles are run, to evaluate the executors:
 * ``deadline``: the EventsExecutor spun with timeouts up to monotonic deadlines, the cycle called
   at each deadline from that loop.
 * ``timer``: a ROS timer on the SingleThreadedExecutor (rclpy.spin's executor).
+* ``callback-groups``: the timer and the subscription in callback groups of their own on a
+  two-thread ``MultiThreadedExecutor``: a goal no longer waits for a cycle, nor a cycle for a
+  goal, but for the GIL.
+* ``thread``: a control thread with its own wait (``time.sleep`` to each monotonic deadline) runs
+  the cycles; the EventsExecutor in the main thread takes the goals. ``--switch-interval``
+  sets ``sys.setswitchinterval`` (the longest a thread holds the GIL while another waits for
+  it; CPython's default 5 ms is five 1 kHz periods) for both thread designs.
 
     python bench/floor_node.py --rate-hz 1000 [--loop events-timer] [--realtime 80]
 """
@@ -37,6 +44,7 @@ import gc
 import math
 from pathlib import Path
 import sys
+import threading
 import time
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -49,7 +57,8 @@ from prs3_ros.runtime import make_executor, spin_until  # noqa: E402
 from prs3_ros.signals import catch_signals  # noqa: E402
 from prs3_ros.timing import RingStats  # noqa: E402
 import rclpy  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup  # noqa: E402
+from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from rclpy.signals import SignalHandlerOptions  # noqa: E402
@@ -59,14 +68,19 @@ from sensor_msgs.msg import JointState  # noqa: E402
 class FloorNode(Node):
     """Three reused messages per cycle, one clock read, a 10 Hz DiagnosticArray."""
 
-    def __init__(self, rate_hz: float) -> None:
+    def __init__(self, rate_hz: float, *, groups: bool = False) -> None:
         super().__init__('prs3_floor')
+        # with groups, the goals and the cycle (the timer) can run in two threads at once
+        self.goal_group = MutuallyExclusiveCallbackGroup() if groups else None
+        self.cycle_group = MutuallyExclusiveCallbackGroup() if groups else None
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.pub_joints = self.create_publisher(JointState, 'joint_commands', qos)
         self.pub_offset = self.create_publisher(PoseStamped, 'parasitic_offset', qos)
         self.pub_pose = self.create_publisher(PoseStamped, 'platform_pose', qos)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', qos)
-        self.create_subscription(PoseStamped, 'pose_goal', lambda msg: None, 100)
+        self.create_subscription(
+            PoseStamped, 'pose_goal', lambda msg: None, 100, callback_group=self.goal_group
+        )
         self.period_ns = round(1e9 / rate_hz)
         self.stamp = TimeMsg()
         self.joints = JointState()
@@ -121,27 +135,63 @@ class FloorNode(Node):
             self.pub_diag.publish(self.diag)
 
 
+#: The ways ``--loop`` runs the cycles (see the module docstring).
+LOOPS = ('events-timer', 'deadline', 'timer', 'callback-groups', 'thread')
+
+
+def control_thread(node: FloorNode, stop, priority: int) -> None:
+    """Run the cycles at monotonic deadlines, sleeping in between, until ``stop`` is set."""
+    report = make_realtime(priority)
+    if report.problems:
+        node.get_logger().warning(report.summary)
+    deadline = time.monotonic_ns() + node.period_ns
+    while not stop.is_set():
+        wait = deadline - time.monotonic_ns()
+        if wait > 0:
+            time.sleep(wait * 1e-9)
+            continue
+        node.cycle()
+        deadline += node.period_ns
+        behind = time.monotonic_ns() - deadline
+        if behind > node.period_ns:  # skip what was missed, keep the phase
+            deadline += (behind // node.period_ns) * node.period_ns
+
+
 def main() -> int:
     """Run the floor node until SIGINT/SIGTERM."""
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     p.add_argument('--rate-hz', type=float, default=1000.0)
-    p.add_argument('--loop', choices=('events-timer', 'deadline', 'timer'), default='events-timer')
+    p.add_argument('--loop', choices=LOOPS, default='events-timer')
     p.add_argument('--realtime', type=int, default=0, help='SCHED_FIFO priority (0: off)')
+    p.add_argument(
+        '--switch-interval', type=float, default=0.0, help='sys.setswitchinterval (s; 0: keep)'
+    )
     args = p.parse_args()
     stop = catch_signals()
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    node = FloorNode(args.rate_hz)
+    node = FloorNode(args.rate_hz, groups=args.loop == 'callback-groups')
     gc.collect()
     gc.freeze()  # as prs3_ros.runtime does for the node
-    report = make_realtime(args.realtime)
-    if report.problems:
-        node.get_logger().warning(report.summary)
+    if args.switch_interval > 0.0:
+        sys.setswitchinterval(args.switch_interval)
+    if args.loop != 'thread':  # there the control thread takes the priority
+        report = make_realtime(args.realtime)
+        if report.problems:
+            node.get_logger().warning(report.summary)
     if args.loop == 'timer':
         executor = SingleThreadedExecutor()
+    elif args.loop == 'callback-groups':
+        executor = MultiThreadedExecutor(num_threads=2)
     else:
         executor = make_executor(node.context)
     executor.add_node(node)
-    if args.loop == 'deadline':
+    if args.loop == 'thread':
+        control = threading.Thread(target=control_thread, args=(node, stop, args.realtime))
+        control.start()
+        spin_until(executor, stop)  # the goals, in the main thread
+        stop.set()
+        control.join()
+    elif args.loop == 'deadline':
         deadline = time.monotonic_ns() + node.period_ns
         while not stop.is_set() and rclpy.ok():
             wait = deadline - time.monotonic_ns()
@@ -154,7 +204,7 @@ def main() -> int:
             if behind > node.period_ns:  # skip what was missed, keep the phase
                 deadline += (behind // node.period_ns) * node.period_ns
     else:
-        node.create_timer(node.period_ns * 1e-9, node.cycle)
+        node.create_timer(node.period_ns * 1e-9, node.cycle, callback_group=node.cycle_group)
         spin_until(executor, stop)  # as prs3_ros.runtime spins the node
     executor.remove_node(node)
     executor.shutdown()

@@ -276,6 +276,7 @@ def over_dds(
     priority: int,
     loop='events-timer',
     goal_rate_hz: float = 200.0,
+    switch_interval_s: float = 0.0,
 ):
     """
     Run ``target`` (``node`` or ``floor``) as its own process; measure it from here.
@@ -293,6 +294,7 @@ def over_dds(
         proc = start('prs3_ros.node', args, domain, log)
     else:
         args = ['--rate-hz', str(rate_hz), '--realtime', str(priority), '--loop', loop]
+        args += ['--switch-interval', str(switch_interval_s)]
         proc = start('bench.floor_node', args, domain, log)
     probe = Probe(domain)
     stop_goals = threading.Event()
@@ -554,13 +556,32 @@ def floor_comparison(seconds: float) -> None:
             )
 
 
+#: The designs the executors part compares: (label, floor --loop, sys.setswitchinterval s).
+DESIGNS = (
+    ('events-timer', 'events-timer', 0.0),
+    ('deadline', 'deadline', 0.0),
+    ('timer', 'timer', 0.0),
+    ('groups', 'callback-groups', 0.0),
+    ('groups 0.1ms', 'callback-groups', 1e-4),
+    ('thread', 'thread', 0.0),
+    ('thread 0.1ms', 'thread', 1e-4),
+)
+
+
 def executors(seconds: float) -> None:
-    """Run the floor under each way of running cycles, 1 kHz, with and without SCHED_FIFO."""
+    """
+    Run the floor under each way of running cycles: 1 kHz control, a 1 kHz goal stream.
+
+    With and without SCHED_FIFO; the thread designs also with ``sys.setswitchinterval(1e-4)``.
+    """
     for prio in [0, 80] if realtime_allowed() else [0]:
-        print(f'  -- {"SCHED_FIFO 80" if prio else "normal scheduling"}')
-        for loop in ('events-timer', 'deadline', 'timer'):
-            r = over_dds('floor', 1000.0, seconds, prio, loop=loop)
-            print(row(loop.ljust(12), r, 1000.0))
+        print(f'  -- {"SCHED_FIFO 80" if prio else "normal scheduling"}, 1 kHz goals')
+        for label, loop, switch in DESIGNS:
+            r = over_dds(
+                'floor', 1000.0, seconds, prio, loop=loop, goal_rate_hz=1000.0,
+                switch_interval_s=switch,
+            )
+            print(row(label.ljust(12), r, 1000.0))
 
 
 def main() -> int:

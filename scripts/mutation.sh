@@ -30,10 +30,13 @@ declare -A TESTS=(
     test/test_goal_cdr.py"
   [throttle]="test/test_throttle.py"
   [timing]="test/test_realtime.py"
+  [stamps]="test/test_stamps.py"
+  [inbox]="test/test_goal_intake.py"
+  [clock_sync]="test/test_clock_sync.py"
 )
 modules=("$@")
 [ ${#modules[@]} -gt 0 ] || modules=(kinematics trajectory controller five_axis machine tracking
-  status parameters config conversions markers calibration throttle)
+  status parameters config conversions markers calibration throttle stamps inbox clock_sync)
 report="$PWD/mutation-report"
 mkdir -p "$report"
 for m in "${modules[@]}"; do
