@@ -59,7 +59,8 @@ class ClockSyncSettings:
     :param min_fit_blocks: blocks needed before the drift is estimated (nominal rate before).
     :param nominal_rate: expected ratio of local to source seconds (1 for two clocks in seconds).
     :param max_drift: largest believable ``|rate / nominal_rate - 1|``; fits beyond it are clamped.
-    :param max_slew: largest rate correction while slewing towards the envelope (s/s).
+    :param max_slew: largest rate correction while slewing towards the envelope, as a
+        fraction of the nominal rate (1e-3: 1 ms per second at a nominal rate of 1).
     :param jump_tolerance_s: an offset change this large is a jump, not drift or latency.
     :param jump_confirm_blocks: consecutive late blocks that confirm a jump to a later offset.
     :param settle_window_s: source time over which the arrival spread is judged.
@@ -187,11 +188,9 @@ def envelope_slope(points) -> float | None:
         hull.append(p)
     if len(hull) < 2:
         return None
-    mean_x = sum(x for x, _ in pts) / len(pts)
-    for (x0, y0), (x1, y1) in zip(hull, hull[1:]):
-        if x1 >= mean_x:
-            return (y1 - y0) / (x1 - x0)
-    (x0, y0), (x1, y1) = hull[-2], hull[-1]
+    # the hull ends at the largest x, not below the mean (min(): should the sum round up)
+    mean_x = min(sum(x for x, _ in pts) / len(pts), hull[-1][0])
+    (x0, y0), (x1, y1) = next(e for e in zip(hull, hull[1:]) if e[1][0] >= mean_x)
     return (y1 - y0) / (x1 - x0)
 
 
@@ -383,9 +382,10 @@ class ClockSync:
         level = min(m + s.nominal_rate * c - rate * c for c, m in minima)
         target = level + rate * source_s
         now = self.stamp(source_s)
-        # continuous slew: over the next block the mapping runs faster or slower by at most
-        # max_slew, so stamps never step
-        slew = max(-s.max_slew, min(s.max_slew, (target - now) / s.block_s))
+        # continuous slew: over the next block (block_s source seconds, nominal_rate times that
+        # in local ones) the mapping runs faster or slower by at most max_slew of its rate, so
+        # stamps never step, and closes the gap by the block's end, no further
+        slew = max(-s.max_slew, min(s.max_slew, (target - now) / (s.block_s * s.nominal_rate)))
         self.rate = rate
         self._map_rate = rate + slew * s.nominal_rate
         self._ref = source_s
