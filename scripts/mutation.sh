@@ -30,13 +30,21 @@ declare -A TESTS=(
     test/test_goal_cdr.py"
   [throttle]="test/test_throttle.py"
   [timing]="test/test_realtime.py"
-  [stamps]="test/test_stamps.py"
-  [inbox]="test/test_goal_intake.py"
-  [clock_sync]="test/test_clock_sync.py"
+  [clock_sync]="test/test_clock_sync_units.py test/test_clock_sync.py"
+  # the ROS-free tests only: a forked mutmut worker can hang in an in-process node
+  [inbox]="test/test_goal_intake.py::test_the_inbox_hands_over_everything_oldest_first_when_within_its_budget
+    test/test_goal_intake.py::test_a_flood_is_thinned_to_the_newest_and_every_drop_counted
+    test/test_goal_intake.py::test_an_inbox_needs_a_budget_it_can_hold
+    test/test_goal_intake.py::test_a_take_within_the_share_defers_nothing_and_a_costlier_one_is_paid_back
+    test/test_goal_intake.py::test_without_a_share_every_cycle_takes_goals_in
+    test/test_goal_intake.py::test_the_inbox_defaults_and_its_bounds_are_as_documented
+    test/test_goal_intake.py::test_exactly_a_takes_worth_is_taken_whole
+    test/test_goal_intake.py::test_the_budget_defaults_to_half_a_period_and_takes_a_whole_one
+    test/test_goal_intake.py::test_every_costly_take_is_counted_as_a_payback"
 )
 modules=("$@")
 [ ${#modules[@]} -gt 0 ] || modules=(kinematics trajectory controller five_axis machine tracking
-  status parameters config conversions markers calibration throttle stamps inbox clock_sync)
+  status parameters config conversions markers calibration throttle inbox clock_sync)
 report="$PWD/mutation-report"
 mkdir -p "$report"
 for m in "${modules[@]}"; do

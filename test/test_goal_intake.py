@@ -187,6 +187,26 @@ def test_after_a_ruckig_failure_the_head_brakes_and_nothing_older_is_planned():
     assert ctl.trajectory.target == tuple(stop.at_time(stop.duration)[0]) != older
 
 
+def test_the_inbox_defaults_and_its_bounds_are_as_documented():
+    box = GoalInbox()
+    assert box.per_cycle == 16 and box.last_dropped == 0
+    for k in range(300):
+        box.put(k)
+    assert len(box) == 256  # the capacity: the oldest 44 already lost
+    assert box.take() == list(range(284, 300)) and box.last_dropped == 284
+    GoalInbox(per_cycle=1, capacity=1)  # the least it can be
+    GoalInbox(per_cycle=8, capacity=8)  # a take the size of the buffer
+    with pytest.raises(ValueError, match=r'^need 1 <= per_cycle <= capacity, got 9, 8$'):
+        GoalInbox(per_cycle=9, capacity=8)
+
+
+def test_exactly_a_takes_worth_is_taken_whole():
+    box = GoalInbox(per_cycle=4, capacity=8)
+    for k in range(4):
+        box.put(k)
+    assert box.take() == [0, 1, 2, 3] and box.last_dropped == 0 and box.dropped == 0
+
+
 # ---------------------------------------------------------------- the budget
 def test_a_take_within_the_share_defers_nothing_and_a_costlier_one_is_paid_back():
     budget = GoalBudget(0.5)
@@ -197,6 +217,21 @@ def test_a_take_within_the_share_defers_nothing_and_a_costlier_one_is_paid_back(
     assert budget.spent(0.51) == 1 and not budget.ready(pending=False) and budget.ready()
     assert budget.deferred == 2  # a cycle with nothing waiting defers nothing
     assert budget.spent(0.0) == 0 and budget.spent(float('nan')) == 0
+
+
+def test_the_budget_defaults_to_half_a_period_and_takes_a_whole_one():
+    assert GoalBudget().share == 0.5
+    assert GoalBudget(1.0).spent(1.0) == 0  # the whole period is a share it may have
+    with pytest.raises(ValueError, match=r'^GoalBudget\.share must be in \(0, 1\] or None'):
+        GoalBudget(1.5)
+
+
+def test_every_costly_take_is_counted_as_a_payback():
+    budget = GoalBudget(0.5)
+    for _ in range(3):
+        assert budget.spent(1.0) == 1 and not budget.ready() and budget.ready()
+    assert budget.paybacks == 3 and budget.deferred == 3
+    assert budget.spent(-1.0) == 0 and budget.paybacks == 3  # a clock that went back: no cost
 
 
 def test_without_a_share_every_cycle_takes_goals_in():
