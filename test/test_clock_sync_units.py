@@ -401,3 +401,22 @@ def test_a_late_start_on_a_source_at_half_the_local_rate_slews_to_the_floor_with
     assert min(errors) > -1e-6  # never below the floor: no overshoot
     # on it within a few blocks of the first that saw it (0.3 s: the gap closes in one block)
     assert max(abs(e) for source, e in zip(late_sources, errors) if source > 1.0) < 1e-6
+
+
+def test_a_late_stretch_slower_than_the_pace_is_a_reader_catching_up_at_any_nominal_rate():
+    """
+    Judge a late block's pace in local seconds: ``settle_ratio * nominal_rate`` of its span.
+
+    At ``nominal_rate`` 2 a stretch arriving at 0.6 local seconds per source second (far below
+    the pace of 2) is a held-back reader delivering, not a later offset: no re-anchoring.
+    """
+    settings = ClockSyncSettings(nominal_rate=2.0)
+    sync = ClockSync(settings)
+    for k in range(1000):  # anchored at 2 ms latency
+        source = k * 1e-3
+        sync.update(source, 3.0 + 2.0 * source + 0.002)
+    held = 3.0 + 2.0 * 1.0 + 2.5  # 2.5 s late at source 1 s, then 0.6 s per source second
+    for k in range(1500):  # six blocks
+        source = 1.0 + k * 1e-3
+        sync.update(source, held + 0.6 * (source - 1.0))
+    assert sync.reanchors == 0
