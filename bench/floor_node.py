@@ -139,22 +139,27 @@ class FloorNode(Node):
 LOOPS = ('events-timer', 'deadline', 'timer', 'callback-groups', 'thread')
 
 
-def control_thread(node: FloorNode, stop, priority: int) -> None:
-    """Run the cycles at monotonic deadlines, sleeping in between, until ``stop`` is set."""
-    report = make_realtime(priority)
-    if report.problems:
-        node.get_logger().warning(report.summary)
+def run_at_deadlines(node: FloorNode, keep_going, wait) -> None:
+    """Run the cycles at monotonic deadlines, ``wait(s)`` before each, while ``keep_going()``."""
     deadline = time.monotonic_ns() + node.period_ns
-    while not stop.is_set():
-        wait = deadline - time.monotonic_ns()
-        if wait > 0:
-            time.sleep(wait * 1e-9)
+    while keep_going():
+        left = deadline - time.monotonic_ns()
+        if left > 0:
+            wait(left * 1e-9)
             continue
         node.cycle()
         deadline += node.period_ns
         behind = time.monotonic_ns() - deadline
         if behind > node.period_ns:  # skip what was missed, keep the phase
             deadline += (behind // node.period_ns) * node.period_ns
+
+
+def control_thread(node: FloorNode, stop, priority: int) -> None:
+    """Run the cycles at monotonic deadlines, sleeping in between, until ``stop`` is set."""
+    report = make_realtime(priority)
+    if report.problems:
+        node.get_logger().warning(report.summary)
+    run_at_deadlines(node, lambda: not stop.is_set(), time.sleep)
 
 
 def main() -> int:
@@ -191,18 +196,12 @@ def main() -> int:
         spin_until(executor, stop)  # the goals, in the main thread
         stop.set()
         control.join()
-    elif args.loop == 'deadline':
-        deadline = time.monotonic_ns() + node.period_ns
-        while not stop.is_set() and rclpy.ok():
-            wait = deadline - time.monotonic_ns()
-            if wait > 0:
-                executor.spin_once(timeout_sec=wait * 1e-9)
-                continue
-            node.cycle()
-            deadline += node.period_ns
-            behind = time.monotonic_ns() - deadline
-            if behind > node.period_ns:  # skip what was missed, keep the phase
-                deadline += (behind // node.period_ns) * node.period_ns
+    elif args.loop == 'deadline':  # the goals' callbacks run while it waits for a deadline
+        run_at_deadlines(
+            node,
+            lambda: not stop.is_set() and rclpy.ok(),
+            lambda s: executor.spin_once(timeout_sec=s),
+        )
     else:
         node.create_timer(node.period_ns * 1e-9, node.cycle, callback_group=node.cycle_group)
         spin_until(executor, stop)  # as prs3_ros.runtime spins the node
