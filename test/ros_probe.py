@@ -201,6 +201,24 @@ class StallWatch:
         return list(self.windows)
 
 
+def held_up_windows(stalls, command_stamps_ns, gap_ns: int) -> list[tuple[int, int]]:
+    """
+    Return the windows (ns) in which the node could not follow on time.
+
+    The machine's stalls (:class:`StallWatch`) and the pauses longer than ``gap_ns`` between the
+    node's commands (its cycles starved): after either the commands catch up.
+    """
+    s = command_stamps_ns
+    return list(stalls) + [(a, b) for a, b in zip(s, s[1:]) if b - a > gap_ns]
+
+
+def outside_windows(
+    t_ns: int, windows, before_ns: int = 5_000_000, after_ns: int = 300_000_000
+) -> bool:
+    """Tell whether ``t_ns`` lies outside every window and the catching up after it."""
+    return not any(a - before_ns <= t_ns <= b + after_ns for a, b in windows)
+
+
 def stamp_ns(stamp) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec
 

@@ -29,7 +29,7 @@ from launch_support import LAUNCH_MISSING, share, spindle_head_test_description
 import numpy as np
 import pytest
 import rclpy
-from ros_probe import StallWatch
+from ros_probe import held_up_windows, outside_windows, StallWatch, stamp_ns
 from sensor_msgs.msg import JointState
 
 if LAUNCH_MISSING:
@@ -71,15 +71,7 @@ else:
             watch = StallWatch()
             stalls = []
 
-            def held_up():
-                # where the machine stalled the processes, or the node's commands paused for
-                # ten cycles, the commands caught up afterwards: the tip is judged outside those
-                # windows and the 0.3 s after each (as test_processes_five_axis does)
-                stamps = [stamp_s(j) for j in joints]
-                gaps = [(a, b) for a, b in zip(stamps, stamps[1:]) if b - a > 0.02]
-                return [(a * 1e-9, b * 1e-9) for a, b in stalls] + gaps
-
-            def held():
+            def held(judged_only=True):
                 # the stream's first setpoint is a step away from home (the circle starts at
                 # theta = A), planned to rest in joint space: the tip is held once the head has
                 # caught the stream (the join from the step, with a brake where the join would
@@ -96,13 +88,16 @@ else:
                 ]  # tilted (the home pose has the tip on the point too) and on the point
                 if not on:
                     return []
-                windows = held_up()
-                return [
-                    t
-                    for t in steady(tips, goals)
-                    if stamp_s(t) > stamp_s(on[0]) + 1.0
-                    and not any(a - 0.005 <= stamp_s(t) <= b + 0.3 for a, b in windows)
-                ]
+                held = [t for t in steady(tips, goals) if stamp_s(t) > stamp_s(on[0]) + 1.0]
+                if not judged_only:
+                    return held
+                # where the machine stalled the processes, or the node's commands paused for
+                # ten cycles (20 ms), the commands caught up afterwards: the tip is judged
+                # outside those windows and the 0.3 s after each (as test_processes_five_axis)
+                windows = held_up_windows(
+                    stalls, [stamp_ns(j.header.stamp) for j in joints], 20_000_000
+                )
+                return [t for t in held if outside_windows(stamp_ns(t.header.stamp), windows)]
 
             try:
                 while time.monotonic() < end and len(held()) < 400:
@@ -111,6 +106,9 @@ else:
                         rclpy.spin_once(self.node, timeout_sec=0.05)
             finally:
                 stalls.extend(watch.close())
+            self.assertGreaterEqual(
+                len(held(judged_only=False)), 400, 'no steady stretch of the mock stream'
+            )
             caught = held()
             if len(caught) < 100:  # (unittest's skip: launch_testing runs this case)
                 self.skipTest(

@@ -25,6 +25,8 @@ from references import segment_distance
 from ros_probe import (
     assert_command_limits,
     domain_id,
+    held_up_windows,
+    outside_windows,
     Probe,
     REPO,
     running_node,
@@ -220,13 +222,9 @@ def test_rtcp_mock_stream_holds_the_tip_while_the_head_sweeps(head_xy, tmp_path)
     # where the machine stalled the processes (a loaded machine), or the node missed ten
     # cycles, the stream's setpoints came late or the commands caught up: the tip is judged
     # outside those windows and the 0.3 s after each (see test_linuxcnc_chain)
-    stamps = [j[0] for j in joints]
-    held_up = stalls + [(a, b) for a, b in zip(stamps, stamps[1:]) if b - a > 10 * PERIOD_NS]
-    judged = [
-        (t, p)
-        for t, p in tcp
-        if t > begin + 250e6 and not any(a - 5e6 <= t <= b + 300e6 for a, b in held_up)
-    ]
+    assert sum(t > begin + 250e6 for t, _ in tcp) > 100  # the sweep reported its tip throughout
+    held_up = held_up_windows(stalls, [j[0] for j in joints], 10 * PERIOD_NS)
+    judged = [(t, p) for t, p in tcp if t > begin + 250e6 and outside_windows(t, held_up)]
     if len(judged) < 100:
         pytest.skip(
             f'the machine stalled {len(stalls)} times, the node missed ten cycles '
