@@ -76,8 +76,7 @@ from prs3_ros.config import (  # noqa: E402
     motion_limits_from_params,
 )
 from prs3_ros.linuxcnc_bridge import linuxcnc_missing, tracking_errors  # noqa: E402
-from ros_probe import domain_id, Probe, start, stop  # noqa: E402
-from test_linuxcnc_chain import StallWatch  # noqa: E402
+from ros_probe import domain_id, Probe, StallWatch, start, stop  # noqa: E402
 
 HEAD = REPO / 'config' / 'pm1.yaml'
 HEAD_XY = REPO / 'config' / 'pm1_xy.yaml'
