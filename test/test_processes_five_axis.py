@@ -46,6 +46,9 @@ HEAD = MACHINE.head
 HOME_TIP = MACHINE.tip_of(0.0, 0.0, 0.0, 0.0, HEAD.home_z, 0.0, 0.0, 0.0)
 DT = 1.0 / float(PARAMS['control_rate_hz'])
 PERIOD_NS = round(DT * 1e9)
+#: the RTCP sweep's join from rest: over within JOIN_S, when JOIN_HELD tips in a row are held
+JOIN_S = 0.75
+JOIN_HELD = 10
 
 
 class TcpProbe(Probe):
@@ -217,18 +220,32 @@ def test_rtcp_mock_stream_holds_the_tip_while_the_head_sweeps(head_xy, tmp_path)
     xy_travel = np.ptp([j[1][0] for j in joints]) + np.ptp([j[1][1] for j in joints])
     assert xy_travel > 1e-3  # the X/Y axes work to hold the tip
     # the stream's first setpoints are its join from rest: the fit has little to go on for a few
-    # of its periods and the tip moves by micrometres (more on a loaded machine); from 0.25 s on
-    # (by the node's stamps) the tip is held
+    # of its periods and the tip moves by micrometres (20 ms here, 0.4 s where the node missed
+    # the stream's first setpoints, which a late discovery on a loaded machine does, and joined
+    # it moving). The join is over at the first JOIN_HELD poses in a row within 1e-6 m, which
+    # must come within JOIN_S of the sweep's start (by the node's stamps); from there on the tip
+    # is held.
     # where the machine stalled the processes (a loaded machine), or the node missed ten
     # cycles, the stream's setpoints came late or the commands caught up: the tip is judged
     # outside those windows and the 0.3 s after each (see test_linuxcnc_chain)
     assert sum(t > begin + 250e6 for t, _ in tcp) > 100  # the sweep reported its tip throughout
+    devs = [(t, max(abs(a - b) for a, b in zip(p, HOME_TIP))) for t, p in tcp]
+    run, joined = 0, None
+    for t, d in devs:
+        run = run + 1 if d < 1e-6 else 0
+        if run == JOIN_HELD:
+            joined = t
+            break
+    assert joined is not None and joined < begin + JOIN_S * 1e9, (
+        'the tip was never held for a stretch within the join time',
+        None if joined is None else (joined - begin) * 1e-9,
+    )
     held_up = held_up_windows(stalls, [j[0] for j in joints], 10 * PERIOD_NS)
-    judged = [(t, p) for t, p in tcp if t > begin + 250e6 and outside_windows(t, held_up)]
+    judged = [(t, d) for t, d in devs if t >= joined and outside_windows(t, held_up)]
     if len(judged) < 100:
         pytest.skip(
             f'the machine stalled {len(stalls)} times, the node missed ten cycles '
             f'{len(held_up) - len(stalls)} times: {len(judged)} poses left to judge the tip by'
         )
-    devs = [max(abs(a - b) for a, b in zip(p, HOME_TIP)) for t, p in judged]
-    assert max(devs) < 1e-6, (max(devs), next(i for i, d in enumerate(devs) if d >= 1e-6))
+    worst_t, worst = max(judged, key=lambda td: td[1])
+    assert worst < 1e-6, (worst, f'{(worst_t - joined) * 1e-9:.3f} s after the join ended')
