@@ -88,6 +88,8 @@ RUNS = (
     ('rtcp', HEAD_XY),
     ('chamfer', HEAD_XY),
     ('helix', HEAD_XY),
+    ('indexing', HEAD),
+    ('corners', HEAD_XY),
 )
 TOOL_M = 0.12
 

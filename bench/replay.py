@@ -67,9 +67,11 @@ PROGRAMS = {
     'chamfer': 'config/pm1_xy.yaml',
     'steps': 'config/pm1.yaml',
     'helix': 'config/pm1_xy.yaml',
+    'indexing': 'config/pm1.yaml',
+    'corners': 'config/pm1_xy.yaml',
 }
 #: The programs that end in a G0 (cone ends with a G1 back to zero tilt).
-FINAL_RAPID = {'lines', 'rtcp', 'chamfer', 'helix'}
+FINAL_RAPID = {'lines', 'rtcp', 'chamfer', 'helix', 'indexing', 'corners'}
 #: The transitions a cycle can follow, in the table's order.
 KINDS = ('start', 'accel step', 'exact stop', 'reversal', 'stop', 'rapid', 'cruise', 'rest')
 #: A cycle follows the latest transition within this long before it (s).

@@ -48,7 +48,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 DATA = REPO / 'test' / 'data' / 'linuxcnc'
-PROGRAMS = ('cone', 'lines', 'rtcp', 'chamfer', 'steps', 'helix')
+PROGRAMS = ('cone', 'lines', 'rtcp', 'chamfer', 'steps', 'helix', 'indexing', 'corners')
 PERIOD = 1e-3
 
 
@@ -138,8 +138,12 @@ def test_the_sample_clock_follows_the_servo_clock(recording):
     late = [t - stamp for stamp, t in stamped]
     assert min(late) > -1e-3  # a stamp is never much after the arrival
     assert max(late) < 0.025  # halsampler polls every 10 ms: latency up to ~20 ms here
+    # the mapping runs at the fitted rate (at most max_drift off the nominal one; early fits,
+    # after four blocks, are that rough: 380 ppm on the corners' bursts) plus a slew of at most
+    # max_slew, so every stamp steps by a period within their sum, never back
     steps = np.diff([stamp for stamp, _ in stamped])
-    assert np.all(np.abs(steps - PERIOD) < PERIOD * stream.clock.settings.max_slew)
+    cs = stream.clock.settings
+    assert np.all(np.abs(steps - PERIOD) < PERIOD * (cs.max_drift + cs.max_slew))
 
 
 def test_deleted_lines_are_counted_and_the_stamps_bridge_them():

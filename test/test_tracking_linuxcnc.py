@@ -306,6 +306,38 @@ def test_helical_five_axis_arcs_keep_every_joints_jerk_at_the_servo_rate(trackin
         assert r.tilt_error.max() <= 1e-4, r.peak()
 
 
+@pytest.mark.parametrize('name', ['indexing', 'corners'])
+def test_a_job_of_positioning_and_short_moves_is_followed_as_the_aims_say(name):
+    """
+    Two programs written after the tracker was tuned, run once each to judge it by the aims.
+
+    ``indexing.ngc`` (head): G0 positioning, Z plunges and a dwell under G61, 0.3 degree nudges, a
+    blended zigzag, slow and fast sweeps. ``corners.ngc`` (head_xy): a square under G61 with the
+    tilt turned at rest at each corner, then circles blended at a tilt. Measured when they were
+    added: every transition within 1.4 (indexing) and 1.01 (corners) times its bound; ``point``
+    34 and 39 times the stream's largest error; with the delay 4.4e-5 and 4.1e-5 rad, the corners'
+    tip within 0.0063 mm.
+    """
+    r = replay.replay(name)
+    assert held(r), r.use
+    assert r.counters['steps'] == 0 and r.counters['stream_ends'] == 0
+    assert r.counters['brakes'] == 0
+    assert r.final_error_m <= 1e-12 and r.at_rest
+    ratios = r.event_ratios()
+    assert len(ratios) >= 10  # the programs' transitions were found and judged
+    for t, kind, measured, bound in ratios:
+        assert measured <= 2.0 * bound, (t, kind, measured, bound)
+    point = replay.replay(name, tracking='point')
+    assert held(point), point.use
+    assert point.tilt_error.max() > 20.0 * r.tilt_error.max()
+    delayed = replay.replay(name, delay_s=0.02)
+    assert held(delayed), delayed.use
+    assert delayed.final_error_m <= 1e-12 and delayed.at_rest
+    assert delayed.tilt_error.max() <= 1e-4, delayed.peak()
+    if name == 'corners':
+        assert delayed.tip_error.max() <= 1e-5, delayed.peak(delayed.tip_error)
+
+
 # ---------------------------------------------------------------------- a profile built here
 def profile():
     """
