@@ -31,6 +31,7 @@ declare -A TESTS=(
   [throttle]="test/test_throttle.py"
   [timing]="test/test_realtime.py"
   [clock_sync]="test/test_clock_sync_units.py test/test_clock_sync.py"
+  [linuxcnc]="test/test_linuxcnc.py test/test_linuxcnc_bridge_read.py test/test_sampler_reader.py"
   # the ROS-free tests only: a forked mutmut worker can hang in an in-process node
   [inbox]="test/test_goal_intake.py::test_the_inbox_hands_over_everything_oldest_first_when_within_its_budget
     test/test_goal_intake.py::test_a_flood_is_thinned_to_the_newest_and_every_drop_counted
@@ -44,7 +45,7 @@ declare -A TESTS=(
 )
 modules=("$@")
 [ ${#modules[@]} -gt 0 ] || modules=(kinematics trajectory controller five_axis machine tracking
-  status parameters config conversions markers calibration throttle inbox clock_sync)
+  status parameters config conversions markers calibration throttle inbox clock_sync linuxcnc)
 report="$PWD/mutation-report"
 mkdir -p "$report"
 for m in "${modules[@]}"; do
@@ -59,7 +60,7 @@ for m in "${modules[@]}"; do
     printf 'timeout_multiplier=4\n'
     printf 'pytest_add_cli_args_test_selection=\n'
     for t in ${TESTS[$m]}; do printf '    %s\n' "$t"; done
-    printf 'also_copy=\n    config/\n'
+    printf 'also_copy=\n    config/\n    linuxcnc/\n'
   } >> "$tree/setup.cfg"
   start=$(date +%s)
   (cd "$tree" && mutmut run ${MUTMUT_MAX_CHILDREN:+--max-children "$MUTMUT_MAX_CHILDREN"} ${MUTMUT_ONLY:-} > "$report/$m.log" 2>&1; mutmut export-cicd-stats > /dev/null 2>&1;
