@@ -30,9 +30,12 @@ from prs3_ros.linuxcnc import (
     eoffset_counts,
     home_tip_z_m,
     INCH_M,
+    LineParser,
     LinuxCncLineError,
     MM_M,
+    parse_line,
     RESTART_BACKSTEP,
+    SampleFormat,
     SampleStream,
     SampleStreamSettings,
 )
@@ -159,7 +162,7 @@ def test_before_the_backlog_drains_a_sample_is_stamped_with_its_arrival():
     stream = SampleStream()
     samples = [stream.feed(line(i), 10.0, more_waiting=True) for i in range(5)]
     for s in samples:
-        assert s.backlog and not s.anchored
+        assert s.backlog is True and s.anchored is False
         assert s.stamp_s == 10.0
     assert stream.stats.latency_s == 0.0
 
@@ -193,7 +196,9 @@ def test_halsampler_s_counter_wraps_on_without_a_restart():
     # and a second time: the base grows by 2**32 per wrap
     samples = feed(stream, [-1, 0], t0=1.0)
     assert [s.cycle for s in samples] == [2 * 2**32 - 1, 2 * 2**32]
-    assert stream.restarts == 0
+    samples = feed(stream, [-1, 0, 1], t0=2.0)
+    assert [s.cycle for s in samples] == [3 * 2**32 - 1, 3 * 2**32, 3 * 2**32 + 1]
+    assert stream.restarts == 0 and stream.out_of_order == 0
 
 
 def test_a_step_back_of_half_the_counter_is_a_restart_not_a_wrap():
@@ -228,7 +233,9 @@ def test_every_restart_counts_resets_the_clock_and_counts_on_from_the_new_index(
     assert samples[5].event.startswith(
         'sample index went back from 3001 to 0: LinuxCNC restarted?; '
     )
-    assert 'the sample index went back' in samples[5].event.split('; ')[1]
+    assert samples[5].event.split('; ')[1] == (
+        'clock reset (the sample index went back): stamps are arrival times until it settles'
+    )
     assert stream.stats.backlog_drained is False
 
 
@@ -238,3 +245,130 @@ def test_a_new_sampler_s_index_zero_after_index_zero_is_a_restart():
     assert samples[1] is not None
     assert stream.restarts == 1 and stream.out_of_order == 0
     assert [s.cycle for s in samples] == [0, 0, 1]
+
+
+def test_a_plain_sample_has_its_index_and_no_event():
+    stream = SampleStream()
+    s = feed(stream, [7])[0]
+    assert s.index == 7 and s.cycle == 7
+    assert s.event is None
+    assert s.anchored is False and s.backlog is True  # nothing has drained the backlog yet
+
+
+def test_once_anchored_the_latency_is_a_measured_time():
+    stream = SampleStream()
+    for k in range(3000):  # paced 1 ms apart, 0.4 ms late: drained, then anchored
+        s = stream.feed(line(k), k * 1e-3 + 4e-4)
+    assert s.anchored is True
+    latency = stream.stats.latency_s
+    assert isinstance(latency, float) and 0.0 <= latency < 1e-3
+
+
+# ---------------------------------------------------------------------- parsing's edges
+def test_a_line_parser_starts_with_no_error_and_counts_every_blank_and_marker():
+    parser = LineParser()
+    assert parser.last_error is None
+    for text in ('', '   ', 'overrun', 'overrun', 'overrun'):
+        assert parser.feed(text) is None
+    assert parser.blank == 2 and parser.overrun_markers == 3
+
+
+def test_one_token_is_a_short_line_not_the_overrun_marker():
+    with pytest.raises(LinuxCncLineError, match='^0 values, expected 6$'):
+        parse_line('12')
+    with pytest.raises(LinuxCncLineError, match='^1 values, expected 6$'):
+        parse_line('overrun 5')
+
+
+def test_a_line_without_an_index_counts_every_field_as_a_value():
+    fmt = SampleFormat(indexed=False)
+    with pytest.raises(LinuxCncLineError, match='^5 values, expected 6$'):
+        parse_line('1 2 3 4 5', fmt)
+    assert parse_line('1 2 3 4 5 0', fmt).index is None
+
+
+def test_an_index_halsampler_would_not_print_is_refused_even_where_its_value_fits():
+    # %d never pads: eleven digits are no index, even where they read as 1
+    with pytest.raises(LinuxCncLineError, match='is not a 32-bit integer'):
+        parse_line('00000000001 0 0 0 0 0 0')
+    assert parse_line('0000000001 0 0 0 0 0 0').index == 1  # ten digits: the rule's edge
+
+
+# ---------------------------------------------------------------------- settings that cannot work
+def test_a_sample_format_needs_a_value_and_its_overruns_among_them():
+    assert SampleFormat(values=1, overruns_column=None).tokens == 2
+    assert SampleFormat(values=6, overruns_column=0).overruns_column == 0
+    with pytest.raises(ValueError) as err:
+        SampleFormat(values=0, overruns_column=None)
+    assert str(err.value) == 'SampleFormat.values must be >= 1, got 0'
+    for column in (6, -1):
+        with pytest.raises(ValueError) as err:
+            SampleFormat(values=6, overruns_column=column)
+        assert str(err.value) == (
+            f'SampleFormat.overruns_column {column} is not one of the 6 value columns'
+        )
+
+
+def test_a_mapping_refuses_columns_signs_and_origins_it_cannot_use():
+    for columns in ({'z': 2, 'a': -1, 'b': 4}, {'z': 2, 'a': 1.5, 'b': 4}):
+        with pytest.raises(ValueError) as err:
+            AxisMapping(columns=columns)
+        assert str(err.value) == f'AxisMapping.columns must be non-negative integers: {columns}'
+    for key in ('q', 'X'):
+        with pytest.raises(ValueError, match=r'^AxisMapping.signs: unknown axes'):
+            AxisMapping(signs={key: 1.0})
+    for origin in ((1.0, 2.0, 3.0), (math.nan, 0.0)):
+        with pytest.raises(ValueError) as err:
+            AxisMapping(mode='head_xy', xy_origin_m=origin)
+        assert str(err.value) == 'AxisMapping: z_origin_m and xy_origin_m must be finite'
+
+
+def test_a_mapping_keeps_its_fields_normalised():
+    mapping = AxisMapping(
+        mode='head_xy',
+        columns={'b': 4, 'a': 3, 'z': 2, 'y': 1, 'x': 0},
+        signs={'y': -1.0},
+        xy_origin_m=[1, 2],
+        z_origin_m=3,
+    )
+    assert mapping.columns == (('a', 3), ('b', 4), ('x', 0), ('y', 1), ('z', 2))
+    assert mapping.signs == (('a', 1.0), ('b', 1.0), ('x', 1.0), ('y', -1.0), ('z', 1.0))
+    assert mapping.xy_origin_m == (1.0, 2.0) and type(mapping.xy_origin_m[0]) is float
+    assert mapping.z_origin_m == 3.0 and type(mapping.z_origin_m) is float
+
+
+def test_a_mapping_names_a_column_the_sample_does_not_have():
+    mapping = AxisMapping(columns={'z': 2, 'a': 3, 'b': 5})
+    with pytest.raises(ValueError) as err:
+        mapping.head((0.0, 0.0, 0.0, 0.0, 0.0))
+    assert str(err.value) == 'AxisMapping: axis b is column 5, the sample has 5'
+
+
+@pytest.mark.parametrize('period', [0.0, -1e-3, math.inf, math.nan])
+def test_stream_settings_need_a_positive_finite_period(period):
+    with pytest.raises(ValueError) as err:
+        SampleStreamSettings(period_s=period)
+    assert str(err.value) == f'SampleStreamSettings.period_s must be positive: {period!r}'
+
+
+@pytest.mark.parametrize('window, ratio', [(0.0, 0.5), (-0.1, 0.5), (0.1, 0.0), (0.1, 1.5)])
+def test_stream_settings_need_a_backlog_test_that_can_work(window, ratio):
+    with pytest.raises(ValueError) as err:
+        SampleStreamSettings(backlog_window_s=window, backlog_ratio=ratio)
+    assert str(err.value) == (
+        'SampleStreamSettings: backlog_window_s must be > 0 and backlog_ratio in (0, 1]'
+    )
+    assert SampleStreamSettings(backlog_window_s=0.1, backlog_ratio=1.0).backlog_ratio == 1.0
+
+
+def test_stream_settings_check_only_the_axes_the_mode_uses():
+    # head mode reads no X: its column may hold the overrun count
+    head = AxisMapping(columns={'x': 5, 'y': 1, 'z': 2, 'a': 3, 'b': 4})
+    assert SampleStreamSettings(mapping=head).mapping is head
+    xy = AxisMapping(mode='head_xy', columns={'x': 5, 'y': 1, 'z': 2, 'a': 3, 'b': 4})
+    with pytest.raises(ValueError) as err:
+        SampleStreamSettings(mapping=xy)
+    assert str(err.value) == (
+        'SampleStreamSettings: axis x in column 5, which the line format (6 values, overruns '
+        'in 5) has no setpoint in'
+    )
