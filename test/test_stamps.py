@@ -25,7 +25,7 @@ import random
 
 from node_harness import cycles, deliver, make_node
 from prs3_ros.conversions import pose_goal_msg
-from prs3_ros.stamps import GoalStamps
+from prs3_ros.stamps import GOAL_CLOCK, GoalStamps
 import pytest
 
 TOL = 0.5
@@ -116,6 +116,67 @@ def test_back_on_the_nodes_clock_the_stamps_are_used_as_they_are_again():
     for stamp, true, arrival in stream(3000, start_s=103.5):
         t, _ = g.time_of(stamp, arrival)
     assert not g.foreign and t == stamp
+
+
+def test_fresh_goal_stamps_know_no_problem_and_learn_on_the_goal_clock():
+    g = GoalStamps(tolerance_s=TOL)
+    assert g.last_problem is None and g.foreign is False
+    assert (g.fallbacks, g.corrected, g.offset_s, g.drift_ppm) == (0, 0, None, None)
+    assert g._clock.settings is GOAL_CLOCK  # 0.1 s blocks: the drift within 0.4 s
+
+
+def test_a_goal_without_a_stamp_is_strictly_later_than_the_one_before_even_at_its_time():
+    g = GoalStamps(tolerance_s=TOL)
+    assert g.time_of(5.0, 5.0) == (5.0, None)
+    assert g.time_of(None, 5.0)[0] == 5.0 + 1e-6
+    assert g.time_of(None, 7.0)[0] == 7.0
+    assert g.time_of(None, 7.0)[0] == 7.0 + 1e-6  # after a fallback too
+    assert g.fallbacks == 3
+
+
+def test_a_foreign_stream_says_once_that_its_offset_is_learned_and_counts_every_goal():
+    g = GoalStamps(tolerance_s=TOL)
+    learned = 'another clock, its offset learned'
+    said, first_corrected = [], None
+    for stamp, _, arrival in stream(2000, offset_s=5.0):
+        before = g.corrected
+        t, problem = g.time_of(stamp, arrival)
+        if g.corrected > before:
+            if first_corrected is None:
+                first_corrected = (stamp, arrival)
+                assert problem == f'{stamp - arrival:+.3f} s from its arrival: {learned}'
+            else:
+                assert problem is None
+        else:
+            assert t == arrival or t > arrival  # its arrival, kept later than the one before
+            assert problem == f'{stamp - arrival:+.3f} s from its arrival: arrival time used'
+        said.append(problem)
+    assert first_corrected is not None
+    # every goal was either mapped from the other clock or given its arrival: each counted
+    assert g.corrected + g.fallbacks == 2000
+    assert g.fallbacks == sum(p is not None and p.endswith('arrival time used') for p in said)
+    assert sum(p is not None and p.endswith(learned) for p in said) == 1
+    # the latest stamp not used as it is: the first one mapped (none went wrong after it)
+    assert g.last_problem == (
+        f'{first_corrected[0] - first_corrected[1]:+.3f} s from its arrival: {learned}',
+        first_corrected[1],
+    )
+
+
+def test_the_goal_that_finds_the_clocks_agreeing_again_keeps_its_stamp():
+    g = GoalStamps(tolerance_s=TOL)
+    for stamp, _, arrival in stream(3000, offset_s=3.0):
+        g.time_of(stamp, arrival)
+    assert g.foreign is True
+    times, back = [], None
+    for stamp, _, arrival in stream(3000, start_s=103.5):
+        t, _ = g.time_of(stamp, arrival)
+        times.append(t)
+        if back is None and g.foreign is False:
+            back = (t, stamp)
+    assert g.foreign is False
+    assert back is not None and back[0] == back[1]
+    assert all(b > a for a, b in zip(times, times[1:]))
 
 
 def test_a_stream_stamped_on_another_clock_is_tracked_through_the_node(context):
