@@ -249,13 +249,31 @@ def worst(errors, stamps, goals, stalls, tmp_path):
     )
 
 
-def judgeable(tilt, skipped, stalls):
-    """Skip the error bounds when the machine stalled this run too often to judge it."""
-    if len(tilt) < 200:
-        pytest.skip(
-            f'the machine stalled or held up goals {len(stalls)} times in this run: {len(tilt)} '
-            f'poses left to judge the tracking error by ({skipped} excluded)'
-        )
+#: fewer poses outside the stalls than this leave the tracking error unjudged in a run
+JUDGEABLE_POSES = 200
+
+
+def judged_run(tmp_path, run):
+    """
+    Return what ``run(directory)`` measured, in a run with enough poses to judge the errors by.
+
+    ``run`` runs the chain, asserts what holds however often the machine stalls (the summary,
+    the limits, the rest on the end) and returns ``(tilt, other, skipped, judged, goals,
+    stalls)`` (:func:`compare`'s, and what it compared). Where the machine stalled or held up
+    goals so often that fewer than :data:`JUDGEABLE_POSES` poses are left, the chain runs once
+    more; the error bounds are skipped only when the second run cannot be judged either.
+    """
+    for attempt in (1, 2):
+        where = tmp_path / f'run{attempt}'
+        where.mkdir()
+        measured = run(where)
+        tilt, _, skipped, _, _, stalls = measured
+        if len(tilt) >= JUDGEABLE_POSES:
+            return where, measured
+    pytest.skip(
+        f'the machine stalled or held up goals {len(stalls)} times in the second run too: '
+        f'{len(tilt)} poses left to judge the tracking error by ({skipped} excluded)'
+    )
 
 
 def check_summary(log, program):
@@ -278,8 +296,8 @@ def check_summary(log, program):
     return published
 
 
-@needs_linuxcnc
-def test_a_head_program_runs_through_the_whole_chain(tmp_path):
+def head_chain(tmp_path):
+    """Run ``chain_head.ngc`` in head mode; check all but the errors; return them."""
     config = REPO / 'config' / 'pm1.yaml'
     program = DATA / 'chain_head.ngc'
     probe, log, params, goals, stalls = run_chain(tmp_path, config, program, 44)
@@ -301,18 +319,22 @@ def test_a_head_program_runs_through_the_whole_chain(tmp_path):
     # the tracking error against LinuxCNC's own setpoints at the poses' stamps (x, y are the
     # parasitic motion, not an error here: only the height counts)
     poses = [(t, (v[0], v[1], 0.0, 0.0, v[4])) for t, v in probe.pose_list]
-    tilt, height, skipped, judged = compare(goals, poses, stalls)
-    judgeable(tilt, skipped, stalls)
-    assert np.percentile(tilt, 90) < TILT_P90_RAD and tilt.max() < TILT_MAX_RAD, worst(
-        tilt, judged, goals, stalls, tmp_path
-    )
-    assert np.percentile(height, 90) < TIP_P90_M and height.max() < TIP_MAX_M, worst(
-        height, judged, goals, stalls, tmp_path
-    )
+    return (*compare(goals, poses, stalls), goals, stalls)
 
 
 @needs_linuxcnc
-def test_a_five_axis_program_holds_the_tip_through_the_whole_chain(tmp_path):
+def test_a_head_program_runs_through_the_whole_chain(tmp_path):
+    where, (tilt, height, _, judged, goals, stalls) = judged_run(tmp_path, head_chain)
+    assert np.percentile(tilt, 90) < TILT_P90_RAD and tilt.max() < TILT_MAX_RAD, worst(
+        tilt, judged, goals, stalls, where
+    )
+    assert np.percentile(height, 90) < TIP_P90_M and height.max() < TIP_MAX_M, worst(
+        height, judged, goals, stalls, where
+    )
+
+
+def five_axis_chain(tmp_path):
+    """Run ``chain_xy.ngc`` in head_xy mode; check all but the errors; return them."""
     config = REPO / 'config' / 'pm1_xy.yaml'
     program = DATA / 'chain_xy.ngc'
     # read by halsampler, the reader where LinuxCNC's Python module is missing: its 10 ms
@@ -336,13 +358,17 @@ def test_a_five_axis_program_holds_the_tip_through_the_whole_chain(tmp_path):
     assert (psi, theta) == pytest.approx((0.0, 0.0), abs=1e-9)
     target = machine.inverse(tuple(tip), psi, theta)
     probe.wait_for(lambda: probe.settled(target, tol=1e-9), 10.0, 'the head at rest on the end')
-    tilt, tip_error, skipped, judged = compare(goals, list(probe.pose_list), stalls)
-    judgeable(tilt, skipped, stalls)
+    return (*compare(goals, list(probe.pose_list), stalls), goals, stalls)
+
+
+@needs_linuxcnc
+def test_a_five_axis_program_holds_the_tip_through_the_whole_chain(tmp_path):
+    where, (tilt, tip_error, _, judged, goals, stalls) = judged_run(tmp_path, five_axis_chain)
     assert np.percentile(tilt, 90) < TILT_P90_RAD and tilt.max() < TILT_MAX_RAD, worst(
-        tilt, judged, goals, stalls, tmp_path
+        tilt, judged, goals, stalls, where
     )
     assert np.percentile(tip_error, 90) < TIP_P90_M and tip_error.max() < TIP_MAX_M, worst(
-        tip_error, judged, goals, stalls, tmp_path
+        tip_error, judged, goals, stalls, where
     )
 
 
