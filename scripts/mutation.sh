@@ -31,7 +31,8 @@ declare -A TESTS=(
   [throttle]="test/test_throttle.py"
   [timing]="test/test_realtime.py"
   [clock_sync]="test/test_clock_sync_units.py test/test_clock_sync.py"
-  [linuxcnc]="test/test_linuxcnc.py test/test_linuxcnc_bridge_read.py test/test_sampler_reader.py"
+  [linuxcnc]="test/test_linuxcnc_units.py test/test_linuxcnc.py test/test_linuxcnc_bridge_read.py
+    test/test_sampler_reader.py"
   # GoalStamps' own tests (the last test of the file runs an in-process node)
   [stamps]="test/test_stamps.py::test_stamps_within_the_tolerance_are_used_as_they_are
     test/test_stamps.py::test_the_tolerance_holds_on_both_sides
@@ -42,6 +43,7 @@ declare -A TESTS=(
     test/test_stamps.py::test_fresh_goal_stamps_know_no_problem_and_learn_on_the_goal_clock
     test/test_stamps.py::test_a_goal_without_a_stamp_is_strictly_later_than_the_one_before_even_at_its_time
     test/test_stamps.py::test_a_foreign_stream_says_once_that_its_offset_is_learned_and_counts_every_goal
+    test/test_stamps.py::test_a_re_anchored_stamp_half_the_tolerance_off_is_still_another_clock
     test/test_stamps.py::test_the_goal_that_finds_the_clocks_agreeing_again_keeps_its_stamp"
   # the ROS-free tests only: a forked mutmut worker can hang in an in-process node
   [inbox]="test/test_goal_intake.py::test_the_inbox_hands_over_everything_oldest_first_when_within_its_budget

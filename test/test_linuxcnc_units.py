@@ -57,6 +57,11 @@ def test_for_head_is_head_mode_in_the_unit_given_with_z_zero_at_home():
     assert goal.theta == pytest.approx(math.radians(-4.0), abs=1e-15)
 
 
+def test_for_head_gives_the_head_mapping_only():
+    with pytest.raises(TypeError):
+        AxisMapping.for_head(pm1(), mode='head_xy')
+
+
 def test_for_head_passes_the_columns_and_signs_on():
     mapping = AxisMapping.for_head(pm1(), columns={'z': 0, 'a': 1, 'b': 2}, signs={'a': -1.0})
     goal = mapping.head((1.0, 2.0, 3.0))
@@ -257,11 +262,11 @@ def test_a_plain_sample_has_its_index_and_no_event():
 
 def test_once_anchored_the_latency_is_a_measured_time():
     stream = SampleStream()
-    for k in range(3000):  # paced 1 ms apart, 0.4 ms late: drained, then anchored
+    for k in range(3000):  # paced 1 ms apart, 0.4 ms late: drained, then anchored on the floor
         s = stream.feed(line(k), k * 1e-3 + 4e-4)
     assert s.anchored is True
-    latency = stream.stats.latency_s
-    assert isinstance(latency, float) and 0.0 <= latency < 1e-3
+    s = stream.feed(line(3000), 3.0 + 4e-4 + 5e-4)  # 0.5 ms later than the floor
+    assert stream.stats.latency_s == pytest.approx(5e-4, abs=1e-9)
 
 
 # ---------------------------------------------------------------------- parsing's edges

@@ -163,6 +163,17 @@ def test_a_foreign_stream_says_once_that_its_offset_is_learned_and_counts_every_
     )
 
 
+def test_a_re_anchored_stamp_half_the_tolerance_off_is_still_another_clock():
+    g = GoalStamps(tolerance_s=TOL)
+    for stamp, _, arrival in stream(3000, offset_s=3.0):
+        g.time_of(stamp, arrival)
+    # arrived before the mapping's stamp: the clock re-anchors on the arrival itself, exactly
+    # half the tolerance from the stamp; only nearer than that do the clocks agree
+    t, problem = g.time_of(200.0, 200.0 + 0.5 * TOL)
+    assert t == 200.0 + 0.5 * TOL and g.foreign is True
+    assert problem == f'{-0.5 * TOL:+.3f} s from its arrival: another clock, its offset learned'
+
+
 def test_the_goal_that_finds_the_clocks_agreeing_again_keeps_its_stamp():
     g = GoalStamps(tolerance_s=TOL)
     for stamp, _, arrival in stream(3000, offset_s=3.0):
