@@ -138,12 +138,14 @@ def test_the_sample_clock_follows_the_servo_clock(recording):
     late = [t - stamp for stamp, t in stamped]
     assert min(late) > -1e-3  # a stamp is never much after the arrival
     assert max(late) < 0.025  # halsampler polls every 10 ms: latency up to ~20 ms here
-    # the mapping runs at the fitted rate (at most max_drift off the nominal one; early fits,
-    # after four blocks, are that rough: 380 ppm on the corners' bursts) plus a slew of at most
-    # max_slew, so every stamp steps by a period within their sum, never back
+    # the mapping runs at the fitted rate (at most max_drift off the nominal one) plus a slew of
+    # at most max_slew: every stamp steps by a period within their sum, never back. The first
+    # fit (four 0.25 s blocks of halsampler's bursts) is rough: 431 ppm on the corners, which
+    # the next block slews by 950 ppm; from 2 s after the anchor every step is within max_slew
     steps = np.diff([stamp for stamp, _ in stamped])
     cs = stream.clock.settings
     assert np.all(np.abs(steps - PERIOD) < PERIOD * (cs.max_drift + cs.max_slew))
+    assert np.all(np.abs(steps[2000:] - PERIOD) < PERIOD * cs.max_slew)
 
 
 def test_deleted_lines_are_counted_and_the_stamps_bridge_them():
