@@ -220,27 +220,32 @@ def test_rtcp_mock_stream_holds_the_tip_while_the_head_sweeps(head_xy, tmp_path)
     xy_travel = np.ptp([j[1][0] for j in joints]) + np.ptp([j[1][1] for j in joints])
     assert xy_travel > 1e-3  # the X/Y axes work to hold the tip
     # the stream's first setpoints are its join from rest: the fit has little to go on for a few
-    # of its periods and the tip moves by micrometres (20 ms here, 0.4 s where the node missed
-    # the stream's first setpoints, which a late discovery on a loaded machine does, and joined
-    # it moving). The join is over at the first JOIN_HELD poses in a row within 1e-6 m, which
-    # must come within JOIN_S of the sweep's start (by the node's stamps); from there on the tip
-    # is held.
+    # of its periods and the tip moves by micrometres. Where the node missed the stream's first
+    # setpoints (a late discovery on a loaded machine) it joins the stream moving, which took
+    # 0.4 s. The join is over at the first JOIN_HELD poses in a row within 1e-6 m outside the
+    # windows below, which must come within JOIN_S of the sweep's start (by the node's stamps);
+    # from there on the tip is held.
     # where the machine stalled the processes (a loaded machine), or the node missed ten
     # cycles, the stream's setpoints came late or the commands caught up: the tip is judged
     # outside those windows and the 0.3 s after each (see test_linuxcnc_chain)
-    assert sum(t > begin + 250e6 for t, _ in tcp) > 100  # the sweep reported its tip throughout
+    assert sum(t > begin + JOIN_S * 1e9 for t, _ in tcp) > 100  # the tip reported throughout
+    held_up = held_up_windows(stalls, [j[0] for j in joints], 10 * PERIOD_NS)
     devs = [(t, max(abs(a - b) for a, b in zip(p, HOME_TIP))) for t, p in tcp]
     run, joined = 0, None
     for t, d in devs:
-        run = run + 1 if d < 1e-6 else 0
+        run = run + 1 if d < 1e-6 and outside_windows(t, held_up) else 0
         if run == JOIN_HELD:
             joined = t
             break
-    assert joined is not None and joined < begin + JOIN_S * 1e9, (
+    join_end = begin + JOIN_S * 1e9
+    if (joined is None or joined >= join_end) and not all(
+        outside_windows(t, held_up) for t, _ in devs if t < join_end
+    ):
+        pytest.skip('the machine stalled or the node missed ten cycles during the join')
+    assert joined is not None and joined < join_end, (
         'the tip was never held for a stretch within the join time',
         None if joined is None else (joined - begin) * 1e-9,
     )
-    held_up = held_up_windows(stalls, [j[0] for j in joints], 10 * PERIOD_NS)
     judged = [(t, d) for t, d in devs if t >= joined and outside_windows(t, held_up)]
     if len(judged) < 100:
         pytest.skip(
