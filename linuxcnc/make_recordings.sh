@@ -16,7 +16,7 @@
 # Re-record test/data/linuxcnc/: each program of linuxcnc/programs/ run once on the sim head,
 # every servo sample with its arrival time, gzipped, and a JSON beside it saying what made it.
 #
-#   bash linuxcnc/make_recordings.sh [PROGRAM ...]        (default: every program there)
+#   bash linuxcnc/make_recordings.sh [PROGRAM ...]        (default: the eight programs there)
 #
 # The reader attaches PRS3_READER_DELAY_S (default 1.5) after the sampler exists, so each
 # recording starts with a backlog burst, as a bridge started late would see it.

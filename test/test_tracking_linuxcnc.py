@@ -313,8 +313,9 @@ def test_a_job_of_positioning_and_short_moves_is_followed_as_the_aims_say(name):
 
     ``indexing.ngc`` (head): G0 positioning, Z plunges and a dwell under G61, 0.3 degree nudges, a
     blended zigzag, slow and fast sweeps. ``corners.ngc`` (head_xy): a square under G61 with the
-    tilt turned at rest at each corner, then circles blended at a tilt. Measured when they were
-    added: every transition within 1.4 (indexing) and 1.01 (corners) times its bound; ``point``
+    tilt turned at rest at three corners, then circles blended at a tilt. Measured when they were
+    added: every transition judged (those whose lag bound is at least a fifth of the program's
+    largest) within 1.4 (indexing) and 1.01 (corners) times its bound; ``point``
     34 and 39 times the stream's largest error; with the delay 4.4e-5 and 4.1e-5 rad, the corners'
     tip within 0.0063 mm.
     """
