@@ -228,7 +228,8 @@ def test_rtcp_mock_stream_holds_the_tip_while_the_head_sweeps(head_xy, tmp_path)
     # where the machine stalled the processes (a loaded machine), or the node missed ten
     # cycles, the stream's setpoints came late or the commands caught up: the tip is judged
     # outside those windows and the 0.3 s after each (see test_linuxcnc_chain)
-    assert sum(t > begin + JOIN_S * 1e9 for t, _ in tcp) > 100  # the tip reported throughout
+    join_end = begin + JOIN_S * 1e9
+    assert sum(t > join_end for t, _ in tcp) > 100  # the tip reported throughout
     held_up = held_up_windows(stalls, [j[0] for j in joints], 10 * PERIOD_NS)
     devs = [(t, max(abs(a - b) for a, b in zip(p, HOME_TIP))) for t, p in tcp]
     run, joined = 0, None
@@ -237,7 +238,6 @@ def test_rtcp_mock_stream_holds_the_tip_while_the_head_sweeps(head_xy, tmp_path)
         if run == JOIN_HELD:
             joined = t
             break
-    join_end = begin + JOIN_S * 1e9
     if (joined is None or joined >= join_end) and not all(
         outside_windows(t, held_up) for t, _ in devs if t < join_end
     ):
