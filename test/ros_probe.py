@@ -240,6 +240,11 @@ class Probe:
         self.poses: dict[int, PoseStamped] = {}
         self.diagnostics: list = []  # the head's statuses (and any but a control loop's)
         self.loop_diagnostics: list = []  # "<node>: control loop" statuses
+        # what is stamped before this (the node's clock: ROS time, the system clock the probe
+        # shares) is dropped on arrival: a probe that a loaded machine holds up delivers seconds
+        # of messages late, and after clear() they would pass for the node's answer to a goal
+        # sent after it (a move of an earlier test taken as this test's, once in CI)
+        self.since_ns = 0
         qos = QoSProfile(depth=1000)
         self.node.create_subscription(JointState, 'joint_commands', self._on_joints, qos)
         if poses:  # 500 Hz topics cost the probe CPU: leave them out where a test needs none
@@ -273,28 +278,43 @@ class Probe:
             if self.context.ok():
                 self.error = exc
 
+    def fresh(self, stamp) -> int | None:
+        """Return a message stamp in ns, or None where it is older than the last clear()."""
+        ns = stamp_ns(stamp)
+        return None if ns < self.since_ns else ns
+
     def _on_joints(self, msg: JointState) -> None:
         now = time.monotonic()
+        stamp = self.fresh(msg.header.stamp)
+        if stamp is None:
+            return
         with self.lock:
-            self.joints.append(
-                (stamp_ns(msg.header.stamp), tuple(msg.position), tuple(msg.velocity))
-            )
+            self.joints.append((stamp, tuple(msg.position), tuple(msg.velocity)))
             self.recv_times.append(now)
 
     def _on_offset(self, msg: PoseStamped) -> None:
         q = msg.pose.orientation
+        stamp = self.fresh(msg.header.stamp)
+        if stamp is None:
+            return
         with self.lock:
-            self.offsets[stamp_ns(msg.header.stamp)] = (
+            self.offsets[stamp] = (
                 msg.pose.position.x,
                 msg.pose.position.y,
                 2.0 * math.atan2(q.z, q.w),
             )
 
     def _on_pose(self, msg: PoseStamped) -> None:
+        stamp = self.fresh(msg.header.stamp)
+        if stamp is None:
+            return
         with self.lock:
-            self.poses[stamp_ns(msg.header.stamp)] = msg
+            self.poses[stamp] = msg
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
+        stamp = self.fresh(msg.header.stamp)
+        if stamp is None:
+            return
         with self.lock:
             for status in msg.status:
                 level = (
@@ -308,7 +328,7 @@ class Probe:
                     level,
                     status.message,
                     values,
-                    stamp_ns(msg.header.stamp),
+                    stamp,
                 )
                 if status.name.endswith(': control loop'):  # timing, at 1 Hz
                     self.loop_diagnostics.append(entry)
@@ -336,7 +356,9 @@ class Probe:
         )
 
     def clear(self) -> None:
+        """Forget what was recorded, and drop what arrives later stamped before now."""
         with self.lock:
+            self.since_ns = time.time_ns()
             self.joints.clear()
             self.recv_times.clear()
             self.offsets.clear()

@@ -61,7 +61,6 @@ from ros_probe import (
     REPO,
     ros_env,
     StallWatch,
-    stamp_ns,
     start,
     stop,
 )
@@ -102,8 +101,11 @@ class ChainProbe(Probe):
     def _on_pose_msg(self, msg: PoseStamped) -> None:
         p, q = msg.pose.position, msg.pose.orientation
         value = (*tilt_from_quaternion(q.x, q.y, q.z, q.w), p.x, p.y, p.z)
+        stamp = self.fresh(msg.header.stamp)
+        if stamp is None:
+            return
         with self.lock:
-            self.pose_list.append((stamp_ns(msg.header.stamp), value))
+            self.pose_list.append((stamp, value))
 
 
 def run_chain(tmp_path, config, program, offset, bridge_args=()):

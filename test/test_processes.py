@@ -288,6 +288,13 @@ def test_bad_input_is_rejected_with_a_reason_and_the_next_good_goal_works(tmp_pa
             assert int(values['goals_rejected']) == rejected + k, values
             assert level == 2 and reason in message, (level, message)
             assert values['rejected_limit'] == limit and reason in values['goal_rejected']
+        # the commands up to the last status: the probe's queue of them may run seconds behind
+        last_status = statuses()[-1][4]
+        probe.wait_for(
+            lambda: probe.joints and probe.joints[-1][0] >= last_status,
+            30.0,
+            'the commands up to the last status',
+        )
         joints, _, _, _ = probe.snapshot()
         mine = statuses()
         # nothing moved: every command of this node and every status it made since kept the

@@ -31,7 +31,6 @@ from ros_probe import (
     REPO,
     running_node,
     StallWatch,
-    stamp_ns,
     start,
     stop,
 )
@@ -66,8 +65,11 @@ class TcpProbe(Probe):
 
     def _on_tcp(self, msg):
         p = msg.pose.position
+        stamp = self.fresh(msg.header.stamp)
+        if stamp is None:
+            return
         with self.lock:
-            self.tcp.append((stamp_ns(msg.header.stamp), (p.x, p.y, p.z)))
+            self.tcp.append((stamp, (p.x, p.y, p.z)))
 
     def clear(self):
         super().clear()
