@@ -21,10 +21,12 @@ the traffic stays on this machine and parallel runs do not hear each other.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import math
 import os
 from pathlib import Path
+import struct
 import subprocess
 import sys
 import threading
@@ -32,15 +34,17 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
+from prs3_ros.conversions import pose_fields_from_cdr
+from prs3_ros.runtime import make_executor
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import GetParameters, SetParameters
 import rclpy
 from rclpy.context import Context
 from rclpy.exceptions import InvalidHandle
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import parameter_value_to_python
 from rclpy.qos import QoSProfile
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
 REPO = Path(__file__).resolve().parents[1]
@@ -223,6 +227,60 @@ def stamp_ns(stamp) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
+#: What the probe keeps of a PoseStamped: ``.pose.position.x`` ... as on the message.
+Point = collections.namedtuple('Point', 'x y z')
+Quaternion = collections.namedtuple('Quaternion', 'x y z w')
+Pose = collections.namedtuple('Pose', 'position orientation')
+StampedPose = collections.namedtuple('StampedPose', 'pose')
+
+_CDR_LE = b'\x00\x01'  # plain CDR, little endian: what Fast DDS sends
+
+
+def _align(offset: int, size: int) -> int:
+    """Return ``offset`` (from the start of CDR data, after the encapsulation) aligned."""
+    return offset + (-offset) % size
+
+
+def _doubles(data: bytes, offset: int) -> tuple[tuple, int]:
+    """Read a CDR sequence of doubles at ``offset``; return it and the offset after it."""
+    offset = _align(offset, 4)
+    (count,) = struct.unpack_from('<I', data, 4 + offset)
+    offset += 4
+    if count:
+        offset = _align(offset, 8)
+    values = struct.unpack_from(f'<{count}d', data, 4 + offset)
+    return values, offset + 8 * count
+
+
+def joint_state_from_cdr(data: bytes) -> tuple[int, tuple, tuple]:
+    """
+    Return ``(stamp ns, position, velocity)`` of a serialized JointState.
+
+    Plain little-endian CDR is read directly; any other encoding goes through rclpy.
+    """
+    if data[:2] != _CDR_LE:
+        msg = deserialize_message(data, JointState)
+        return stamp_ns(msg.header.stamp), tuple(msg.position), tuple(msg.velocity)
+    sec, nanosec, frame_len = struct.unpack_from('<iII', data, 4)
+    offset = 12 + frame_len
+    offset = _align(offset, 4)
+    (names,) = struct.unpack_from('<I', data, 4 + offset)
+    offset += 4
+    for _ in range(names):
+        offset = _align(offset, 4)
+        (length,) = struct.unpack_from('<I', data, 4 + offset)
+        offset += 4 + length
+    position, offset = _doubles(data, offset)
+    velocity, _ = _doubles(data, offset)
+    return sec * 1_000_000_000 + nanosec, position, velocity
+
+
+def pose_from_cdr(data: bytes) -> tuple[int, tuple, tuple]:
+    """Return ``(stamp ns, (x, y, z), (qx, qy, qz, qw))`` of a serialized PoseStamped."""
+    fields = pose_fields_from_cdr(data)
+    return fields[0] * 1_000_000_000 + fields[1], fields[3:6], fields[6:10]
+
+
 class Probe:
     """An in-test rclpy node (private Context): publishes goals, records the node's outputs."""
 
@@ -246,10 +304,17 @@ class Probe:
         # sent after it (a move of an earlier test taken as this test's, once in CI)
         self.since_ns = 0
         qos = QoSProfile(depth=1000)
-        self.node.create_subscription(JointState, 'joint_commands', self._on_joints, qos)
+        # the 500 Hz topics raw, decoded by struct (half the CPU of rclpy's messages)
+        self.node.create_subscription(
+            JointState, 'joint_commands', self._on_joints, qos, raw=True
+        )
         if poses:  # 500 Hz topics cost the probe CPU: leave them out where a test needs none
-            self.node.create_subscription(PoseStamped, 'parasitic_offset', self._on_offset, qos)
-            self.node.create_subscription(PoseStamped, 'platform_pose', self._on_pose, qos)
+            self.node.create_subscription(
+                PoseStamped, 'parasitic_offset', self._on_offset, qos, raw=True
+            )
+            self.node.create_subscription(
+                PoseStamped, 'platform_pose', self._on_pose, qos, raw=True
+            )
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, qos)
         self.goal_pub = self.node.create_publisher(
             PoseStamped, 'pose_goal', QoSProfile(depth=1000)
@@ -257,7 +322,11 @@ class Probe:
         self.joint_state_pub = self.node.create_publisher(
             JointState, 'joint_states', QoSProfile(depth=10)
         )
-        self.executor = SingleThreadedExecutor(context=self.context)
+        # the node's executor (rclpy's EventsExecutor where there is one): the probe takes four
+        # 500 Hz topics, and a SingleThreadedExecutor spent a whole core on them (104 %, against
+        # 48 %), which on a 2-core machine starved the node it judges and left the probe seconds
+        # behind, dropping what its queues could not hold
+        self.executor = make_executor(self.context)
         self.executor.add_node(self.node)
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
@@ -278,42 +347,36 @@ class Probe:
             if self.context.ok():
                 self.error = exc
 
-    def fresh(self, stamp) -> int | None:
-        """Return a message stamp in ns, or None where it is older than the last clear()."""
-        ns = stamp_ns(stamp)
-        return None if ns < self.since_ns else ns
+    def fresh(self, stamp_ns: int) -> bool:
+        """Tell whether a message stamped ``stamp_ns`` is no older than the last clear()."""
+        return stamp_ns >= self.since_ns
 
-    def _on_joints(self, msg: JointState) -> None:
+    def _on_joints(self, data: bytes) -> None:
         now = time.monotonic()
-        stamp = self.fresh(msg.header.stamp)
-        if stamp is None:
+        stamp, position, velocity = joint_state_from_cdr(data)
+        if not self.fresh(stamp):
             return
         with self.lock:
-            self.joints.append((stamp, tuple(msg.position), tuple(msg.velocity)))
+            self.joints.append((stamp, position, velocity))
             self.recv_times.append(now)
 
-    def _on_offset(self, msg: PoseStamped) -> None:
-        q = msg.pose.orientation
-        stamp = self.fresh(msg.header.stamp)
-        if stamp is None:
+    def _on_offset(self, data: bytes) -> None:
+        stamp, (x, y, _), (_, _, qz, qw) = pose_from_cdr(data)
+        if not self.fresh(stamp):
             return
         with self.lock:
-            self.offsets[stamp] = (
-                msg.pose.position.x,
-                msg.pose.position.y,
-                2.0 * math.atan2(q.z, q.w),
-            )
+            self.offsets[stamp] = (x, y, 2.0 * math.atan2(qz, qw))
 
-    def _on_pose(self, msg: PoseStamped) -> None:
-        stamp = self.fresh(msg.header.stamp)
-        if stamp is None:
+    def _on_pose(self, data: bytes) -> None:
+        stamp, position, orientation = pose_from_cdr(data)
+        if not self.fresh(stamp):
             return
         with self.lock:
-            self.poses[stamp] = msg
+            self.poses[stamp] = StampedPose(Pose(Point(*position), Quaternion(*orientation)))
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
-        stamp = self.fresh(msg.header.stamp)
-        if stamp is None:
+        stamp = stamp_ns(msg.header.stamp)
+        if not self.fresh(stamp):
             return
         with self.lock:
             for status in msg.status:

@@ -28,7 +28,7 @@ Everything is judged by stamps, never by wall-clock timing: the goals the bridge
 their stamps. Where the machine stalled the processes (a loaded machine; a VM throttled by its
 host stalls every process, real-time ones too, for 100 ms), the error is the stall's, not the
 chain's: a watcher process records them (:class:`StallWatch`), and poses from a stall's
-start to 0.5 s after its end do not count, nor those after a hole in the goal stream itself (the
+start to 0.2 s after its end do not count, nor those after a hole in the goal stream itself (the
 bridge dropped late samples, as in test_processes_stream.py), after goals that arrived late (the
 bridge or DDS held them up: the bridge records each sample's latency, the node warns of a
 flood; a stream held up beyond ``stream.timeout_s`` has ended for the node, which then
@@ -57,6 +57,7 @@ import pytest
 from ros_probe import (
     assert_command_limits,
     domain_id,
+    pose_from_cdr,
     Probe,
     REPO,
     ros_env,
@@ -80,8 +81,11 @@ TIP_P90_M = 2.0e-4
 TIP_MAX_M = 1.0e-2
 
 
-#: Poses this long after a stall or a hole do not count (the node's stream re-engages).
-SETTLE_NS = 500_000_000
+#: Poses this long after a stall or a hole do not count (the node's stream re-engages). Measured
+#: on both chain programs (2026-12-24, the probe's poses with no window excluded against 0.2 s
+#: after each): the largest tilt error 1.5e-2 and 1.9e-3 rad with none, 2.8e-4 and 7.2e-4 rad
+#: from 0.2 s after each window on; 0.5 s left fewer than JUDGEABLE_POSES poses on most runs.
+SETTLE_NS = 200_000_000
 #: A sample the bridge reads this much after its stamp was held up: the node could not follow it
 #: on time (the node's own late poses use the same bound).
 LATE_NS = 20_000_000
@@ -96,14 +100,15 @@ class ChainProbe(Probe):
     def __init__(self, domain: int, pose_topic: str) -> None:
         super().__init__(domain, poses=False)
         self.pose_list: list[tuple[int, tuple]] = []  # (stamp, (psi, theta, x, y, z))
-        self.node.create_subscription(PoseStamped, pose_topic, self._on_pose_msg, 1000)
+        self.node.create_subscription(
+            PoseStamped, pose_topic, self._on_pose_msg, 1000, raw=True
+        )
 
-    def _on_pose_msg(self, msg: PoseStamped) -> None:
-        p, q = msg.pose.position, msg.pose.orientation
-        value = (*tilt_from_quaternion(q.x, q.y, q.z, q.w), p.x, p.y, p.z)
-        stamp = self.fresh(msg.header.stamp)
-        if stamp is None:
+    def _on_pose_msg(self, data: bytes) -> None:
+        stamp, position, q = pose_from_cdr(data)
+        if not self.fresh(stamp):
             return
+        value = (*tilt_from_quaternion(*q), *position)
         with self.lock:
             self.pose_list.append((stamp, value))
 

@@ -27,6 +27,7 @@ from ros_probe import (
     domain_id,
     held_up_windows,
     outside_windows,
+    pose_from_cdr,
     Probe,
     REPO,
     running_node,
@@ -57,19 +58,18 @@ class TcpProbe(Probe):
         super().__init__(domain, poses=False)
         self.tcp: list[tuple[int, tuple]] = []
         self.deviations: list[float] = []
-        self.node.create_subscription(PoseStamped, 'tcp_pose', self._on_tcp, 1000)
+        self.node.create_subscription(PoseStamped, 'tcp_pose', self._on_tcp, 1000, raw=True)
         self.node.create_subscription(
             Float64, 'tcp_line_deviation', lambda m: self.deviations.append(m.data), 10
         )
         self.tool_pub = self.node.create_publisher(PoseStamped, 'tool_goal', 100)
 
-    def _on_tcp(self, msg):
-        p = msg.pose.position
-        stamp = self.fresh(msg.header.stamp)
-        if stamp is None:
+    def _on_tcp(self, data):
+        stamp, position, _ = pose_from_cdr(data)
+        if not self.fresh(stamp):
             return
         with self.lock:
-            self.tcp.append((stamp, (p.x, p.y, p.z)))
+            self.tcp.append((stamp, position))
 
     def clear(self):
         super().clear()
