@@ -27,8 +27,10 @@ import unittest
 from geometry_msgs.msg import PoseStamped
 from launch_support import LAUNCH_MISSING, share, spindle_head_test_description
 import numpy as np
+from prs3_ros.runtime import make_executor
 import pytest
 import rclpy
+from rclpy.task import Future
 from ros_probe import held_up_windows, outside_windows, StallWatch, stamp_ns
 from sensor_msgs.msg import JointState
 
@@ -56,9 +58,14 @@ else:
         def setUpClass(cls):
             rclpy.init()
             cls.node = rclpy.create_node('prs3_launch_five_axis_probe')
+            # the node's executor (EventsExecutor): half the CPU of rclpy's default for the
+            # node's 500 Hz topics, CPU the node under test needs on a 2-core machine
+            cls.executor = make_executor(cls.node.context)
+            cls.executor.add_node(cls.node)
 
         @classmethod
         def tearDownClass(cls):
+            cls.executor.shutdown()
             cls.node.destroy_node()
             rclpy.shutdown()
 
@@ -101,9 +108,7 @@ else:
 
             try:
                 while time.monotonic() < end and len(held()) < 400:
-                    stop = time.monotonic() + 0.5
-                    while time.monotonic() < stop:
-                        rclpy.spin_once(self.node, timeout_sec=0.05)
+                    self.executor.spin_until_future_complete(Future(), timeout_sec=0.5)
             finally:
                 stalls.extend(watch.close())
             self.assertGreaterEqual(
@@ -121,8 +126,9 @@ else:
             for g in goals:
                 p = g.pose.position
                 self.assertEqual((p.x, p.y, p.z), point)
-            # and the head caught the stream soon after it began
-            first = min(stamp_s(t) for t in caught)
+            # and the head caught the stream soon after it began (its first held tip, judged
+            # or not: a stall's window after it says nothing of when the head caught up)
+            first = min(stamp_s(t) for t in held(judged_only=False))
             self.assertLess(first - stamp_s(goals[0]), 5.0)
             travel = [
                 max(j.position[k] for j in joints) - min(j.position[k] for j in joints)

@@ -27,8 +27,10 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from launch_support import LAUNCH_MISSING, share, spindle_head_test_description
 from prs3_ros.config import load_parameters, mechanism_from_params
+from prs3_ros.runtime import make_executor
 import pytest
 import rclpy
+from rclpy.task import Future
 from sensor_msgs.msg import JointState
 
 if LAUNCH_MISSING:
@@ -55,9 +57,14 @@ else:
         def setUpClass(cls):
             rclpy.init()
             cls.node = rclpy.create_node('prs3_launch_test_probe')
+            # the node's executor (EventsExecutor): half the CPU of rclpy's default for the
+            # node's 500 Hz topics, CPU the node under test needs on a 2-core machine
+            cls.executor = make_executor(cls.node.context)
+            cls.executor.add_node(cls.node)
 
         @classmethod
         def tearDownClass(cls):
+            cls.executor.shutdown()
             cls.node.destroy_node()
             rclpy.shutdown()
 
@@ -80,7 +87,7 @@ else:
             end = time.monotonic() + 60.0
             moving, seen = [], 0
             while time.monotonic() < end and not (len(moving) > 500 and rejected()):
-                rclpy.spin_once(self.node, timeout_sec=0.05)
+                self.executor.spin_until_future_complete(Future(), timeout_sec=0.05)
                 fresh, seen = joints[seen:], len(joints)
                 moving += [j for j in fresh if max(map(abs, j.velocity)) > 1e-4]
             mech = mechanism_from_params(load_parameters(CONFIG))
