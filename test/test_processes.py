@@ -315,7 +315,7 @@ def test_bad_input_is_rejected_with_a_reason_and_the_next_good_goal_works(tmp_pa
         assert proc.poll() is None, 'the node died'
         joints, offsets, _, _ = probe.snapshot()
         check_limits(joints)
-        assert all(np.isfinite(v).all() for v in offsets.values())
+        assert offsets and all(np.isfinite(v).all() for v in offsets.values())
         np.testing.assert_allclose(joints[-1][1], target, atol=1e-6)
 
 
@@ -353,13 +353,23 @@ def test_malformed_mock_stream_does_not_hurt(head, tmp_path):
     probe.wait_for(
         lambda: {'non_finite', 'quaternion', 'frame'} <= reasons(), 10.0, 'each reason reported'
     )
+    # at rest after the last refusal, by stamps (the probe's commands may run behind its
+    # statuses: a command at rest before the stream's goals came is not the rest after them)
+    last_refusal = max(d[4] for d in probe.diagnostics if d[1] == 2)
     probe.wait_for(
-        lambda: max(map(abs, probe.joints[-1][2])) == 0.0, 10.0, 'the head at rest after it'
+        lambda: (
+            probe.joints
+            and probe.joints[-1][0] >= last_refusal
+            and max(map(abs, probe.joints[-1][2])) == 0.0
+        ),
+        10.0,
+        'the head at rest after it',
     )
     joints, offsets, _, _ = probe.snapshot()
     assert proc.poll() is None
+    assert max(max(map(abs, j[2])) for j in joints) > 0.0  # the stream's valid goals moved it
     check_limits(joints)
-    assert all(np.isfinite(v).all() for v in offsets.values())
+    assert offsets and all(np.isfinite(v).all() for v in offsets.values())
     go_and_settle(probe, MECH.home)
 
 
