@@ -17,14 +17,17 @@ The process tests' probe reads the node's 500 Hz topics as bytes: what it decode
 
 Every field the probe keeps, against ``deserialize_message`` of the same bytes, for messages
 with every alignment the CDR layout has (frame ids and joint names of each length modulo 8,
-empty arrays, arrays of unequal length).
+empty arrays, arrays of unequal length). And what it keeps after a ``clear()``: only what was
+stamped after it, however late the rest arrives.
 """
+
+import time
 
 from geometry_msgs.msg import PoseStamped
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from rclpy.serialization import serialize_message
-from ros_probe import joint_state_from_cdr, pose_from_cdr, stamp_ns
+from ros_probe import domain_id, joint_state_from_cdr, pose_from_cdr, Probe, stamp_ns
 from sensor_msgs.msg import JointState
 
 names = st.text(alphabet='abcxyz_0123456789', max_size=11)
@@ -52,3 +55,36 @@ def test_a_pose_is_read_as_rclpy_reads_it(stamp, frame, values):
     p.x, p.y, p.z, q.x, q.y, q.z, q.w = values
     got = pose_from_cdr(serialize_message(msg))
     assert got == (stamp_ns(msg.header.stamp), tuple(values[:3]), tuple(values[3:]))
+
+
+def test_clear_drops_what_was_stamped_before_it_and_keeps_what_comes_after():
+    probe = Probe(domain_id(93), poses=True)
+    try:
+
+        def joint_state(stamp):
+            msg = JointState(name=['a'], position=[0.1], velocity=[0.0])
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+            return serialize_message(msg)
+
+        def pose(stamp):
+            msg = PoseStamped()
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+            msg.pose.orientation.w = 1.0
+            return serialize_message(msg)
+
+        before = time.time_ns() - 1_000_000
+        probe._on_joints(joint_state(before))
+        probe._on_pose(pose(before))
+        assert len(probe.joints) == 1 and len(probe.poses) == 1
+        probe.clear()
+        after = time.time_ns() + 1_000_000
+        for stamp in (before, after):  # a late arrival of the old, then the new
+            probe._on_joints(joint_state(stamp))
+            probe._on_offset(pose(stamp))
+            probe._on_pose(pose(stamp))
+        joints, offsets, poses, _ = probe.snapshot()
+        assert [j[0] for j in joints] == [after]
+        assert list(offsets) == [after] and list(poses) == [after]
+        assert poses[after].pose.orientation.w == 1.0
+    finally:
+        probe.close()
