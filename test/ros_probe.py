@@ -295,7 +295,7 @@ class Probe:
         self.joints: list[tuple[int, tuple, tuple]] = []
         self.recv_times: list[float] = []  # time.monotonic() at arrival of each joint command
         self.offsets: dict[int, tuple[float, float, float]] = {}
-        self.poses: dict[int, PoseStamped] = {}
+        self.poses: dict[int, StampedPose] = {}
         self.diagnostics: list = []  # the head's statuses (and any but a control loop's)
         self.loop_diagnostics: list = []  # "<node>: control loop" statuses
         # what is stamped before this (the node's clock: ROS time, the system clock the probe
@@ -304,7 +304,7 @@ class Probe:
         # sent after it (a move of an earlier test taken as this test's, once in CI)
         self.since_ns = 0
         qos = QoSProfile(depth=1000)
-        # the 500 Hz topics raw, decoded by struct (half the CPU of rclpy's messages)
+        # the 500 Hz topics raw, decoded by struct (48 % of a core with rclpy's messages, 29 %)
         self.node.create_subscription(
             JointState, 'joint_commands', self._on_joints, qos, raw=True
         )
@@ -322,24 +322,27 @@ class Probe:
         self.joint_state_pub = self.node.create_publisher(
             JointState, 'joint_states', QoSProfile(depth=10)
         )
-        # the node's executor (rclpy's EventsExecutor where there is one): the probe takes four
-        # 500 Hz topics, and a SingleThreadedExecutor spent a whole core on them (104 %, against
-        # 48 %), which on a 2-core machine starved the node it judges and left the probe seconds
-        # behind, dropping what its queues could not hold
+        # the node's executor (rclpy's EventsExecutor where there is one): on three 500 Hz
+        # topics and /diagnostics, rclpy's SingleThreadedExecutor with Python messages took
+        # 104 % of a core, which on a 2-core machine starved the node it judges and left the
+        # probe seconds behind, dropping what its queues could not hold; the EventsExecutor
+        # took 48 %, and with the topics taken as bytes 29 %
         self.executor = make_executor(self.context)
         self.executor.add_node(self.node)
+        self._stop = threading.Event()
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
 
     def _spin(self) -> None:
         try:
-            while self.context.ok():
+            while not self._stop.is_set() and self.context.ok():
                 try:
                     self.executor.spin_once(timeout_sec=0.05)
                 except InvalidHandle:
-                    # an entity the test destroyed (a subscription it no longer needs) while the
-                    # executor waited on it: rclpy's race, not a callback's failure (it ended
-                    # this thread once, and every later wait_for of the module failed)
+                    # (the SingleThreadedExecutor, where rclpy has no EventsExecutor) an entity
+                    # the test destroyed while the executor waited on it: rclpy's race, not a
+                    # callback's failure (it ended this thread once, and every later wait_for
+                    # of the module failed)
                     continue
         except (
             Exception
@@ -354,31 +357,31 @@ class Probe:
     def _on_joints(self, data: bytes) -> None:
         now = time.monotonic()
         stamp, position, velocity = joint_state_from_cdr(data)
-        if not self.fresh(stamp):
-            return
-        with self.lock:
+        with self.lock:  # (checked under the lock: a clear() cannot come in between)
+            if not self.fresh(stamp):
+                return
             self.joints.append((stamp, position, velocity))
             self.recv_times.append(now)
 
     def _on_offset(self, data: bytes) -> None:
         stamp, (x, y, _), (_, _, qz, qw) = pose_from_cdr(data)
-        if not self.fresh(stamp):
-            return
         with self.lock:
+            if not self.fresh(stamp):
+                return
             self.offsets[stamp] = (x, y, 2.0 * math.atan2(qz, qw))
 
     def _on_pose(self, data: bytes) -> None:
         stamp, position, orientation = pose_from_cdr(data)
-        if not self.fresh(stamp):
-            return
         with self.lock:
+            if not self.fresh(stamp):
+                return
             self.poses[stamp] = StampedPose(Pose(Point(*position), Quaternion(*orientation)))
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
         stamp = stamp_ns(msg.header.stamp)
-        if not self.fresh(stamp):
-            return
         with self.lock:
+            if not self.fresh(stamp):
+                return
             for status in msg.status:
                 level = (
                     status.level
@@ -468,6 +471,15 @@ class Probe:
         )
 
     def close(self) -> None:
+        """
+        Stop the spinning thread, then the executor, then the node and the context.
+
+        In that order: the EventsExecutor removes a destroyed node's entities on its own thread,
+        and a thread that saw the context end first left them to it for good (one close in three
+        leaked the node with its DDS readers, which went on taking the domain's traffic).
+        """
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+        self.executor.shutdown()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
-        self._thread.join(timeout=2.0)

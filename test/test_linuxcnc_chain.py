@@ -85,6 +85,8 @@ TIP_MAX_M = 1.0e-2
 #: on both chain programs (2026-12-24, the probe's poses with no window excluded against 0.2 s
 #: after each): the largest tilt error 1.5e-2 and 1.9e-3 rad with none, 2.8e-4 and 7.2e-4 rad
 #: from 0.2 s after each window on; 0.5 s left fewer than JUDGEABLE_POSES poses on most runs.
+#: The tip and height bounds, judged on the same poses, held on every run since (CI, two busy
+#: loops).
 SETTLE_NS = 200_000_000
 #: A sample the bridge reads this much after its stamp was held up: the node could not follow it
 #: on time (the node's own late poses use the same bound).
@@ -106,10 +108,10 @@ class ChainProbe(Probe):
 
     def _on_pose_msg(self, data: bytes) -> None:
         stamp, position, q = pose_from_cdr(data)
-        if not self.fresh(stamp):
-            return
         value = (*tilt_from_quaternion(*q), *position)
         with self.lock:
+            if not self.fresh(stamp):
+                return
             self.pose_list.append((stamp, value))
 
 

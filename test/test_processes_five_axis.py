@@ -66,9 +66,9 @@ class TcpProbe(Probe):
 
     def _on_tcp(self, data):
         stamp, position, _ = pose_from_cdr(data)
-        if not self.fresh(stamp):
-            return
         with self.lock:
+            if not self.fresh(stamp):
+                return
             self.tcp.append((stamp, position))
 
     def clear(self):

@@ -98,6 +98,7 @@ def follow(probe, domain, tmp_path, mode: str):
             lambda: (
                 goals
                 and goals[-1][0] - goals[0][0] > 2.9e9
+                and probe.poses
                 and max(probe.poses) > goals[-1][0] + 100_000_000
             ),
             30.0,
