@@ -24,6 +24,7 @@ import math
 import time
 import unittest
 
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from launch_support import LAUNCH_MISSING, share, spindle_head_test_description
 import numpy as np
@@ -44,6 +45,10 @@ else:
     import launch_testing.asserts
 
     CONFIG = share('config', 'pm1_xy.yaml')
+    #: tilted tips in a row on the point that say the head has caught the stream (50 ms)
+    CAUGHT = 25
+    #: the node's stream counters (/diagnostics) that say it did not follow the stream there
+    STREAM_EVENTS = ('stream_ends', 'stream_brakes', 'stream_fallbacks')
 
     @pytest.mark.launch_test
     def generate_test_description():
@@ -74,6 +79,18 @@ else:
             self.node.create_subscription(JointState, 'joint_commands', joints.append, 1000)
             self.node.create_subscription(PoseStamped, 'tcp_pose', tips.append, 1000)
             self.node.create_subscription(PoseStamped, 'tool_goal', goals.append, 1000)
+            # the node's own stream events, by its statuses' stamps: where it ended the stream,
+            # braked it or fell back (goals held up on the way), the head caught up afterwards
+            events = []
+
+            def on_diagnostics(msg):
+                for status in msg.status:
+                    values = {kv.key: kv.value for kv in status.values}
+                    if all(k in values for k in STREAM_EVENTS):
+                        counts = tuple(values[k] for k in STREAM_EVENTS)
+                        events.append((stamp_ns(msg.header.stamp), counts))
+
+            self.node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 100)
             end = time.monotonic() + 60.0
             watch = StallWatch()
             stalls = []
@@ -82,27 +99,36 @@ else:
                 # the stream's first setpoint is a step away from home (the circle starts at
                 # theta = A), planned to rest in joint space: the tip is held once the head has
                 # caught the stream (the join from the step, with a brake where the join would
-                # leave the stroke, takes up to a second): judged from 1 s after the first tilted
-                # tip on the point
+                # leave the stroke, takes up to a second): judged from 1 s after the first of
+                # CAUGHT tilted tips in a row on the point (a join can pass through the point:
+                # one tip there once started the judging 0.12 s before a 3 mm swing, in CI)
                 if not goals:
                     return []
                 p = goals[0].pose.position
                 point = (p.x, p.y, p.z)
-                on = [
-                    t
-                    for t in tips
-                    if dist(t, point) < 1e-5 and abs(t.pose.orientation.w) < math.cos(0.05)
-                ]  # tilted (the home pose has the tip on the point too) and on the point
-                if not on:
+                run, caught_at = 0, None
+                for t in sorted(tips, key=stamp_s):
+                    on = dist(t, point) < 1e-5 and abs(t.pose.orientation.w) < math.cos(0.05)
+                    run = run + 1 if on else 0  # tilted (home has the tip there too), on it
+                    if run == 1:
+                        first_on = t
+                    if run == CAUGHT:
+                        caught_at = stamp_s(first_on)
+                        break
+                if caught_at is None:
                     return []
-                held = [t for t in steady(tips, goals) if stamp_s(t) > stamp_s(on[0]) + 1.0]
+                held = [t for t in steady(tips, goals) if stamp_s(t) > caught_at + 1.0]
                 if not judged_only:
                     return held
-                # where the machine stalled the processes, or the node's commands paused for
-                # ten cycles (20 ms), the commands caught up afterwards: the tip is judged
-                # outside those windows and the 0.3 s after each (as test_processes_five_axis)
+                # where the machine stalled the processes, the node's commands paused for ten
+                # cycles (20 ms) or the node's statuses counted a stream end, brake or fallback,
+                # the commands caught up afterwards: the tip is judged outside those windows
+                # and the 0.3 s after each (as test_processes_five_axis)
+                changed = [
+                    (t0, t1) for (t0, c0), (t1, c1) in zip(events, events[1:]) if c1 != c0
+                ]
                 windows = held_up_windows(
-                    stalls, [stamp_ns(j.header.stamp) for j in joints], 20_000_000
+                    stalls + changed, [stamp_ns(j.header.stamp) for j in joints], 20_000_000
                 )
                 return [t for t in held if outside_windows(stamp_ns(t.header.stamp), windows)]
 
@@ -114,6 +140,7 @@ else:
             self.assertGreaterEqual(
                 len(held(judged_only=False)), 400, 'no steady stretch of the mock stream'
             )
+            self.assertTrue(events, 'no status with the stream counters')
             caught = held()
             if len(caught) < 100:  # (unittest's skip: launch_testing runs this case)
                 self.skipTest(
