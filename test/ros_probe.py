@@ -432,6 +432,15 @@ class Probe:
             self.diagnostics.clear()
             self.loop_diagnostics.clear()
 
+    def commands_through(self, stamp_ns: int) -> bool:
+        """
+        Tell whether a joint command stamped at ``stamp_ns`` or later has been heard.
+
+        What to wait for before judging the commands up to a status or a goal: the probe's queue
+        of the 500 Hz commands may run behind the rest of what it hears.
+        """
+        return bool(self.joints) and self.joints[-1][0] >= stamp_ns
+
     def snapshot(self):
         with self.lock:
             return list(self.joints), dict(self.offsets), dict(self.poses), list(self.diagnostics)

@@ -168,7 +168,7 @@ def run_chain(tmp_path, config, program, offset, bridge_args=()):
         goals = [(int(t), tuple(v)) for t, v in zip(stamps, values)]
         # the stream has ended: the node brings the head to rest on its last goal
         probe.wait_for(
-            lambda: probe.joints and probe.joints[-1][0] > goals[-1][0] + 500_000_000,
+            lambda: probe.commands_through(goals[-1][0] + 500_000_001),
             30.0,
             'joint commands 0.5 s past the last goal',
         )

@@ -155,7 +155,7 @@ def test_circle_sweep_from_mock_cnc_is_followed_without_stopping(head, tmp_path)
         # 2 s of commands, from 0.3 s after the first goal (the start from rest)
         window = (first + 300_000_000, first + 2_300_000_000)
         probe.wait_for(
-            lambda: probe.joints and probe.joints[-1][0] > window[1],
+            lambda: probe.commands_through(window[1] + 1),
             30.0,
             'commands stamped 2.3 s after the first goal',
         )
@@ -291,7 +291,7 @@ def test_bad_input_is_rejected_with_a_reason_and_the_next_good_goal_works(tmp_pa
         # the commands up to the last status: the probe's queue of them may run seconds behind
         last_status = statuses()[-1][4]
         probe.wait_for(
-            lambda: probe.joints and probe.joints[-1][0] >= last_status,
+            lambda: probe.commands_through(last_status),
             30.0,
             'the commands up to the last status',
         )
@@ -358,9 +358,7 @@ def test_malformed_mock_stream_does_not_hurt(head, tmp_path):
     last_refusal = max(d[4] for d in probe.diagnostics if d[1] == 2)
     probe.wait_for(
         lambda: (
-            probe.joints
-            and probe.joints[-1][0] >= last_refusal
-            and max(map(abs, probe.joints[-1][2])) == 0.0
+            probe.commands_through(last_refusal) and max(map(abs, probe.joints[-1][2])) == 0.0
         ),
         10.0,
         'the head at rest after it',

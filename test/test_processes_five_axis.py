@@ -174,9 +174,7 @@ def test_bad_tip_goals_are_refused_with_the_reason(head_xy):
         )
     # the commands up to the last ERROR (the probe's queue of them may run behind its statuses)
     last = max(d[4] for d in probe.diagnostics)
-    probe.wait_for(
-        lambda: probe.joints and probe.joints[-1][0] >= last, 20.0, 'the commands up to it'
-    )
+    probe.wait_for(lambda: probe.commands_through(last), 20.0, 'the commands up to it')
     joints, _, _, _ = probe.snapshot()
     assert all(max(abs(x - y) for x, y in zip(j[1], target)) < 1e-9 for j in joints)
     assert proc.poll() is None
