@@ -67,6 +67,7 @@ __all__ = [
     'joint_state_msg',
     'marker_array_msg',
     'pose_goal_msg',
+    'pose_image',
     'pose_msg',
     'positions_from_joint_state',
     'quaternion_from_matrix',
@@ -586,8 +587,12 @@ def _place_pose(msg: PoseStamped, values) -> None:
     p.x, p.y, p.z, q.x, q.y, q.z, q.w = values[2:9]
 
 
-def _pose_image(frame_id: str) -> CdrImage | MessageImage:
-    """Return the image of a PoseStamped in ``frame_id`` (the stamp and seven doubles change)."""
+def pose_image(frame_id: str) -> CdrImage | MessageImage:
+    """
+    Return the image of a PoseStamped in ``frame_id`` (the stamp and seven doubles change).
+
+    ``write((sec, nanosec, px, py, pz, qx, qy, qz, qw))`` gives what to publish.
+    """
     msg = PoseStamped()
     msg.header.frame_id = frame_id
     return message_image(msg, _place_pose, 7)
@@ -625,9 +630,9 @@ class CycleMessages:
         joints.position = array.array('d', [0.0] * n)
         joints.velocity = array.array('d', [0.0] * n)
         self._joints = message_image(joints, _place_joints, 2 * n)
-        self._offset = _pose_image(base_frame)
-        self._pose = _pose_image(base_frame)
-        self._tcp = _pose_image(machine_frame)
+        self._offset = pose_image(base_frame)
+        self._pose = pose_image(base_frame)
+        self._tcp = pose_image(machine_frame)
         commands = float64_array_msg(joint_names, [0.0] * n)
         commands.data = array.array('d', [0.0] * n)
         self._commands = message_image(commands, _place_array, n, stamped=False)

@@ -924,16 +924,23 @@ class LinuxCncBridge(Node):
         goals = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         topic = 'tool_goal' if self.head_xy else 'pose_goal'
         self.goal_pub = self.create_publisher(PoseStamped, topic, goals)
-        self._goal = PoseStamped()
-        self._goal.header.frame_id = (
-            settings.machine_frame if self.head_xy else settings.base_frame
-        )
+        # every goal goes out as serialized bytes written into one image (rclpy's conversion of
+        # a Python message cost more than the rest of the sample's path), and the node's poses
+        # come in as bytes, decoded with struct: the bridge shares two cores with the node
+        self.goal_frame = settings.machine_frame if self.head_xy else settings.base_frame
+        self._goal_image = conv.pose_image(self.goal_frame)
         poses = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         self.create_subscription(
-            PoseStamped, 'tcp_pose' if self.head_xy else 'platform_pose', self._on_pose, poses
+            PoseStamped,
+            'tcp_pose' if self.head_xy else 'platform_pose',
+            self._on_pose,
+            poses,
+            raw=True,
         )
         if args.compensate:
-            self.create_subscription(PoseStamped, 'parasitic_offset', self._on_offset, poses)
+            self.create_subscription(
+                PoseStamped, 'parasitic_offset', self._on_offset, poses, raw=True
+            )
         diag_qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', diag_qos)
         full = self.get_fully_qualified_name()
@@ -943,7 +950,7 @@ class LinuxCncBridge(Node):
         self._worker.start()
         self.get_logger().info(
             f'{settings.axes} mode: LinuxCNC samples -> {self.resolve_topic_name(topic)} '
-            f'({self._goal.header.frame_id}); '
+            f'({self.goal_frame}); '
             + (
                 f'program {args.program}'
                 if args.program is not None
@@ -958,17 +965,29 @@ class LinuxCncBridge(Node):
     def _now_s(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
-    def _on_pose(self, msg: PoseStamped) -> None:
-        q = msg.pose.orientation
-        x, y, z, w = q.x, q.y, q.z, q.w
-        p = msg.pose.position
-        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+    @staticmethod
+    def _fields(msg: bytes | PoseStamped) -> tuple | None:
+        """Return a pose's fields (:func:`~prs3_ros.conversions.pose_fields`); None for garbage."""
+        if isinstance(msg, PoseStamped):
+            return conv.pose_fields(msg)
+        try:
+            return conv.pose_fields_from_cdr(msg)
+        except conv.InvalidMessage:
+            return None
+
+    def _on_pose(self, msg: bytes | PoseStamped) -> None:
+        """Keep the node's pose (serialized, as the raw subscription hands it over, or not)."""
+        fields = self._fields(msg)
+        if fields is None:
+            return
+        sec, nanosec, _, px, py, pz, x, y, z, w = fields
+        stamp = sec * 1_000_000_000 + nanosec
         with self._pose_lock:
             self._poses.add(
                 stamp,
-                p.x,
-                p.y,
-                p.z,
+                px,
+                py,
+                pz,
                 2.0 * (x * z + w * y),
                 2.0 * (y * z - w * x),
                 1.0 - 2.0 * (x * x + y * y),
@@ -978,10 +997,13 @@ class LinuxCncBridge(Node):
         if self.node_seen_at is None:
             self.node_seen_at = time.monotonic()
 
-    def _on_offset(self, msg: PoseStamped) -> None:
+    def _on_offset(self, msg: bytes | PoseStamped) -> None:
         """Feed minus the parasitic x, y to LinuxCNC (predicted ``--lead-s`` past its arrival)."""
-        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        x, y = msg.pose.position.x, msg.pose.position.y
+        fields = self._fields(msg)
+        if fields is None:
+            return
+        stamp = fields[0] * 1_000_000_000 + fields[1]
+        x, y = fields[3], fields[4]
         last, self._offset_last = self._offset_last, (stamp, x, y)
         lead = self.args.lead_s
         if lead > 0.0 and last is not None and stamp > last[0]:
@@ -1050,8 +1072,7 @@ class LinuxCncBridge(Node):
         columns = self._samples
         head_xy = self.head_xy
         publish = self.goal_pub.publish
-        msg = self._goal
-        frame = msg.header.frame_id
+        write = self._goal_image.write
         max_latency = self.args.max_latency_s
         compensate = self.args.compensate
         linear = self.linear_m
@@ -1122,14 +1143,12 @@ class LinuxCncBridge(Node):
                 last_ns = stamp_ns
                 # the tool axis from Ry(theta) Rx(psi); in head mode x, y and the rotation about
                 # the axis are the head's outputs, which the node ignores: 0
-                conv.pose_msg(
-                    (sp.x, sp.y, sp.z) if head_xy else (0.0, 0.0, sp.z),
-                    quaternion(sp.psi, sp.theta, 0.0),
-                    frame_id=frame,
-                    out=msg,
-                )
-                conv.set_stamp(msg.header.stamp, stamp_ns)
-                publish(msg)
+                sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+                if head_xy:
+                    position = (sec, nanosec, sp.x, sp.y, sp.z)
+                else:
+                    position = (sec, nanosec, 0.0, 0.0, sp.z)
+                publish(write(position + quaternion(sp.psi, sp.theta, 0.0)))
                 self.published += 1
                 if self.first_sample_at is None:
                     self.first_sample_at = time.monotonic()

@@ -19,11 +19,13 @@ The loop runs on a stand-in for the bridge (no ROS graph): what it publishes is 
 clock is the test's. ROS-free apart from the goal message type.
 """
 
+import math
 import os
 import threading
 import types
 
 from geometry_msgs.msg import PoseStamped
+from prs3_ros import conversions as conv
 from prs3_ros import linuxcnc_bridge as lb
 from prs3_ros.linuxcnc import SampleStream
 from prs3_ros.parameters import ConfigError
@@ -57,8 +59,7 @@ def stand_in(clock):
     bridge.head_xy = False
     bridge.sent = []
     bridge.goal_pub = types.SimpleNamespace(publish=lambda msg: bridge.sent.append(msg))
-    bridge._goal = PoseStamped()
-    bridge._goal.header.frame_id = 'prs3_base'
+    bridge._goal_image = conv.pose_image('prs3_base')
     bridge.args = types.SimpleNamespace(max_latency_s=0.25, compensate=False)
     bridge.linear_m = 1e-3
     log = Log()
@@ -127,6 +128,84 @@ def test_the_last_line_without_its_newline_is_read():
     bridge = stand_in(clock)
     read_through_a_pipe(bridge, ''.join(line(i) + '\n' for i in range(6)).encode()[:-1])
     assert bridge.stream.stats.samples == 6  # a whole line, its newline missing
+
+
+def test_each_sample_goes_out_as_the_stamped_goal_message_of_its_setpoint():
+    """
+    The bytes published are the PoseStamped of the setpoint: its stamp, frame, height and tilt.
+
+    The bridge writes its goals into one serialized image instead of filling a message; what
+    rclpy decodes from them is judged, so an image that wrote a value into the wrong place, or
+    a stamp split wrongly into seconds and nanoseconds, fails here.
+    """
+    from rclpy.serialization import deserialize_message
+
+    now = [1_700_000_000.0]
+    read = threading.Semaphore(0)
+
+    def clock():  # once per read: a line read, the next may be written
+        now[0] += 0.001
+        read.release()
+        return now[0]
+
+    bridge = stand_in(clock)
+    r, w = os.pipe()
+
+    def write():  # one line a millisecond, as the servo thread makes them
+        with os.fdopen(w, 'wb', buffering=0) as out:
+            for i in range(400):
+                out.write(f'{i} 0 0 {-0.5 * i:f} {0.1 * i:f} {-0.2 * i:f} 0 \n'.encode())
+                read.acquire()
+
+    writer = threading.Thread(target=write)
+    writer.start()
+    with os.fdopen(r, 'rb') as source:
+        lb.LinuxCncBridge._read(bridge, source)
+    writer.join()
+    assert bridge.published == len(bridge.sent) > 100
+    columns = bridge._samples.copy()
+    stamps = [s for s, p in zip(columns['stamp_ns'], columns['published']) if p]
+    mapping = bridge.stream.settings.mapping
+    first = 400 - len(bridge.sent)  # the samples before are the backlog's, not published
+    for k, data in enumerate(bridge.sent):
+        msg = deserialize_message(data, PoseStamped)
+        i = first + k
+        want = mapping.convert((0.0, 0.0, -0.5 * i, 0.1 * i, -0.2 * i, 0.0))
+        assert msg.header.frame_id == 'prs3_base'
+        assert msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec == stamps[k]
+        assert 0 <= msg.header.stamp.nanosec < 1_000_000_000
+        p, q = msg.pose.position, msg.pose.orientation
+        assert (p.x, p.y) == (0.0, 0.0) and math.isclose(p.z, want.z, rel_tol=0, abs_tol=1e-15)
+        psi, theta = conv.tilt_from_quaternion(q.x, q.y, q.z, q.w)
+        assert math.isclose(psi, want.psi, abs_tol=1e-12), (i, psi, want.psi)
+        assert math.isclose(theta, want.theta, abs_tol=1e-12), (i, theta, want.theta)
+        assert math.isclose(q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w, 1.0, abs_tol=1e-15)
+
+
+def test_the_nodes_poses_are_kept_from_bytes_as_from_messages():
+    """The raw subscription's bytes and a message give the same row; garbage is ignored."""
+    from rclpy.serialization import serialize_message
+
+    msg = conv.pose_msg(
+        (0.001, -0.002, 0.3),
+        conv.quaternion_from_angles(0.05, -0.03, 0.001),
+        frame_id='prs3_base',
+    )
+    conv.set_stamp(msg.header.stamp, 1_700_000_000_123_456_789)
+    rows = []
+    for given in (msg, serialize_message(msg), b'\x00\x01\x00\x00garbage'):
+        bridge = types.SimpleNamespace(node_seen_at=None, _pose_max_ns=0)
+        bridge._pose_lock = threading.Lock()
+        bridge._poses = lb._Columns(
+            ('stamp_ns', 'x', 'y', 'z', 'ax', 'ay', 'az'), {'stamp_ns': 'q'}
+        )
+        bridge._fields = lb.LinuxCncBridge._fields
+        lb.LinuxCncBridge._on_pose(bridge, given)
+        rows.append(bridge._poses.copy())
+    assert rows[0] == rows[1] and rows[0]['stamp_ns'][0] == 1_700_000_000_123_456_789
+    axis = [rows[0][k][0] for k in ('ax', 'ay', 'az')]
+    assert math.isclose(math.hypot(*axis), 1.0, abs_tol=1e-15)
+    assert len(rows[2]['stamp_ns']) == 0
 
 
 @pytest.mark.parametrize(
