@@ -966,6 +966,7 @@ class Prs3Node(Node):
                 'non_finite_cycles_suppressed': ctl.non_finite_cycles,
                 'out_of_bounds_cycles_suppressed': ctl.out_of_bounds_cycles,
                 'in_position': bool(self._in_position),
+                'commands_published': self.commands_published,
             },
             output=out,
             condition_number=None if out is None else ctl.condition_number(out),

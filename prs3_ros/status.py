@@ -81,7 +81,8 @@ class HeadSnapshot:
     :param commanding: False for a managed node that is not active.
     :param joint_states_topic: the resolved topic measured states come on.
     :param counters: goal, measurement, hold and suppressed-cycle counts, ``held``,
-        ``in_position``, the process id and the mechanism's name: reported as they are.
+        ``in_position``, the commands published so far, the process id and the mechanism's
+        name: reported as they are.
     :param output: the last published cycle (a controller's ``CycleOutput`` or
         ``FiveAxisOutput``), None before the first.
     :param condition_number: the singularity measure at that pose.

@@ -151,6 +151,8 @@ def test_counters_and_identity_are_what_happened(node):
     measure(node, (0.15, 0.15, 0.30))  # above the stroke
     settle(node)
     _, _, values = head(node)
+    assert values['commands_published'] == str(node.commands_published)
+    assert node.commands_published > 0
     assert {
         k: values[k]
         for k in (

@@ -220,15 +220,28 @@ def test_defect_8_two_heads_on_one_command_topic_stop_and_say_so(tmp_path):
             'both heads to report the other publisher',
         )
         detected = max(conflict_reports(probe).values())
-        # wait for half a second of diagnostics beyond the later detection, by their stamps
+
+        # wait for half a second of each head's diagnostics beyond the later detection, by
+        # their stamps
+        def reported_after(t_ns):
+            return {d[3].get('pid') for d in probe.diagnostics if d[4] > t_ns}
+
         probe.wait_for(
-            lambda: probe.diagnostics[-1][4] > detected + 500_000_000,
+            lambda: len(reported_after(detected + 500_000_000)) == 2,
             10.0,
-            'diagnostics half a second later',
+            "both heads' diagnostics half a second later",
         )
         joints, _, _, diags = probe.snapshot()
         late = [j for j in joints if j[0] > detected + 100_000_000]
         assert not late, f'{len(late)} commands after both heads stopped'
+        # the commands that have not arrived yet cannot be judged by arrival: each head's own
+        # count of the commands it published, from 0.1 s after the later detection on, stays
+        counts = {}
+        for d in diags:
+            if d[4] > detected + 100_000_000 and 'commands_published' in d[3]:
+                counts.setdefault(d[3]['pid'], set()).add(d[3]['commands_published'])
+        assert len(counts) == 2, counts  # both heads reported after the detection
+        assert all(len(c) == 1 for c in counts.values()), counts
         messages = {d[2] for d in diags if d[1] == 2}
         assert any('/joint_commands has 2 publishers' in m for m in messages), messages
         # the second head goes; the first resumes from where it stopped, on request
