@@ -25,9 +25,11 @@ import threading
 import types
 
 from geometry_msgs.msg import PoseStamped
+import numpy as np
 from prs3_ros import conversions as conv
 from prs3_ros import linuxcnc_bridge as lb
-from prs3_ros.linuxcnc import SampleStream
+from prs3_ros.kinematics import rotation
+from prs3_ros.linuxcnc import AxisMapping, SampleStream, SampleStreamSettings
 from prs3_ros.parameters import ConfigError
 import pytest
 
@@ -130,7 +132,8 @@ def test_the_last_line_without_its_newline_is_read():
     assert bridge.stream.stats.samples == 6  # a whole line, its newline missing
 
 
-def test_each_sample_goes_out_as_the_stamped_goal_message_of_its_setpoint():
+@pytest.mark.parametrize('head_xy', [False, True])
+def test_each_sample_goes_out_as_the_stamped_goal_message_of_its_setpoint(head_xy):
     """
     The bytes published are the PoseStamped of the setpoint: its stamp, frame, height and tilt.
 
@@ -148,13 +151,20 @@ def test_each_sample_goes_out_as_the_stamped_goal_message_of_its_setpoint():
         read.release()
         return now[0]
 
+    def values(i):  # X Y Z A B of sample i, as the line prints them (%f)
+        return tuple(float(f'{c * i:f}') for c in (0.3, -0.4, -0.5, 0.1, -0.2))
+
     bridge = stand_in(clock)
+    if head_xy:  # X, Y, Z the tip (its own origin), A, B the tool axis
+        mapping = AxisMapping(mode='head_xy', z_origin_m=0.25, xy_origin_m=(0.01, -0.02))
+        bridge.stream = SampleStream(SampleStreamSettings(mapping=mapping))
+        bridge.head_xy = True
     r, w = os.pipe()
 
     def write():  # one line a millisecond, as the servo thread makes them
         with os.fdopen(w, 'wb', buffering=0) as out:
             for i in range(400):
-                out.write(f'{i} 0 0 {-0.5 * i:f} {0.1 * i:f} {-0.2 * i:f} 0 \n'.encode())
+                out.write((f'{i} ' + ' '.join(f'{v:f}' for v in values(i)) + ' 0 \n').encode())
                 read.acquire()
 
     writer = threading.Thread(target=write)
@@ -170,12 +180,15 @@ def test_each_sample_goes_out_as_the_stamped_goal_message_of_its_setpoint():
     for k, data in enumerate(bridge.sent):
         msg = deserialize_message(data, PoseStamped)
         i = first + k
-        want = mapping.convert((0.0, 0.0, -0.5 * i, 0.1 * i, -0.2 * i, 0.0))
+        want = mapping.convert((*values(i), 0.0))
         assert msg.header.frame_id == 'prs3_base'
         assert msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec == stamps[k]
         assert 0 <= msg.header.stamp.nanosec < 1_000_000_000
         p, q = msg.pose.position, msg.pose.orientation
-        assert (p.x, p.y) == (0.0, 0.0) and math.isclose(p.z, want.z, rel_tol=0, abs_tol=1e-15)
+        if head_xy:  # the tip as it is
+            assert (p.x, p.y, p.z) == (want.x, want.y, want.z), (i, p, want)
+        else:  # the height; x, y are the head's outputs, which the node ignores
+            assert (p.x, p.y) == (0.0, 0.0) and p.z == want.z, (i, p, want)
         psi, theta = conv.tilt_from_quaternion(q.x, q.y, q.z, q.w)
         assert math.isclose(psi, want.psi, abs_tol=1e-12), (i, psi, want.psi)
         assert math.isclose(theta, want.theta, abs_tol=1e-12), (i, theta, want.theta)
@@ -203,9 +216,34 @@ def test_the_nodes_poses_are_kept_from_bytes_as_from_messages():
         lb.LinuxCncBridge._on_pose(bridge, given)
         rows.append(bridge._poses.copy())
     assert rows[0] == rows[1] and rows[0]['stamp_ns'][0] == 1_700_000_000_123_456_789
-    axis = [rows[0][k][0] for k in ('ax', 'ay', 'az')]
-    assert math.isclose(math.hypot(*axis), 1.0, abs_tol=1e-15)
+    assert [rows[1][k][0] for k in ('x', 'y', 'z')] == [0.001, -0.002, 0.3]
+    # the tool axis: the third column of T = Ry(theta) Rx(psi) Rz(phi)
+    want = rotation(0.05, -0.03, 0.001)[:, 2]
+    axis = [rows[1][k][0] for k in ('ax', 'ay', 'az')]
+    assert np.allclose(axis, want, rtol=0.0, atol=1e-15), (axis, want)
     assert len(rows[2]['stamp_ns']) == 0
+
+
+def test_the_parasitic_offset_is_fed_negated_from_bytes_as_from_messages():
+    """``parasitic_offset``'s x, y go to LinuxCNC's external offsets, negated; garbage does not."""
+    from rclpy.serialization import serialize_message
+
+    msg = conv.pose_msg((2.5e-5, -4e-6, 0.0), (0.0, 0.0, 0.0, 1.0), frame_id='prs3_base')
+    conv.set_stamp(msg.header.stamp, 1_700_000_000_000_000_000)
+    for given, fed in (
+        (msg, [(-2.5e-5, 4e-6)]),
+        (serialize_message(msg), [(-2.5e-5, 4e-6)]),
+        (b'\x00\x01\x00\x00garbage', []),
+    ):
+        sent = []
+        bridge = types.SimpleNamespace(_offset_last=None, offsets_fed=0)
+        bridge.args = types.SimpleNamespace(lead_s=0.0)
+        bridge.cnc = types.SimpleNamespace(
+            feed_offset=lambda x, y: sent.append((x, y)) or True, feeder=None
+        )
+        bridge._fields = lb.LinuxCncBridge._fields
+        lb.LinuxCncBridge._on_offset(bridge, given)
+        assert sent == fed and bridge.offsets_fed == len(fed)
 
 
 @pytest.mark.parametrize(
