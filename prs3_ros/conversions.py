@@ -58,6 +58,7 @@ __all__ = [
     'InvalidMessage',
     'pose_fields',
     'pose_fields_from_cdr',
+    'pose_fields_of',
     'parameter_descriptor',
     'goal_from_fields',
     'goal_from_pose',
@@ -172,6 +173,17 @@ def pose_fields_from_cdr(data: bytes) -> tuple:
         raise InvalidMessage(
             f'undecodable goal message ({len(data)} bytes): {exc}', limit='encoding'
         ) from None
+
+
+def pose_fields_of(msg: bytes | PoseStamped) -> tuple:
+    """
+    Return the :func:`pose_fields` of a PoseStamped, or of its bytes (a raw subscription's).
+
+    :class:`InvalidMessage` for bytes that are no PoseStamped (:func:`pose_fields_from_cdr`).
+    """
+    if isinstance(msg, PoseStamped):
+        return pose_fields(msg)
+    return pose_fields_from_cdr(msg)
 
 
 def _checked_pose(fields: tuple, frame: str, frame_kind: str, what: str):

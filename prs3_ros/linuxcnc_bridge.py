@@ -968,10 +968,8 @@ class LinuxCncBridge(Node):
     @staticmethod
     def _fields(msg: bytes | PoseStamped) -> tuple | None:
         """Return a pose's fields (:func:`~prs3_ros.conversions.pose_fields`); None for garbage."""
-        if isinstance(msg, PoseStamped):
-            return conv.pose_fields(msg)
         try:
-            return conv.pose_fields_from_cdr(msg)
+            return conv.pose_fields_of(msg)
         except conv.InvalidMessage:
             return None
 

@@ -482,10 +482,9 @@ class Prs3Node(Node):
         goals = []
         for msg, tool, arrival_ns in items:
             try:
-                if isinstance(msg, PoseStamped):  # handed over in process
-                    fields = conv.pose_fields(msg)
-                else:  # as the raw subscription hands it over
-                    fields = conv.pose_fields_from_cdr(msg)
+                # as the raw subscription hands it over (bytes), or a message handed over in
+                # process
+                fields = conv.pose_fields_of(msg)
                 goals.append(
                     (self._convert(fields, tool=tool), self._goal_time(fields, arrival_ns))
                 )

@@ -89,6 +89,11 @@ def test_decoded_as_rclpy_decodes_it_bit_for_bit(sec, nanosec, frame, doubles):
     assert decoded(big_endian(data)) == reference
     as_given = conv.pose_fields(msg)  # a goal handed over in process: the message's fields
     assert (*as_given[:3], struct.pack('<7d', *as_given[3:])) == fields(msg)
+    # either way in, through the one dispatch the node and the bridge use: each as above
+    of_msg = conv.pose_fields_of(msg)
+    assert (*of_msg[:3], struct.pack('<7d', *of_msg[3:])) == fields(msg)
+    of_bytes = conv.pose_fields_of(data)
+    assert (*of_bytes[:3], struct.pack('<7d', *of_bytes[3:])) == reference
 
 
 @pytest.mark.parametrize('length', range(0, 17))
