@@ -25,6 +25,10 @@ sampler FIFO, auto mode, open the program, run it, wait until the interpreter is
 motion at rest, exit 0. Any failure (estop, homing, an interpreter or motion error, a timeout)
 prints one line ``run_program: error: ...`` on stderr and exits 1.
 
+A program stop (M0, an optional stop M1 that LinuxCNC takes, M60) waits for an operator's cycle
+start, and there is none here: the runner logs ``run_program: paused at line N``, resumes the
+program after ``PRS3_PAUSE_S`` (``run_program: resumed``) and counts the pauses in its last line.
+
 Environment:
     PRS3_PROGRAM          the .ngc to run (default: [DISPLAY]OPEN_FILE of the INI)
     PRS3_TIMEOUT_S        how long the program may run (default [DISPLAY]PROGRAM_TIMEOUT, 300)
@@ -33,6 +37,8 @@ Environment:
                           starts; 0 (default) does not wait
     PRS3_SETTLE_S         rest before the program starts and after it ends (default 0.3 s), so
                           a recording holds the start and end at rest
+    PRS3_PAUSE_S          how long a program stop (M0, M1, M60) holds before the runner resumes
+                          the program as an operator's cycle start would (default 0.5 s)
 """
 
 import os
@@ -72,6 +78,8 @@ class Runner:
         self.command = linuxcnc.command()
         self.stat = linuxcnc.stat()
         self.errors = linuxcnc.error_channel()
+        self.pauses = 0  # program stops resumed
+        self.paused_since: float | None = None
 
     def check_errors(self, step: str) -> None:
         """Raise :class:`RunError` for an error LinuxCNC reported; log its other messages."""
@@ -140,7 +148,30 @@ class Runner:
                 )
             time.sleep(POLL_S)
 
-    def run(self, program: str, *, timeout_s: float, wait_reader_s: float, settle_s: float):
+    def resume_if_paused(self, s: 'linuxcnc.stat', pause_s: float) -> None:
+        """Resume a program stopped by M0, M1 or M60 once it has held ``pause_s``."""
+        if s.interp_state != linuxcnc.INTERP_PAUSED and not s.paused:
+            self.paused_since = None
+            return
+        now = time.monotonic()
+        if self.paused_since is None:
+            self.paused_since = now
+            self.pauses += 1
+            log(f'paused at line {s.current_line + 1} (a program stop; no operator here)')
+        if now - self.paused_since >= pause_s:
+            self.command.auto(linuxcnc.AUTO_RESUME)
+            self.paused_since = None
+            log(f'resumed after {pause_s:g} s')
+
+    def run(
+        self,
+        program: str,
+        *,
+        timeout_s: float,
+        wait_reader_s: float,
+        settle_s: float,
+        pause_s: float = 0.5,
+    ):
         """Bring the machine up, run ``program`` to its end, return the final position."""
         if not os.access(program, os.R_OK):
             raise RunError(f'program {program}: not readable')
@@ -165,6 +196,7 @@ class Runner:
         def finished(s) -> bool:
             if s.task_state != linuxcnc.STATE_ON:
                 raise RunError(f'{step}: machine left the ON state (estop or off)')
+            self.resume_if_paused(s, pause_s)
             return s.interp_state == linuxcnc.INTERP_IDLE and s.queue == 0 and s.inpos
 
         self.wait_for(step, finished, timeout_s)
@@ -195,12 +227,14 @@ def main(argv: list[str]) -> int:
             timeout_s=float(os.environ.get('PRS3_TIMEOUT_S', default_timeout)),
             wait_reader_s=float(os.environ.get('PRS3_WAIT_READER_S', '0')),
             settle_s=float(os.environ.get('PRS3_SETTLE_S', '0.3')),
+            pause_s=float(os.environ.get('PRS3_PAUSE_S', '0.5')),
         )
     except (RunError, linuxcnc.error, RuntimeError, ValueError) as exc:
         print(f'run_program: error: {exc}', file=sys.stderr, flush=True)
         return 1
     axes = ' '.join(f'{name}={value:.6f}' for name, value in zip('XYZAB', position))
-    log(f'done: {os.path.basename(program)} ran in {elapsed:.3f} s, at rest at {axes}')
+    pauses = f' ({runner.pauses} program stops resumed)' if runner.pauses else ''
+    log(f'done: {os.path.basename(program)} ran in {elapsed:.3f} s{pauses}, at rest at {axes}')
     return 0
 
 

@@ -28,6 +28,7 @@
 #
 # Environment: PRS3_CNC_USER, PRS3_TIMEOUT_S (program run time allowed, default 300),
 # PRS3_SETTLE_S (rest recorded before and after the program, default 0.3),
+# PRS3_PAUSE_S (a program stop, M0/M1/M60, is resumed after this long, default 0.5),
 # PRS3_READER_DELAY_S (attach the reader this long after the sampler exists, default 0),
 # PRS3_READER (a command to read the samples instead of record.py, given its arguments),
 # PRS3_KEEP_RUNDIR=1 (keep the run directory and print its path).
@@ -108,7 +109,8 @@ trap 'exit 130' INT TERM
 
 user_env=(env -i PATH=/usr/sbin:/usr/bin:/sbin:/bin HOME="$rundir" USER="$user" LOGNAME="$user"
   LANG=C.UTF-8 PRS3_PROGRAM="$rundir/program.ngc" PRS3_WAIT_READER_S=30
-  PRS3_TIMEOUT_S="${PRS3_TIMEOUT_S:-300}" PRS3_SETTLE_S="${PRS3_SETTLE_S:-0.3}")
+  PRS3_TIMEOUT_S="${PRS3_TIMEOUT_S:-300}" PRS3_SETTLE_S="${PRS3_SETTLE_S:-0.3}"
+  PRS3_PAUSE_S="${PRS3_PAUSE_S:-0.5}")
 
 t0=$(date +%s.%N)
 # -r: LinuxCNC's output to linuxcnc.out (without it, a run without a tty logs to temp files)

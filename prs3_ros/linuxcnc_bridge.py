@@ -423,6 +423,7 @@ class CncRun:
                 'PRS3_WAIT_READER_S=30',
                 f'PRS3_TIMEOUT_S={os.environ.get("PRS3_TIMEOUT_S", "300")}',
                 f'PRS3_SETTLE_S={os.environ.get("PRS3_SETTLE_S", "0.3")}',
+                f'PRS3_PAUSE_S={os.environ.get("PRS3_PAUSE_S", "0.5")}',
             ]
         return env
 
@@ -499,6 +500,10 @@ class CncRun:
             elif line.startswith('run_program: running'):
                 self.state = 'running'
                 self.program_started_at = time.monotonic()
+            elif line.startswith('run_program: paused'):
+                self.state = 'paused'  # a program stop, resumed by the runner
+            elif line.startswith('run_program: resumed'):
+                self.state = 'running'
             elif line.startswith('run_program: done'):
                 self.state = 'done'
             elif line.startswith('run_program: error'):

@@ -446,6 +446,40 @@ def test_linuxcnc_runs_a_program_and_every_sample_arrives(tmp_path):
     assert stream.stats.anchored and stream.stats.lost_overruns == 0
 
 
+
+@pytest.mark.skipif(_linuxcnc_missing() is not None, reason=str(_linuxcnc_missing()))
+def test_a_program_stop_is_resumed_after_the_pause_and_the_program_runs_to_its_end(tmp_path):
+    # M0 and M1 wait for an operator's cycle start; headless there is none: without the resume
+    # the run hung until its timeout and failed
+    program = tmp_path / 'stops.ngc'
+    program.write_text('G21 G90 G94\nG1 A2 F600\nM0\nG1 B2\nM1\nG1 A0 B0\nM2\n')
+    out = tmp_path / 'out.txt'
+    env = {**os.environ, 'PRS3_TIMEOUT_S': '30', 'PRS3_PAUSE_S': '0.4'}
+    run = subprocess.run(
+        ['bash', str(REPO / 'linuxcnc' / 'run_sim.sh'), str(program), str(out)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=180,
+    )
+    assert run.returncode == 0, run.stdout + run.stderr
+    said = [line for line in run.stdout.splitlines() if line.startswith('run_program: ')]
+    assert [line for line in said if line.split()[1] in ('paused', 'resumed')] == [
+        'run_program: paused at line 3 (a program stop; no operator here)',
+        'run_program: resumed after 0.4 s',
+        'run_program: paused at line 5 (a program stop; no operator here)',
+        'run_program: resumed after 0.4 s',
+    ]
+    assert '(2 program stops resumed)' in said[-1] and said[-1].startswith('run_program: done')
+    ab = np.array([[float(v) for v in line.split()[4:6]] for line in out.read_text().splitlines()])
+    assert ab[-1] == pytest.approx([0.0, 0.0], abs=1e-6)  # the moves after both stops ran
+    # each stop held the head where the move before it ended, for at least the pause (1 ms
+    # samples; the last of each hold is where the next move starts)
+    for where in ([2.0, 0.0], [2.0, 2.0]):
+        held = np.all(np.abs(ab - where) < 1e-9, axis=1)
+        assert held.sum() >= 400, (where, int(held.sum()))
+
+
 # ---------------------------------------------------------------- adversarial streams
 def line(index, overruns=0):
     """Return a halsampler line of sample ``index``, every axis at 0."""

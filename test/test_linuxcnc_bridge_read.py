@@ -291,3 +291,27 @@ def test_the_offset_feeder_is_told_the_machines_linear_unit(monkeypatch, tmp_pat
     run.start(threading.Event())
     feeder = [c for c in started if str(tmp_path / lb.FEEDER) in c]
     assert len(feeder) == 1 and f'--linear-unit-m={unit!r}' in feeder[0]
+
+
+def test_the_programs_state_follows_the_runners_lines_through_a_program_stop():
+    """A program stop (M0) the runner resumes reads as paused, then running again."""
+    run = lb.CncRun(None, None, compensate=False)
+    lines = [
+        'run_program: homed',
+        'task: main loop took 0.02 seconds',
+        'run_program: running /tmp/x/program.ngc',
+        'run_program: paused at line 3 (a program stop; no operator here)',
+        'run_program: resumed after 0.5 s',
+        'run_program: done: program.ngc ran in 2.2 s (1 program stops resumed), at rest at X=0',
+    ]
+    seen = []
+
+    def stdout():
+        for text in lines:
+            yield (text + '\n').encode()
+            seen.append(run.state)
+
+    run.cnc = types.SimpleNamespace(stdout=stdout())
+    run._pump_output()
+    assert seen == ['homed', 'homed', 'running', 'paused', 'running', 'done']
+    assert list(run.output) == lines and run.program_started_at is not None
