@@ -470,6 +470,13 @@ class CncRun:
         if (self.machine_dir / READER).is_file():
             shutil.copy2(self.machine_dir / READER, rundir / READER)
         shutil.copyfile(self.program, rundir / 'program.ngc')
+        # the program's sibling .ngc files: the subroutines it may call by name (the INI's
+        # SUBROUTINE_PATH); an unreadable one cannot be one
+        subroutines = rundir / 'subroutines'
+        subroutines.mkdir()
+        for sibling in Path(self.program).resolve().parent.glob('*.ngc'):
+            if sibling.is_file() and os.access(sibling, os.R_OK):
+                shutil.copyfile(sibling, subroutines / sibling.name)
         os.chmod(rundir / 'run_program.py', 0o755)  # LinuxCNC execs its DISPLAY
         if self.compensate:
             # the applied external offsets, sampled beside the joints: the summary can then
@@ -485,7 +492,7 @@ class CncRun:
             )
             hal.write_text(text)
         if os.geteuid() == 0:
-            for path in [rundir, *rundir.iterdir()]:
+            for path in [rundir, *rundir.rglob('*')]:
                 shutil.chown(path, self.user, self.user)
         os.chmod(rundir, 0o755)
         return rundir

@@ -480,6 +480,31 @@ def test_a_program_stop_is_resumed_after_the_pause_and_the_program_runs_to_its_e
         assert held.sum() >= 400, (where, int(held.sum()))
 
 
+
+@pytest.mark.skipif(_linuxcnc_missing() is not None, reason=str(_linuxcnc_missing()))
+def test_a_program_calls_a_subroutine_file_beside_it(tmp_path):
+    # o<name> call finds name.ngc on the INI's SUBROUTINE_PATH: the run copies the program's
+    # sibling files there (the program alone was copied, and LinuxCNC failed with "EOF ...
+    # seeking o-word")
+    (tmp_path / 'nudge.ngc').write_text(
+        'o<nudge> sub\n  G91 G1 A#1 F900\n  G1 B#1\n  G90\no<nudge> endsub\nM2\n'
+    )
+    program = tmp_path / 'main.ngc'
+    program.write_text('G21 G90 G94\no<nudge> call [1.5]\no<nudge> call [-0.5]\nM2\n')
+    out = tmp_path / 'out.txt'
+    env = {**os.environ, 'PRS3_TIMEOUT_S': '30'}
+    run = subprocess.run(
+        ['bash', str(REPO / 'linuxcnc' / 'run_sim.sh'), str(program), str(out)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=180,
+    )
+    assert run.returncode == 0, run.stdout + run.stderr
+    last = [float(v) for v in out.read_text().splitlines()[-1].split()[4:6]]
+    assert last == pytest.approx([1.0, 1.0], abs=1e-6)  # both calls ran
+
+
 # ---------------------------------------------------------------- adversarial streams
 def line(index, overruns=0):
     """Return a halsampler line of sample ``index``, every axis at 0."""

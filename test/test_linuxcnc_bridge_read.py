@@ -21,6 +21,8 @@ clock is the test's. ROS-free apart from the goal message type.
 
 import math
 import os
+from pathlib import Path
+import shutil
 import threading
 import types
 
@@ -315,3 +317,26 @@ def test_the_programs_state_follows_the_runners_lines_through_a_program_stop():
     run._pump_output()
     assert seen == ['homed', 'homed', 'running', 'paused', 'running', 'done']
     assert list(run.output) == lines and run.program_started_at is not None
+
+
+def test_a_run_holds_the_program_and_its_sibling_subroutine_files(monkeypatch, tmp_path):
+    """``o<name> call`` finds ``name.ngc`` on the machine's SUBROUTINE_PATH, in the run."""
+    repo = Path(__file__).resolve().parents[1]
+    folder = tmp_path / 'job'
+    folder.mkdir()
+    (folder / 'main.ngc').write_text('o<nudge> call [1]\nM2\n')
+    (folder / 'nudge.ngc').write_text('o<nudge> sub\no<nudge> endsub\nM2\n')
+    (folder / 'notes.txt').write_text('not G-code')
+    (folder / 'old.ngc').mkdir()  # a folder, not a subroutine
+    monkeypatch.setattr(lb.os, 'geteuid', lambda: 1000)  # no chown to LinuxCNC's user
+    run = lb.CncRun(repo / 'linuxcnc', folder / 'main.ngc', compensate=False)
+    rundir = run._prepare()
+    try:
+        assert (rundir / 'program.ngc').read_text() == 'o<nudge> call [1]\nM2\n'
+        held = sorted(p.name for p in (rundir / 'subroutines').iterdir())
+        assert held == ['main.ngc', 'nudge.ngc']
+        assert (rundir / 'subroutines' / 'nudge.ngc').read_text().startswith('o<nudge> sub')
+        ini = (rundir / 'prs3_head.ini').read_text()
+        assert 'SUBROUTINE_PATH = ./subroutines' in ini.splitlines()
+    finally:
+        shutil.rmtree(rundir)
