@@ -24,7 +24,8 @@ Starts ``prs3_node`` (``start_from: joint_states``), ``prs3_mock_drive`` (joint_
 drive following the commands) and ``prs3_linuxcnc --program PROGRAM`` (it waits for the node,
 runs LinuxCNC's sim machine with the program, as an unprivileged user when root, and publishes
 every servo sample as a stamped goal). The launch ends with the program: exit code 0 when the
-bridge exits 0 (the program ran; its summary line is printed), 1 when any process fails.
+bridge exits 0 (the program ran; its summary line is printed), 1 when any process fails or
+the node refused goals of the program (the bridge's code 3: the head did not follow it).
 
 Arguments: program (required; any readable path, relative to the current directory), config
 (the node's parameter YAML, default the installed config/pm1.yaml: ``axes: head``, the programs
@@ -77,6 +78,7 @@ def _bridge_ended(event, context):
         why = {
             1: 'LinuxCNC or the chain failed: see its error above',
             2: 'a configuration or argument it refuses: see its error above',
+            3: 'the program ran, but the node refused some of its goals: see its error above',
         }.get(code, 'killed or crashed')
         raise LaunchRefused(f'{event.action.name} exited with code {code} ({why})')
     return [

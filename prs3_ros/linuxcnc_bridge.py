@@ -51,7 +51,10 @@ published, lost (index gaps, FIFO overruns), dropped (backlog, unanchored, late)
 lost, the tilt error between the node's ``platform_pose`` (head) or ``tcp_pose`` (head_xy, and
 the tip error) and LinuxCNC's own setpoint interpolated at the pose's stamp) and the exit code:
 0 when the program has run (or the input ended), 1 with the reason when LinuxCNC failed, 2 for
-a bad configuration or argument.
+a bad configuration or argument, 3 when the program ran but the node refused some of its goals
+(the head's ``goals_rejected`` on ``/diagnostics`` rose during the run; the summary says how many
+and the node's latest reason): LinuxCNC's axis limits are a box, and the head does not reach every
+corner of it (at the ends of the Z range only a few degrees of tilt).
 """
 
 from __future__ import annotations
@@ -112,6 +115,11 @@ READER_TEXT = {'hal': f'{READER} every 1 ms', 'halsampler': 'halsampler -t (10 m
 DEFAULT_TOOL_LENGTH_M = 0.12
 """The tool the head-mode tip error is measured at when the config sets none (m)."""
 EXIT_FAILED = 1
+#: The program ran, but the node refused some of its goals (beyond the head's workspace or
+#: limits, where LinuxCNC's axis box allows what the head cannot reach): the head did not
+#: follow the program there.
+EXIT_NOT_FOLLOWED = 3
+HEAD_STATUS = ': spindle head'
 
 
 def linuxcnc_missing() -> str | None:
@@ -304,7 +312,48 @@ def summary_line(name: str, counts: dict, errors: dict, *, head_xy: bool) -> str
             text += f'; against the setpoints {late:g} ms earlier (stream.delay_s)'
     else:
         text += '; no pose of the node to compare'
+    if c.get('goals_refused'):
+        text += f'; {c["goals_refused"]} goals refused by the node ({c.get("refusal") or "?"})'
     return text
+
+
+class HeadRefusals:
+    """
+    The goals the head in one namespace refused, from its ``/diagnostics`` status.
+
+    The head's status (``<node>: spindle head``, the node in ``namespace``) counts its refused
+    goals (``goals_rejected``) and names the latest reason (``goal_rejected``) for a while after
+    it. The first count heard is the baseline: what a node that ran before the program refused
+    is not the program's.
+    """
+
+    def __init__(self, namespace: str) -> None:
+        self.namespace = namespace.rstrip('/') or '/'
+        self.baseline: int | None = None
+        self.count = 0
+        self.reason = ''
+        self.stamp_ns = 0  # of the newest head status heard
+
+    def take(self, stamp_ns: int, name: str, values: dict[str, str]) -> bool:
+        """Take one status; True when it is the head's."""
+        if not name.endswith(HEAD_STATUS):
+            return False
+        path = name[: -len(HEAD_STATUS)]
+        if (path.rsplit('/', 1)[0] or '/') != self.namespace:
+            return False
+        try:
+            count = int(values['goals_rejected'])
+        except (KeyError, ValueError):
+            return False
+        if self.baseline is None:
+            self.baseline = count
+        if count - self.baseline > self.count:
+            self.count = count - self.baseline
+            self.reason = values.get('goal_rejected', self.reason)
+        elif 'goal_rejected' in values and self.count:
+            self.reason = values['goal_rejected']
+        self.stamp_ns = max(self.stamp_ns, stamp_ns)
+        return True
 
 
 class _Columns:
@@ -955,6 +1004,10 @@ class LinuxCncBridge(Node):
             )
         diag_qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', diag_qos)
+        # the head's refused goals: a program that leaves the head's workspace is not followed
+        self.refusals = HeadRefusals(self.get_namespace())
+        self._refusal_lock = threading.Lock()
+        self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, diag_qos)
         full = self.get_fully_qualified_name()
         self._diag = conv.DiagnosticsMessage(f'{full}: linuxcnc', full)
         self.create_timer(1.0 / args.diagnostics_rate_hz, self._publish_diagnostics)
@@ -1006,6 +1059,15 @@ class LinuxCncBridge(Node):
                 self._pose_max_ns = stamp
         if self.node_seen_at is None:
             self.node_seen_at = time.monotonic()
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        """Keep what the head's status says of its refused goals."""
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        for status in msg.status:
+            if status.name.endswith(HEAD_STATUS):
+                values = {kv.key: kv.value for kv in status.values}
+                with self._refusal_lock:
+                    self.refusals.take(stamp, status.name, values)
 
     def _on_offset(self, msg: bytes | PoseStamped) -> None:
         """Feed minus the parasitic x, y to LinuxCNC (predicted ``--lead-s`` past its arrival)."""
@@ -1197,6 +1259,14 @@ class LinuxCncBridge(Node):
             deadline = time.monotonic() + self.args.pose_wait_s
             while self._pose_max_ns < last and time.monotonic() < deadline:
                 time.sleep(0.02)
+            # and the head's status from after the last sample, where it has one: the goals
+            # refused up to the end
+            while (
+                self.refusals.baseline is not None
+                and self.refusals.stamp_ns < last
+                and time.monotonic() < deadline
+            ):
+                time.sleep(0.02)
         with self._pose_lock:
             poses = self._poses.copy()
         samples = self._samples.copy()
@@ -1212,6 +1282,9 @@ class LinuxCncBridge(Node):
         counts = self._counts()
         if self.args.compensate:
             counts['xy'] = 'with external offsets'
+        with self._refusal_lock:
+            counts['goals_refused'] = self.refusals.count
+            counts['refusal'] = self.refusals.reason
         name = (
             self.args.program.name
             if self.args.program is not None
@@ -1243,6 +1316,13 @@ class LinuxCncBridge(Node):
         self.program_state = cnc.state if not self.args.stdin else 'input ended'
         print(summary_line(name, counts, errors, head_xy=self.head_xy), flush=True)
         self.exit_code = 0
+        if counts['goals_refused']:
+            why = counts['refusal'] or 'no reason heard'
+            self._fail(
+                f'the head did not follow the program: the node refused '
+                f'{counts["goals_refused"]} of its goals ({why})',
+                EXIT_NOT_FOLLOWED,
+            )
 
     def _record(self, samples: dict, poses: dict) -> None:
         import numpy as np
@@ -1254,9 +1334,9 @@ class LinuxCncBridge(Node):
             **{f'pose_{k}': np.asarray(v) for k, v in poses.items()},
         )
 
-    def _fail(self, reason: str) -> None:
+    def _fail(self, reason: str, code: int = EXIT_FAILED) -> None:
         self.program_state = 'error'
-        self.exit_code = EXIT_FAILED
+        self.exit_code = code
         self.summary.setdefault('error', reason)
         print(f'{NODE_NAME}: error: {reason}', file=sys.stderr, flush=True)
 
@@ -1472,7 +1552,7 @@ def check_args(args: argparse.Namespace, parser: argparse.ArgumentParser) -> tup
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run ``prs3_linuxcnc``: 0 when the program ran, 1 when LinuxCNC failed, 2 for bad input."""
+    """Run ``prs3_linuxcnc``: 0 when the program ran (3: not followed), 1 when it failed."""
     own, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     args = parser.parse_args(own)

@@ -19,7 +19,8 @@
 #     (default config/pm1.yaml: head programs; rtcp.ngc and chamfer.ngc need config/pm1_xy.yaml;
 #      bridge options e.g. --compensate, --record run.npz)
 # Exits with the bridge's code (0: the program ran) after its summary line; non-zero with the
-# failing process's last words when the node, the drive or the bridge fails. ROS_DOMAIN_ID is
+# failing process's last words when the node, the drive or the bridge fails (3: the program ran,
+# but the node refused some of its goals, as beyond the head's reach). ROS_DOMAIN_ID is
 # honoured (42 by default, from scripts/env.sh). LinuxCNC must be installed
 # (apt-get install --no-install-recommends linuxcnc-uspace).
 set -euo pipefail

@@ -446,7 +446,6 @@ def test_linuxcnc_runs_a_program_and_every_sample_arrives(tmp_path):
     assert stream.stats.anchored and stream.stats.lost_overruns == 0
 
 
-
 @pytest.mark.skipif(_linuxcnc_missing() is not None, reason=str(_linuxcnc_missing()))
 def test_a_program_stop_is_resumed_after_the_pause_and_the_program_runs_to_its_end(tmp_path):
     # M0 and M1 wait for an operator's cycle start; headless there is none: without the resume
@@ -478,7 +477,6 @@ def test_a_program_stop_is_resumed_after_the_pause_and_the_program_runs_to_its_e
     for where in ([2.0, 0.0], [2.0, 2.0]):
         held = np.all(np.abs(ab - where) < 1e-9, axis=1)
         assert held.sum() >= 400, (where, int(held.sum()))
-
 
 
 @pytest.mark.skipif(_linuxcnc_missing() is not None, reason=str(_linuxcnc_missing()))

@@ -340,3 +340,57 @@ def test_a_run_holds_the_program_and_its_sibling_subroutine_files(monkeypatch, t
         assert 'SUBROUTINE_PATH = ./subroutines' in ini.splitlines()
     finally:
         shutil.rmtree(rundir)
+
+
+def test_the_heads_refusals_are_counted_from_its_status_in_the_bridges_namespace():
+    """Only the head beside the bridge counts, from the first count heard on."""
+    root = lb.HeadRefusals('/')
+    ns = lb.HeadRefusals('/head1')
+    status = [
+        ('/prs3_kinematics: spindle head', {'goals_rejected': '4'}),  # before the program
+        ('/head1/prs3_kinematics: spindle head', {'goals_rejected': '0'}),
+        ('/prs3_kinematics: control loop', {'goals_rejected': '99'}),  # not the head's
+        ('/prs3_linuxcnc: linuxcnc', {'goals_rejected': '99'}),
+        ('/prs3_kinematics: spindle head', {'goals_rejected': '4'}),
+        ('/prs3_kinematics: spindle head', {'goals_rejected': '7', 'goal_rejected': 'leg 2 high'}),
+        ('/prs3_kinematics: spindle head', {'goals_rejected': 'seven'}),  # not a count
+        ('/prs3_kinematics: spindle head', {'goals_rejected': '9', 'goal_rejected': 'leg 1 low'}),
+        ('/prs3_kinematics: spindle head', {'goals_rejected': '9'}),  # the reason has aged out
+        ('/head1/prs3_kinematics: spindle head', {'goals_rejected': '0'}),
+    ]
+    taken = [
+        (root.take(k, name, values), ns.take(k, name, values))
+        for k, (name, values) in enumerate(status)
+    ]
+    assert taken == [
+        (True, False),
+        (False, True),
+        (False, False),
+        (False, False),
+        (True, False),
+        (True, False),
+        (False, False),
+        (True, False),
+        (True, False),
+        (False, True),
+    ]
+    assert (root.baseline, root.count, root.reason, root.stamp_ns) == (4, 5, 'leg 1 low', 8)
+    assert (ns.baseline, ns.count, ns.reason, ns.stamp_ns) == (0, 0, '', 9)
+
+
+def test_the_summary_names_the_goals_the_node_refused():
+    counts = {
+        'samples': 10,
+        'lost': 0,
+        'published': 8,
+        'backlog_dropped': 2,
+        'unanchored_dropped': 0,
+        'late_dropped': 0,
+        'backstep_dropped': 0,
+    }
+    quiet = lb.summary_line('p.ngc', counts, {}, head_xy=False)
+    assert 'refused' not in quiet
+    loud = lb.summary_line(
+        'p.ngc', {**counts, 'goals_refused': 3, 'refusal': 'leg 2 high'}, {}, head_xy=False
+    )
+    assert loud == quiet + '; 3 goals refused by the node (leg 2 high)'

@@ -414,6 +414,44 @@ def test_a_program_linuxcnc_refuses_fails_the_bridge_with_the_reason(tmp_path):
     ), log[-3000:]
 
 
+@needs_linuxcnc
+def test_a_program_beyond_the_heads_reach_ends_with_the_goals_the_node_refused(tmp_path):
+    # LinuxCNC's axis limits are a box; at the end of its Z range the head tilts a few degrees
+    # only: LinuxCNC runs the program, the node refuses what its sliders cannot reach, and the
+    # bridge must not call that a program followed (it exited 0 with a 0.68 rad tilt error)
+    program = tmp_path / 'corner.ngc'
+    program.write_text('G21 G90 G94\nG1 Z-40 F3000\nG1 A20 B20 F3000\nG1 A0 B0 Z0\nM2\n')
+    config = REPO / 'config' / 'pm1.yaml'
+    domain = domain_id(47)
+    node = start(
+        'prs3_ros.node', ['--ros-args', '--params-file', str(config)], domain, tmp_path / 'n.log'
+    )
+    drive = start('prs3_ros.mock_drive', ['--config', str(config)], domain, tmp_path / 'd.log')
+    try:
+        bridge = start(
+            'prs3_ros.linuxcnc_bridge',
+            ['--config', str(config), '--program', str(program)],
+            domain,
+            tmp_path / 'b.log',
+        )
+        try:
+            code = bridge.wait(timeout=900)
+        finally:
+            stop(bridge)
+    finally:
+        stop(node)
+        stop(drive)
+    log = (tmp_path / 'b.log').read_text()
+    assert code == 3, log[-3000:]
+    found = re.search(r'; (\d+) goals refused by the node \((.*)\)$', log, re.MULTILINE)
+    assert found and int(found[1]) > 100 and 'stroke' in found[2], log[-3000:]
+    assert re.search(
+        r'prs3_linuxcnc: error: the head did not follow the program: the node refused '
+        + found[1] + r' of its goals \(.*stroke.*\)',
+        log,
+    ), log[-3000:]
+
+
 # ---------------------------------------------------------------------- without LinuxCNC
 def test_goals_held_up_on_the_way_exclude_their_window_and_nothing_else():
     t0 = 1_798_000_000_000_000_000
