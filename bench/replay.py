@@ -17,6 +17,16 @@ Replay LinuxCNC's recorded servo setpoints into the controller the node builds, 
 
     python bench/replay.py [--programs cone lines] [--rates 500 1000] [--delays 0 0.002]
     python bench/replay.py --batch-s 0.01 --latency-s 0.001 --delays 0.02   # as over DDS
+    python bench/replay.py --programs my.ngc [--config config/pm1_xy.yaml] --judge
+
+A program given as a path (any ``.ngc``) is run once on LinuxCNC's sim head
+(``linuxcnc/run_sim.sh``; LinuxCNC must be installed) and its servo samples kept under
+``$PRS3_REPLAY_CACHE`` (default ``/tmp/prs3_replay_recordings``, one recording per program text
+and machine), then replayed like the recordings, with ``--config`` (default ``config/pm1.yaml``:
+head mode; ``config/pm1_xy.yaml`` for tool-tip programs). ``--judge`` adds per program the
+verdict on the issue's aims: every limit held and at rest on the end in every run; stream at
+least 20 times below point (max and rms); every transition within twice the lag a jerk-limited
+follower cannot avoid there (:func:`lag_bounds`); with ``stream.delay_s`` 20 ms, 1e-4 rad.
 
 Deterministic and ROS-free. Each recording of ``test/data/linuxcnc/`` (1 kHz, X Y Z A B in mm
 and degrees) is mapped as the node maps it (:class:`prs3_ros.linuxcnc.AxisMapping`: ``cone`` and
@@ -39,11 +49,16 @@ The tests import this module (``test/test_tracking_linuxcnc.py``) for the same f
 from __future__ import annotations
 
 import argparse
+import configparser
 from dataclasses import dataclass, field, replace
 import gzip
+import hashlib
 import json
 import math
+import os
 from pathlib import Path
+import re
+import subprocess
 import sys
 import time
 
@@ -70,8 +85,13 @@ PROGRAMS = {
     'indexing': 'config/pm1.yaml',
     'corners': 'config/pm1_xy.yaml',
 }
-#: The programs that end in a G0 (cone ends with a G1 back to zero tilt).
-FINAL_RAPID = {'lines', 'rtcp', 'chamfer', 'helix', 'indexing', 'corners'}
+#: Where programs given as paths are recorded (one recording per program text and machine).
+CACHE = Path(os.environ.get('PRS3_REPLAY_CACHE', '/tmp/prs3_replay_recordings'))
+MACHINE = REPO / 'linuxcnc'
+#: The G codes of the motion group (modal group 1) and the two that move home at rapid rate.
+MOTION_CODES = {0, 1, 2, 3, 5, 5.1, 5.2, 33, 33.1, 38.2, 38.3, 38.4, 38.5, 73, 76, 80, 81, 82, 83}
+MOTION_CODES |= {84, 85, 86, 87, 88, 89}
+HOME_CODES = {28, 30}
 #: The transitions a cycle can follow, in the table's order.
 KINDS = ('start', 'accel step', 'exact stop', 'reversal', 'stop', 'rapid', 'cruise', 'rest')
 #: A cycle follows the latest transition within this long before it (s).
@@ -103,6 +123,8 @@ class Recording:
     period_s: float
     meta: dict
     config: Path
+    #: the program's last move is a rapid (G0, G28, G30): its transitions are labelled ``rapid``
+    ends_in_rapid: bool = False
 
     @property
     def times(self) -> np.ndarray:
@@ -126,20 +148,103 @@ class Recording:
         return moving[0] * self.period_s, (moving[-1] + 1) * self.period_s
 
 
-def load_recording(name: str) -> Recording:
-    """Load ``test/data/linuxcnc/NAME.txt.gz`` (the arrival times are not used: exact stamps)."""
-    rows = []
-    with gzip.open(DATA / f'{name}.txt.gz', 'rt') as f:
-        for row in f:
-            _, _, line = row.rstrip('\n').partition('\t')
-            rows.append([float(v) for v in line.split()])
-    columns = np.array(rows)
+def ends_in_rapid(program: str) -> bool:
+    """
+    Tell whether a G-code program's last move is a rapid, from its text.
+
+    The motion mode (modal group 1) in force at the last line with an axis word, or a G28 / G30
+    (home at rapid rate) after it. Comments, line numbers and o-word lines are skipped; the
+    text's order is taken for the order of execution (a loop's last move is its last line).
+    """
+    mode = None
+    rapid = False
+    for raw in program.splitlines():
+        line = re.sub(r'\([^)]*\)', '', raw).split(';')[0].upper().replace(' ', '')
+        line = re.sub(r'^N\d+', '', line)
+        if not line or line.startswith('O'):
+            continue
+        codes = [float(g) for g in re.findall(r'G(\d+(?:\.\d+)?)', line)]
+        for code in codes:
+            if code in MOTION_CODES:
+                mode = code
+        if any(code in HOME_CODES for code in codes):
+            rapid = True
+        elif re.search(r'(?<![A-Z#\[])[XYZABCUVW][-+.\d\[#]', line):
+            rapid = mode == 0
+    return rapid
+
+
+def _recording(name: str, rows, meta: dict, config: Path, program: str) -> Recording:
+    """Return the recording of ``<arrival>\\t<index> X Y Z A B <overruns>`` lines."""
+    columns = np.array(
+        [[float(v) for v in row.rstrip('\n').partition('\t')[2].split()] for row in rows]
+    )
     if not np.all(np.diff(columns[:, 0]) == 1):
         raise ValueError(f'{name}: the recording has index gaps')
-    meta = json.loads((DATA / f'{name}.json').read_text())
     return Recording(
-        name, columns[:, 1:6].copy(), float(meta['servo_period_s']), meta, REPO / PROGRAMS[name]
+        name,
+        columns[:, 1:6].copy(),
+        float(meta['servo_period_s']),
+        meta,
+        Path(config),
+        ends_in_rapid(program),
     )
+
+
+def load_recording(name: str) -> Recording:
+    """Load ``test/data/linuxcnc/NAME.txt.gz`` (the arrival times are not used: exact stamps)."""
+    meta = json.loads((DATA / f'{name}.json').read_text())
+    with gzip.open(DATA / f'{name}.txt.gz', 'rt') as f:
+        rows = f.readlines()
+    program = (REPO / meta['program']).read_text()
+    return _recording(name, rows, meta, REPO / PROGRAMS[name], program)
+
+
+def machine_meta() -> dict:
+    """Return what a recording's JSON says of the sim machine: servo period, axis limits."""
+    ini = configparser.ConfigParser(strict=False, inline_comment_prefixes=('#',))
+    ini.optionxform = str
+    ini.read(MACHINE / 'prs3_head.ini')
+    axes = {f'AXIS_{a}': {k: float(v) for k, v in ini[f'AXIS_{a}'].items()} for a in 'XYZAB'}
+    return {'servo_period_s': int(ini['EMCMOT']['SERVO_PERIOD']) * 1e-9, 'axes': axes}
+
+
+def record_program(path: Path, config: Path) -> Recording:
+    """
+    Run ``path`` on LinuxCNC's sim head once and return its recording (kept in :data:`CACHE`).
+
+    The key is the program's text and the machine's files, so an edited program is run again.
+    RuntimeError with LinuxCNC's words where the run fails (an interpreter error, no LinuxCNC).
+    """
+    path = Path(path).resolve()
+    text = path.read_text()
+    digest = hashlib.sha256(text.encode())
+    for name in ('prs3_head.ini', 'prs3_sampler.hal', 'prs3_head.tbl', 'run_program.py'):
+        digest.update((MACHINE / name).read_bytes())
+    out = CACHE / f'{path.stem}.{digest.hexdigest()[:16]}.txt'
+    if not out.is_file():
+        CACHE.mkdir(parents=True, exist_ok=True)
+        part = out.with_suffix('.part')
+        run = subprocess.run(
+            [
+                'bash',
+                str(MACHINE / 'run_sim.sh'),
+                str(path),
+                str(out.with_suffix('.raw')),
+                str(part),
+            ],
+            capture_output=True,
+            text=True,
+        )
+        out.with_suffix('.raw').unlink(missing_ok=True)
+        if run.returncode != 0:
+            part.unlink(missing_ok=True)
+            raise RuntimeError(
+                f'{path.name}: LinuxCNC run failed:\n{(run.stdout + run.stderr)[-2000:]}'
+            )
+        part.rename(out)
+    meta = {'program': str(path), **machine_meta()}
+    return _recording(path.stem, out.read_text().splitlines(), meta, config, text)
 
 
 # ---------------------------------------------------------------------- transitions
@@ -152,8 +257,8 @@ def transitions(rec: Recording) -> list[tuple[float, str]]:
     rest of at least :data:`REST_S`), a ``stop`` (it reaches one), an ``exact stop`` (the speed
     passes through zero within 20 ms, with no rest or a shorter one), else an ``accel step``
     (acceleration or braking starts or ends within the motion, a blend); but every transition of
-    the program's final move (from the last time the speed passed near zero to the rest: the G0
-    home in :data:`FINAL_RAPID`) is a ``rapid``. Where an axis's velocity changes sign
+    the program's final move (from the last time the speed passed near zero to the rest) is a
+    ``rapid`` where the program ends in one (:func:`ends_in_rapid`). Where an axis's velocity changes sign
     inside the motion is a ``reversal``.
     """
     p = rec.period_s
@@ -176,7 +281,7 @@ def transitions(rec: Recording) -> list[tuple[float, str]]:
         k = j
     rapid = np.zeros(len(speed), dtype=bool)  # the final move: from its exact stop to rest
     still = np.flatnonzero(moving)
-    if still.size and rec.name in FINAL_RAPID:
+    if still.size and rec.ends_in_rapid:
         end = still[-1]
         fast = np.flatnonzero(speed[: end + 1] > 0.05)
         slow = np.flatnonzero(speed[: fast[-1] if fast.size else end] < 0.02)
@@ -583,14 +688,100 @@ def describe(r: Replay) -> str:
     return line
 
 
+def judge(rec: Recording, rate_hz: float, delay_s: float = 0.02, **late) -> list:
+    """
+    Return the verdicts on the issue's aims for one recording at one rate: ``(aim, ok, what)``.
+
+    The runs: ``stream``, ``point`` and ``stream`` with ``stream.delay_s`` ``delay_s``.
+    """
+    stream = replay(rec, rate_hz=rate_hz, **late)
+    point = replay(rec, tracking='point', rate_hz=rate_hz, **late)
+    delayed = replay(rec, rate_hz=rate_hz, delay_s=delay_s, **late)
+    out = []
+    runs = (('stream', stream), ('point', point), (f'delay {delay_s * 1e3:g} ms', delayed))
+    bad = [
+        f'{label}: {k} {v:.3f}'
+        for label, r in runs
+        for k, v in r.use.items()
+        if k in ('v', 'a', 'j') and v > 1 + 1e-9
+    ]
+    bad += [f'{label}: non-finite' for label, r in runs if not r.use['finite']]
+    bad += [f'{label}: outside the stroke' for label, r in runs if not r.use['bounds']]
+    bad += [f'{label}: not at rest on the end' for label, r in runs if not r.at_rest]
+    out.append(('limits held, at rest on the end', not bad, '; '.join(bad) or 'every run'))
+    ratio_max = point.tilt_error.max() / max(stream.tilt_error.max(), 1e-300)
+    ratio_rms = rms(point.tilt_error) / max(rms(stream.tilt_error), 1e-300)
+    out.append(
+        (
+            'stream at least 20 times below point',
+            ratio_max >= 20.0 and ratio_rms >= 20.0,
+            f'max {stream.tilt_error.max():.2e} against {point.tilt_error.max():.2e} rad '
+            f'({ratio_max:.1f} times), rms {ratio_rms:.1f} times',
+        )
+    )
+    ratios = stream.event_ratios()
+    worst = max(ratios, key=lambda e: e[2] / e[3], default=None)
+    over = [e for e in ratios if e[2] > 2.0 * e[3]]
+    out.append(
+        (
+            'every transition within 2 times its lag bound',
+            not over,
+            'no transition judged'
+            if worst is None
+            else f'{len(ratios)} judged, {len(over)} over; the worst {worst[1]} at {worst[0]:.3f} '
+            f's: {worst[2]:.2e} rad, {worst[2] / worst[3]:.2f} times its bound {worst[3]:.2e}',
+        )
+    )
+    peak_t, peak, where = delayed.peak()
+    out.append(
+        (
+            f'with stream.delay_s {delay_s * 1e3:g} ms within 1e-4 rad',
+            peak <= 1e-4,
+            f'max {peak:.2e} rad ({where} at {peak_t:.3f} s)'
+            + (
+                ''
+                if delayed.tip_error is None
+                else f', tip max {delayed.tip_error.max() * 1e3:.4f} mm'
+            ),
+        )
+    )
+    return out
+
+
+def load(name: str, config: Path | None = None) -> Recording:
+    """Return a recording by name (test/data) or record a program given as a path."""
+    if name in PROGRAMS and config is None:
+        return load_recording(name)
+    path = Path(name)
+    if not path.is_file():
+        raise SystemExit(
+            f'replay: {name}: neither a recording ({", ".join(PROGRAMS)}) nor a program file'
+        )
+    return record_program(path, config or REPO / 'config' / 'pm1.yaml')
+
+
 def main() -> int:
-    """Print the replay table."""
+    """Print the replay table, or the aims' verdicts (exit code 1 where one is missed)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
-    parser.add_argument('--programs', nargs='*', default=list(PROGRAMS))
+    parser.add_argument(
+        '--programs',
+        nargs='*',
+        default=list(PROGRAMS),
+        help='recordings by name, or programs (.ngc paths) to run on LinuxCNC first',
+    )
+    parser.add_argument(
+        '--config',
+        type=Path,
+        default=None,
+        help='the parameter file for programs given as paths (default config/pm1.yaml)',
+    )
     parser.add_argument('--rates', nargs='*', type=float, default=[500.0, 1000.0])
     parser.add_argument('--modes', nargs='*', default=['stream', 'point'])
     parser.add_argument('--delays', nargs='*', type=float, default=[0.0, 0.002])
     parser.add_argument('--events', action='store_true', help='list the transitions found')
+    parser.add_argument(
+        '--judge', action='store_true', help="the aims' verdicts per program and rate"
+    )
     parser.add_argument(
         '--batch-s',
         type=float,
@@ -600,17 +791,29 @@ def main() -> int:
     parser.add_argument('--latency-s', type=float, default=0.0, help='and this much later again')
     args = parser.parse_args()
     late = {'batch_s': args.batch_s, 'latency_s': args.latency_s}
+    missed = 0
     for name in args.programs:
-        rec = load_recording(name)
+        try:
+            rec = load(name, args.config)
+        except RuntimeError as exc:
+            print(f'replay: {exc}', file=sys.stderr)
+            return 1
         if args.events:
             for t, kind in transitions(rec):
-                print(f'  {name} {t:8.3f} s {kind}')
+                print(f'  {rec.name} {t:8.3f} s {kind}')
+        if args.judge:
+            for rate in args.rates:
+                for aim, ok, what in judge(rec, rate, **late):
+                    missed += not ok
+                    verdict = 'met   ' if ok else 'MISSED'
+                    print(f'{rec.name:8s} {rate:5.0f} Hz {verdict} {aim}: {what}', flush=True)
+            continue
         for rate in args.rates:
             for mode in args.modes:
                 for delay in args.delays if mode == 'stream' else [0.0]:
                     r = replay(rec, tracking=mode, rate_hz=rate, delay_s=delay, **late)
                     print(describe(r))
-    return 0
+    return 1 if missed else 0
 
 
 if __name__ == '__main__':

@@ -404,3 +404,101 @@ def test_a_built_profile_of_every_transition_is_followed_within_twice_the_jerk_l
         assert held(delayed)
         assert delayed.tilt_error.max() <= 1e-4, (delay, delayed.peak())
         assert delayed.tilt_error.max() < factor * r.tilt_error.max(), (delay, delayed.peak())
+
+
+# ---------------------------------------------------------------------- any program
+def test_which_programs_end_in_a_rapid_is_read_from_their_text():
+    # the eight programs: every one that ends in a G0 home, and cone and steps (a G1 back)
+    for name in replay.PROGRAMS:
+        text = (REPO / 'linuxcnc' / 'programs' / f'{name}.ngc').read_text()
+        expected = name not in ('cone', 'steps')
+        assert replay.ends_in_rapid(text) is expected, name
+        assert replay.load_recording(name).ends_in_rapid is expected, name
+    cases = {
+        'G0 X1\nG1 X2 F100\nM2\n': False,
+        'G1 X2 F100\nG0 X0\nM2\n': True,
+        'G0 X1\nY2\nM2\n': True,  # the mode stays in force on the next line
+        'G1 X1 F100\nG28\nM2\n': True,  # home at rapid rate
+        'G0 X1\nG1 X2 F100 (then G0 X0 in a comment)\nM2\n': False,
+        'G1 X2 F100 ; G0 X0\nM2\n': False,
+        'N10 G1 X2 F100\nN20 G0 A0\nN30 M2\n': True,
+        'G0 X1\nG1 X2 F100\n#1 = 2\nG4 P0.5\nM5\nM2\n': False,  # no move after the G1
+        'G1 X1 F100\no100 if [#1 GT 0]\nG0 X0\no100 endif\nM2\n': True,
+        '(nothing moves)\nM2\n': False,
+    }
+    for text, expected in cases.items():
+        assert replay.ends_in_rapid(text) is expected, text
+
+
+def test_the_machines_period_and_limits_are_what_the_recordings_say():
+    meta = replay.machine_meta()
+    for name in replay.PROGRAMS:
+        rec = replay.load_recording(name)
+        assert meta['servo_period_s'] == rec.period_s == 0.001
+        assert meta['axes'] == rec.meta['axes'], name
+
+
+def test_the_aims_are_judged_from_the_runs_and_a_miss_is_told(monkeypatch):
+    """``--judge``: indexing.ngc meets every aim; a tracker lagging at its transitions does not."""
+    rec = replay.load_recording('indexing')
+    verdicts = replay.judge(rec, 500.0)
+    assert [ok for _, ok, _ in verdicts] == [True] * 4, verdicts
+    assert 'every run' in verdicts[0][2] and ' judged, 0 over' in verdicts[2][2]
+    real = replay.replay
+
+    def lagging(*args, **kwargs):  # a stream twice as far off as measured, point as it is
+        r = real(*args, **kwargs)
+        if kwargs.get('tracking', 'stream') == 'stream':
+            r.tilt_error = 4.0 * r.tilt_error
+        return r
+
+    monkeypatch.setattr(replay, 'replay', lagging)
+    worse = replay.judge(rec, 500.0)
+    # the limits are the commands', as they were; every aim on the error is missed and told
+    assert [ok for _, ok, _ in worse] == [True, False, False, False], worse
+    assert ' over; the worst ' in worse[2][2] and ' 0 over' not in worse[2][2]
+
+
+def _linuxcnc_missing():
+    import shutil
+    import subprocess
+
+    if shutil.which('linuxcnc') is None or shutil.which('halsampler') is None:
+        return (
+            'LinuxCNC is not installed (apt-get install --no-install-recommends linuxcnc-uspace)'
+        )
+    if subprocess.run(
+        ['/usr/bin/python3', '-c', 'import linuxcnc'], capture_output=True
+    ).returncode:
+        return 'the linuxcnc Python module is missing for /usr/bin/python3'
+    return None
+
+
+@pytest.mark.skipif(_linuxcnc_missing() is not None, reason=str(_linuxcnc_missing()))
+def test_a_program_given_as_a_path_is_recorded_once_and_replayed(monkeypatch, tmp_path):
+    monkeypatch.setattr(replay, 'CACHE', tmp_path / 'cache')
+    program = tmp_path / 'nod.ngc'
+    program.write_text('G21 G90 G94\nG1 A3 B-2 F900\nG0 A0 B1\nM2\n')
+    rec = replay.load(str(program))
+    assert rec.name == 'nod' and rec.ends_in_rapid and rec.period_s == 0.001
+    assert rec.config == REPO / 'config' / 'pm1.yaml'
+    # the corner into the G0 is blended within the start-up code's G64 P0.001
+    assert list(rec.values.max(axis=0)) == pytest.approx([0, 0, 0, 3, 1], abs=1e-3)
+    assert list(rec.values[-1]) == pytest.approx([0, 0, 0, 0, 1], abs=1e-9)
+    # the second time from the cache: LinuxCNC is not run again
+    monkeypatch.setattr(replay.subprocess, 'run', None)
+    again = replay.load(str(program), REPO / 'config' / 'pm1_xy.yaml')
+    assert np.array_equal(again.values, rec.values)
+    assert again.config == REPO / 'config' / 'pm1_xy.yaml'
+    r = replay.replay(rec)
+    assert held(r) and r.at_rest and r.final_error_m <= 1e-12
+
+
+@pytest.mark.skipif(_linuxcnc_missing() is not None, reason=str(_linuxcnc_missing()))
+def test_a_program_linuxcnc_refuses_is_an_error_with_its_words(monkeypatch, tmp_path):
+    monkeypatch.setattr(replay, 'CACHE', tmp_path / 'cache')
+    program = tmp_path / 'far.ngc'
+    program.write_text('G21 G90\nG1 A45 F600\nM2\n')
+    with pytest.raises(RuntimeError, match="(?s)far.ngc: LinuxCNC run failed.*A's positive limit"):
+        replay.load(str(program))
+    assert not list((tmp_path / 'cache').iterdir())  # nothing half-recorded kept
