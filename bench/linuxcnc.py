@@ -90,6 +90,7 @@ RUNS = (
     ('helix', HEAD_XY),
     ('indexing', HEAD),
     ('corners', HEAD_XY),
+    ('pocket', HEAD_XY),
 )
 TOOL_M = 0.12
 

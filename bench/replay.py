@@ -84,6 +84,7 @@ PROGRAMS = {
     'helix': 'config/pm1_xy.yaml',
     'indexing': 'config/pm1.yaml',
     'corners': 'config/pm1_xy.yaml',
+    'pocket': 'config/pm1_xy.yaml',
 }
 #: Where programs given as paths are recorded (one recording per program text and machine).
 CACHE = Path(os.environ.get('PRS3_REPLAY_CACHE', '/tmp/prs3_replay_recordings'))
@@ -175,7 +176,7 @@ def ends_in_rapid(program: str) -> bool:
 
 
 def _recording(name: str, rows, meta: dict, config: Path, program: str) -> Recording:
-    """Return the recording of ``<arrival>\\t<index> X Y Z A B <overruns>`` lines."""
+    """Return the recording of lines ``<arrival> TAB <index> X Y Z A B <overruns>``."""
     columns = np.array(
         [[float(v) for v in row.rstrip('\n').partition('\t')[2].split()] for row in rows]
     )
@@ -258,8 +259,8 @@ def transitions(rec: Recording) -> list[tuple[float, str]]:
     passes through zero within 20 ms, with no rest or a shorter one), else an ``accel step``
     (acceleration or braking starts or ends within the motion, a blend); but every transition of
     the program's final move (from the last time the speed passed near zero to the rest) is a
-    ``rapid`` where the program ends in one (:func:`ends_in_rapid`). Where an axis's velocity changes sign
-    inside the motion is a ``reversal``.
+    ``rapid`` where the program ends in one (:func:`ends_in_rapid`). Where an axis's velocity
+    changes sign inside the motion is a ``reversal``.
     """
     p = rec.period_s
     q = rec.values

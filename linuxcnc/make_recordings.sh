@@ -16,7 +16,7 @@
 # Re-record test/data/linuxcnc/: each program of linuxcnc/programs/ run once on the sim head,
 # every servo sample with its arrival time, gzipped, and a JSON beside it saying what made it.
 #
-#   bash linuxcnc/make_recordings.sh [PROGRAM ...]        (default: the eight programs there)
+#   bash linuxcnc/make_recordings.sh [PROGRAM ...]        (default: the nine programs there)
 #
 # The reader attaches PRS3_READER_DELAY_S (default 1.5) after the sampler exists, so each
 # recording starts with a backlog burst, as a bridge started late would see it.
@@ -26,7 +26,7 @@ repo="$(dirname "$here")"
 dest="$repo/test/data/linuxcnc"
 mkdir -p "$dest"
 programs=("$@")
-[ ${#programs[@]} -gt 0 ] || programs=(cone lines rtcp chamfer steps helix indexing corners)
+[ ${#programs[@]} -gt 0 ] || programs=(cone lines rtcp chamfer steps helix indexing corners pocket)
 export PRS3_READER_DELAY_S="${PRS3_READER_DELAY_S:-1.5}"
 version="$(dpkg-query -W -f '${Version}' linuxcnc-uspace 2> /dev/null || echo unknown)"
 tmp="$(mktemp -d)"

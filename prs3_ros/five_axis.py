@@ -295,7 +295,9 @@ class FiveAxisController(ControllerBase):
         scale = 1.0
         for _ in range(6):
             trajectory = self.tool.preview(target, limits)
-            motion, jerk = self._joint_limit_ratios(trajectory)
+            motion, jerk = self._joint_limit_ratios(
+                trajectory, before=self._previous.state.position
+            )
             if LIMIT_REFINE_ABOVE < motion <= 1.0 and jerk <= 1.0:
                 # close to a limit: a peak between the samples could pass it, so look closer
                 # (the jerk was taken in every phase: no closer look needed)
@@ -322,7 +324,12 @@ class FiveAxisController(ControllerBase):
         return max(self._joint_limit_ratios(trajectory))
 
     def _joint_limit_ratios(
-        self, trajectory, samples: int = LIMIT_CHECK_SAMPLES, *, jerk: bool = True
+        self,
+        trajectory,
+        samples: int = LIMIT_CHECK_SAMPLES,
+        *,
+        jerk: bool = True,
+        before: Sequence[float] | None = None,
     ) -> tuple[float, float]:
         """
         Return the largest ratios of the joints' velocities or accelerations, and jerks, to limits.
@@ -391,6 +398,10 @@ class FiveAxisController(ControllerBase):
         # start: the joints there follow the motion the plan starts from)
         late = np.array(times) >= dt
         jerks = [np.abs(q[3 * n:4 * n][late] - 3.0 * qa[late] + 3.0 * q0[late] - qb[late]) / dt3]
+        if before is not None and times[0] == dt:
+            # across the plan's start: the joints a period before it (the last cycles commanded,
+            # each of another plan where a goal stream re-plans every cycle) and its first two
+            jerks.append(np.abs(qa[:1] - 3.0 * q0[:1] + 3.0 * qb[:1] - np.asarray(before)) / dt3)
         if phases:
             p0, p1, p2, p3 = (q[4 * n + k * phases:4 * n + (k + 1) * phases] for k in range(4))
             jerks.append(np.abs(p3 - 3.0 * p2 + 3.0 * p1 - p0) / dt3)

@@ -339,8 +339,12 @@ def test_a_tool_plan_keeps_every_joints_jerk_where_tilt_and_tip_jerks_add_up():
     assert jerk.max(axis=0)[2:].max() > 0.8 * 20.0  # a slider near its jerk limit: not crawling
 
 
-def scalar_limit_ratios(ctl, trajectory, samples=40):
-    """Return a tool plan's joint-limit ratios by their definition, one scalar inverse each."""
+def scalar_limit_ratios(ctl, trajectory, samples=40, before=None):
+    """
+    Return a tool plan's joint-limit ratios by their definition, one scalar inverse each.
+
+    ``before``: the joints a period before the plan's start, for the jerk across it.
+    """
     from prs3_ros.trajectory import phase_starts
 
     dt, duration, lim = ctl.tool.cycle_time_s, trajectory.duration, ctl.joint_limits
@@ -361,6 +365,9 @@ def scalar_limit_ratios(ctl, trajectory, samples=40):
         )
         if t >= dt:
             jerk = max(jerk, np.max(np.abs(qc - 3 * qa + 3 * q - qb) / dt**3 / lim.max_jerk))
+    if before is not None and duration >= dt:
+        q0, q1, q2 = joints(0.0), joints(dt), joints(2 * dt)
+        jerk = max(jerk, np.max(np.abs(q2 - 3 * q1 + 3 * q0 - before) / dt**3 / lim.max_jerk))
     starts = [0.0]
     for t in phase_starts(trajectory)[1:] + [duration]:
         if t - starts[-1] >= 1.5 * dt or t == duration:
@@ -387,6 +394,12 @@ def test_the_batched_joint_limit_check_is_its_scalar_definition():
         trajectory = ctl.tool.preview(target + tuple(rng.uniform(-0.3, 0.3, 2)))
         got = ctl._joint_limit_ratios(trajectory)
         assert got == pytest.approx(scalar_limit_ratios(ctl, trajectory), rel=1e-9, abs=1e-12)
+        before = np.array(ctl._previous.state.position)
+        across = ctl._joint_limit_ratios(trajectory, before=before)
+        assert across == pytest.approx(
+            scalar_limit_ratios(ctl, trajectory, before=before), rel=1e-9, abs=1e-12
+        )
+        assert across[0] == got[0] and across[1] >= got[1]
         assert ctl._joint_limit_ratios(trajectory, jerk=False) == (
             pytest.approx(got[0], rel=1e-12),
             0.0,

@@ -48,7 +48,17 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 DATA = REPO / 'test' / 'data' / 'linuxcnc'
-PROGRAMS = ('cone', 'lines', 'rtcp', 'chamfer', 'steps', 'helix', 'indexing', 'corners')
+PROGRAMS = (
+    'cone',
+    'lines',
+    'rtcp',
+    'chamfer',
+    'steps',
+    'helix',
+    'indexing',
+    'corners',
+    'pocket',
+)
 PERIOD = 1e-3
 
 

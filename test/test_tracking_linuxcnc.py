@@ -339,6 +339,35 @@ def test_a_job_of_positioning_and_short_moves_is_followed_as_the_aims_say(name):
         assert delayed.tip_error.max() <= 1e-5, delayed.peak(delayed.tip_error)
 
 
+def test_a_tilted_pocket_is_followed_and_point_keeps_the_joints_jerk_across_its_replans():
+    """
+    A tilted pocket (head_xy), written with the judge of ``bench/replay.py``.
+
+    ``pocket.ngc``: squares blended under G64 at a constant tilt, the tilt's end blended into a
+    G0 retract. In ``point`` tool interpolation re-plans at every goal, and each plan's joint
+    jerks were checked, not the one across its start: where the tilt decelerated into the
+    retract a slider went to 1.031 times its jerk limit (500 Hz; 1.047 in a longer pocket). The
+    stream's largest error is the lag at that blend, 0.89 of its bound; ``point`` is only 7.8
+    times it, as the tilt stays constant for most of the program (the issue's 20 times is not
+    reached here).
+    """
+    point = replay.replay('pocket', tracking='point')
+    assert held(point), point.use
+    assert point.final_error_m <= 1e-12 and point.at_rest
+    r = replay.replay('pocket')
+    assert held(r), r.use
+    assert r.counters['steps'] == 0 and r.counters['stream_ends'] == 0
+    assert r.counters['brakes'] == 0
+    assert r.final_error_m <= 1e-12 and r.at_rest
+    for t, kind, measured, bound in r.event_ratios():
+        assert measured <= 2.0 * bound, (t, kind, measured, bound)
+    assert point.tilt_error.max() > 5.0 * r.tilt_error.max()
+    delayed = replay.replay('pocket', delay_s=0.02)
+    assert held(delayed), delayed.use
+    assert delayed.tilt_error.max() <= 1e-4, delayed.peak()
+    assert delayed.tip_error.max() <= 1e-5, delayed.peak(delayed.tip_error)
+
+
 # ---------------------------------------------------------------------- a profile built here
 def profile():
     """
