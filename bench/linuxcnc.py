@@ -16,6 +16,7 @@
 The live LinuxCNC chain over DDS: LinuxCNC's programs followed by the node, every figure by stamps.
 
     .venv/bin/python bench/linuxcnc.py [--plot docs/linuxcnc.png] [--quick]
+    .venv/bin/python bench/linuxcnc.py --programs my.ngc [--config config/pm1_xy.yaml] --quick
 
 For each program (cone, lines: ``axes: head``, config/pm1.yaml; rtcp, chamfer: ``axes: head_xy``,
 config/pm1_xy.yaml), ``tracking: stream`` and ``tracking: point``, at 500 Hz and 1 kHz control,
@@ -164,6 +165,11 @@ def error_trace(samples: dict, poses: dict, stalls: list) -> tuple:
     return tp, err, [((a - t0) * 1e-9, (b - t0) * 1e-9) for a, b in stalls]
 
 
+def program_path(name: str) -> Path:
+    """Return the program of a run: one of linuxcnc/programs by name, or any file."""
+    return PROGRAMS / f'{name}.ngc' if name in dict(RUNS) else Path(name).resolve()
+
+
 def run_once(
     name: str,
     config: Path,
@@ -186,7 +192,7 @@ def run_once(
     head_xy = params.get('axes') == 'head_xy'
     domain = domain_id(offset)
     tmp = Path(tempfile.mkdtemp(prefix='prs3_bench_linuxcnc.'))
-    program = PROGRAMS / f'{name}.ngc'
+    program = program_path(name)
     record = tmp / 'record.npz'
     started = time.monotonic()
     node = start(
@@ -309,7 +315,7 @@ def run_once(
     trace = error_trace(samples, poses, stalls)
     wall = t_cpu1 - t_cpu0 if t_cpu1 > t_cpu0 else math.nan
     return {
-        'program': name,
+        'program': program.stem,
         'label': label or tracking,
         'delay_s': delay_s,
         'axes': 'head_xy' if head_xy else 'head',
@@ -428,7 +434,7 @@ def plot(results: list[dict], path: str) -> None:
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
-    names = [n for n, _ in RUNS if any(r['program'] == n for r in results)]
+    names = list(dict.fromkeys(r['program'] for r in results))
     fig, axes = plt.subplots(len(names), 1, figsize=(9, 2.6 * len(names)), squeeze=False)
     for ax, name in zip(axes[:, 0], names):
         shaded = False
@@ -451,7 +457,8 @@ def plot(results: list[dict], path: str) -> None:
                     label=None if shaded else 'machine stall + 0.3 s',
                 )
                 shaded = True
-        ax.set_title(f'{name}.ngc ({"head_xy" if name in ("rtcp", "chamfer") else "head"})')
+        axes_of = next(r['axes'] for r in results if r['program'] == name)
+        ax.set_title(f'{name}.ngc ({axes_of})')
         ax.set_ylabel('tilt error [rad]')
         ax.set_ylim(1e-7, 1.0)
         ax.grid(True, which='both', alpha=0.3)
@@ -466,7 +473,18 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument('--plot', default=None, help='draw the tilt error per program here')
     parser.add_argument('--quick', action='store_true', help='stream and point at 500 Hz only')
-    parser.add_argument('--programs', nargs='+', default=[n for n, _ in RUNS])
+    parser.add_argument(
+        '--programs',
+        nargs='+',
+        default=[n for n, _ in RUNS],
+        help='programs of linuxcnc/programs by name, or any .ngc file',
+    )
+    parser.add_argument(
+        '--config',
+        type=Path,
+        default=HEAD,
+        help='the parameter file for programs given as files (default config/pm1.yaml)',
+    )
     parser.add_argument(
         '--lead-s', type=float, default=0.006, help="the bridge's --lead-s for the way back"
     )
@@ -526,6 +544,11 @@ def main() -> int:
     results = []
     offset = 40
     configs = dict(RUNS)
+    for name in args.programs:
+        if name not in configs:
+            if not Path(name).is_file():
+                parser.error(f'{name}: neither a program of {PROGRAMS} nor a file')
+            configs[name] = args.config.resolve()
     for name in [] if args.way_back_only else args.programs:
         for rate in rates:
             variants = [('stream', 0.0, 'stream', ()), ('point', 0.0, 'point', ())]
