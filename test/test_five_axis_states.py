@@ -652,8 +652,8 @@ def test_a_tool_plan_no_slow_down_can_fix_is_refused_after_six_tries(monkeypatch
     ctl = controller(interpolation='tool')
     tries = []
 
-    def always_over(self, trajectory, samples=40, *, jerk=True):
-        tries.append(samples)
+    def always_over(self, trajectory, samples=40, *, jerk=True, before=None):
+        tries.append(before)
         return 2.0, 0.0
 
     monkeypatch.setattr(FiveAxisController, '_joint_limit_ratios', always_over)
@@ -661,6 +661,8 @@ def test_a_tool_plan_no_slow_down_can_fix_is_refused_after_six_tries(monkeypatch
     with pytest.raises(GoalRejected) as err:
         ctl.submit((a[0] + 0.01, a[1], a[2]), 0.1, 0.0)
     assert err.value.limit == 'joint_limits' and len(tries) == 6
+    # each try checks the jerk across the plan's start, from the joints a cycle before it
+    assert tries == [ctl._previous.state.position] * 6
     scale = (0.99 / 2.0) ** 6
     assert str(err.value) == (
         f'no tool-space speed keeps the joints within their limits (last scale {scale:.3g})'
