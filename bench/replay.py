@@ -24,7 +24,9 @@ A program given as a path (any ``.ngc``) is run once on LinuxCNC's sim head
 ``$PRS3_REPLAY_CACHE`` (default ``/tmp/prs3_replay_recordings``, one recording per program text
 and machine), then replayed like the recordings, with ``--config`` (default ``config/pm1.yaml``:
 head mode; ``config/pm1_xy.yaml`` for tool-tip programs). ``--judge`` adds per program the
-verdict on the issue's aims: every limit held and at rest on the end in every run; stream at
+verdict on the issue's aims: every goal accepted (the controller refuses what the head cannot
+reach, as the node does, and the replay counts it); every limit held and at rest on the end in
+every run; stream at
 least 20 times below point (max and rms); every transition within twice the lag a jerk-limited
 follower cannot avoid there (:func:`lag_bounds`); with ``stream.delay_s`` 20 ms, 1e-4 rad.
 
@@ -69,7 +71,7 @@ if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
 from prs3_ros.config import build_settings, load_parameters  # noqa: E402
-from prs3_ros.controller import SpindleHeadController  # noqa: E402
+from prs3_ros.controller import GoalRejected, SpindleHeadController  # noqa: E402
 from prs3_ros.five_axis import FiveAxisController  # noqa: E402
 from prs3_ros.linuxcnc import AxisMapping  # noqa: E402
 
@@ -367,6 +369,9 @@ class Replay:
     events: list = field(default_factory=list)
     #: per transition ``(time, kind, tilt lag bound rad, tip lag bound m or None)``
     bounds: list = field(default_factory=list)
+    #: goals the controller refused (beyond the head's reach or limits), and the first reason
+    rejected: int = 0
+    rejection: str = ''
 
     def event_ratios(self, least: float = 0.2) -> list[tuple[float, str, float, float]]:
         """
@@ -492,16 +497,21 @@ def replay(
     dt = 1.0 / rate_hz
     n_cycles = int(math.floor((stamps[-1] - stamps[0] + tail_s) / dt))
     t_, tilt_, tip_, z_, q_, v_, a_, submit_, step_ = ([] for _ in range(9))
+    rejected, rejection = 0, ''
     nxt = 1
     for c in range(1, n_cycles + 1):
         t = stamps[0] + c * dt + phase_s
         while nxt < len(goals) and arrivals[nxt] <= t + 1e-12:
             g = goals[nxt]
             t0 = time.perf_counter() if timing else 0.0
-            if head_xy:
-                ctl.submit((g.x, g.y, g.z), g.psi, g.theta, stamp_s=float(stamps[nxt]))
-            else:
-                ctl.submit(g.psi, g.theta, g.z, stamp_s=float(stamps[nxt]))
+            try:
+                if head_xy:
+                    ctl.submit((g.x, g.y, g.z), g.psi, g.theta, stamp_s=float(stamps[nxt]))
+                else:
+                    ctl.submit(g.psi, g.theta, g.z, stamp_s=float(stamps[nxt]))
+            except GoalRejected as exc:  # as the node does: counted, the motion goes on
+                rejected += 1
+                rejection = rejection or str(exc)
             if timing:
                 submit_.append(time.perf_counter() - t0)
             nxt += 1
@@ -559,7 +569,16 @@ def replay(
     if hasattr(tr.reference, 'kinks'):
         counters['kinks'] = tr.reference.kinks
     events = [(t, k) for t, k in transitions(rec) if span[0] <= t <= span[1]]
-    joints = np.array([target(g) for g in goals])
+    # the setpoints' joints, where the head reaches them or not (the lag bounds only need their
+    # accelerations)
+    if head_xy:
+        joints = np.array(
+            [machine.inverse((g.x, g.y, g.z), g.psi, g.theta, check=False) for g in goals]
+        )
+    else:
+        joints = mech.inverse_batch(
+            [g.psi for g in goals], [g.theta for g in goals], [g.z for g in goals]
+        ).d
     if head_xy:
 
         def sensitivity(k):
@@ -608,6 +627,8 @@ def replay(
         step_s=np.array(step_),
         events=events,
         bounds=bounds,
+        rejected=rejected,
+        rejection=rejection,
     )
 
 
@@ -670,7 +691,9 @@ def describe(r: Replay) -> str:
         f'tilt max {r.tilt_error.max():8.2e} rms {rms(r.tilt_error):8.2e} rad{tip} | '
         f'v {use["v"]:.3f} a {use["a"]:.3f} j {use["j"]:.3f} {"held" if held else "EXCEEDED"} | '
         f'end {r.final_error_m:.1e} m {"rest" if r.at_rest else "MOVING"} | '
-        f'peak {where} at {t_peak:.3f} s | ' + ' '.join(f'{k}={v}' for k, v in r.counters.items())
+        f'peak {where} at {t_peak:.3f} s | '
+        + ' '.join(f'{k}={v}' for k, v in r.counters.items())
+        + (f' | {r.rejected} goals refused ({r.rejection})' if r.rejected else '')
     )
     kinds = r.by_kind()
     line += (
@@ -693,10 +716,12 @@ def judge(rec: Recording, rate_hz: float, delay_s: float = 0.02, **late) -> list
     """
     Return the verdicts on the issue's aims for one recording at one rate: ``(aim, ok, what)``.
 
-    The runs: ``stream``, ``point`` and ``stream`` with ``stream.delay_s`` ``delay_s``.
+    The runs: ``stream``, ``point`` (given 5 s after the last setpoint to arrive) and ``stream``
+    with ``stream.delay_s`` ``delay_s``.
     """
     stream = replay(rec, rate_hz=rate_hz, **late)
-    point = replay(rec, tracking='point', rate_hz=rate_hz, **late)
+    # point's tool-space limits can be below LinuxCNC's axis limits: it may arrive later
+    point = replay(rec, tracking='point', rate_hz=rate_hz, tail_s=5.0, **late)
     delayed = replay(rec, rate_hz=rate_hz, delay_s=delay_s, **late)
     out = []
     runs = (('stream', stream), ('point', point), (f'delay {delay_s * 1e3:g} ms', delayed))
@@ -709,6 +734,8 @@ def judge(rec: Recording, rate_hz: float, delay_s: float = 0.02, **late) -> list
     bad += [f'{label}: non-finite' for label, r in runs if not r.use['finite']]
     bad += [f'{label}: outside the stroke' for label, r in runs if not r.use['bounds']]
     bad += [f'{label}: not at rest on the end' for label, r in runs if not r.at_rest]
+    refused = [f'{label}: {r.rejected} ({r.rejection})' for label, r in runs if r.rejected]
+    out.append(('every goal accepted', not refused, '; '.join(refused) or 'every run'))
     out.append(('limits held, at rest on the end', not bad, '; '.join(bad) or 'every run'))
     ratio_max = point.tilt_error.max() / max(stream.tilt_error.max(), 1e-300)
     ratio_rms = rms(point.tilt_error) / max(rms(stream.tilt_error), 1e-300)

@@ -26,6 +26,7 @@ index; the reference pose is LinuxCNC's own setpoint at each cycle's time. Also,
 least-squares solve: the running-sum fit is the fit.
 """
 
+from dataclasses import replace
 import importlib.util
 import math
 import random
@@ -471,8 +472,12 @@ def test_the_aims_are_judged_from_the_runs_and_a_miss_is_told(monkeypatch):
     """``--judge``: indexing.ngc meets every aim; a tracker lagging at its transitions does not."""
     rec = replay.load_recording('indexing')
     verdicts = replay.judge(rec, 500.0)
-    assert [ok for _, ok, _ in verdicts] == [True] * 4, verdicts
-    assert 'every run' in verdicts[0][2] and ' judged, 0 over' in verdicts[2][2]
+    assert [ok for _, ok, _ in verdicts] == [True] * 5, verdicts
+    assert [aim for aim, _, _ in verdicts][:2] == [
+        'every goal accepted',
+        'limits held, at rest on the end',
+    ]
+    assert 'every run' in verdicts[0][2] and ' judged, 0 over' in verdicts[3][2]
     real = replay.replay
 
     def lagging(*args, **kwargs):  # a stream twice as far off as measured, point as it is
@@ -484,8 +489,24 @@ def test_the_aims_are_judged_from_the_runs_and_a_miss_is_told(monkeypatch):
     monkeypatch.setattr(replay, 'replay', lagging)
     worse = replay.judge(rec, 500.0)
     # the limits are the commands', as they were; every aim on the error is missed and told
-    assert [ok for _, ok, _ in worse] == [True, False, False, False], worse
-    assert ' over; the worst ' in worse[2][2] and ' 0 over' not in worse[2][2]
+    assert [ok for _, ok, _ in worse] == [True, True, False, False, False], worse
+    assert ' over; the worst ' in worse[3][2] and ' 0 over' not in worse[3][2]
+
+
+def test_goals_the_controller_refuses_are_counted_and_judged_a_miss():
+    # A-30 B30 at the home height is inside LinuxCNC's +-30 deg box, beyond the head's stroke:
+    # the replay crashed on the first refusal; the node counts it and goes on, as this does now
+    rec = replay.load_recording('cone')
+    values = rec.values.copy()
+    first, last = rec.motion()
+    k = int(0.5 * (first + last) / rec.period_s)
+    values[k:k + 5, 3:5] = (-30.0, 30.0)
+    r = replay.replay(replace(rec, values=values))
+    assert r.rejected == 5 and 'above stroke max' in r.rejection
+    judged = replay.judge(replace(rec, values=values), 500.0)
+    verdicts = {aim: (ok, what) for aim, ok, what in judged}
+    ok, what = verdicts['every goal accepted']
+    assert not ok and what.startswith('stream: 5 (leg ') and 'point: 5 (' in what
 
 
 def _linuxcnc_missing():
