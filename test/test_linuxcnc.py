@@ -456,6 +456,17 @@ def test_linuxcnc_runs_a_program_and_every_sample_arrives(tmp_path):
     assert stream.stats.anchored and stream.stats.lost_overruns == 0
 
 
+def run_sim(program, out, **env):
+    """Run ``program`` through ``linuxcnc/run_sim.sh`` into ``out`` (30 s allowed), ``env`` set."""
+    return subprocess.run(
+        ['bash', str(REPO / 'linuxcnc' / 'run_sim.sh'), str(program), str(out)],
+        capture_output=True,
+        text=True,
+        env={**os.environ, 'PRS3_TIMEOUT_S': '30', **env},
+        timeout=180,
+    )
+
+
 @pytest.mark.skipif(_linuxcnc_missing() is not None, reason=str(_linuxcnc_missing()))
 def test_a_program_stop_is_resumed_after_the_pause_and_the_program_runs_to_its_end(tmp_path):
     # M0 and M1 wait for an operator's cycle start; headless there is none: without the resume
@@ -463,14 +474,7 @@ def test_a_program_stop_is_resumed_after_the_pause_and_the_program_runs_to_its_e
     program = tmp_path / 'stops.ngc'
     program.write_text('G21 G90 G94\nG1 A2 F600\nM0\nG1 B2\nM1\nG1 A0 B0\nM2\n')
     out = tmp_path / 'out.txt'
-    env = {**os.environ, 'PRS3_TIMEOUT_S': '30', 'PRS3_PAUSE_S': '0.4'}
-    run = subprocess.run(
-        ['bash', str(REPO / 'linuxcnc' / 'run_sim.sh'), str(program), str(out)],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=180,
-    )
+    run = run_sim(program, out, PRS3_PAUSE_S='0.4')
     assert run.returncode == 0, run.stdout + run.stderr
     said = [line for line in run.stdout.splitlines() if line.startswith('run_program: ')]
     assert [line for line in said if line.split()[1] in ('paused', 'resumed')] == [
@@ -500,14 +504,7 @@ def test_a_program_calls_a_subroutine_file_beside_it(tmp_path):
     program = tmp_path / 'main.ngc'
     program.write_text('G21 G90 G94\no<nudge> call [1.5]\no<nudge> call [-0.5]\nM2\n')
     out = tmp_path / 'out.txt'
-    env = {**os.environ, 'PRS3_TIMEOUT_S': '30'}
-    run = subprocess.run(
-        ['bash', str(REPO / 'linuxcnc' / 'run_sim.sh'), str(program), str(out)],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=180,
-    )
+    run = run_sim(program, out)
     assert run.returncode == 0, run.stdout + run.stderr
     last = [float(v) for v in out.read_text().splitlines()[-1].split()[4:6]]
     assert last == pytest.approx([1.0, 1.0], abs=1e-6)  # both calls ran

@@ -381,12 +381,10 @@ def test_a_five_axis_program_holds_the_tip_through_the_whole_chain(tmp_path):
     )
 
 
-@needs_linuxcnc
-def test_a_program_linuxcnc_refuses_fails_the_bridge_with_the_reason(tmp_path):
-    program = tmp_path / 'too_far.ngc'
-    program.write_text('G21 G90\nG1 A45 F600\nM2\n')  # beyond A's +-30 deg
+def run_program_to_its_end(tmp_path, program, offset):
+    """Run node, drive and bridge (head mode) on ``program``; return the bridge's code and log."""
     config = REPO / 'config' / 'pm1.yaml'
-    domain = domain_id(46)
+    domain = domain_id(offset)
     node = start(
         'prs3_ros.node', ['--ros-args', '--params-file', str(config)], domain, tmp_path / 'n.log'
     )
@@ -405,7 +403,14 @@ def test_a_program_linuxcnc_refuses_fails_the_bridge_with_the_reason(tmp_path):
     finally:
         stop(node)
         stop(drive)
-    log = (tmp_path / 'b.log').read_text()
+    return code, (tmp_path / 'b.log').read_text()
+
+
+@needs_linuxcnc
+def test_a_program_linuxcnc_refuses_fails_the_bridge_with_the_reason(tmp_path):
+    program = tmp_path / 'too_far.ngc'
+    program.write_text('G21 G90\nG1 A45 F600\nM2\n')  # beyond A's +-30 deg
+    code, log = run_program_to_its_end(tmp_path, program, 46)
     assert code == 1, log[-3000:]
     assert re.search(
         r'prs3_linuxcnc: error: LinuxCNC failed \(exit code 1\): run_program: '
@@ -421,27 +426,7 @@ def test_a_program_beyond_the_heads_reach_ends_with_the_goals_the_node_refused(t
     # bridge must not call that a program followed (it exited 0 with a 0.68 rad tilt error)
     program = tmp_path / 'corner.ngc'
     program.write_text('G21 G90 G94\nG1 Z-40 F3000\nG1 A20 B20 F3000\nG1 A0 B0 Z0\nM2\n')
-    config = REPO / 'config' / 'pm1.yaml'
-    domain = domain_id(47)
-    node = start(
-        'prs3_ros.node', ['--ros-args', '--params-file', str(config)], domain, tmp_path / 'n.log'
-    )
-    drive = start('prs3_ros.mock_drive', ['--config', str(config)], domain, tmp_path / 'd.log')
-    try:
-        bridge = start(
-            'prs3_ros.linuxcnc_bridge',
-            ['--config', str(config), '--program', str(program)],
-            domain,
-            tmp_path / 'b.log',
-        )
-        try:
-            code = bridge.wait(timeout=900)
-        finally:
-            stop(bridge)
-    finally:
-        stop(node)
-        stop(drive)
-    log = (tmp_path / 'b.log').read_text()
+    code, log = run_program_to_its_end(tmp_path, program, 47)
     assert code == 3, log[-3000:]
     found = re.search(r'; (\d+) goals refused by the node \((.*)\)$', log, re.MULTILINE)
     assert found and int(found[1]) > 100 and 'stroke' in found[2], log[-3000:]
