@@ -26,8 +26,9 @@ motion at rest, exit 0. Any failure (estop, homing, an interpreter or motion err
 prints one line ``run_program: error: ...`` on stderr and exits 1.
 
 A program stop (M0, an optional stop M1 that LinuxCNC takes, M60) waits for an operator's cycle
-start, and there is none here: the runner logs ``run_program: paused at line N``, resumes the
-program after ``PRS3_PAUSE_S`` (``run_program: resumed``) and counts the pauses in its last line.
+start, and there is none here: the runner logs ``run_program: paused at line N`` (the line
+LinuxCNC reports executing), resumes the program after ``PRS3_PAUSE_S`` (``run_program:
+resumed``) and counts the pauses in its last line.
 
 Environment:
     PRS3_PROGRAM          the .ngc to run (default: [DISPLAY]OPEN_FILE of the INI)
@@ -50,6 +51,8 @@ import linuxcnc
 POLL_S = 0.01
 READER_DEPTH = 100
 """A FIFO shallower than this (samples) is being drained by a reader (it polls every 10 ms)."""
+RESUME_TAKEN_S = 0.25
+"""A program still paused this long after a resume was sent is at its next stop (s)."""
 
 
 class RunError(RuntimeError):
@@ -80,6 +83,7 @@ class Runner:
         self.errors = linuxcnc.error_channel()
         self.pauses = 0  # program stops resumed
         self.paused_since: float | None = None
+        self.resumed_at: float | None = None
 
     def check_errors(self, step: str) -> None:
         """Raise :class:`RunError` for an error LinuxCNC reported; log its other messages."""
@@ -150,17 +154,21 @@ class Runner:
 
     def resume_if_paused(self, s: 'linuxcnc.stat', pause_s: float) -> None:
         """Resume a program stopped by M0, M1 or M60 once it has held ``pause_s``."""
+        now = time.monotonic()
         if s.interp_state != linuxcnc.INTERP_PAUSED and not s.paused:
             self.paused_since = None
             return
-        now = time.monotonic()
+        if self.resumed_at is not None and now - self.resumed_at < RESUME_TAKEN_S:
+            return  # the resume sent, not shown in the status yet: the same stop
         if self.paused_since is None:
             self.paused_since = now
             self.pauses += 1
             log(f'paused at line {s.current_line + 1} (a program stop; no operator here)')
         if now - self.paused_since >= pause_s:
+            # no wait_complete(): like AUTO_RUN, the resume completes only with the program
             self.command.auto(linuxcnc.AUTO_RESUME)
             self.paused_since = None
+            self.resumed_at = time.monotonic()
             log(f'resumed after {pause_s:g} s')
 
     def run(

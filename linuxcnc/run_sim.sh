@@ -88,7 +88,7 @@ cp "$here/prs3_head.ini" "$here/prs3_sampler.hal" "$here/prs3_head.tbl" "$here/r
 cp "$program" "$rundir/program.ngc"
 # the program's sibling .ngc files: the subroutines it may call by name (SUBROUTINE_PATH)
 mkdir "$rundir/subroutines"
-find "$(dirname "$program")" -maxdepth 1 -type f -name '*.ngc' -readable \
+find "$(dirname "$(realpath "$program")")" -maxdepth 1 -type f -name '*.ngc' -readable \
   -exec cp -t "$rundir/subroutines/" {} +
 chown -R "$user:" "$rundir" 2> /dev/null || true
 chmod 0755 "$rundir"

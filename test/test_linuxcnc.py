@@ -421,7 +421,10 @@ def _linuxcnc_missing() -> str | None:
     return None
 
 
-@pytest.mark.skipif(_linuxcnc_missing() is not None, reason=str(_linuxcnc_missing()))
+LINUXCNC_MISSING = _linuxcnc_missing()
+
+
+@pytest.mark.skipif(LINUXCNC_MISSING is not None, reason=str(LINUXCNC_MISSING))
 def test_linuxcnc_runs_a_program_and_every_sample_arrives(tmp_path):
     program = tmp_path / 'short.ngc'
     program.write_text('G21 G90 G94\nG1 A5 B-3 Z-2 F600\nG4 P0.2\nG1 A-4 F900\nM2\n')
@@ -467,12 +470,12 @@ def run_sim(program, out, **env):
     )
 
 
-@pytest.mark.skipif(_linuxcnc_missing() is not None, reason=str(_linuxcnc_missing()))
+@pytest.mark.skipif(LINUXCNC_MISSING is not None, reason=str(LINUXCNC_MISSING))
 def test_a_program_stop_is_resumed_after_the_pause_and_the_program_runs_to_its_end(tmp_path):
     # M0 and M1 wait for an operator's cycle start; headless there is none: without the resume
     # the run hung until its timeout and failed
     program = tmp_path / 'stops.ngc'
-    program.write_text('G21 G90 G94\nG1 A2 F600\nM0\nG1 B2\nM1\nG1 A0 B0\nM2\n')
+    program.write_text('G21 G90 G94\nG1 A2 F600\nM0\nG1 B2\nM1\nM0\nG1 A0 B0\nM2\n')
     out = tmp_path / 'out.txt'
     run = run_sim(program, out, PRS3_PAUSE_S='0.4')
     assert run.returncode == 0, run.stdout + run.stderr
@@ -482,18 +485,21 @@ def test_a_program_stop_is_resumed_after_the_pause_and_the_program_runs_to_its_e
         'run_program: resumed after 0.4 s',
         'run_program: paused at line 5 (a program stop; no operator here)',
         'run_program: resumed after 0.4 s',
+        # right after the M1: LinuxCNC still reports line 5 executing (no motion between)
+        'run_program: paused at line 5 (a program stop; no operator here)',
+        'run_program: resumed after 0.4 s',
     ]
-    assert '(2 program stops resumed)' in said[-1] and said[-1].startswith('run_program: done')
+    assert '(3 program stops resumed)' in said[-1] and said[-1].startswith('run_program: done')
     ab = np.array([[float(v) for v in line.split()[4:6]] for line in out.read_text().splitlines()])
     assert ab[-1] == pytest.approx([0.0, 0.0], abs=1e-6)  # the moves after both stops ran
     # each stop held the head where the move before it ended, for at least the pause (1 ms
     # samples; the last of each hold is where the next move starts)
-    for where in ([2.0, 0.0], [2.0, 2.0]):
+    for where, stops in (([2.0, 0.0], 1), ([2.0, 2.0], 2)):
         held = np.all(np.abs(ab - where) < 1e-9, axis=1)
-        assert held.sum() >= 400, (where, int(held.sum()))
+        assert held.sum() >= 400 * stops, (where, int(held.sum()))
 
 
-@pytest.mark.skipif(_linuxcnc_missing() is not None, reason=str(_linuxcnc_missing()))
+@pytest.mark.skipif(LINUXCNC_MISSING is not None, reason=str(LINUXCNC_MISSING))
 def test_a_program_calls_a_subroutine_file_beside_it(tmp_path):
     # o<name> call finds name.ngc on the INI's SUBROUTINE_PATH: the run copies the program's
     # sibling files there (the program alone was copied, and LinuxCNC failed with "EOF ...
