@@ -120,6 +120,9 @@ EXIT_FAILED = 1
 #: follow the program there.
 EXIT_NOT_FOLLOWED = 3
 HEAD_STATUS = ': spindle head'
+#: The goals refused are taken from a head status stamped this long after the last sample
+#: (plus ``--max-latency-s``): the head has taken and judged the last goals by then (s).
+HEAD_STATUS_AFTER_S = 0.2
 
 
 def linuxcnc_missing() -> str | None:
@@ -314,6 +317,8 @@ def summary_line(name: str, counts: dict, errors: dict, *, head_xy: bool) -> str
         text += '; no pose of the node to compare'
     if c.get('goals_refused'):
         text += f'; {c["goals_refused"]} goals refused by the node ({c.get("refusal") or "?"})'
+    elif 'goals_refused' in c and c['goals_refused'] is None:
+        text += "; the head's status not heard (goals refused: unknown)"
     return text
 
 
@@ -323,16 +328,22 @@ class HeadRefusals:
 
     The head's status (``<node>: spindle head``, the node in ``namespace``) counts its refused
     goals (``goals_rejected``) and names the latest reason (``goal_rejected``) for a while after
-    it. The first count heard is the baseline: what a node that ran before the program refused
-    is not the program's.
+    it. Per status name, what the count rose by after the first count heard: what a node refused
+    before is not the program's, a second head's old count is not added in, and a node that
+    restarts (its count falls) counts from zero again.
     """
 
     def __init__(self, namespace: str) -> None:
         self.namespace = namespace.rstrip('/') or '/'
-        self.baseline: int | None = None
+        self._last: dict[str, int] = {}  # per status name: its latest count
         self.count = 0
         self.reason = ''
         self.stamp_ns = 0  # of the newest head status heard
+
+    @property
+    def heard(self) -> bool:
+        """Tell whether a head status in the namespace has been heard."""
+        return bool(self._last)
 
     def take(self, stamp_ns: int, name: str, values: dict[str, str]) -> bool:
         """Take one status; True when it is the head's."""
@@ -345,12 +356,11 @@ class HeadRefusals:
             count = int(values['goals_rejected'])
         except (KeyError, ValueError):
             return False
-        if self.baseline is None:
-            self.baseline = count
-        if count - self.baseline > self.count:
-            self.count = count - self.baseline
-            self.reason = values.get('goal_rejected', self.reason)
-        elif 'goal_rejected' in values and self.count:
+        last = self._last.get(name)
+        self._last[name] = count
+        if last is not None and count != last:
+            self.count += count - last if count > last else count
+        if self.count and 'goal_rejected' in values:
             self.reason = values['goal_rejected']
         self.stamp_ns = max(self.stamp_ns, stamp_ns)
         return True
@@ -1259,11 +1269,12 @@ class LinuxCncBridge(Node):
             deadline = time.monotonic() + self.args.pose_wait_s
             while self._pose_max_ns < last and time.monotonic() < deadline:
                 time.sleep(0.02)
-            # and the head's status from after the last sample, where it has one: the goals
-            # refused up to the end
+            # and the head's status from a while after the last sample, where it has one: the
+            # goals refused up to the end (the last goals taken and judged by then)
+            after = last + int((self.args.max_latency_s + HEAD_STATUS_AFTER_S) * 1e9)
             while (
-                self.refusals.baseline is not None
-                and self.refusals.stamp_ns < last
+                self.refusals.heard
+                and self.refusals.stamp_ns < after
                 and time.monotonic() < deadline
             ):
                 time.sleep(0.02)
@@ -1283,7 +1294,7 @@ class LinuxCncBridge(Node):
         if self.args.compensate:
             counts['xy'] = 'with external offsets'
         with self._refusal_lock:
-            counts['goals_refused'] = self.refusals.count
+            counts['goals_refused'] = self.refusals.count if self.refusals.heard else None
             counts['refusal'] = self.refusals.reason
         name = (
             self.args.program.name

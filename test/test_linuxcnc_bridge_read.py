@@ -343,21 +343,26 @@ def test_a_run_holds_the_program_and_its_sibling_subroutine_files(monkeypatch, t
 
 
 def test_the_heads_refusals_are_counted_from_its_status_in_the_bridges_namespace():
-    """Only the head beside the bridge counts, from the first count heard on."""
+    """Only heads beside the bridge count, each from the first count heard on."""
     root = lb.HeadRefusals('/')
     ns = lb.HeadRefusals('/head1')
+    head = '/prs3_kinematics: spindle head'
     status = [
-        ('/prs3_kinematics: spindle head', {'goals_rejected': '4'}),  # before the program
+        (head, {'goals_rejected': '4'}),  # what it refused before the program
         ('/head1/prs3_kinematics: spindle head', {'goals_rejected': '0'}),
         ('/prs3_kinematics: control loop', {'goals_rejected': '99'}),  # not the head's
         ('/prs3_linuxcnc: linuxcnc', {'goals_rejected': '99'}),
-        ('/prs3_kinematics: spindle head', {'goals_rejected': '4'}),
-        ('/prs3_kinematics: spindle head', {'goals_rejected': '7', 'goal_rejected': 'leg 2 high'}),
-        ('/prs3_kinematics: spindle head', {'goals_rejected': 'seven'}),  # not a count
-        ('/prs3_kinematics: spindle head', {'goals_rejected': '9', 'goal_rejected': 'leg 1 low'}),
-        ('/prs3_kinematics: spindle head', {'goals_rejected': '9'}),  # the reason has aged out
+        (head, {'goals_rejected': '4'}),
+        (head, {'goals_rejected': '7', 'goal_rejected': 'leg 2 high'}),  # 3 more
+        (head, {'goals_rejected': 'seven'}),  # not a count
+        ('/other: spindle head', {'goals_rejected': '50'}),  # a second head: its old count
+        (head, {'goals_rejected': '9', 'goal_rejected': 'leg 1 low'}),  # 2 more
+        (head, {'goals_rejected': '9'}),  # the reason has aged out: the last one is kept
+        ('/other: spindle head', {'goals_rejected': '51', 'goal_rejected': 'leg 3 low'}),
+        (head, {'goals_rejected': '1'}),  # restarted: counts from zero
         ('/head1/prs3_kinematics: spindle head', {'goals_rejected': '0'}),
     ]
+    assert not root.heard and not ns.heard
     taken = [
         (root.take(k, name, values), ns.take(k, name, values))
         for k, (name, values) in enumerate(status)
@@ -372,10 +377,13 @@ def test_the_heads_refusals_are_counted_from_its_status_in_the_bridges_namespace
         (False, False),
         (True, False),
         (True, False),
+        (True, False),
+        (True, False),
+        (True, False),
         (False, True),
     ]
-    assert (root.baseline, root.count, root.reason, root.stamp_ns) == (4, 5, 'leg 1 low', 8)
-    assert (ns.baseline, ns.count, ns.reason, ns.stamp_ns) == (0, 0, '', 9)
+    assert (root.count, root.reason, root.stamp_ns, root.heard) == (7, 'leg 3 low', 11, True)
+    assert (ns.count, ns.reason, ns.stamp_ns, ns.heard) == (0, '', 12, True)
 
 
 def test_the_summary_names_the_goals_the_node_refused():
@@ -394,3 +402,7 @@ def test_the_summary_names_the_goals_the_node_refused():
         'p.ngc', {**counts, 'goals_refused': 3, 'refusal': 'leg 2 high'}, {}, head_xy=False
     )
     assert loud == quiet + '; 3 goals refused by the node (leg 2 high)'
+    unheard = lb.summary_line('p.ngc', {**counts, 'goals_refused': None}, {}, head_xy=False)
+    assert unheard == quiet + "; the head's status not heard (goals refused: unknown)"
+    none = lb.summary_line('p.ngc', {**counts, 'goals_refused': 0}, {}, head_xy=False)
+    assert none == quiet
