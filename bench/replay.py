@@ -95,6 +95,17 @@ MACHINE = REPO / 'linuxcnc'
 MOTION_CODES = {0, 1, 2, 3, 5, 5.1, 5.2, 33, 33.1, 38.2, 38.3, 38.4, 38.5, 73, 76, 80, 81, 82, 83}
 MOTION_CODES |= {84, 85, 86, 87, 88, 89}
 HOME_CODES = {28, 30}
+#: G codes whose axis words are no move (offsets, coordinate systems, tool length).
+SETTING_CODES = {10, 43.1, 52, 92}
+#: The machine's files and the scripts a recording of a program depends on.
+RECORDING_INPUTS = (
+    'prs3_head.ini',
+    'prs3_sampler.hal',
+    'prs3_head.tbl',
+    'run_program.py',
+    'run_sim.sh',
+    'record.py',
+)
 #: The transitions a cycle can follow, in the table's order.
 KINDS = ('start', 'accel step', 'exact stop', 'reversal', 'stop', 'rapid', 'cruise', 'rest')
 #: A cycle follows the latest transition within this long before it (s).
@@ -156,14 +167,24 @@ def ends_in_rapid(program: str) -> bool:
     Tell whether a G-code program's last move is a rapid, from its text.
 
     The motion mode (modal group 1) in force at the last line with an axis word, or a G28 / G30
-    (home at rapid rate) after it. Comments, line numbers and o-word lines are skipped; the
-    text's order is taken for the order of execution (a loop's last move is its last line).
+    (home at rapid rate) after it; up to the program's end (M2, M30, a closing ``%``).
+    Comments, named parameters, line numbers, o-word lines and the axis words of G10, G43.1, G52
+    and G92 (no move) are skipped; the text's order is taken for the order of execution (a
+    loop's last move is its last line; a called subroutine's moves are not seen).
     """
     mode = None
     rapid = False
+    body = False
     for raw in program.splitlines():
         line = re.sub(r'\([^)]*\)', '', raw).split(';')[0].upper().replace(' ', '')
+        line = re.sub(r'#<[^>]*>', '#', line).lstrip('/')
         line = re.sub(r'^N\d+', '', line)
+        if line.startswith('%'):
+            if body:
+                break
+            body = True
+            continue
+        body = True
         if not line or line.startswith('O'):
             continue
         codes = [float(g) for g in re.findall(r'G(\d+(?:\.\d+)?)', line)]
@@ -172,8 +193,12 @@ def ends_in_rapid(program: str) -> bool:
                 mode = code
         if any(code in HOME_CODES for code in codes):
             rapid = True
-        elif re.search(r'(?<![A-Z#\[])[XYZABCUVW][-+.\d\[#]', line):
+        elif not any(code in SETTING_CODES for code in codes) and re.search(
+            r'(?<![A-Z#\[])[XYZABCUVW][-+.\d\[#]', line
+        ):
             rapid = mode == 0
+        if re.search(r'M0*(2|30)(?!\d)', line):
+            break
     return rapid
 
 
@@ -222,24 +247,29 @@ def record_program(path: Path, config: Path) -> Recording:
     path = Path(path).resolve()
     text = path.read_text()
     digest = hashlib.sha256(text.encode())
-    for name in ('prs3_head.ini', 'prs3_sampler.hal', 'prs3_head.tbl', 'run_program.py'):
-        digest.update((MACHINE / name).read_bytes())
+    # what makes the run: the machine, the scripts, the subroutine files beside the program
+    # (run_sim.sh copies them) and the runner's settings from the environment
+    files = [MACHINE / n for n in RECORDING_INPUTS] + sorted(path.parent.glob('*.ngc'))
+    for f in files:
+        digest.update(f.name.encode() + b'\0' + f.read_bytes())
+    for var in ('PRS3_SETTLE_S', 'PRS3_PAUSE_S', 'PRS3_TIMEOUT_S'):
+        digest.update(f'{var}={os.environ.get(var, "")}'.encode())
     out = CACHE / f'{path.stem}.{digest.hexdigest()[:16]}.txt'
     if not out.is_file():
         CACHE.mkdir(parents=True, exist_ok=True)
-        part = out.with_suffix('.part')
+        part = out.with_suffix(f'.{os.getpid()}.part')
         run = subprocess.run(
             [
                 'bash',
                 str(MACHINE / 'run_sim.sh'),
                 str(path),
-                str(out.with_suffix('.raw')),
+                str(part.with_suffix('.raw')),
                 str(part),
             ],
             capture_output=True,
             text=True,
         )
-        out.with_suffix('.raw').unlink(missing_ok=True)
+        part.with_suffix('.raw').unlink(missing_ok=True)
         if run.returncode != 0:
             part.unlink(missing_ok=True)
             raise RuntimeError(
@@ -778,9 +808,9 @@ def judge(rec: Recording, rate_hz: float, delay_s: float = 0.02, **late) -> list
 
 def load(name: str, config: Path | None = None) -> Recording:
     """Return a recording by name (test/data) or record a program given as a path."""
-    if name in PROGRAMS and config is None:
-        return load_recording(name)
     path = Path(name)
+    if name in PROGRAMS and not path.is_file():
+        return load_recording(name)
     if not path.is_file():
         raise SystemExit(
             f'replay: {name}: neither a recording ({", ".join(PROGRAMS)}) nor a program file'

@@ -438,7 +438,7 @@ def test_a_built_profile_of_every_transition_is_followed_within_twice_the_jerk_l
 
 # ---------------------------------------------------------------------- any program
 def test_which_programs_end_in_a_rapid_is_read_from_their_text():
-    # the eight programs: every one that ends in a G0 home, and cone and steps (a G1 back)
+    # the programs: every one that ends in a G0 home, and cone and steps (a G1 back)
     for name in replay.PROGRAMS:
         text = (REPO / 'linuxcnc' / 'programs' / f'{name}.ngc').read_text()
         expected = name not in ('cone', 'steps')
@@ -455,6 +455,13 @@ def test_which_programs_end_in_a_rapid_is_read_from_their_text():
         'G0 X1\nG1 X2 F100\n#1 = 2\nG4 P0.5\nM5\nM2\n': False,  # no move after the G1
         'G1 X1 F100\no100 if [#1 GT 0]\nG0 X0\no100 endif\nM2\n': True,
         '(nothing moves)\nM2\n': False,
+        'G0X1\nG1X2F100\nG00X0\nM2\n': True,  # no spaces, G00
+        '/G0 X1\nG1 X2 F100\n': False,  # block delete marks a line that still runs
+        'G1 X1 F100\nG0\n#<x1> = 3\nM2\n': False,  # a named parameter is no axis word
+        'G0 X0\nG1 F100\nG10 L20 P1 X0\nM2\n': True,  # G10's X sets an offset, no move
+        'G1 X1 F100\nG92 X0\nM2\n': False,
+        'G1 X1 F100\nG0 X0\nM30\nG1 X5\n': True,  # nothing after the program's end runs
+        '%\nG1 X1 F100\nG0 X0\n%\nG1 X5\n': True,
     }
     for text, expected in cases.items():
         assert replay.ends_in_rapid(text) is expected, text
@@ -480,7 +487,7 @@ def test_the_aims_are_judged_from_the_runs_and_a_miss_is_told(monkeypatch):
     assert 'every run' in verdicts[0][2] and ' judged, 0 over' in verdicts[3][2]
     real = replay.replay
 
-    def lagging(*args, **kwargs):  # a stream twice as far off as measured, point as it is
+    def lagging(*args, **kwargs):  # a stream four times as far off, point as it is
         r = real(*args, **kwargs)
         if kwargs.get('tracking', 'stream') == 'stream':
             r.tilt_error = 4.0 * r.tilt_error
@@ -524,7 +531,10 @@ def _linuxcnc_missing():
     return None
 
 
-@pytest.mark.skipif(_linuxcnc_missing() is not None, reason=str(_linuxcnc_missing()))
+LINUXCNC_MISSING = _linuxcnc_missing()
+
+
+@pytest.mark.skipif(LINUXCNC_MISSING is not None, reason=str(LINUXCNC_MISSING))
 def test_a_program_given_as_a_path_is_recorded_once_and_replayed(monkeypatch, tmp_path):
     monkeypatch.setattr(replay, 'CACHE', tmp_path / 'cache')
     program = tmp_path / 'nod.ngc'
@@ -544,7 +554,7 @@ def test_a_program_given_as_a_path_is_recorded_once_and_replayed(monkeypatch, tm
     assert held(r) and r.at_rest and r.final_error_m <= 1e-12
 
 
-@pytest.mark.skipif(_linuxcnc_missing() is not None, reason=str(_linuxcnc_missing()))
+@pytest.mark.skipif(LINUXCNC_MISSING is not None, reason=str(LINUXCNC_MISSING))
 def test_a_program_linuxcnc_refuses_is_an_error_with_its_words(monkeypatch, tmp_path):
     monkeypatch.setattr(replay, 'CACHE', tmp_path / 'cache')
     program = tmp_path / 'far.ngc'
