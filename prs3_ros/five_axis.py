@@ -319,9 +319,9 @@ class FiveAxisController(ControllerBase):
             reason='joint_limits',
         )
 
-    def _joint_limit_ratio(self, trajectory) -> float:
+    def _joint_limit_ratio(self, trajectory, before: Sequence[float] | None = None) -> float:
         """Return the largest ratio of a joint's velocity, acceleration or jerk to its limit."""
-        return max(self._joint_limit_ratios(trajectory))
+        return max(self._joint_limit_ratios(trajectory, before=before))
 
     def _joint_limit_ratios(
         self,
@@ -516,7 +516,7 @@ class FiveAxisController(ControllerBase):
         if self.interpolation == 'tool' and not self._joints_drive:
             try:
                 trajectory = self.tool.stop_plan()
-                if self._joint_limit_ratio(trajectory) <= 1.0:
+                if self._joint_limit_ratio(trajectory, self._previous.state.position) <= 1.0:
                     self.tool.start(trajectory, trajectory.at_time(trajectory.duration)[0])
                     return
             except (PlanError, WorkspaceError, ConvergenceError):
