@@ -27,8 +27,9 @@ head mode; ``config/pm1_xy.yaml`` for tool-tip programs). ``--judge`` adds per p
 verdict on the issue's aims: every goal accepted (the controller refuses what the head cannot
 reach, as the node does, and the replay counts it); every limit held and at rest on the end in
 every run; stream at
-least 20 times below point (max and rms); every transition within twice the lag a jerk-limited
-follower cannot avoid there (:func:`lag_bounds`); with ``stream.delay_s`` 20 ms, 1e-4 rad.
+least 20 times below point (max and rms); every run of transitions within twice the lag a
+jerk-limited follower cannot avoid there (:func:`lag_runs`); with ``stream.delay_s`` 20 ms,
+1e-4 rad.
 
 Deterministic and ROS-free. Each recording of ``test/data/linuxcnc/`` (1 kHz, X Y Z A B in mm
 and degrees) is mapped as the node maps it (:class:`prs3_ros.linuxcnc.AxisMapping`: ``cone`` and
@@ -110,6 +111,9 @@ RECORDING_INPUTS = (
 KINDS = ('start', 'accel step', 'exact stop', 'reversal', 'stop', 'rapid', 'cruise', 'rest')
 #: A cycle follows the latest transition within this long before it (s).
 EVENT_WINDOW_S = 0.15
+#: Transitions this close or closer are one run: the lag one leaves is still there at the next,
+#: so a run is judged as a whole (s; a catch-up takes ``2 da / j``, 0.1 s at PM I's 1 m/s^2)
+RUN_GAP_S = 0.1
 #: An acceleration change of the setpoints larger than this (CNC units/s^2, per servo period)
 #: is a transition (the samples' second differences are quantised to 1 unit/s^2).
 ACCEL_STEP = 5.0
@@ -399,6 +403,9 @@ class Replay:
     events: list = field(default_factory=list)
     #: per transition ``(time, kind, tilt lag bound rad, tip lag bound m or None)``
     bounds: list = field(default_factory=list)
+    #: per run of transitions (:func:`lag_runs`): ``(start, end, kinds, tilt bound rad, tip
+    #: bound m or None)``
+    runs: list = field(default_factory=list)
     #: goals the controller refused (beyond the head's reach or limits), and the first reason
     rejected: int = 0
     rejection: str = ''
@@ -420,6 +427,21 @@ class Replay:
             keep = (self.t >= t) & (self.t < end)
             if keep.any():
                 out.append((t, kind, float(self.tilt_error[keep].max()), b))
+        return out
+
+    def run_ratios(self, least: float = 0.2) -> list[tuple[float, str, float, float]]:
+        """
+        Return ``(time, kinds, measured, bound)`` per run of transitions, tilt errors (rad).
+
+        Measured: the largest tilt error from the run's first transition to its end
+        (:func:`lag_runs`); only the runs whose bound is at least ``least`` of the largest.
+        """
+        top = max((b for *_, b, _ in self.runs), default=0.0)
+        out = []
+        for start, end, kinds, b, _ in self.runs:
+            keep = (self.t >= start) & (self.t < end)
+            if b >= least * top and b > 0.0 and keep.any():
+                out.append((start, kinds, float(self.tilt_error[keep].max()), b))
         return out
 
     def by_kind(self, values: np.ndarray | None = None) -> dict[str, float]:
@@ -637,7 +659,9 @@ def replay(
             inv = np.linalg.inv(mech.jacobian(g.psi, g.theta, g.z))
             return inv[0:2], None
 
-    bounds = lag_bounds(joints, stamps, events, np.array(limits.max_jerk), sensitivity)
+    jerk_limits = np.array(limits.max_jerk)
+    bounds = lag_bounds(joints, stamps, events, jerk_limits, sensitivity)
+    runs = lag_runs(bounds, follower_lag(joints, stamps, jerk_limits), stamps, sensitivity)
     final = np.array(target(goals[-1]))
     return Replay(
         name=rec.name,
@@ -657,6 +681,7 @@ def replay(
         step_s=np.array(step_),
         events=events,
         bounds=bounds,
+        runs=runs,
         rejected=rejected,
         rejection=rejection,
     )
@@ -695,6 +720,93 @@ def lag_bounds(joints, stamps, events, jerk, sensitivity):
         tilt = float(np.linalg.norm(tilt_g @ lag))
         tip = None if tip_g is None else float(np.linalg.norm(tip_g @ lag))
         out.append((t, kind, tilt, tip))
+    return out
+
+
+def follower_lag(joints: np.ndarray, stamps: np.ndarray, jerk: np.ndarray) -> np.ndarray:
+    """
+    Return per sample the joints' lag (commanded less setpoint) of a time-optimal follower.
+
+    Each servo period it takes the setpoint's state (position; velocity and acceleration from
+    the neighbouring samples) and commands the first period of a ruckig plan of its error to
+    zero at the jerk limit ``jerk`` (no velocity or acceleration limit, no control period of
+    its own, no fit; where the setpoints jump so far that no plan is found, it is put back on
+    them): a follower that learns of each acceleration step when it comes and answers
+    it as fast as the jerk allows. At a step alone its lag peaks at :func:`lag_bounds`'
+    ``2 da^3 / (3 j^2)``; where steps follow each other within a catch-up it lags as the
+    steps together make it, which no formula of one step says.
+    """
+    import ruckig
+
+    p = float(stamps[1] - stamps[0])
+    n = joints.shape[1]
+    otg = ruckig.Ruckig(n, p)
+    inp, out = ruckig.InputParameter(n), ruckig.OutputParameter(n)
+    inp.max_velocity = [1e3] * n
+    inp.max_acceleration = [1e4] * n
+    inp.max_jerk = [float(j) for j in jerk]
+    inp.synchronization = ruckig.Synchronization.No
+    inp.target_position = inp.target_velocity = inp.target_acceleration = [0.0] * n
+    vel = np.gradient(joints, p, axis=0)
+    acc = np.zeros_like(joints)
+    acc[1:-1] = (joints[2:] - 2.0 * joints[1:-1] + joints[:-2]) / (p * p)
+    lag = np.zeros_like(joints)
+    f, fv, fa = joints[0].copy(), vel[0].copy(), acc[0].copy()
+    for k in range(len(joints) - 1):
+        e, ev, ea = f - joints[k], fv - vel[k], fa - acc[k]
+        lag[k] = e
+        if np.abs(e).max() > 1e-15 or np.abs(ev).max() > 1e-12 or np.abs(ea).max() > 1e-9:
+            inp.current_position, inp.current_velocity = list(e), list(ev)
+            inp.current_acceleration = list(ea)
+            try:
+                otg.update(inp, out)
+            except ruckig.RuckigError:  # the setpoints jump (joints of poses beyond reach)
+                e = ev = ea = np.zeros(n)  # no follower: on the setpoint again
+            else:
+                e = np.array(out.new_position)
+                ev, ea = np.array(out.new_velocity), np.array(out.new_acceleration)
+        f = joints[k] + p * (vel[k] + 0.5 * p * acc[k]) + e
+        fv, fa = vel[k] + p * acc[k] + ev, acc[k] + ea
+    lag[-1] = f - joints[-1]
+    return lag
+
+
+def lag_runs(bounds, lag: np.ndarray, stamps: np.ndarray, sensitivity) -> list:
+    """
+    Return the runs of transitions with the lag no jerk-limited follower avoids in each.
+
+    A run is a chain of transitions each within :data:`RUN_GAP_S` of the one before; it lasts
+    until :data:`EVENT_WINDOW_S` after its last. Its bound is the larger of its transitions'
+    own (:func:`lag_bounds`, each step as if alone) and the largest lag of the time-optimal
+    follower (:func:`follower_lag`) over the run, both mapped to the tilt and the tip by the
+    sensitivity at the run's first transition: ``(start, end, kinds, tilt, tip or None)``.
+    Judged per transition, a step's window held the lag its predecessor left, against its own
+    bound alone (``steps.ngc``: six times its bound where the time-optimal follower is just as far
+    off).
+    """
+    p = float(stamps[1] - stamps[0])
+    chains: list[list] = []
+    for b in bounds:
+        if chains and b[0] - chains[-1][-1][0] <= RUN_GAP_S:
+            chains[-1].append(b)
+        else:
+            chains.append([b])
+    out = []
+    for chain in chains:
+        start, end = chain[0][0], chain[-1][0] + EVENT_WINDOW_S
+        k = int(round((start - stamps[0]) / p))
+        keep = (stamps >= start) & (stamps < end)
+        tilt_g, tip_g = sensitivity(k)
+        tilt = max(
+            max(b[2] for b in chain), float(np.linalg.norm(lag[keep] @ tilt_g.T, axis=1).max())
+        )
+        tip = None
+        if tip_g is not None:
+            tip = max(
+                max(b[3] for b in chain), float(np.linalg.norm(lag[keep] @ tip_g.T, axis=1).max())
+            )
+        kinds = ', '.join(dict.fromkeys(b[1] for b in chain))
+        out.append((start, end, kinds, tilt, tip))
     return out
 
 
@@ -777,17 +889,19 @@ def judge(rec: Recording, rate_hz: float, delay_s: float = 0.02, **late) -> list
             f'({ratio_max:.1f} times), rms {ratio_rms:.1f} times',
         )
     )
-    ratios = stream.event_ratios()
+    ratios = stream.run_ratios()
     worst = max(ratios, key=lambda e: e[2] / e[3], default=None)
     over = [e for e in ratios if e[2] > 2.0 * e[3]]
+    alone = max((m / b for _, _, m, b in stream.event_ratios()), default=0.0)
     out.append(
         (
-            'every transition within 2 times its lag bound',
+            'every run of transitions within 2 times its lag bound',
             not over,
             'no transition judged'
             if worst is None
-            else f'{len(ratios)} judged, {len(over)} over; the worst {worst[1]} at {worst[0]:.3f} '
-            f's: {worst[2]:.2e} rad, {worst[2] / worst[3]:.2f} times its bound {worst[3]:.2e}',
+            else f'{len(ratios)} judged, {len(over)} over; the worst ({worst[1]}) at '
+            f'{worst[0]:.3f} s: {worst[2]:.2e} rad, {worst[2] / worst[3]:.2f} times its bound '
+            f'{worst[3]:.2e} (each transition against its own step alone: up to {alone:.2f})',
         )
     )
     peak_t, peak, where = delayed.peak()

@@ -370,7 +370,7 @@ def test_a_tilted_pocket_is_followed_and_point_keeps_the_joints_jerk_across_its_
 
 
 # ---------------------------------------------------------------------- a profile built here
-def profile():
+def profile(spread=()):
     """
     Return X Y Z A B setpoints (mm, degrees) at 1 kHz, as LinuxCNC's planner would make them.
 
@@ -378,6 +378,9 @@ def profile():
     rest, a stop, a 0.5 s dwell, a move the other way that reverses through zero velocity on a
     constant acceleration, both axes at once, and a last move at the A/B velocity limit
     (23 deg/s, a rapid), each ending at rest; quantised to 1e-6 deg as halsampler prints.
+    ``spread``: the fractions of the old acceleration left in each of the first periods after
+    a switch (LinuxCNC's planner, reaching a segment's velocity, takes 100 deg/s^2 to 0 over
+    three periods: 91, 51, 8 deg/s^2).
     """
     acc = 100.0
     # (duration s, A acceleration, B acceleration) in deg/s^2
@@ -398,21 +401,28 @@ def profile():
         (0.23, -acc, 0.0),
         (0.4, 0.0, 0.0),
     ]
-    rows, p, v = [], np.zeros(2), np.zeros(2)
+    rows, p, v, old = [], np.zeros(2), np.zeros(2), np.zeros(2)
     dt = 1e-3
     for duration, a_a, a_b in phases:
-        a = np.array([a_a, a_b])
-        for _ in range(int(round(duration / dt))):
+        new = np.array([a_a, a_b])
+        for k in range(int(round(duration / dt))):
+            a = new + (old - new) * spread[k] if k < len(spread) else new
             p, v = p + v * dt + 0.5 * a * dt * dt, v + a * dt
             rows.append([0.0, 0.0, 0.0, *np.round(p, 6)])
+        old = new
     return np.array(rows)
 
 
-def test_a_built_profile_of_every_transition_is_followed_within_twice_the_jerk_lag():
+def profile_recording(spread=()):
+    """Return :func:`profile` as a recording of the head-mode machine."""
     lines_rec = replay.load_recording('lines')  # for its axis limits and configuration
-    rec = replay.Recording(
-        'profile', profile(), 1e-3, lines_rec.meta, REPO / 'config' / 'pm1.yaml'
+    return replay.Recording(
+        'profile', profile(spread), 1e-3, lines_rec.meta, REPO / 'config' / 'pm1.yaml'
     )
+
+
+def test_a_built_profile_of_every_transition_is_followed_within_twice_the_jerk_lag():
+    rec = profile_recording()
     assert np.abs(np.diff(rec.values[:, 3], axis=0)).max() <= 0.023 + 1e-9  # 23 deg/s at most
     counter = PlanCounter()
     r = replay.replay(rec, on_controller=counter, span=(0.0, len(rec.values) * 1e-3))
@@ -434,6 +444,72 @@ def test_a_built_profile_of_every_transition_is_followed_within_twice_the_jerk_l
         assert held(delayed)
         assert delayed.tilt_error.max() <= 1e-4, (delay, delayed.peak())
         assert delayed.tilt_error.max() < factor * r.tilt_error.max(), (delay, delayed.peak())
+
+
+def test_the_time_optimal_follower_lags_a_step_by_its_bound_and_a_run_as_a_whole():
+    """A step alone: ``2 da^3 / (3 j^2)``; two within a catch-up are one run, lagged further."""
+    p, j = 1e-3, 20.0
+    t = np.arange(600) * p
+
+    def joints(steps):
+        acc = np.zeros(len(t))
+        for at, da in steps:
+            acc[t >= at] += da
+        vel = np.concatenate([[0.0], np.cumsum(acc[:-1]) * p])
+        pos = np.concatenate([[0.0], np.cumsum(vel[:-1] * p + 0.5 * acc[:-1] * p * p)])
+        return pos[:, None]
+
+    def sensitivity(k):
+        return np.eye(1), None
+
+    da = 0.5
+    alone = 2.0 * da**3 / (3.0 * j * j)
+    lag = replay.follower_lag(joints([(0.1, da)]), t, np.array([j]))
+    assert np.abs(lag).max() == pytest.approx(alone, rel=0.05)
+    assert np.abs(lag[t < 0.1]).max() == 0.0
+    # the same acceleration in two halves 20 ms apart (within the catch-up, 2 da / j = 50 ms)
+    half = 2.0 * (da / 2) ** 3 / (3.0 * j * j)
+    pair = joints([(0.1, da / 2), (0.12, da / 2)])
+    lag = replay.follower_lag(pair, t, np.array([j]))
+    bounds = [(0.1, 'accel step', half, None), (0.12, 'accel step', half, None)]
+    runs = replay.lag_runs(bounds, lag, t, sensitivity)
+    assert len(runs) == 1
+    start, end, kinds, tilt, tip = runs[0]
+    assert (start, kinds, tip) == (0.1, 'accel step', None)
+    assert end == pytest.approx(0.12 + replay.EVENT_WINDOW_S)
+    assert tilt == pytest.approx(np.abs(lag[(t >= 0.1) & (t < end)]).max())
+    assert 1.3 * half < tilt < alone  # more than either step alone makes, less than one step
+    # further apart than RUN_GAP_S: two runs, each its own
+    apart = [(0.1, 'accel step', half, None), (0.1 + replay.RUN_GAP_S + 0.01, 'stop', half, None)]
+    runs = replay.lag_runs(apart, np.zeros_like(lag), t, sensitivity)
+    assert [(r[0], r[2], r[3]) for r in runs] == [
+        (0.1, 'accel step', half),
+        (apart[1][0], 'stop', half),
+    ]
+
+
+@pytest.mark.parametrize('name, missed', [('lines', set()), ('steps', {'20 times'})])
+def test_the_judge_says_each_aim_met_or_missed_with_its_figures(name, missed):
+    """
+    ``--judge``'s verdicts, the tool for programs not seen: the lines meet every aim.
+
+    The short moves miss one: ``point`` is only 4.8 times the stream's largest error there (the
+    steps' lag is the stream's error, and point's own re-plans are short moves too).
+    """
+    verdicts = replay.judge(replay.load_recording(name), 500.0)
+    aims = [aim for aim, _, _ in verdicts]
+    assert aims == [
+        'every goal accepted',
+        'limits held, at rest on the end',
+        'stream at least 20 times below point',
+        'every run of transitions within 2 times its lag bound',
+        'with stream.delay_s 20 ms within 1e-4 rad',
+    ]
+    assert {aim for aim, ok, _ in verdicts if not ok} == {
+        aim for aim in aims if any(m in aim for m in missed)
+    }
+    what = {aim: text for aim, _, text in verdicts}
+    assert ' judged, 0 over; the worst (' in what[aims[3]]
 
 
 # ---------------------------------------------------------------------- any program
