@@ -44,6 +44,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 import math
+import shutil
+import subprocess
 from typing import NamedTuple, Sequence
 
 from .clock_sync import ClockSync, ClockSyncSettings, ClockUpdate, SettleDetector
@@ -667,3 +669,19 @@ class SampleStream:
             ),
             out_of_order=self.out_of_order,
         )
+
+
+def linuxcnc_missing() -> str | None:
+    """Return why LinuxCNC cannot run here (not installed, no Python module), or None."""
+    for exe in ('linuxcnc', 'halsampler', 'halcmd'):
+        if shutil.which(exe) is None:
+            return (
+                f'LinuxCNC is not installed ({exe} not found; apt-get install '
+                '--no-install-recommends linuxcnc-uspace)'
+            )
+    probe = subprocess.run(
+        ['/usr/bin/python3', '-c', 'import linuxcnc, hal'], capture_output=True, check=False
+    )
+    if probe.returncode != 0:
+        return 'the linuxcnc Python module is missing for /usr/bin/python3'
+    return None

@@ -89,6 +89,7 @@ from .linuxcnc import (
     AxisMapping,
     DEG_RAD,
     INCH_M,
+    linuxcnc_missing,
     MM_M,
     SampleFormat,
     SampleStream,
@@ -123,22 +124,6 @@ HEAD_STATUS = ': spindle head'
 #: The goals refused are taken from a head status stamped this long after the last sample
 #: (plus ``--max-latency-s``): the head has taken and judged the last goals by then (s).
 HEAD_STATUS_AFTER_S = 0.2
-
-
-def linuxcnc_missing() -> str | None:
-    """Return why LinuxCNC cannot run here (not installed, no Python module), or None."""
-    for exe in ('linuxcnc', 'halsampler', 'halcmd'):
-        if shutil.which(exe) is None:
-            return (
-                f'LinuxCNC is not installed ({exe} not found; apt-get install '
-                '--no-install-recommends linuxcnc-uspace)'
-            )
-    probe = subprocess.run(
-        ['/usr/bin/python3', '-c', 'import linuxcnc, hal'], capture_output=True, check=False
-    )
-    if probe.returncode != 0:
-        return 'the linuxcnc Python module is missing for /usr/bin/python3'
-    return None
 
 
 def default_machine_dir() -> Path | None:

@@ -26,7 +26,6 @@ import math
 import os
 from pathlib import Path
 import random
-import shutil
 import subprocess
 import sys
 
@@ -37,6 +36,7 @@ from prs3_ros.linuxcnc import (
     eoffset_counts,
     INCH_M,
     LineParser,
+    linuxcnc_missing,
     LinuxCncLineError,
     parse_line,
     SampleFormat,
@@ -410,18 +410,7 @@ def test_linuxcnc_module_is_ros_free():
 
 
 # ---------------------------------------------------------------------- LinuxCNC for real
-def _linuxcnc_missing() -> str | None:
-    if shutil.which('linuxcnc') is None or shutil.which('halsampler') is None:
-        return (
-            'LinuxCNC is not installed (apt-get install --no-install-recommends linuxcnc-uspace)'
-        )
-    probe = subprocess.run(['/usr/bin/python3', '-c', 'import linuxcnc'], capture_output=True)
-    if probe.returncode != 0:
-        return 'the linuxcnc Python module is missing for /usr/bin/python3'
-    return None
-
-
-LINUXCNC_MISSING = _linuxcnc_missing()
+LINUXCNC_MISSING = linuxcnc_missing()
 
 
 @pytest.mark.skipif(LINUXCNC_MISSING is not None, reason=str(LINUXCNC_MISSING))

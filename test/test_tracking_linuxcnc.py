@@ -33,6 +33,7 @@ import random
 import sys
 
 import numpy as np
+from prs3_ros.linuxcnc import linuxcnc_missing
 from prs3_ros.tracking import StreamReference
 import pytest
 from ros_probe import REPO
@@ -592,22 +593,7 @@ def test_goals_the_controller_refuses_are_counted_and_judged_a_miss():
     assert not ok and what.startswith('stream: 5 (leg ') and 'point: 5 (' in what
 
 
-def _linuxcnc_missing():
-    import shutil
-    import subprocess
-
-    if shutil.which('linuxcnc') is None or shutil.which('halsampler') is None:
-        return (
-            'LinuxCNC is not installed (apt-get install --no-install-recommends linuxcnc-uspace)'
-        )
-    if subprocess.run(
-        ['/usr/bin/python3', '-c', 'import linuxcnc'], capture_output=True
-    ).returncode:
-        return 'the linuxcnc Python module is missing for /usr/bin/python3'
-    return None
-
-
-LINUXCNC_MISSING = _linuxcnc_missing()
+LINUXCNC_MISSING = linuxcnc_missing()
 
 
 @pytest.mark.skipif(LINUXCNC_MISSING is not None, reason=str(LINUXCNC_MISSING))
