@@ -30,13 +30,18 @@ commanded joints follow it.
   to 0.1 s and the head ran on at 10 mm/s). A setpoint the fit did not expect by more than the
   setpoint noise and the jerk limit explain is a kink: the fit starts afresh from the path and
   velocity at the setpoint before it, so the new acceleration is known from the next setpoint on.
+  LinuxCNC's planner spreads some steps over three servo periods (100, 91, 51, 8, 0 deg/s^2): a
+  piece begun on that ramp misses each next setpoint by less than a kink, though every time on
+  the same side, so on a young piece a second such suspect in a row is a kink too.
   Three equal setpoints are a stop: a stationary piece starts at the first. The fit is kept as
   running sums (each setpoint costs the same whatever the window holds).
 * :class:`StreamTracker` commands, every cycle, the reference plus a correction of the error
   (commanded minus reference), in the reference's moving frame. Small errors, the ones setpoint
   noise and each new fit make, get a linear law: critically damped feedback at ``bandwidth_hz``
-  on top of the reference's jerk. A time-optimal law (what a ruckig plan to zero error is) would
-  answer them with bang-bang jerk, and sampled once a cycle it turns setpoint noise into chatter.
+  on top of the reference's jerk (lower where the fit's noise would make jerk, but not for an
+  error on a young piece that its standard errors do not explain). A time-optimal law (what a
+  ruckig plan to zero error is) would answer them with bang-bang jerk, and sampled once a cycle
+  it turns setpoint noise into chatter.
   Errors up to what the damped law closes in ``DAMPED_RANGE_S`` at its velocity (0.5 mm at PM
   I's 0.1 m/s; an acceleration step, what a fit's kink leaves) get a damped law: saturated
   proportional loops from the error's position to its velocity, to its acceleration, to its
@@ -99,6 +104,8 @@ __all__ = ['StreamReference', 'StreamTracker', 'viable']
 MAX_LATE_PERIODS = 25.0
 #: The linear law takes errors whose correction needs at most this fraction of the jerk limit.
 LINEAR_JERK_FRACTION = 0.5
+#: On a young piece an error beyond this many of the fit's standard errors is no noise
+SIGNAL_SIGMAS = 4.0
 #: Setpoint noise may move the commanded jerk by at most this fraction of the jerk limit (one
 #: standard error's worth): it caps the loop's bandwidth and the jerk estimate's gain.
 NOISE_JERK_FRACTION = 0.03
@@ -169,6 +176,9 @@ KINK_SIGMAS = 8.0
 #: noise (or a fit's model error) it becomes a kink a setpoint or two late.
 KINK_SUSPECT_SIGMAS = 3.0
 KINK_BACKTRACK = 3
+#: A piece of fewer setpoints is young: two suspects in a row are a kink, and an error beyond
+#: its fit's noise gets the full loop bandwidth
+YOUNG_PIECE = 16
 #: The tracker's kink jerk: this fraction of each joint's jerk limit; and the largest
 #: acceleration a kink is continued to: this many times the acceleration limit.
 KINK_JERK_FRACTION = 1.0
@@ -210,8 +220,12 @@ class StreamReference:
     segment's start and end. The fit then restarts at the setpoint before it, with the position
     and velocity the old fit had there and the acceleration the new setpoint says (the stream's
     path is continuous there, its acceleration is not); from the third setpoint on the new piece
-    it is a free fit again. Without kinks (``kink_jerk`` infinite, the default) every setpoint of
-    the last ``fit_window_s`` is fitted.
+    it is a free fit again. On a piece of fewer than :data:`YOUNG_PIECE` setpoints two
+    *suspects* in a row (deviations beyond :data:`KINK_SUSPECT_SIGMAS`) are a kink as well: a
+    young fit's prediction is too uncertain for one deviation to tell, and a piece begun on a
+    step spread over a few setpoints keeps deviating (its fitted acceleration decayed from
+    setpoint to setpoint: 0.05, 0.03, 0.02 m/s^2 of a 0.1 step). Without kinks (``kink_jerk``
+    infinite, the default) every setpoint of the last ``fit_window_s`` is fitted.
 
     The fit is a least-squares quadratic (a 3x3 normal-equation solve shared by all joints) of
     the setpoints of the current piece stamped within ``fit_window_s`` of the newest one (at least
@@ -326,6 +340,11 @@ class StreamReference:
         return statistics.median(b - a for a, b in zip(times, list(times)[1:]))
 
     @property
+    def young(self) -> bool:
+        """Tell whether the current piece holds fewer than :data:`YOUNG_PIECE` setpoints."""
+        return self._piece_n < YOUNG_PIECE
+
+    @property
     def stationary(self) -> bool:
         """Tell whether the fitted setpoints are all one value (no velocity, no acceleration)."""
         return self._stationary
@@ -413,6 +432,8 @@ class StreamReference:
         self._suspect = False
         if (kind == 'free' or kind == 'kink') and gap > 0.0:
             kink = self._innovation(t, q, gap, predicted)
+            if not kink and self._suspect and self._suspects and self._piece_n < YOUNG_PIECE:
+                kink = True
         if not kink:  # how many setpoints in a row have deviated, up to this one
             self._suspects = self._suspects + 1 if self._suspect else 0
         if kind == 'free' and not kink and q != self.newest and self._slide(t, q, gap):
@@ -1369,15 +1390,43 @@ class StreamTracker:
         if w_max <= 0.0:
             return None
         lim = self.limits
+        bandwidths = self._bandwidths
+        if bandwidths is not self._full_bandwidths and self.reference.young:
+            bandwidths = self._signal_bandwidths(e, ev, ea, bandwidths)
         jerks = []
         for i, j_ref in enumerate(jerk_ref):
-            w = self._bandwidths[i]
+            w = bandwidths[i]
             j = -(w * w * w * e[i] + 3.0 * w * w * ev[i] + 3.0 * w * ea[i])
             j_max = lim.max_jerk[i]
             if abs(j) > LINEAR_JERK_FRACTION * j_max or abs(j + j_ref) > j_max:
                 return None
             jerks.append(j)
         return self._corrected(e, ev, ea, r1, rv1, ra1, dt, jerk_ref, jerks)
+
+    def _signal_bandwidths(self, e, ev, ea, bandwidths) -> list[float]:
+        """
+        Return the loop's bandwidths with the full one for each joint whose error is no noise.
+
+        Only on a young piece (:attr:`StreamReference.young`). The bandwidth falls where the
+        fit is imprecise, so that its noise does not become jerk, and a young piece's fit of a
+        few setpoints is: there an error beyond :data:`SIGNAL_SIGMAS` of the fit's standard
+        errors (position, velocity or acceleration) is the stream's, not noise (an acceleration
+        step spread over a few servo periods, which the fit took as a kink and then a second
+        one): answered at the reduced bandwidth, it grew for as long as the bandwidth stayed low
+        (1 kHz, 0.12 m/s^2: 7.7e-5 rad, four times the time-optimal follower's lag). On a noisy
+        stream's long pieces the reduced bandwidth stays (there the error is the fit's noise
+        low-passed, and the full bandwidth made 9 % more jerk).
+        """
+        out = list(bandwidths)
+        full = self._full_bandwidths
+        for i, ((sp, sv, sa), w) in enumerate(zip(self.reference.standard_errors, bandwidths)):
+            if w < full[i] and (
+                abs(ea[i]) > SIGNAL_SIGMAS * sa
+                or abs(ev[i]) > SIGNAL_SIGMAS * sv
+                or abs(e[i]) > SIGNAL_SIGMAS * sp
+            ):
+                out[i] = full[i]
+        return out
 
     def _damped(self, e, ev, ea, r1, rv1, ra1, dt, jerk_ref) -> SliderState | None:
         """

@@ -1397,6 +1397,33 @@ def test_a_kink_begins_at_the_first_of_the_suspects_before_it_as_many_as_kink_ba
         assert ref._kind in ('kink', 'few')
 
 
+def test_in_a_young_piece_a_second_suspect_in_a_row_is_a_kink():
+    """
+    A piece younger than ``YOUNG_PIECE`` whose setpoints keep deviating began on a spread step.
+
+    LinuxCNC's planner ends an acceleration over three periods: the kink's piece began on the
+    ramp, and its fit missed every next setpoint by 5-7 of a young fit's (wide) prediction
+    deviations, never the kink's 8, while its acceleration decayed setpoint by setpoint. The
+    second suspect in a row starts the piece again, at the setpoint before the first; on an
+    older piece suspects in a row stay suspects (the test above).
+    """
+    ref, t = learnt_reference()
+    t += GAP
+    ref.add(t, deviating(ref, t, 30.0))
+    assert ref.kinks == 1
+    for _ in range(2):  # on the new piece's prediction: a free fit of three, then four
+        t += GAP
+        ref.add(t, deviating(ref, t, 0.0))
+    assert ref._kind == 'free' and ref._piece_n == 4 < tracking.YOUNG_PIECE
+    t += GAP
+    ref.add(t, deviating(ref, t, 5.0))
+    assert ref._suspect and ref._suspects == 1 and ref.kinks == 1
+    t += GAP
+    ref.add(t, deviating(ref, t, 5.0))
+    assert ref.kinks == 2 and ref._suspects == 0
+    assert ref._piece_n == 3 and ref._kind == 'free'
+
+
 def test_a_kink_right_after_a_reset_has_no_suspects_before_it():
     """A reset stream's first fits (a point, a line) are judged by nothing: no suspects."""
     ref, t = learnt_reference()

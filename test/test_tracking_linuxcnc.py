@@ -230,9 +230,10 @@ def test_short_moves_are_followed_without_a_swing_and_with_a_delay_within_1e4_ra
     The second step of a move (its acceleration reversing at the middle) comes while the first is
     still being caught up. The time-optimal catch-up met it with its own acceleration above the
     stream's, and steps in a row swung the command further each time: 6.1e-3 rad at 500 Hz (a
-    slider 675 um off a stream moving 100 um). The damped law takes those errors: 2.2e-3 rad.
-    Still beyond twice the lag of a step alone where the steps come that close (README); with
-    ``stream.delay_s`` 20 ms each step is a ramp the jerk follows.
+    slider 675 um off a stream moving 100 um). The damped law takes those errors: 2.1e-3 rad
+    (500 Hz) and 2.5e-3 (1 kHz), 1.16 and 1.11 times the time-optimal follower's lag over each run
+    of steps (:func:`lag_runs`), which no formula of one step says: up to 6 and 7 times a step's
+    own bound alone. With ``stream.delay_s`` 20 ms each step is a ramp the jerk follows.
     """
     causal = replay.replay('steps', rate_hz=rate)
     assert held(causal), causal.use
@@ -240,7 +241,11 @@ def test_short_moves_are_followed_without_a_swing_and_with_a_delay_within_1e4_ra
     assert causal.counters['brakes'] == 0
     assert causal.final_error_m <= 1e-12 and causal.at_rest
     assert causal.counters['damped'] > causal.counters['ruckig']
-    assert causal.tilt_error.max() <= 2.5e-3, causal.peak()
+    assert causal.tilt_error.max() <= 3e-3, causal.peak()
+    runs = causal.run_ratios()
+    assert runs
+    for t, kinds, measured, bound in runs:
+        assert measured <= 1.3 * bound, (t, kinds, measured, bound)
     delayed = replay.replay('steps', rate_hz=rate, delay_s=0.02)
     assert held(delayed), delayed.use
     assert delayed.counters['steps'] == 0 and delayed.counters['stream_ends'] == 0
@@ -445,6 +450,28 @@ def test_a_built_profile_of_every_transition_is_followed_within_twice_the_jerk_l
         assert held(delayed)
         assert delayed.tilt_error.max() <= 1e-4, (delay, delayed.peak())
         assert delayed.tilt_error.max() < factor * r.tilt_error.max(), (delay, delayed.peak())
+
+
+@pytest.mark.parametrize('rate_hz', [500.0, 1000.0])
+def test_an_acceleration_step_spread_over_three_periods_is_met_at_once(rate_hz):
+    """
+    A step as LinuxCNC's planner ends an acceleration reaching a velocity: over three periods.
+
+    The kink's new piece began on setpoints of the ramp and its fit kept part of the old
+    acceleration, decaying setpoint by setpoint (0.05, 0.03, 0.02 m/s^2 of a 0.1 step); the
+    young piece's imprecise fit lowered the loop's bandwidth to 2-7 Hz, and the error grew at
+    it. Measured before the fix: 1.47 (500 Hz) and 1.78 (1 kHz) times the runs' lag bounds,
+    1.7e-4 and 2.1e-4 rad; after it 0.93 and 1.02, 1.1e-4 rad.
+    """
+    rec = profile_recording(spread=(0.91, 0.51, 0.08))
+    r = replay.replay(rec, rate_hz=rate_hz, span=(0.0, len(rec.values) * 1e-3))
+    assert held(r)
+    assert r.counters['steps'] == 0 and r.counters['stream_ends'] == 0
+    ratios = r.run_ratios()
+    assert len(ratios) >= 10
+    for t, kinds, measured, bound in ratios:
+        assert measured <= 1.25 * bound, (t, kinds, measured, bound)
+    assert r.tilt_error.max() <= 1.3e-4, r.peak()
 
 
 def test_the_time_optimal_follower_lags_a_step_by_its_bound_and_a_run_as_a_whole():
