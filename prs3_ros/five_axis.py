@@ -295,9 +295,7 @@ class FiveAxisController(ControllerBase):
         scale = 1.0
         for _ in range(6):
             trajectory = self.tool.preview(target, limits)
-            motion, jerk = self._joint_limit_ratios(
-                trajectory, before=self._previous.state.position
-            )
+            motion, jerk = self._joint_limit_ratios(trajectory, before=self._before())
             if LIMIT_REFINE_ABOVE < motion <= 1.0 and jerk <= 1.0:
                 # close to a limit: a peak between the samples could pass it, so look closer
                 # (the jerk was taken in every phase: no closer look needed)
@@ -319,7 +317,11 @@ class FiveAxisController(ControllerBase):
             reason='joint_limits',
         )
 
-    def _joint_limit_ratio(self, trajectory, before: Sequence[float] | None = None) -> float:
+    def _before(self) -> tuple[Sequence[float], float]:
+        """Return the joints commanded the cycle before the last, and how long before it."""
+        return self._previous.state.position, self._elapsed_s
+
+    def _joint_limit_ratio(self, trajectory, before=None) -> float:
         """Return the largest ratio of a joint's velocity, acceleration or jerk to its limit."""
         return max(self._joint_limit_ratios(trajectory, before=before))
 
@@ -329,7 +331,7 @@ class FiveAxisController(ControllerBase):
         samples: int = LIMIT_CHECK_SAMPLES,
         *,
         jerk: bool = True,
-        before: Sequence[float] | None = None,
+        before: tuple[Sequence[float], float] | None = None,
     ) -> tuple[float, float]:
         """
         Return the largest ratios of the joints' velocities or accelerations, and jerks, to limits.
@@ -339,7 +341,9 @@ class FiveAxisController(ControllerBase):
         accelerations and ``k^3`` the jerks).
 
         Raises ``WorkspaceError`` where the path leaves the workspace. ``jerk=False``: the
-        jerks are not taken (0).
+        jerks are not taken (0). ``before``: ``(joints, h)``, the joints commanded ``h`` before
+        the plan's start (the cycle before the last, which may have come late or early): the
+        jerk across the start is taken from them too, over the cycles' real spacing.
 
         Sampled at no more than ``samples`` points (a goal stream re-plans hundreds of times a
         second), each with differences over one control period around it, so the figures are
@@ -398,10 +402,21 @@ class FiveAxisController(ControllerBase):
         # start: the joints there follow the motion the plan starts from)
         late = np.array(times) >= dt
         jerks = [np.abs(q[3 * n:4 * n][late] - 3.0 * qa[late] + 3.0 * q0[late] - qb[late]) / dt3]
-        if before is not None and times[0] == dt:
-            # across the plan's start: the joints a period before it (the last cycles commanded,
-            # each of another plan where a goal stream re-plans every cycle) and its first two
-            jerks.append(np.abs(qa[:1] - 3.0 * q0[:1] + 3.0 * qb[:1] - np.asarray(before)) / dt3)
+        if before is not None and times[0] == dt and before[1] > 0.0:
+            # across the plan's start: the joints ``h`` before it (the last cycles commanded, each
+            # of another plan where a goal stream re-plans every cycle) and its first two. Six
+            # times the third divided difference over those four times: with ``h`` a period, the
+            # uniform stencil; a late cycle's longer ``h`` taken as a period had read its motion
+            # as a jerk thousands of times the limit, and every plan was slowed until it failed
+            # (point mode live, rtcp.ngc: 433 goals refused)
+            q_before, h = before
+            x = (-h, 0.0, dt, 2.0 * dt)
+            w = [
+                6.0 / math.prod(x[i] - x[j] for j in range(4) if j != i) for i in range(4)
+            ]
+            jerks.append(
+                np.abs(w[0] * np.asarray(q_before) + w[1] * qb[:1] + w[2] * q0[:1] + w[3] * qa[:1])
+            )
         if phases:
             p0, p1, p2, p3 = (q[4 * n + k * phases:4 * n + (k + 1) * phases] for k in range(4))
             jerks.append(np.abs(p3 - 3.0 * p2 + 3.0 * p1 - p0) / dt3)
@@ -516,7 +531,7 @@ class FiveAxisController(ControllerBase):
         if self.interpolation == 'tool' and not self._joints_drive:
             try:
                 trajectory = self.tool.stop_plan()
-                if self._joint_limit_ratio(trajectory, self._previous.state.position) <= 1.0:
+                if self._joint_limit_ratio(trajectory, self._before()) <= 1.0:
                     self.tool.start(trajectory, trajectory.at_time(trajectory.duration)[0])
                     return
             except (PlanError, WorkspaceError, ConvergenceError):

@@ -343,7 +343,8 @@ def scalar_limit_ratios(ctl, trajectory, samples=40, before=None):
     """
     Return a tool plan's joint-limit ratios by their definition, one scalar inverse each.
 
-    ``before``: the joints a period before the plan's start, for the jerk across it.
+    ``before``: ``(joints, h)``, the joints ``h`` before the plan's start, for the jerk across
+    it: six times the third divided difference at ``-h, 0, dt, 2 dt``.
     """
     from prs3_ros.trajectory import phase_starts
 
@@ -366,8 +367,16 @@ def scalar_limit_ratios(ctl, trajectory, samples=40, before=None):
         if t >= dt:
             jerk = max(jerk, np.max(np.abs(qc - 3 * qa + 3 * q - qb) / dt**3 / lim.max_jerk))
     if before is not None and duration >= dt:
-        q0, q1, q2 = joints(0.0), joints(dt), joints(2 * dt)
-        jerk = max(jerk, np.max(np.abs(q2 - 3 * q1 + 3 * q0 - before) / dt**3 / lim.max_jerk))
+        q_before, h = before
+        ts = (-h, 0.0, dt, 2 * dt)
+        qs = (np.asarray(q_before), joints(0.0), joints(dt), joints(2 * dt))
+
+        def divided(i, j):  # the divided difference over ts[i..j]
+            if i == j:
+                return qs[i]
+            return (divided(i + 1, j) - divided(i, j - 1)) / (ts[j] - ts[i])
+
+        jerk = max(jerk, np.max(np.abs(6.0 * divided(0, 3)) / lim.max_jerk))
     starts = [0.0]
     for t in phase_starts(trajectory)[1:] + [duration]:
         if t - starts[-1] >= 1.5 * dt or t == duration:
@@ -394,16 +403,49 @@ def test_the_batched_joint_limit_check_is_its_scalar_definition():
         trajectory = ctl.tool.preview(target + tuple(rng.uniform(-0.3, 0.3, 2)))
         got = ctl._joint_limit_ratios(trajectory)
         assert got == pytest.approx(scalar_limit_ratios(ctl, trajectory), rel=1e-9, abs=1e-12)
-        before = np.array(ctl._previous.state.position)
-        across = ctl._joint_limit_ratios(trajectory, before=before)
-        assert across == pytest.approx(
-            scalar_limit_ratios(ctl, trajectory, before=before), rel=1e-9, abs=1e-12
-        )
-        assert across[0] == got[0]
+        for h in (DT, rng.uniform(0.3, 3.0) * DT):  # the cycle before on time, early or late
+            before = (np.array(ctl._previous.state.position), h)
+            across = ctl._joint_limit_ratios(trajectory, before=before)
+            assert across == pytest.approx(
+                scalar_limit_ratios(ctl, trajectory, before=before), rel=1e-9, abs=1e-12
+            )
+            assert across[0] == got[0]
         assert ctl._joint_limit_ratios(trajectory, jerk=False) == (
             pytest.approx(got[0], rel=1e-12),
             0.0,
         )
+
+
+def test_point_goals_between_late_cycles_are_planned_and_keep_the_jerk():
+    """
+    A goal every cycle, re-planned in tool space, while some cycles come late.
+
+    The jerk across each plan's start is taken from the joints of the cycle before the last:
+    read as a period before when it was 1.75 periods, a late cycle's motion looked like a jerk
+    thousands of times the limit, each plan was slowed six times and overshot the travel (live,
+    ``rtcp.ngc`` in point mode: 433 goals refused, 0.49 rad off). With the real spacing every
+    goal is taken and the commanded jerk, over the cycles' own times, stays within the limits.
+    """
+    m = machine()
+    ctl = FiveAxisController(m, JOINT, TOOL, cycle_time_s=DT, interpolation='tool')
+    a = np.array(tip_at_home(m))
+    t, outs, times = 0.0, [], []
+    for k in range(1, 900):
+        late = k % 7 == 0
+        t += DT * (1.75 if late else 1.0)
+        u = min(t, 1.0)  # a line at 20 mm/s while the tilt turns, then held
+        tip = a + (0.02 * u, -0.01 * u, 0.003 * u)
+        ctl.submit(tuple(tip), 0.2 * u, -0.1 * u)
+        outs.append(ctl.step(now_s=t))
+        times.append(t)
+    assert ctl.goals_rejected == 0
+    # as a drive differentiating the commanded velocities sees it: each cycle's mean acceleration
+    # over its own interval, their change over the spacing of the intervals' middles
+    vel, h = np.array([o.state.velocity for o in outs]), np.diff(times)[:, None]
+    mean_acc = np.diff(vel, axis=0) / h
+    jerk = np.abs(np.diff(mean_acc, axis=0)) / (0.5 * (h[1:] + h[:-1]))
+    assert (jerk <= np.array(JOINT.max_jerk) * 1.01).all(), jerk.max(axis=0)
+    assert math.dist(outs[-1].tip, a + (0.02, -0.01, 0.003)) < 1e-3
 
 
 class BrokenRow:
