@@ -1415,7 +1415,7 @@ class StreamTracker:
         one): answered at the reduced bandwidth, it grew for as long as the bandwidth stayed low
         (1 kHz, 0.12 m/s^2: 7.7e-5 rad, four times the time-optimal follower's lag). On a noisy
         stream's long pieces the reduced bandwidth stays (there the error is the fit's noise
-        low-passed, and the full bandwidth made 9 % more jerk).
+        low-passed, and the full bandwidth there made 24-43 % more jerk on a noisy circle).
         """
         out = list(bandwidths)
         full = self._full_bandwidths
