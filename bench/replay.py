@@ -26,7 +26,7 @@ and machine), then replayed like the recordings, with ``--config`` (default ``co
 head mode; ``config/pm1_xy.yaml`` for tool-tip programs). ``--judge`` adds per program the
 verdict on the issue's aims: every goal accepted (the controller refuses what the head cannot
 reach, as the node does, and the replay counts it); every limit held and at rest on the end in
-every run; stream at
+every run (also with late cycles); stream at
 least 20 times below point (max and rms); every run of transitions within twice the lag a
 jerk-limited follower cannot avoid there (:func:`lag_runs`); with ``stream.delay_s`` 20 ms,
 1e-4 rad.
@@ -111,6 +111,8 @@ RECORDING_INPUTS = (
 KINDS = ('start', 'accel step', 'exact stop', 'reversal', 'stop', 'rapid', 'cruise', 'rest')
 #: A cycle follows the latest transition within this long before it (s).
 EVENT_WINDOW_S = 0.15
+#: The judge's runs with late cycles: every this many cycles one is late
+LATE_EVERY = 7
 #: Transitions this close or closer are one run: the lag one leaves is still there at the next,
 #: so a run is judged as a whole (s; a catch-up takes ``2 da / j``, 0.1 s at PM I's 1 m/s^2)
 RUN_GAP_S = 0.1
@@ -484,6 +486,8 @@ def replay(
     on_controller=None,
     batch_s: float = 0.0,
     latency_s: float = 0.0,
+    late_every: int = 0,
+    late_by: float = 0.75,
 ) -> Replay:
     """
     Replay one recording; return what was measured.
@@ -504,6 +508,10 @@ def replay(
     :param batch_s: setpoints arrive in batches this far apart (halsampler is read in 10 ms
         bursts), each setpoint with the first batch at or after its stamp (0: each at its stamp).
     :param latency_s: and this much later again (the transport).
+    :param late_every: every this many control cycles one comes ``late_by`` of a period late
+        (the next on time again, as a timer's are; 0: none): the cycles' own times are what the
+        controller advances by, and the jerk is then judged from the commanded velocities over
+        the real spacing (as a drive differentiating them sees it).
     """
     rec = load_recording(name) if isinstance(name, str) else name
     settings = settings_for(
@@ -553,6 +561,8 @@ def replay(
     nxt = 1
     for c in range(1, n_cycles + 1):
         t = stamps[0] + c * dt + phase_s
+        if late_every and c % late_every == 0:
+            t += late_by * dt
         while nxt < len(goals) and arrivals[nxt] <= t + 1e-12:
             g = goals[nxt]
             t0 = time.perf_counter() if timing else 0.0
@@ -596,7 +606,7 @@ def replay(
         'a': float(np.max(np.abs(a_) / np.array(limits.max_acceleration))),
         'j': float(
             max(
-                np.max(np.abs(jerk) / np.array(limits.max_jerk)),
+                0.0 if late_every else np.max(np.abs(jerk) / np.array(limits.max_jerk)),
                 np.max(np.abs(jerk_v) / np.array(limits.max_jerk)),
             )
         ),
@@ -858,15 +868,27 @@ def judge(rec: Recording, rate_hz: float, delay_s: float = 0.02, **late) -> list
     """
     Return the verdicts on the issue's aims for one recording at one rate: ``(aim, ok, what)``.
 
-    The runs: ``stream``, ``point`` (given 5 s after the last setpoint to arrive) and ``stream``
-    with ``stream.delay_s`` ``delay_s``.
+    The runs: ``stream``, ``point`` (given 5 s after the last setpoint to arrive), ``stream``
+    with ``stream.delay_s`` ``delay_s``, and ``stream`` and ``point`` with every
+    :data:`LATE_EVERY`-th cycle three quarters of a period late (goals and limits judged).
     """
     stream = replay(rec, rate_hz=rate_hz, **late)
     # point's tool-space limits can be below LinuxCNC's axis limits: it may arrive later
     point = replay(rec, tracking='point', rate_hz=rate_hz, tail_s=5.0, **late)
     delayed = replay(rec, rate_hz=rate_hz, delay_s=delay_s, **late)
+    # as a loaded machine runs them: every LATE_EVERY-th cycle late (live, a jerk check that
+    # took the cycles as a period apart refused the goals of point mode; exact cycles hid it)
+    late_cycles = dict(late, late_every=LATE_EVERY)
+    stream_late = replay(rec, rate_hz=rate_hz, **late_cycles)
+    point_late = replay(rec, tracking='point', rate_hz=rate_hz, tail_s=5.0, **late_cycles)
     out = []
-    runs = (('stream', stream), ('point', point), (f'delay {delay_s * 1e3:g} ms', delayed))
+    runs = (
+        ('stream', stream),
+        ('point', point),
+        (f'delay {delay_s * 1e3:g} ms', delayed),
+        ('stream, late cycles', stream_late),
+        ('point, late cycles', point_late),
+    )
     bad = [
         f'{label}: {k} {v:.3f}'
         for label, r in runs

@@ -540,6 +540,22 @@ def test_the_judge_says_each_aim_met_or_missed_with_its_figures(name, missed):
     assert ' judged, 0 over; the worst (' in what[aims[3]]
 
 
+def test_with_late_cycles_point_and_stream_take_every_goal_and_keep_the_limits():
+    """
+    Every seventh cycle three quarters of a period late, as on a loaded machine.
+
+    The tool plans' jerk check across a plan's start once took the cycles as a period apart:
+    live, point mode refused the goals of ``rtcp.ngc``; this replay refused 3272 of them.
+    """
+    for tracking in ('point', 'stream'):
+        r = replay.replay('rtcp', tracking=tracking, late_every=replay.LATE_EVERY, tail_s=5.0)
+        spacing = np.round(np.diff(r.t) / 2e-3, 6)
+        assert set(spacing) == {1.0, 1.75, 0.25}  # the late one, and the next on time again
+        assert r.rejected == 0, r.rejection
+        assert held(r), (tracking, r.use)
+        assert r.final_error_m <= 1e-12 and r.at_rest
+
+
 # ---------------------------------------------------------------------- any program
 def test_which_programs_end_in_a_rapid_is_read_from_their_text():
     # the programs: every one that ends in a G0 home, and cone and steps (a G1 back)
