@@ -508,8 +508,9 @@ def replay(
     :param batch_s: setpoints arrive in batches this far apart (halsampler is read in 10 ms
         bursts), each setpoint with the first batch at or after its stamp (0: each at its stamp).
     :param latency_s: and this much later again (the transport).
-    :param late_every: every this many control cycles one comes ``late_by`` of a period late
-        (the next on time again, as a timer's are; 0: none): the cycles' own times are what the
+    :param late_every: every this many control cycles one comes ``late_by`` periods late
+        (the next on time again, as a timer's are: the periods it overran are skipped; 0:
+        none): the cycles' own times are what the
         controller advances by, and the jerk is then judged from the commanded velocities over
         the real spacing (as a drive differentiating them sees it).
     """
@@ -559,10 +560,14 @@ def replay(
     t_, tilt_, tip_, z_, q_, v_, a_, submit_, step_ = ([] for _ in range(9))
     rejected, rejection = 0, ''
     nxt = 1
+    overrun = -1  # the last period a late cycle overran
     for c in range(1, n_cycles + 1):
         t = stamps[0] + c * dt + phase_s
         if late_every and c % late_every == 0:
             t += late_by * dt
+            overrun = c + math.floor(late_by + 1e-9)
+        elif c <= overrun:  # the periods a late cycle overran are skipped, as a timer's are
+            continue
         while nxt < len(goals) and arrivals[nxt] <= t + 1e-12:
             g = goals[nxt]
             t0 = time.perf_counter() if timing else 0.0

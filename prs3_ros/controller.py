@@ -50,6 +50,9 @@ __all__ = [
 #: Fraction of the stroke (and of the tilt limits) within which a state counts as "near a limit".
 NEAR_LIMIT_FRACTION = 0.02
 
+#: A cycle's time since the last below this is taken as none: the node's clock counts in ns (s)
+MIN_ELAPSED_S = 1e-9
+
 
 class GoalRejected(LimitError):
     """
@@ -368,7 +371,11 @@ class ControllerBase:
         else:
             now_s = float(now_s)
             elapsed = period if self._clock_given is None else now_s - self._clock_given
-            self._elapsed_s = min(MAX_LATE_PERIODS * period, max(0.0, elapsed))
+            # below the node's clock resolution a difference is rounding, not time: a mean
+            # acceleration over it (the five-axis tool output's) was a difference of noise
+            # divided by 1e-16 s (2500 m/s^2, and the next plans refused)
+            elapsed = elapsed if elapsed >= MIN_ELAPSED_S else 0.0
+            self._elapsed_s = min(MAX_LATE_PERIODS * period, elapsed)
             self._clock = self._clock_given = now_s
         return self._clock
 

@@ -448,6 +448,32 @@ def test_point_goals_between_late_cycles_are_planned_and_keep_the_jerk():
     assert math.dist(outs[-1].tip, a + (0.02, -0.01, 0.003)) < 1e-3
 
 
+@pytest.mark.parametrize('gap', [1e-16, 1e-12, 1e-9])
+def test_a_cycle_a_rounding_after_the_last_commands_no_acceleration_from_noise(gap):
+    """
+    Two cycles at one instant but for a float's rounding (a caller's ``now_s`` sums).
+
+    The tool output's acceleration is its velocity's change over the cycle: over 1e-16 s that
+    was noise divided by it (2500 m/s^2), and the plans from that state were refused. Below the
+    node's clock resolution (1 ns) the time since the last cycle is none.
+    """
+    m = machine()
+    ctl = FiveAxisController(m, JOINT, TOOL, cycle_time_s=DT, interpolation='tool')
+    a = np.array(tip_at_home(m))
+    t, outs = 0.0, []
+    for k in range(1, 300):
+        t += DT
+        u = min(t, 1.0)
+        ctl.submit(tuple(a + (0.02 * u, -0.01 * u, 0.003 * u)), 0.2 * u, -0.1 * u)
+        outs.append(ctl.step(now_s=t))
+        if k % 20 == 0:
+            t += gap
+            outs.append(ctl.step(now_s=t))
+    assert ctl.goals_rejected == 0
+    acc = np.abs([o.state.acceleration for o in outs])
+    assert (acc <= np.array(JOINT.max_acceleration)).all(), acc.max(axis=0)
+
+
 class BrokenRow:
     """
     A machine whose array inverse marks one row of a limit check (``row``): NaN or outside.
