@@ -54,6 +54,7 @@ from __future__ import annotations
 import argparse
 import configparser
 from dataclasses import dataclass, field, replace
+import functools
 import gzip
 import hashlib
 import json
@@ -405,9 +406,9 @@ class Replay:
     events: list = field(default_factory=list)
     #: per transition ``(time, kind, tilt lag bound rad, tip lag bound m or None)``
     bounds: list = field(default_factory=list)
-    #: per run of transitions (:func:`lag_runs`): ``(start, end, kinds, tilt bound rad, tip
-    #: bound m or None)``
-    runs: list = field(default_factory=list)
+    #: what :attr:`runs` is made by, when first asked (the time-optimal follower it needs takes
+    #: about half a second a replay, and most replays never ask)
+    runs_of: object = field(default=None, repr=False)
     #: goals the controller refused (beyond the head's reach or limits), and the first reason
     rejected: int = 0
     rejection: str = ''
@@ -430,6 +431,11 @@ class Replay:
             if keep.any():
                 out.append((t, kind, float(self.tilt_error[keep].max()), b))
         return out
+
+    @functools.cached_property
+    def runs(self) -> list:
+        """Per run of transitions (:func:`lag_runs`): ``(start, end, kinds, tilt, tip)``."""
+        return self.runs_of() if self.runs_of is not None else []
 
     def run_ratios(self, least: float = 0.2) -> list[tuple[float, str, float, float]]:
         """
@@ -676,7 +682,10 @@ def replay(
 
     jerk_limits = np.array(limits.max_jerk)
     bounds = lag_bounds(joints, stamps, events, jerk_limits, sensitivity)
-    runs = lag_runs(bounds, follower_lag(joints, stamps, jerk_limits), stamps, sensitivity)
+
+    def runs_of():
+        return lag_runs(bounds, follower_lag(joints, stamps, jerk_limits), stamps, sensitivity)
+
     final = np.array(target(goals[-1]))
     return Replay(
         name=rec.name,
@@ -696,7 +705,7 @@ def replay(
         step_s=np.array(step_),
         events=events,
         bounds=bounds,
-        runs=runs,
+        runs_of=runs_of,
         rejected=rejected,
         rejection=rejection,
     )
@@ -812,14 +821,13 @@ def lag_runs(bounds, lag: np.ndarray, stamps: np.ndarray, sensitivity) -> list:
         k = int(round((start - stamps[0]) / p))
         keep = (stamps >= start) & (stamps < end)
         tilt_g, tip_g = sensitivity(k)
-        tilt = max(
-            max(b[2] for b in chain), float(np.linalg.norm(lag[keep] @ tilt_g.T, axis=1).max())
-        )
-        tip = None
-        if tip_g is not None:
-            tip = max(
-                max(b[3] for b in chain), float(np.linalg.norm(lag[keep] @ tip_g.T, axis=1).max())
-            )
+
+        def bound(gain, column):  # the steps' own, or the follower's largest, mapped by gain
+            follower = float(np.linalg.norm(lag[keep] @ gain.T, axis=1).max())
+            return max(max(b[column] for b in chain), follower)
+
+        tilt = bound(tilt_g, 2)
+        tip = None if tip_g is None else bound(tip_g, 3)
         kinds = ', '.join(dict.fromkeys(b[1] for b in chain))
         out.append((start, end, kinds, tilt, tip))
     return out
