@@ -374,8 +374,13 @@ class ControllerBase:
             # below the node's clock resolution a difference is rounding, not time: a mean
             # acceleration over it (the five-axis tool output's) was a difference of noise
             # divided by 1e-16 s (2500 m/s^2, and the next plans refused)
-            elapsed = elapsed if elapsed >= MIN_ELAPSED_S else 0.0
-            self._elapsed_s = min(MAX_LATE_PERIODS * period, elapsed)
+            if 0.0 <= elapsed < MIN_ELAPSED_S:
+                # and the time is not dropped: counted from the same given time, cycles less
+                # than a nanosecond apart add up to the next cycle's elapsed time
+                self._elapsed_s = 0.0
+                self._clock = now_s
+                return now_s
+            self._elapsed_s = min(MAX_LATE_PERIODS * period, max(0.0, elapsed))
             self._clock = self._clock_given = now_s
         return self._clock
 

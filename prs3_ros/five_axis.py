@@ -170,6 +170,7 @@ class FiveAxisController(ControllerBase):
             0.0,
         )
         self._previous = self._out
+        self._previous_gap_s = self.joints.cycle_time_s  # from _previous to _out
         self._sync_tool()
         self._move: tuple | None = None  # (start tip, goal tip)
         self._deviation = 0.0
@@ -319,7 +320,7 @@ class FiveAxisController(ControllerBase):
 
     def _before(self) -> tuple[Sequence[float], float]:
         """Return the joints commanded the cycle before the last, and how long before it."""
-        return self._previous.state.position, self._elapsed_s
+        return self._previous.state.position, self._previous_gap_s
 
     def _joint_limit_ratio(self, trajectory, before=None) -> float:
         """Return the largest ratio of a joint's velocity, acceleration or jerk to its limit."""
@@ -515,6 +516,7 @@ class FiveAxisController(ControllerBase):
             False,
             0.0,
         )
+        self._previous_gap_s = self.joints.cycle_time_s  # at rest: the same joints a period ago
         self._move = None
         self._joints_drive = False
         self._stop_stream()
@@ -590,7 +592,11 @@ class FiveAxisController(ControllerBase):
             )
             if not out.moving:
                 self._finish_move()
-        self._previous, self._out = last, out
+        if self._elapsed_s > 0.0:
+            self._previous, self._previous_gap_s = last, self._elapsed_s
+        # else: a cycle at the last one's instant moved nothing; the cycle before stays the one
+        # the jerk across the next plan's start is taken from (with it, that check was skipped)
+        self._out = out
         if self._joints_drive and not self.moving:  # at rest: tool interpolation takes over again
             self._joints_drive = False
             self._sync_tool()

@@ -362,6 +362,27 @@ def test_cycles_advance_by_their_own_time_up_to_the_late_cap():
     assert a.state.velocity == pytest.approx(b.state.velocity, abs=1e-12)
 
 
+def test_cycles_less_than_a_nanosecond_apart_lose_no_time():
+    """
+    Cycles closer than the clock's resolution (1 ns) advance nothing, and their time is kept.
+
+    Counted from the last such cycle, the next one's elapsed time had been short by what they
+    spanned: the plan fell behind the clock by that much at every one.
+    """
+    ctl, twin = controller(), controller()
+    for c in (ctl, twin):
+        c.submit(0.2, 0.0, MECH.home_z)
+    a = ctl.step(5.0)
+    twin.step(5.0)
+    for k in range(1, 200):
+        t = 5.0 + k * DT
+        if k % 3 == 0:
+            assert ctl.step(t - DT + 0.6e-9).state.position == a.state.position
+        a, b = ctl.step(t), twin.step(t)
+        assert a.state.position == pytest.approx(b.state.position, abs=1e-15), k
+        assert a.state.velocity == pytest.approx(b.state.velocity, abs=1e-13), k
+
+
 def test_the_own_clock_counts_periods_from_zero():
     """Without times given, the k-th cycle is at k periods: stamps on that clock are on time."""
     ctl = controller()

@@ -448,6 +448,41 @@ def test_point_goals_between_late_cycles_are_planned_and_keep_the_jerk():
     assert math.dist(outs[-1].tip, a + (0.02, -0.01, 0.003)) < 1e-3
 
 
+def test_a_cycle_repeated_at_the_last_ones_instant_changes_no_plan():
+    """
+    Point goals every cycle; every fifth cycle comes twice, at the same instant, with its goal.
+
+    The repeat moves nothing, so the joints it commands are the last cycle's: taken as the
+    "cycle before" with no time between, they had the next plan's jerk across its start go
+    unchecked (1.04 times the limit). The cycles at distinct times command what they command
+    without the repeats.
+    """
+    m = machine()
+    a = np.array(tip_at_home(m))
+
+    def run_with(repeat_every):
+        ctl = FiveAxisController(m, JOINT, TOOL, cycle_time_s=DT, interpolation='tool')
+        outs = []
+        for k in range(1, 900):
+            t = k * DT
+            u = min(t, 1.0)
+            goal = (tuple(a + (0.02 * u, -0.01 * u, 0.003 * u)), 0.2 * u, -0.1 * u)
+            ctl.submit(*goal)
+            outs.append(ctl.step(now_s=t))
+            if repeat_every and k % repeat_every == 0:
+                ctl.submit(*goal)
+                again = ctl.step(now_s=t).state.position
+                assert math.dist(again, outs[-1].state.position) < 1e-12
+        assert ctl.goals_rejected == 0
+        return np.array([o.state.position + o.state.velocity for o in outs])
+
+    plain, repeated = run_with(0), run_with(5)
+    assert np.abs(repeated - plain).max() < 1e-12
+    vel = repeated[:, len(JOINT.max_jerk):]
+    jerk = np.abs(np.diff(vel, n=2, axis=0)) / DT**2
+    assert (jerk <= np.array(JOINT.max_jerk) * 1.01).all(), jerk.max(axis=0)
+
+
 @pytest.mark.parametrize('gap', [1e-16, 1e-12, 1e-9])
 def test_a_cycle_a_rounding_after_the_last_commands_no_acceleration_from_noise(gap):
     """
