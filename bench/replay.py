@@ -169,23 +169,79 @@ class Recording:
         return moving[0] * self.period_s, (moving[-1] + 1) * self.period_s
 
 
-def ends_in_rapid(program: str) -> bool:
+def _clean_block(raw: str) -> str:
+    """Return a G-code line without comments, spaces, line number, named parameters: upper."""
+    line = re.sub(r'\([^)]*\)', '', raw).split(';')[0].upper().replace(' ', '')
+    line = re.sub(r'#<[^>]*>', '#', line).lstrip('/')
+    return re.sub(r'^N\d+', '', line)
+
+
+_O_WORD = re.compile(r'^O(<[^>]*>|\d+)(SUB|ENDSUB|CALL)')
+
+
+def _split_subroutines(lines: list[str]) -> tuple[list[str], dict[str, list[str]]]:
+    """Return the cleaned lines outside subroutine definitions, and each definition's body."""
+    main: list[str] = []
+    subs: dict[str, list[str]] = {}
+    body: list[str] | None = None
+    for line in lines:
+        o = _O_WORD.match(line)
+        if o and o.group(2) == 'SUB':
+            body = subs.setdefault(o.group(1), [])
+        elif o and o.group(2) == 'ENDSUB':
+            body = None
+        elif body is not None:
+            body.append(line)
+        else:
+            main.append(line)
+    return main, subs
+
+
+def _executed_blocks(
+    lines: list[str], subroutine_dir: Path | None, known: dict, depth: int = 0
+) -> list[str]:
+    """
+    Return cleaned lines in the order they run, each subroutine call replaced by the body.
+
+    A call runs a subroutine the text defined (``o<name> sub`` ... ``endsub``, which runs only
+    where called) or else the one in ``<subroutine_dir>/<name>.ngc``, where LinuxCNC looks
+    for it. Loops and conditions are taken in text order.
+    """
+    main, subs = _split_subroutines(lines)
+    known = {**known, **subs}
+    out: list[str] = []
+    for line in main:
+        o = _O_WORD.match(line)
+        if not (o and o.group(2) == 'CALL'):
+            out.append(line)
+            continue
+        name = o.group(1)
+        if name not in known and subroutine_dir is not None:
+            path = Path(subroutine_dir) / f'{name.strip("<>").lower()}.ngc'
+            if path.is_file():
+                text = path.read_text().splitlines()
+                known.update(_split_subroutines([_clean_block(raw) for raw in text])[1])
+        if name in known and depth < 8:  # deeper: a recursion
+            out.extend(_executed_blocks(known[name], subroutine_dir, known, depth + 1))
+    return out
+
+
+def ends_in_rapid(program: str, subroutine_dir: Path | None = None) -> bool:
     """
     Tell whether a G-code program's last move is a rapid, from its text.
 
     The motion mode (modal group 1) in force at the last line with an axis word, or a G28 / G30
     (home at rapid rate) after it; up to the program's end (M2, M30, a closing ``%``).
     Comments, named parameters, line numbers, o-word lines and the axis words of G10, G43.1, G52
-    and G92 (no move) are skipped; the text's order is taken for the order of execution (a
-    loop's last move is its last line; a called subroutine's moves are not seen).
+    and G92 (no move) are skipped. A called subroutine's moves are where it is called (defined
+    in the text, or in ``subroutine_dir``); otherwise the text's order is taken for the order of
+    execution (a loop's last move is its last line).
     """
     mode = None
     rapid = False
     body = False
-    for raw in program.splitlines():
-        line = re.sub(r'\([^)]*\)', '', raw).split(';')[0].upper().replace(' ', '')
-        line = re.sub(r'#<[^>]*>', '#', line).lstrip('/')
-        line = re.sub(r'^N\d+', '', line)
+    lines = [_clean_block(raw) for raw in program.splitlines()]
+    for line in _executed_blocks(lines, subroutine_dir, {}):
         if line.startswith('%'):
             if body:
                 break
@@ -209,8 +265,14 @@ def ends_in_rapid(program: str) -> bool:
     return rapid
 
 
-def _recording(name: str, rows, meta: dict, config: Path, program: str) -> Recording:
-    """Return the recording of lines ``<arrival> TAB <index> X Y Z A B <overruns>``."""
+def _recording(
+    name: str, rows, meta: dict, config: Path, program: str, program_dir: Path | None = None
+) -> Recording:
+    """
+    Return the recording of lines ``<arrival> TAB <index> X Y Z A B <overruns>``.
+
+    ``program``: the G-code that ran, its subroutine files in ``program_dir``.
+    """
     columns = np.array(
         [[float(v) for v in row.rstrip('\n').partition('\t')[2].split()] for row in rows]
     )
@@ -222,7 +284,7 @@ def _recording(name: str, rows, meta: dict, config: Path, program: str) -> Recor
         float(meta['servo_period_s']),
         meta,
         Path(config),
-        ends_in_rapid(program),
+        ends_in_rapid(program, program_dir),
     )
 
 
@@ -231,8 +293,10 @@ def load_recording(name: str) -> Recording:
     meta = json.loads((DATA / f'{name}.json').read_text())
     with gzip.open(DATA / f'{name}.txt.gz', 'rt') as f:
         rows = f.readlines()
-    program = (REPO / meta['program']).read_text()
-    return _recording(name, rows, meta, REPO / PROGRAMS[name], program)
+    program = REPO / meta['program']
+    return _recording(
+        name, rows, meta, REPO / PROGRAMS[name], program.read_text(), program.parent
+    )
 
 
 def machine_meta() -> dict:
@@ -284,7 +348,7 @@ def record_program(path: Path, config: Path) -> Recording:
             )
         part.rename(out)
     meta = {'program': str(path), **machine_meta()}
-    return _recording(path.stem, out.read_text().splitlines(), meta, config, text)
+    return _recording(path.stem, out.read_text().splitlines(), meta, config, text, path.parent)
 
 
 # ---------------------------------------------------------------------- transitions

@@ -587,6 +587,29 @@ def test_which_programs_end_in_a_rapid_is_read_from_their_text():
         assert replay.ends_in_rapid(text) is expected, text
 
 
+def test_a_called_subroutines_moves_are_where_it_is_called(tmp_path):
+    """A subroutine runs where it is called: in the text, or from its file beside the program."""
+    sub = 'o<back> sub\nG0 X0 (home at rapid rate)\no<back> endsub\n'
+    cases = {
+        sub + 'G1 X2 F100\no<back> call\nM2\n': True,
+        sub + 'o<back> call\nG1 X2 F100\nM2\n': False,  # the definition is no move
+        'G1 X2 F100\no<back> call\nM2\n' + sub: True,  # defined after the call
+        'o100 sub\nG1 X1 F100\no100 endsub\nG0 X0\no100 call\nM2\n': False,
+        'o<up> sub\nG1 Z1 F100\no<back> call\no<up> endsub\n' + sub + 'o<up> call\nM2\n': True,
+        'o<lift> sub\nG1 Z1 F100\no<lift> endsub\nG0 X0\no<lift> call\nM2\n': False,
+        'G1 X2 F100\no<away> call\nM2\n': False,  # not found: nothing seen to move
+        'o<r> sub\nG0 X0\no<r> call\no<r> endsub\nG1 X1 F100\no<r> call\nM2\n': True,
+    }
+    for text, expected in cases.items():
+        assert replay.ends_in_rapid(text) is expected, text
+    # from a file, as LinuxCNC finds it: <name>.ngc, lower case, in the program's directory
+    (tmp_path / 'park.ngc').write_text('o<park> sub\nG1 X1 F100\nG0 Z10\no<park> endsub\nM2\n')
+    (tmp_path / 'feed.ngc').write_text('o<feed> sub\nG1 X3 F100\no<feed> endsub\n')
+    assert replay.ends_in_rapid('G1 X2 F100\no<park> call\nM2\n', tmp_path)
+    assert not replay.ends_in_rapid('G1 X2 F100\no<park> call\nM2\n')  # where is it?
+    assert not replay.ends_in_rapid('G0 X2\no<PARK> call\no<feed> call\nM2\n', tmp_path)
+
+
 def test_the_machines_period_and_limits_are_what_the_recordings_say():
     meta = replay.machine_meta()
     for name in replay.PROGRAMS:
