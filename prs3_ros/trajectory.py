@@ -56,9 +56,9 @@ __all__ = [
 #: Displacement, velocity and acceleration below which a joint counts as already at its target
 #: (SI).
 _SNAP = 1e-12
-#: Relative reduction of the jerk limits for the one retry of a plan ruckig failed (see
+#: Relative reductions of the jerk limits for the retries of a plan ruckig failed, in turn (see
 #: :func:`calculate`).
-_JERK_RETRY = 1e-9
+_JERK_RETRIES = (1e-9, 1e-4)
 
 
 class PlanError(LimitError):
@@ -85,21 +85,26 @@ def calculate(otg: Ruckig, inp: InputParameter, dofs: int) -> Trajectory:
     no member for some codes (-101, a trajectory beyond its duration limit), so converting the
     result raises ``ValueError``; a finished plan must also have a finite duration.
 
-    A failed plan is tried once more with every jerk limit lower by :data:`_JERK_RETRY` (relative):
-    ruckig 0.19 fails "in step 1" for about half of the moves that sit on the border of two
-    profile types, e.g. a rest-to-rest displacement of ``2 a^3 / j^2`` to rounding (0.15 m to
-    0.155 m at 0.1 m/s, 1 m/s^2, 20 m/s^3), and the lower jerk moves them off it. The plan then
-    keeps every limit; ``inp`` is left as it was. When the retry fails too, the first error is
-    raised.
+    A failed plan is tried again with every jerk limit lower by each of :data:`_JERK_RETRIES`
+    (relative) in turn: ruckig 0.19 fails "in step 1" for about half of the moves that sit on
+    the border of two profile types, e.g. a rest-to-rest displacement of ``2 a^3 / j^2`` to
+    rounding (0.15 m to 0.155 m at 0.1 m/s, 1 m/s^2, 20 m/s^3), and a jerk lower by 1e-9 moves
+    them off it; it fails "in step 2" for a state on its own braking curve (a tool plan to the
+    end of a LinuxCNC rapid: the setpoints brake at the limits the tool plan has), where the
+    border is wider and 1e-4 moves it off (1e-5 does not). The plan then keeps every limit;
+    ``inp`` is left as it was. When every retry fails, the first error is raised.
     """
     try:
         return _calculate_once(otg, inp, dofs)
     except PlanError as first:
         jerk = list(inp.max_jerk)
-        inp.max_jerk = [j * (1.0 - _JERK_RETRY) for j in jerk]
         try:
-            return _calculate_once(otg, inp, dofs)
-        except PlanError:
+            for lower in _JERK_RETRIES:
+                inp.max_jerk = [j * (1.0 - lower) for j in jerk]
+                try:
+                    return _calculate_once(otg, inp, dofs)
+                except PlanError:
+                    continue
             raise first from None
         finally:
             inp.max_jerk = jerk

@@ -20,7 +20,7 @@ import numpy as np
 from prs3_ros.controller import GoalRejected, MeasurementRejected, SpindleHeadController
 from prs3_ros.datatypes import MotionLimits
 from prs3_ros.kinematics import pm1, pm2
-from prs3_ros.trajectory import PlanError, SliderTrajectory
+from prs3_ros.trajectory import _JERK_RETRIES, PlanError, SliderTrajectory
 import pytest
 from references import cycle_jerk, platform_rotation
 from ruckig import RuckigError
@@ -232,7 +232,7 @@ def test_ruckig_error_makes_the_head_hold():
 
         def calculate(self, inp, trajectory):
             Failing.calls += 1
-            if Failing.calls <= 2:  # the plan and its retry with a lower jerk
+            if Failing.calls <= 1 + len(_JERK_RETRIES):  # the plan and its lower-jerk retries
                 raise RuckigError('[ruckig] injected failure')
             return real.calculate(inp, trajectory)
 

@@ -132,6 +132,7 @@ def test_parameter_changes_validated_and_staged(node):
 
 
 def test_ruckig_failure_holds_and_diagnostics_say_why(node):
+    from prs3_ros.trajectory import _JERK_RETRIES
     from ruckig import RuckigError
 
     home_z = node.controller.mechanism.home_z
@@ -141,16 +142,16 @@ def test_ruckig_failure_holds_and_diagnostics_say_why(node):
     planner = node.controller.trajectory
     real = planner._otg
 
-    class FailTwice:  # the plan and its retry with a lower jerk
+    class FailEveryTry:  # the plan and its retries with a lower jerk
         calls = 0
 
         def calculate(self, inp, traj):
-            FailTwice.calls += 1
-            if FailTwice.calls <= 2:
+            FailEveryTry.calls += 1
+            if FailEveryTry.calls <= 1 + len(_JERK_RETRIES):
                 raise RuckigError('[ruckig] injected')
             return real.calculate(inp, traj)
 
-    planner._otg = FailTwice()
+    planner._otg = FailEveryTry()
     deliver(node, pose_goal_msg(-0.2, 0.0, home_z, frame_id='prs3_base'))
     status = node.diagnostics_msg().status[0]
     values = {kv.key: kv.value for kv in status.values}

@@ -198,7 +198,54 @@ def test_the_retry_lowers_the_jerk_by_a_part_in_a_billion_and_restores_the_input
 
     with pytest.raises(PlanError, match=r'^ruckig could not plan: ErrorInvalidInput$'):
         calculate(Failing(), inp, 2)
-    assert len(seen) == 2 and list(inp.max_jerk) == [20.0, 40.0]
+    assert len(seen) == 3 and list(inp.max_jerk) == [20.0, 40.0]
+    # in turn: a part in a billion lower, then a part in ten thousand
+    for retried, jerk in zip(seen[2], (20.0, 40.0)):
+        assert retried == pytest.approx(jerk * (1 - 1e-4), rel=1e-12)
+
+
+def test_a_tool_plan_from_a_state_on_its_own_braking_curve_is_planned_within_the_limits():
+    """
+    A tool plan to the end of a LinuxCNC rapid, from a state braking at the plan's limits.
+
+    ruckig 0.19 fails on it "in step 2" (also 1e-9 and 1e-5 lower in jerk, with phase and with
+    time synchronization), so each such goal was refused and the head braked. A jerk 1e-4
+    lower plans it (seen in point mode, tool interpolation, 1 kHz goals).
+    """
+    import numpy as np
+    from ruckig import RuckigError, Synchronization
+
+    inp = InputParameter(5)
+    inp.synchronization = Synchronization.Phase
+    inp.current_position = [0.00313578070624726, 0.0, 0.2232907219929512, 0.03311542961898491,
+                            0.05519384464953198]
+    inp.current_velocity = [0.0001221007403826202, 0.0, -0.0001221007403826199, 0.0012210074038262,
+                            0.001221007263453343]
+    inp.current_acceleration = [-0.04532330571175118, 0.0, 0.04532330571175115,
+                                -0.4532330571175117, -0.4532330311036193]
+    inp.target_position = [0.003136000000000002, 0.0, 0.2232905026990508, 0.0331176225565924,
+                           0.05519603759432071]
+    inp.max_velocity = [0.04719943738582452] * 3 + [0.4719943738582452] * 2
+    inp.max_acceleration = [0.4455573779076738] * 3 + [4.455573779076738] * 2
+    inp.max_jerk = [8.412023024138161] * 3 + [84.12023024138161] * 2
+    try:
+        Ruckig(5).calculate(inp, Trajectory(5))
+        print('this ruckig plans the braking-curve move itself; the retry is not needed for it')
+    except RuckigError:
+        pass
+    limits = [list(inp.max_velocity), list(inp.max_acceleration), list(inp.max_jerk)]
+    plan = calculate(Ruckig(5), inp, 5)
+    assert [inp.max_velocity, inp.max_acceleration, inp.max_jerk] == limits
+    t = np.linspace(0.0, plan.duration, 2001)
+    states = [plan.at_time(x) for x in t]
+    end = states[-1][0]
+    np.testing.assert_allclose(end, inp.target_position, rtol=0, atol=1e-10)  # ruckig's precision
+    acc = np.array([s[2] for s in states])
+    vel = np.array([s[1] for s in states])
+    assert (np.abs(vel) <= np.array(inp.max_velocity) * (1 + 1e-12)).all()
+    assert (np.abs(acc) <= np.array(inp.max_acceleration) * (1 + 1e-12)).all()
+    jerk = np.diff(acc, axis=0) / np.diff(t)[:, None]
+    assert (np.abs(jerk) <= np.array(inp.max_jerk) * (1 + 1e-6)).all()
 
 
 # ---------------------------------------------------------------- state
