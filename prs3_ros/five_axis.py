@@ -318,9 +318,19 @@ class FiveAxisController(ControllerBase):
             reason='joint_limits',
         )
 
-    def _before(self) -> tuple[Sequence[float], float]:
-        """Return the joints commanded the cycle before the last, and how long before it."""
-        return self._previous.state.position, self._previous_gap_s
+    def _before(self) -> tuple:
+        """
+        Return what the cycles before a plan commanded: ``(joints, h, velocities, velocities)``.
+
+        The joints and velocities of the cycle before the last, how long before the last it
+        was, and the last cycle's velocities (the plan starts from its state).
+        """
+        return (
+            self._previous.state.position,
+            self._previous_gap_s,
+            self._previous.state.velocity,
+            self._out.state.velocity,
+        )
 
     def _joint_limit_ratio(self, trajectory, before=None) -> float:
         """Return the largest ratio of a joint's velocity, acceleration or jerk to its limit."""
@@ -376,7 +386,16 @@ class FiveAxisController(ControllerBase):
             middles = [max(0.5 * (t0 + t1), 1.5 * dt) for t0, t1 in zip(starts, starts[1:])]
             phases = len(middles)
             at += [m + k * dt for k in (-1.5, -0.5, 0.5, 1.5) for m in middles]
-        pos = np.array([trajectory.at_time(min(max(t, 0.0), duration))[0] for t in at])
+        rows = [trajectory.at_time(min(max(t, 0.0), duration))[0] for t in at]
+        across = jerk and before is not None and times[0] == dt and before[1] > 0.0
+        if across:
+            # the joint velocities the first two cycles will command (as _step_tool derives
+            # them: the inverse a small step either way along the tool velocity)
+            h_d = _DERIVATIVE_STEP_S
+            for t in (dt, 2.0 * dt):
+                p, v = trajectory.at_time(min(t, duration))[:2]
+                rows += [[a + h_d * b for a, b in zip(p, v)], [a - h_d * b for a, b in zip(p, v)]]
+        pos = np.array(rows)
         q, inside = self.machine.inverse_array(pos[:, :3], pos[:, 3], pos[:, 4])
         beyond = np.flatnonzero(~inside[:n])
         if len(beyond):  # every sampled pose inside the limits: the scalar inverse names the one
@@ -403,14 +422,14 @@ class FiveAxisController(ControllerBase):
         # start: the joints there follow the motion the plan starts from)
         late = np.array(times) >= dt
         jerks = [np.abs(q[3 * n:4 * n][late] - 3.0 * qa[late] + 3.0 * q0[late] - qb[late]) / dt3]
-        if before is not None and times[0] == dt and before[1] > 0.0:
+        if across:
             # across the plan's start: the joints ``h`` before it (the last cycles commanded, each
             # of another plan where a goal stream re-plans every cycle) and its first two. Six
             # times the third divided difference over those four times: with ``h`` a period, the
             # uniform stencil; a late cycle's longer ``h`` taken as a period had read its motion
             # as a jerk thousands of times the limit, and every plan was slowed until it failed
             # (point mode live, rtcp.ngc: 433 goals refused)
-            q_before, h = before
+            q_before, h, v_before, v_last = before
             x = (-h, 0.0, dt, 2.0 * dt)
             w = [
                 6.0 / math.prod(x[i] - x[j] for j in range(4) if j != i) for i in range(4)
@@ -418,6 +437,17 @@ class FiveAxisController(ControllerBase):
             jerks.append(
                 np.abs(w[0] * np.asarray(q_before) + w[1] * qb[:1] + w[2] * q0[:1] + w[3] * qa[:1])
             )
+            # and as a drive differentiating the commanded velocities sees it: the mean
+            # accelerations over the cycles and their changes (a plan every cycle, each started
+            # from the last, had the commanded velocities' jerk 1.004 of the limit where the
+            # joints' positions gave 0.94: a CAM path of 0.1 mm segments in point mode)
+            m = len(rows) - 4
+            v1, v2 = ((q[m + k] - q[m + k + 1]) / (2.0 * h_d) for k in (0, 2))
+            v0, vb = np.asarray(v_last), np.asarray(v_before)
+            a0, a1, a2 = (v0 - vb) / h, (v1 - v0) / dt, (v2 - v1) / dt
+            jerks.append(np.abs(a1 - a0)[None, :] / (0.5 * (h + dt)))
+            jerks.append(np.abs(a2 - a1)[None, :] / dt)
+            worst = max(worst, math.sqrt(float(np.max(np.maximum(abs(a1), abs(a2)) / amax))))
         if phases:
             p0, p1, p2, p3 = (q[4 * n + k * phases:4 * n + (k + 1) * phases] for k in range(4))
             jerks.append(np.abs(p3 - 3.0 * p2 + 3.0 * p1 - p0) / dt3)

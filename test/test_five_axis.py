@@ -343,8 +343,10 @@ def scalar_limit_ratios(ctl, trajectory, samples=40, before=None):
     """
     Return a tool plan's joint-limit ratios by their definition, one scalar inverse each.
 
-    ``before``: ``(joints, h)``, the joints ``h`` before the plan's start, for the jerk across
-    it: six times the third divided difference at ``-h, 0, dt, 2 dt``.
+    ``before``: ``(joints, h, velocities, velocities)``, the joints and velocities ``h`` before
+    the plan's start and the velocities at it, for the jerk across it: six times the third
+    divided difference at ``-h, 0, dt, 2 dt``, and the changes of the mean accelerations
+    between the commanded velocities there (the first two cycles' as the output derives them).
     """
     from prs3_ros.trajectory import phase_starts
 
@@ -367,7 +369,7 @@ def scalar_limit_ratios(ctl, trajectory, samples=40, before=None):
         if t >= dt:
             jerk = max(jerk, np.max(np.abs(qc - 3 * qa + 3 * q - qb) / dt**3 / lim.max_jerk))
     if before is not None and duration >= dt:
-        q_before, h = before
+        q_before, h = before[:2]
         ts = (-h, 0.0, dt, 2 * dt)
         qs = (np.asarray(q_before), joints(0.0), joints(dt), joints(2 * dt))
 
@@ -377,6 +379,21 @@ def scalar_limit_ratios(ctl, trajectory, samples=40, before=None):
             return (divided(i + 1, j) - divided(i, j - 1)) / (ts[j] - ts[i])
 
         jerk = max(jerk, np.max(np.abs(6.0 * divided(0, 3)) / lim.max_jerk))
+
+        def velocity(t):  # as FiveAxisController._step_tool commands it
+            pos, vel = trajectory.at_time(min(t, duration))[:2]
+            e = 1e-4
+            ahead = [p + e * v for p, v in zip(pos, vel)]
+            behind = [p - e * v for p, v in zip(pos, vel)]
+            qa = ctl.machine.inverse(ahead[:3], ahead[3], ahead[4], check=False)
+            qb = ctl.machine.inverse(behind[:3], behind[3], behind[4], check=False)
+            return (np.array(qa) - np.array(qb)) / (2 * e)
+
+        vb, v0, v1, v2 = np.array(before[2]), np.array(before[3]), velocity(dt), velocity(2 * dt)
+        a0, a1, a2 = (v0 - vb) / h, (v1 - v0) / dt, (v2 - v1) / dt
+        jerk = max(jerk, np.max(np.abs(a1 - a0) / (0.5 * (h + dt)) / lim.max_jerk))
+        jerk = max(jerk, np.max(np.abs(a2 - a1) / dt / lim.max_jerk))
+        motion = max(motion, np.sqrt(np.max(np.maximum(abs(a1), abs(a2)) / lim.max_acceleration)))
     starts = [0.0]
     for t in phase_starts(trajectory)[1:] + [duration]:
         if t - starts[-1] >= 1.5 * dt or t == duration:
@@ -404,12 +421,12 @@ def test_the_batched_joint_limit_check_is_its_scalar_definition():
         got = ctl._joint_limit_ratios(trajectory)
         assert got == pytest.approx(scalar_limit_ratios(ctl, trajectory), rel=1e-9, abs=1e-12)
         for h in (DT, rng.uniform(0.3, 3.0) * DT):  # the cycle before on time, early or late
-            before = (np.array(ctl._previous.state.position), h)
+            before = (np.array(ctl._previous.state.position), h) + ctl._before()[2:]
             across = ctl._joint_limit_ratios(trajectory, before=before)
             assert across == pytest.approx(
                 scalar_limit_ratios(ctl, trajectory, before=before), rel=1e-9, abs=1e-12
             )
-            assert across[0] == got[0]
+            assert across[0] >= got[0]
         assert ctl._joint_limit_ratios(trajectory, jerk=False) == (
             pytest.approx(got[0], rel=1e-12),
             0.0,
@@ -446,6 +463,47 @@ def test_point_goals_between_late_cycles_are_planned_and_keep_the_jerk():
     jerk = np.abs(np.diff(mean_acc, axis=0)) / (0.5 * (h[1:] + h[:-1]))
     assert (jerk <= np.array(JOINT.max_jerk) * 1.01).all(), jerk.max(axis=0)
     assert math.dist(outs[-1].tip, a + (0.02, -0.01, 0.003)) < 1e-3
+
+
+@pytest.mark.parametrize('rate_hz, scale', [(500.0, 1.5), (1000.0, 1.3)])
+def test_point_goals_of_a_rapid_from_rest_keep_the_commanded_velocities_jerk(rate_hz, scale):
+    """
+    A G0 of X, Z and both tilts from rest, streamed at 1 kHz, each goal planned in tool space.
+
+    LinuxCNC starts it with an acceleration step on every axis (``scale`` times 48 mm/s^2 on
+    X, 30 and 50 deg/s^2 on the tilts: the final rapid of a CAM program). Every cycle starts a
+    plan from the last one's state; the jerk across a plan's start was taken from the joints'
+    positions only, and the velocities the cycles command, as a drive differentiates them,
+    had a jerk up to 1.015 times the limit.
+    """
+    params = load_parameters(REPO / 'config' / 'pm1_xy.yaml')
+    params['control_rate_hz'], params['tracking'] = rate_hz, 'point'
+    ctl = FiveAxisController.from_settings(build_settings(params))
+    dt = ctl.cycle_time_s
+    home = np.array(tip_at_home(ctl.machine) + (0.0, 0.0))
+    start = home + (-0.0095, 0.0, 0.005, math.radians(-6.0), math.radians(-10.0))
+    acc = np.array([0.048, 0.0, -0.025, math.radians(30.0), math.radians(50.0)]) * scale
+
+    def setpoint(t):  # accelerate for 0.45 s, then brake: a trapezoid without a cruise
+        u = min(max(t, 0.0), 0.45)
+        w = min(max(t - 0.45, 0.0), 0.45)
+        return start + acc * (0.5 * u * u + 0.45 * w - 0.5 * w * w)
+
+    ctl.submit(tuple(start[:3]), *start[3:])
+    for k in range(1, 400):  # at rest on the start
+        ctl.step(now_s=k * dt)
+    t0, taken, vel = 399 * dt, 0, []
+    for c in range(1, int(1.2 / dt)):
+        while (taken + 1) * 0.001 <= c * dt + 1e-12:
+            taken += 1
+            p = setpoint(taken * 0.001)
+            ctl.submit(tuple(p[:3]), *p[3:])
+        vel.append(ctl.step(now_s=t0 + c * dt).state.velocity)
+    assert ctl.goals_rejected == 0
+    jerk = np.abs(np.diff(np.array(vel), n=2, axis=0)) / dt**2
+    assert (jerk <= np.array(ctl.joint_limits.max_jerk) * (1 + 1e-9)).all(), (
+        jerk / ctl.joint_limits.max_jerk
+    ).max()
 
 
 def test_a_cycle_repeated_at_the_last_ones_instant_changes_no_plan():

@@ -661,9 +661,11 @@ def test_a_tool_plan_no_slow_down_can_fix_is_refused_after_six_tries(monkeypatch
     with pytest.raises(GoalRejected) as err:
         ctl.submit((a[0] + 0.01, a[1], a[2]), 0.1, 0.0)
     assert err.value.limit == 'joint_limits' and len(tries) == 6
-    # each try checks the jerk across the plan's start, from the joints a cycle before it and
-    # that cycle's real spacing
-    assert tries == [(ctl._previous.state.position, ctl._elapsed_s)] * 6
+    # each try checks the jerk across the plan's start, from the joints and velocities a cycle
+    # before it, that cycle's real spacing and the last cycle's velocities
+    last = ctl._out.state
+    expected = (ctl._previous.state.position, ctl._elapsed_s, ctl._previous.state.velocity)
+    assert tries == [expected + (last.velocity,)] * 6
     scale = (0.99 / 2.0) ** 6
     assert str(err.value) == (
         f'no tool-space speed keeps the joints within their limits (last scale {scale:.3g})'
