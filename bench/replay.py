@@ -864,10 +864,12 @@ def lag_runs(bounds, lag: np.ndarray, stamps: np.ndarray, sensitivity) -> list:
     Return the runs of transitions with the lag no jerk-limited follower avoids in each.
 
     A run is a chain of transitions each within :data:`RUN_GAP_S` of the one before; it lasts
-    until :data:`EVENT_WINDOW_S` after its last. Its bound is the larger of its transitions'
-    own (:func:`lag_bounds`, each step as if alone) and the largest lag of the time-optimal
-    follower (:func:`follower_lag`) over the run, both mapped to the tilt and the tip by the
-    sensitivity at the run's first transition: ``(start, end, kinds, tilt, tip or None)``.
+    until :data:`EVENT_WINDOW_S` after its last, or to the next run's first (the error after
+    that is the next run's: ``g93.ngc`` at 1 kHz had a run judged on it). Its bound is the
+    larger of its transitions' own (:func:`lag_bounds`, each step as if alone) and the largest
+    lag of the time-optimal follower (:func:`follower_lag`) over the run, both mapped to the
+    tilt and the tip by the sensitivity at the run's first transition: ``(start, end, kinds,
+    tilt, tip or None)``.
     Judged per transition, a step's window held the lag its predecessor left, against its own
     bound alone (``steps.ngc``: six times its bound where the time-optimal follower is just as far
     off).
@@ -880,8 +882,10 @@ def lag_runs(bounds, lag: np.ndarray, stamps: np.ndarray, sensitivity) -> list:
         else:
             chains.append([b])
     out = []
-    for chain in chains:
+    for i, chain in enumerate(chains):
         start, end = chain[0][0], chain[-1][0] + EVENT_WINDOW_S
+        if i + 1 < len(chains):  # what follows the next run's first transition is that run's
+            end = min(end, chains[i + 1][0][0])
         k = int(round((start - stamps[0]) / p))
         keep = (stamps >= start) & (stamps < end)
         tilt_g, tip_g = sensitivity(k)

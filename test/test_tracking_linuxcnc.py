@@ -514,6 +514,12 @@ def test_the_time_optimal_follower_lags_a_step_by_its_bound_and_a_run_as_a_whole
         (0.1, 'accel step', half),
         (apart[1][0], 'stop', half),
     ]
+    # the first ends where the second starts, not EVENT_WINDOW_S after its own transition: the
+    # follower's lag after the second step is the second run's, in its bound and its error
+    assert [r[1] for r in runs] == [apart[1][0], apart[1][0] + replay.EVENT_WINDOW_S]
+    second = replay.follower_lag(joints([(apart[1][0], da)]), t, np.array([j]))
+    runs = replay.lag_runs(apart, second, t, sensitivity)
+    assert runs[0][3] == half and runs[1][3] == pytest.approx(alone, rel=0.05)
 
 
 @pytest.mark.parametrize('name, missed', [('lines', set()), ('steps', {'20 times'})])
