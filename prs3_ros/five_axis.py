@@ -387,7 +387,7 @@ class FiveAxisController(ControllerBase):
             phases = len(middles)
             at += [m + k * dt for k in (-1.5, -0.5, 0.5, 1.5) for m in middles]
         rows = [trajectory.at_time(min(max(t, 0.0), duration))[0] for t in at]
-        across = jerk and before is not None and times[0] == dt and before[1] > 0.0
+        across = jerk and before is not None and times[0] == dt  # (h > 0: _before)
         if across:
             # the joint velocities the first two cycles will command (as _step_tool derives
             # them: the inverse a small step either way along the tool velocity)

@@ -339,6 +339,17 @@ def test_a_tool_plan_keeps_every_joints_jerk_where_tilt_and_tip_jerks_add_up():
     assert jerk.max(axis=0)[2:].max() > 0.8 * 20.0  # a slider near its jerk limit: not crawling
 
 
+def commanded_velocity(ctl, trajectory, t):
+    """Return the joint velocities a cycle at ``t`` of a tool plan commands (``_step_tool``)."""
+    pos, vel = trajectory.at_time(min(t, trajectory.duration))[:2]
+    e = 1e-4
+    ahead = [p + e * v for p, v in zip(pos, vel)]
+    behind = [p - e * v for p, v in zip(pos, vel)]
+    qa = ctl.machine.inverse(ahead[:3], ahead[3], ahead[4], check=False)
+    qb = ctl.machine.inverse(behind[:3], behind[3], behind[4], check=False)
+    return (np.array(qa) - np.array(qb)) / (2 * e)
+
+
 def scalar_limit_ratios(ctl, trajectory, samples=40, before=None):
     """
     Return a tool plan's joint-limit ratios by their definition, one scalar inverse each.
@@ -380,16 +391,8 @@ def scalar_limit_ratios(ctl, trajectory, samples=40, before=None):
 
         jerk = max(jerk, np.max(np.abs(6.0 * divided(0, 3)) / lim.max_jerk))
 
-        def velocity(t):  # as FiveAxisController._step_tool commands it
-            pos, vel = trajectory.at_time(min(t, duration))[:2]
-            e = 1e-4
-            ahead = [p + e * v for p, v in zip(pos, vel)]
-            behind = [p - e * v for p, v in zip(pos, vel)]
-            qa = ctl.machine.inverse(ahead[:3], ahead[3], ahead[4], check=False)
-            qb = ctl.machine.inverse(behind[:3], behind[3], behind[4], check=False)
-            return (np.array(qa) - np.array(qb)) / (2 * e)
-
-        vb, v0, v1, v2 = np.array(before[2]), np.array(before[3]), velocity(dt), velocity(2 * dt)
+        v1, v2 = (commanded_velocity(ctl, trajectory, t) for t in (dt, 2 * dt))
+        vb, v0 = np.array(before[2]), np.array(before[3])
         a0, a1, a2 = (v0 - vb) / h, (v1 - v0) / dt, (v2 - v1) / dt
         jerk = max(jerk, np.max(np.abs(a1 - a0) / (0.5 * (h + dt)) / lim.max_jerk))
         jerk = max(jerk, np.max(np.abs(a2 - a1) / dt / lim.max_jerk))
@@ -427,9 +430,24 @@ def test_the_batched_joint_limit_check_is_its_scalar_definition():
                 scalar_limit_ratios(ctl, trajectory, before=before), rel=1e-9, abs=1e-12
             )
             assert across[0] >= got[0]
+        # velocities before the start that the plan's first cycle continues without a jerk,
+        # but not its second: the change of the mean acceleration from the first cycle on
+        h = rng.uniform(0.3, 3.0) * DT
+        v1 = commanded_velocity(ctl, trajectory, DT)
+        v0 = v1 + rng.uniform(-1.0, 1.0, 5) * 1e-3
+        before = (np.array(ctl._previous.state.position), h, v0 - (v1 - v0) * h / DT, v0)
+        across = ctl._joint_limit_ratios(trajectory, before=before)
+        assert across == pytest.approx(  # differences of velocities, each one of inverses
+            scalar_limit_ratios(ctl, trajectory, before=before), rel=1e-8, abs=1e-12
+        )
+        assert across[1] > 1.0  # refused: a mean acceleration change of up to 0.5 m/s^2 a cycle
         assert ctl._joint_limit_ratios(trajectory, jerk=False) == (
             pytest.approx(got[0], rel=1e-12),
             0.0,
+        )
+        # two samples: the first cycle and the plan's middle, where a rest-to-rest plan is fastest
+        assert ctl._joint_limit_ratios(trajectory, 2, jerk=False)[0] == pytest.approx(
+            scalar_limit_ratios(ctl, trajectory, samples=2)[0], rel=1e-9, abs=1e-12
         )
 
 
@@ -506,14 +524,15 @@ def test_point_goals_of_a_rapid_from_rest_keep_the_commanded_velocities_jerk(rat
     ).max()
 
 
-def test_a_cycle_repeated_at_the_last_ones_instant_changes_no_plan():
+@pytest.mark.parametrize('repeat_every', [1, 3])
+def test_a_cycle_repeated_at_the_last_ones_instant_changes_no_plan(repeat_every):
     """
-    Point goals every cycle; every fifth cycle comes twice, at the same instant, with its goal.
+    Point goals every cycle; some cycles come twice, at the same instant, with their goal.
 
     The repeat moves nothing, so the joints it commands are the last cycle's: taken as the
     "cycle before" with no time between, they had the next plan's jerk across its start go
-    unchecked (1.04 times the limit). The cycles at distinct times command what they command
-    without the repeats.
+    unchecked (1.04 times the limit, a repeat every cycle). The cycles at distinct times
+    command what they command without the repeats.
     """
     m = machine()
     a = np.array(tip_at_home(m))
@@ -534,7 +553,7 @@ def test_a_cycle_repeated_at_the_last_ones_instant_changes_no_plan():
         assert ctl.goals_rejected == 0
         return np.array([o.state.position + o.state.velocity for o in outs])
 
-    plain, repeated = run_with(0), run_with(5)
+    plain, repeated = run_with(0), run_with(repeat_every)
     assert np.abs(repeated - plain).max() < 1e-12
     vel = repeated[:, len(JOINT.max_jerk):]
     jerk = np.abs(np.diff(vel, n=2, axis=0)) / DT**2
