@@ -381,6 +381,11 @@ def test_cycles_less_than_a_nanosecond_apart_lose_no_time():
         a, b = ctl.step(t), twin.step(t)
         assert a.state.position == pytest.approx(b.state.position, abs=1e-15), k
         assert a.state.velocity == pytest.approx(b.state.velocity, abs=1e-13), k
+    # the clock is that cycle's: the own clock counts on from it, and the status reads it
+    ctl.step(t + 0.4e-9)
+    a, b = ctl.step(), twin.step()
+    assert a.state.position == pytest.approx(b.state.position, abs=1e-15)
+    assert ctl._clock == t + 0.4e-9 + DT and ctl.stream_status()['tracking'] == 'stream'
 
 
 def test_the_own_clock_counts_periods_from_zero():
