@@ -1424,6 +1424,63 @@ def test_in_a_young_piece_a_second_suspect_in_a_row_is_a_kink():
     assert ref._piece_n == 3 and ref._kind == 'free'
 
 
+def test_a_piece_of_young_piece_setpoints_is_old_for_the_second_suspect():
+    """
+    The rule's bound: a second suspect on a piece of ``YOUNG_PIECE`` setpoints stays a suspect.
+
+    One fewer, and it is a kink (the young piece of the test above).
+    """
+    for grown, kink in ((tracking.YOUNG_PIECE - 2, True), (tracking.YOUNG_PIECE - 1, False)):
+        ref, t = learnt_reference()
+        t += GAP
+        ref.add(t, deviating(ref, t, 30.0))
+        while ref._piece_n < grown:
+            t += GAP
+            ref.add(t, deviating(ref, t, 0.0))
+        assert ref.kinks == 1 and ref._piece_n == grown
+        for _ in range(2):
+            t += GAP
+            ref.add(t, deviating(ref, t, 5.0))
+        assert ref.kinks == (2 if kink else 1), grown
+        assert ref._suspects == (0 if kink else 2), grown
+
+
+def test_a_reduced_bandwidth_goes_full_for_an_error_beyond_its_fits_noise():
+    """
+    Per joint, the full bandwidth where the error is beyond ``SIGNAL_SIGMAS`` standard errors.
+
+    ``_signal_bandwidths``: where one of the error's position, velocity or acceleration is
+    beyond that many of its own standard error, strictly.
+    """
+    tracker = StreamTracker(LIMITS, BOUNDS, cycle_time_s=0.002)
+    full = tracker._full_bandwidths[0]
+    reduced = [0.25 * full, 0.5 * full, full]
+    se = (0.25, 0.5, 2.0)  # of the position, the velocity, the acceleration
+
+    class Fit:
+        standard_errors = [se] * 3
+
+    tracker.reference = Fit()
+    k = tracking.SIGNAL_SIGMAS
+    zero = [0.0] * 3
+    # within the noise: each joint keeps what it had (the third its full one)
+    assert tracker._signal_bandwidths(zero, zero, zero, reduced) == reduced
+    for part in range(3):  # one of position, velocity, acceleration on the first joint
+
+        def error(x):
+            return [[x, 0.0, 0.0] if j == part else zero for j in range(3)]
+
+        # exactly at the bound: still noise; beyond it, either sign, the full bandwidth
+        assert tracker._signal_bandwidths(*error(k * se[part]), reduced) == reduced, part
+        assert tracker._signal_bandwidths(*error(-1.01 * k * se[part]), reduced) == [
+            full, 0.5 * full, full
+        ], part
+        # a joint's own standard error times the sigmas, not over them: 3 is beyond 4 x 0.25
+        # and 4 x 0.5, below 4 / 0.25 and 4 / 0.5; below 4 x 2, beyond 4 / 2
+        beyond = tracker._signal_bandwidths(*error(3.0), reduced)
+        assert beyond == ([full, 0.5 * full, full] if part < 2 else reduced), part
+
+
 def test_a_kink_right_after_a_reset_has_no_suspects_before_it():
     """A reset stream's first fits (a point, a line) are judged by nothing: no suspects."""
     ref, t = learnt_reference()
