@@ -342,7 +342,7 @@ class FiveAxisController(ControllerBase):
         samples: int = LIMIT_CHECK_SAMPLES,
         *,
         jerk: bool = True,
-        before: tuple[Sequence[float], float] | None = None,
+        before: tuple | None = None,
     ) -> tuple[float, float]:
         """
         Return the largest ratios of the joints' velocities or accelerations, and jerks, to limits.
@@ -352,9 +352,11 @@ class FiveAxisController(ControllerBase):
         accelerations and ``k^3`` the jerks).
 
         Raises ``WorkspaceError`` where the path leaves the workspace. ``jerk=False``: the
-        jerks are not taken (0). ``before``: ``(joints, h)``, the joints commanded ``h`` before
-        the plan's start (the cycle before the last, which may have come late or early): the
-        jerk across the start is taken from them too, over the cycles' real spacing.
+        jerks are not taken (0). ``before``: :meth:`_before`'s ``(joints, h, velocities,
+        velocities)``, the joints and velocities commanded ``h`` before the plan's start (the
+        cycle before the last, which may have come late or early) and the velocities at it:
+        the jerk across the start is taken from them too, over the cycles' real spacing, of
+        the positions and of the velocities the plan's first two cycles command.
 
         Sampled at no more than ``samples`` points (a goal stream re-plans hundreds of times a
         second), each with differences over one control period around it, so the figures are
@@ -405,8 +407,10 @@ class FiveAxisController(ControllerBase):
         if len(lost):
             k = int(lost[0])
             self.machine.inverse(pos[k, :3], pos[k, 3], pos[k, 4])
+            # (beyond ``at``: the rows either side of the first two cycles, for their velocities)
+            t_k = at[k] if k < len(at) else dt * (1 + (k - len(at)) // 2)
             raise WorkspaceError(
-                f'the path leaves the workspace at t = {at[k]:.6g} s of the plan', limit='reach'
+                f'the path leaves the workspace at t = {t_k:.6g} s of the plan', limit='reach'
             )
         limits = self.joint_limits
         vmax, amax = np.array(limits.max_velocity), np.array(limits.max_acceleration)

@@ -91,8 +91,9 @@ def calculate(otg: Ruckig, inp: InputParameter, dofs: int) -> Trajectory:
     rounding (0.15 m to 0.155 m at 0.1 m/s, 1 m/s^2, 20 m/s^3), and a jerk lower by 1e-9 moves
     them off it; it fails "in step 2" for a state on its own braking curve (a tool plan to the
     end of a LinuxCNC rapid: the setpoints brake at the limits the tool plan has), where the
-    border is wider and 1e-4 moves it off (1e-5 does not). The plan then keeps every limit;
-    ``inp`` is left as it was. When every retry fails, the first error is raised.
+    border is wider and 1e-4 moves it off (1e-5 does not). The plan then keeps the jerk limits
+    (the lower ones), and the velocity and acceleration limits as ruckig keeps them from that
+    state; ``inp`` is left as it was. When every retry fails, the first error is raised.
     """
     try:
         return _calculate_once(otg, inp, dofs)

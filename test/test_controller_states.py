@@ -386,6 +386,11 @@ def test_cycles_less_than_a_nanosecond_apart_lose_no_time():
     a, b = ctl.step(), twin.step()
     assert a.state.position == pytest.approx(b.state.position, abs=1e-15)
     assert ctl._clock == t + 0.4e-9 + DT and ctl.stream_status()['tracking'] == 'stream'
+    # a nanosecond is time: the bound itself is not below it
+    fresh = controller()
+    fresh.step(0.0)
+    fresh.step(1e-9)
+    assert fresh._elapsed_s == 1e-9 and fresh._clock_given == 1e-9
 
 
 def test_the_own_clock_counts_periods_from_zero():

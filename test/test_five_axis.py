@@ -656,6 +656,15 @@ def test_a_pose_the_array_inverse_loses_refuses_the_plan_where_the_scalar_one_do
     assert (pos[3], pos[4]) == pytest.approx(broken.pose[1:], abs=1e-9)
 
 
+def test_a_lost_pose_beside_the_first_cycles_names_the_cycle_it_is_for():
+    """The last rows (either side of the second cycle, for its velocity) have no sample time."""
+    m, ctl, plan = a_tool_plan()
+    ctl.machine = BrokenRow(m, -1, nan=True, scalar_raises=False)
+    with pytest.raises(WorkspaceError) as err:
+        ctl._joint_limit_ratios(plan, before=ctl._before())
+    assert str(err.value) == f'the path leaves the workspace at t = {2 * DT:.6g} s of the plan'
+
+
 def test_from_settings_builds_the_controller_the_settings_describe():
     params = load_parameters(REPO / 'config' / 'pm1_xy.yaml')
     params.update(

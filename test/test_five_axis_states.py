@@ -664,7 +664,7 @@ def test_a_tool_plan_no_slow_down_can_fix_is_refused_after_six_tries(monkeypatch
     # each try checks the jerk across the plan's start, from the joints and velocities a cycle
     # before it, that cycle's real spacing and the last cycle's velocities
     last = ctl._out.state
-    expected = (ctl._previous.state.position, ctl._elapsed_s, ctl._previous.state.velocity)
+    expected = (ctl._previous.state.position, ctl._previous_gap_s, ctl._previous.state.velocity)
     assert tries == [expected + (last.velocity,)] * 6
     scale = (0.99 / 2.0) ** 6
     assert str(err.value) == (
