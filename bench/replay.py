@@ -864,12 +864,13 @@ def lag_runs(bounds, lag: np.ndarray, stamps: np.ndarray, sensitivity) -> list:
     Return the runs of transitions with the lag no jerk-limited follower avoids in each.
 
     A run is a chain of transitions each within :data:`RUN_GAP_S` of the one before; it lasts
-    until :data:`EVENT_WINDOW_S` after its last, or to the next run's first (the error after
-    that is the next run's: ``g93.ngc`` at 1 kHz had a run judged on it). Its bound is the
-    larger of its transitions' own (:func:`lag_bounds`, each step as if alone) and the largest
-    lag of the time-optimal follower (:func:`follower_lag`) over the run, both mapped to the
-    tilt and the tip by the sensitivity at the run's first transition: ``(start, end, kinds,
-    tilt, tip or None)``.
+    until :data:`EVENT_WINDOW_S` after its last. Its bound is the larger of its transitions'
+    own (:func:`lag_bounds`, each step as if alone) and the largest lag of the time-optimal
+    follower (:func:`follower_lag`) over the run, both mapped to the tilt and the tip by the
+    sensitivity at the run's first transition; where the next run starts before it ends, the
+    larger of the two runs' bounds is both's, since either's error is in the other's window
+    (``g93.ngc`` at 1 kHz had a small run judged on the next one's error, 2.22 times its own
+    bound): ``(start, end, kinds, tilt, tip or None)``.
     Judged per transition, a step's window held the lag its predecessor left, against its own
     bound alone (``steps.ngc``: six times its bound where the time-optimal follower is just as far
     off).
@@ -882,10 +883,8 @@ def lag_runs(bounds, lag: np.ndarray, stamps: np.ndarray, sensitivity) -> list:
         else:
             chains.append([b])
     out = []
-    for i, chain in enumerate(chains):
+    for chain in chains:
         start, end = chain[0][0], chain[-1][0] + EVENT_WINDOW_S
-        if i + 1 < len(chains):  # what follows the next run's first transition is that run's
-            end = min(end, chains[i + 1][0][0])
         k = int(round((start - stamps[0]) / p))
         keep = (stamps >= start) & (stamps < end)
         tilt_g, tip_g = sensitivity(k)
@@ -898,6 +897,19 @@ def lag_runs(bounds, lag: np.ndarray, stamps: np.ndarray, sensitivity) -> list:
         tip = None if tip_g is None else bound(tip_g, 3)
         kinds = ', '.join(dict.fromkeys(b[1] for b in chain))
         out.append((start, end, kinds, tilt, tip))
+    # overlapping runs share the larger bound, until no bound grows (a chain of overlaps)
+    grown = True
+    while grown:
+        grown = False
+        for i in range(len(out) - 1):
+            a, b = out[i], out[i + 1]
+            if b[0] < a[1]:
+                tilt = max(a[3], b[3])
+                tip = None if a[4] is None else max(a[4], b[4])
+                for j in (i, i + 1):
+                    if out[j][3:] != (tilt, tip):
+                        out[j] = out[j][:3] + (tilt, tip)
+                        grown = True
     return out
 
 

@@ -514,12 +514,20 @@ def test_the_time_optimal_follower_lags_a_step_by_its_bound_and_a_run_as_a_whole
         (0.1, 'accel step', half),
         (apart[1][0], 'stop', half),
     ]
-    # the first ends where the second starts, not EVENT_WINDOW_S after its own transition: the
-    # follower's lag after the second step is the second run's, in its bound and its error
-    assert [r[1] for r in runs] == [apart[1][0], apart[1][0] + replay.EVENT_WINDOW_S]
+    # the second starts before the first ends (EVENT_WINDOW_S after its transition): the error
+    # in either's window may be the other's, so both are judged against the larger bound
+    window = replay.EVENT_WINDOW_S
+    assert [r[1] for r in runs] == [0.1 + window, apart[1][0] + window]
     second = replay.follower_lag(joints([(apart[1][0], da)]), t, np.array([j]))
     runs = replay.lag_runs(apart, second, t, sensitivity)
-    assert runs[0][3] == half and runs[1][3] == pytest.approx(alone, rel=0.05)
+    assert runs[0][3] == runs[1][3] == pytest.approx(alone, rel=0.05)
+    # and in a chain of overlaps, all of them; apart, each its own
+    chain = apart + [(apart[1][0] + replay.RUN_GAP_S + 0.01, 'start', half, None)]
+    runs = replay.lag_runs(chain, second, t, sensitivity)
+    assert len(runs) == 3 and runs[0][3] == runs[2][3] == runs[1][3] > 2 * half
+    far = [(0.1, 'accel step', half, None), (0.1 + window + 0.01, 'stop', 0.0, None)]
+    runs = replay.lag_runs(far, np.zeros_like(lag), t, sensitivity)
+    assert [r[3] for r in runs] == [half, 0.0]
 
 
 @pytest.mark.parametrize('name, missed', [('lines', set()), ('steps', {'20 times'})])
