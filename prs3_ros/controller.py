@@ -368,6 +368,8 @@ class ControllerBase:
         if now_s is None:
             self._elapsed_s = period
             self._clock += period
+            if self._clock_given is not None:  # the next given time counts from this cycle
+                self._clock_given = self._clock
         else:
             now_s = float(now_s)
             elapsed = period if self._clock_given is None else now_s - self._clock_given

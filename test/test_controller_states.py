@@ -393,6 +393,21 @@ def test_cycles_less_than_a_nanosecond_apart_lose_no_time():
     assert fresh._elapsed_s == 1e-9 and fresh._clock_given == 1e-9
 
 
+def test_a_cycle_on_the_own_clock_between_given_times_is_counted_once():
+    """Given, own, given: the own cycle's period is not counted again by the next given time."""
+    ctl, twin = controller(), controller()
+    for c in (ctl, twin):
+        c.submit(0.2, 0.0, MECH.home_z)
+        c.step(5.0)
+    for k in range(1, 60):
+        if k % 4 == 0:
+            a = ctl.step()  # a period after the last, as the twin's given time says
+        else:
+            a = ctl.step(5.0 + k * DT)
+        b = twin.step(5.0 + k * DT)
+        assert a.state.position == pytest.approx(b.state.position, abs=1e-15), k
+
+
 def test_the_own_clock_counts_periods_from_zero():
     """Without times given, the k-th cycle is at k periods: stamps on that clock are on time."""
     ctl = controller()
