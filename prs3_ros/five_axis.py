@@ -78,6 +78,12 @@ class FiveAxisOutput:
     line_deviation_m: float
 
 
+def _either_side(pos, vel) -> tuple[list[float], list[float]]:
+    """Return the tool poses :data:`_DERIVATIVE_STEP_S` ahead and behind along ``vel``."""
+    h = _DERIVATIVE_STEP_S
+    return [p + h * v for p, v in zip(pos, vel)], [p - h * v for p, v in zip(pos, vel)]
+
+
 def _segment_distance(p, a, b) -> float:
     """Distance of point ``p`` from the segment ``a``-``b``."""
     ab = [b[i] - a[i] for i in range(3)]
@@ -392,11 +398,9 @@ class FiveAxisController(ControllerBase):
         across = jerk and before is not None and times[0] == dt  # (h > 0: _before)
         if across:
             # the joint velocities the first two cycles will command (as _step_tool derives
-            # them: the inverse a small step either way along the tool velocity)
-            h_d = _DERIVATIVE_STEP_S
+            # them, _joints_at: the inverse a small step either way along the tool velocity)
             for t in (dt, 2.0 * dt):
-                p, v = trajectory.at_time(min(t, duration))[:2]
-                rows += [[a + h_d * b for a, b in zip(p, v)], [a - h_d * b for a, b in zip(p, v)]]
+                rows += _either_side(*trajectory.at_time(min(t, duration))[:2])
         pos = np.array(rows)
         q, inside = self.machine.inverse_array(pos[:, :3], pos[:, 3], pos[:, 4])
         beyond = np.flatnonzero(~inside[:n])
@@ -446,7 +450,7 @@ class FiveAxisController(ControllerBase):
             # from the last, had the commanded velocities' jerk 1.004 of the limit where the
             # joints' positions gave 0.94: a CAM path of 0.1 mm segments in point mode)
             m = len(rows) - 4
-            v1, v2 = ((q[m + k] - q[m + k + 1]) / (2.0 * h_d) for k in (0, 2))
+            v1, v2 = ((q[m + k] - q[m + k + 1]) / (2.0 * _DERIVATIVE_STEP_S) for k in (0, 2))
             v0, vb = np.asarray(v_last), np.asarray(v_before)
             a0, a1, a2 = (v0 - vb) / h, (v1 - v0) / dt, (v2 - v1) / dt
             jerks.append(np.abs(a1 - a0)[None, :] / (0.5 * (h + dt)))
@@ -467,12 +471,10 @@ class FiveAxisController(ControllerBase):
         (central difference, exact to ~1e-12 of the velocity).
         """
         q, pose = self.machine.inverse_with_pose(pos[:3], pos[3], pos[4])
-        h = _DERIVATIVE_STEP_S
-        ahead = [p + h * v for p, v in zip(pos, vel)]
-        behind = [p - h * v for p, v in zip(pos, vel)]
+        ahead, behind = _either_side(pos, vel)
         qa = self.machine.inverse(ahead[:3], ahead[3], ahead[4], check=False)
         qb = self.machine.inverse(behind[:3], behind[3], behind[4], check=False)
-        return q, tuple((a - b) / (2.0 * h) for a, b in zip(qa, qb)), pose
+        return q, tuple((a - b) / (2.0 * _DERIVATIVE_STEP_S) for a, b in zip(qa, qb)), pose
 
     # ------------------------------------------------------------------ configuration
     def configuration_problem(
