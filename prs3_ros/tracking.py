@@ -432,7 +432,7 @@ class StreamReference:
         self._suspect = False
         if (kind == 'free' or kind == 'kink') and gap > 0.0:
             kink = self._innovation(t, q, gap, predicted)
-            if not kink and self._suspect and self._suspects and self._piece_n < YOUNG_PIECE:
+            if not kink and self._suspect and self._suspects and self.young:
                 kink = True
         if not kink:  # how many setpoints in a row have deviated, up to this one
             self._suspects = self._suspects + 1 if self._suspect else 0
