@@ -897,19 +897,19 @@ def lag_runs(bounds, lag: np.ndarray, stamps: np.ndarray, sensitivity) -> list:
         tip = None if tip_g is None else bound(tip_g, 3)
         kinds = ', '.join(dict.fromkeys(b[1] for b in chain))
         out.append((start, end, kinds, tilt, tip))
-    # overlapping runs share the larger bound, until no bound grows (a chain of overlaps)
-    grown = True
-    while grown:
-        grown = False
-        for i in range(len(out) - 1):
-            a, b = out[i], out[i + 1]
-            if b[0] < a[1]:
-                tilt = max(a[3], b[3])
-                tip = None if a[4] is None else max(a[4], b[4])
-                for j in (i, i + 1):
-                    if out[j][3:] != (tilt, tip):
-                        out[j] = out[j][:3] + (tilt, tip)
-                        grown = True
+    # overlapping runs share the larger bound, through a chain of overlaps (only neighbours
+    # can overlap: a run starts RUN_GAP_S after the last transition of the one before)
+    groups: list[list[int]] = []
+    for i, run in enumerate(out):
+        if groups and run[0] < out[groups[-1][-1]][1]:
+            groups[-1].append(i)
+        else:
+            groups.append([i])
+    for group in groups:
+        tilt = max(out[i][3] for i in group)
+        tip = None if out[group[0]][4] is None else max(out[i][4] for i in group)
+        for i in group:
+            out[i] = out[i][:3] + (tilt, tip)
     return out
 
 
