@@ -57,8 +57,10 @@ BUGS = {
     ),
     'tool_joint_velocities_20_percent_low': (
         'prs3_ros/five_axis.py',
-        '        return q, tuple((a - b) / (2.0 * h) for a, b in zip(qa, qb)), pose',
-        '        return q, tuple(0.8 * (a - b) / (2.0 * h) for a, b in zip(qa, qb)), pose',
+        '        return q, tuple((a - b) / (2.0 * _DERIVATIVE_STEP_S)'
+        ' for a, b in zip(qa, qb)), pose',
+        '        return q, tuple(0.8 * (a - b) / (2.0 * _DERIVATIVE_STEP_S)'
+        ' for a, b in zip(qa, qb)), pose',
         ['test/test_five_axis.py'],
     ),
     'jerk_limit_1_5x': (
