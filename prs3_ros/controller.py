@@ -362,7 +362,10 @@ class ControllerBase:
         """
         Return the cycle's time: the caller's clock, else the controller's own.
 
-        Sets :attr:`_elapsed_s`, the time since the last cycle, which the plans advance by.
+        Sets :attr:`_elapsed_s`, the time since the last cycle, which the plans advance by: at
+        most :data:`~prs3_ros.tracking.MAX_LATE_PERIODS` periods; none for a given time up to
+        that much before the last one (the cycle keeps the last time), and none for a clock that
+        went back further (it restarted: the next cycles count from its time).
         """
         period = self.joints.cycle_time_s
         if now_s is None:
@@ -372,6 +375,17 @@ class ControllerBase:
                 self._clock_given = self._clock
         else:
             now_s = float(now_s)
+            if (
+                self._clock_given is not None
+                and now_s < self._clock
+                and self._clock - now_s <= MAX_LATE_PERIODS * period
+            ):
+                # a clock that jitters back: the cycle is at the latest time and advances
+                # nothing; the next counts from that time (counted from this one, it would add
+                # the step back again: time gained). A step further back is a clock that
+                # restarted (a simulation's): the cycles count from it, as from any given time.
+                self._elapsed_s = 0.0
+                return self._clock
             elapsed = period if self._clock_given is None else now_s - self._clock_given
             # below the node's clock resolution a difference is rounding, not time: a mean
             # acceleration over it (the five-axis tool output's) was a difference of noise

@@ -393,6 +393,48 @@ def test_cycles_less_than_a_nanosecond_apart_lose_no_time():
     assert fresh._elapsed_s == 1e-9 and fresh._clock_given == 1e-9
 
 
+def test_a_clock_that_jitters_back_gains_no_time_and_one_that_restarts_counts_on():
+    """
+    A given time a little before the last advances nothing, and the next counts from the last.
+
+    Counted from the earlier time, the next cycle advanced the plans by the step back as well:
+    each jitter back gained that much. A clock that jumps back further than the late cap (a
+    simulation restarting) is a new clock: the cycles count on from it.
+    """
+    from prs3_ros.tracking import MAX_LATE_PERIODS
+
+    ctl, twin = controller(), controller()
+    for c in (ctl, twin):
+        c.submit(0.2, 0.0, MECH.home_z)
+    a = ctl.step(5.0)
+    twin.step(5.0)
+    t = 5.0
+    for k in range(1, 80):
+        last, t = t, 5.0 + k * DT
+        if k % 3 == 0:  # a cycle stamped 0.4 and then 2 periods before the last one
+            held = ctl.step(last - (0.4 if k % 2 else 2.0) * DT)
+            assert held.state.position == a.state.position, k
+            assert ctl._clock == last
+        a, b = ctl.step(t), twin.step(t)
+        assert a.state.position == pytest.approx(b.state.position, abs=1e-15), k
+        assert a.state.velocity == pytest.approx(b.state.velocity, abs=1e-13), k
+    # back by a sub-nanosecond cycle's time only is back too: that cycle's time is kept
+    ctl.step(t + 0.5e-9)
+    ctl.step(t)
+    assert ctl._clock == t + 0.5e-9 and ctl._elapsed_s == 0.0
+    # within the cap jitter, beyond it a restart
+    ctl.step(t - MAX_LATE_PERIODS * DT + 1e-6)
+    assert ctl._clock == t + 0.5e-9 and ctl._elapsed_s == 0.0
+    moving = ctl.step(t - MAX_LATE_PERIODS * DT - 1e-6)
+    assert ctl._clock == t - MAX_LATE_PERIODS * DT - 1e-6 and ctl._elapsed_s == 0.0
+    twin.step(t)  # the restart cycle advanced nothing: the twin's matching cycle is at t
+    for k in range(1, 40):
+        a = ctl.step(t - MAX_LATE_PERIODS * DT - 1e-6 + k * DT)
+        b = twin.step(t + k * DT)
+        assert a.state.position == pytest.approx(b.state.position, abs=1e-12), k
+    assert a.state.position != moving.state.position
+
+
 def test_a_cycle_on_the_own_clock_between_given_times_is_counted_once():
     """Given, own, given: the own cycle's period is not counted again by the next given time."""
     ctl, twin = controller(), controller()
@@ -406,6 +448,12 @@ def test_a_cycle_on_the_own_clock_between_given_times_is_counted_once():
             a = ctl.step(5.0 + k * DT)
         b = twin.step(5.0 + k * DT)
         assert a.state.position == pytest.approx(b.state.position, abs=1e-15), k
+    # and a late given time after an own cycle counts its whole time from that cycle
+    t = 5.0 + 59 * DT
+    ctl.step()
+    twin.step(t + DT)
+    a, b = ctl.step(t + 4 * DT), twin.step(t + 4 * DT)
+    assert a.state.position == pytest.approx(b.state.position, abs=1e-15)
 
 
 def test_the_own_clock_counts_periods_from_zero():
