@@ -29,10 +29,14 @@ class SimClock:
         return self.ns
 
 
-def make_node(context, **params) -> Prs3Node:
-    """Return a node with these parameters (default ``start_from: home``), its timer stopped."""
+def make_node(context, *, clock_start_ns: int = 1_000_000_000_000, **params) -> Prs3Node:
+    """
+    Return a node with these parameters (default ``start_from: home``), its timer stopped.
+
+    Its clock starts at ``clock_start_ns`` (ROS time; a simulator's clock starts near 0).
+    """
     params.setdefault('start_from', 'home')
-    clock = SimClock()
+    clock = SimClock(clock_start_ns)
     node = Prs3Node(
         context=context,
         now_ns=clock,

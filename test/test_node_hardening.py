@@ -23,7 +23,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from node_harness import cycles, deliver, make_node
 from prs3_ros.config import ConfigError
 from prs3_ros.conversions import pose_goal_msg
-from prs3_ros.node import RUNNING, WAITING
+from prs3_ros.node import CONFLICT, RUNNING, WAITING
 import pytest
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -128,6 +128,32 @@ def test_defect_3_a_node_waiting_for_joint_states_starts_only_at_a_valid_one(con
         assert node.mode == RUNNING
         assert commanded(node) == tuple(measured)  # the first command is where the drive is
         assert_alive_and_moving(node)
+    finally:
+        node.destroy_node()
+
+
+def test_a_refused_measurement_is_no_place_to_restart_from_after_a_conflict(context):
+    """
+    The last valid measurement before a refused one is stale: a resume after a conflict waits.
+
+    A drive that reports nonsense has said nothing about where it is now; starting over at the
+    reading before it would command from a place the joints may have left.
+    """
+    node = make_node(context, start_from='joint_states')
+    try:
+        mech = node.controller.mechanism
+        node._on_joint_states(JointState(name=NAMES, position=list(mech.inverse(*mech.home))))
+        cycles(node, 2)
+        assert node.mode == RUNNING
+        lo, hi = mech.stroke
+        node._on_joint_states(JointState(name=NAMES, position=[0.15, hi + 0.01, 0.15]))
+        node.mode, node._conflict = CONFLICT, 'another publisher (gone since)'
+        response = node._on_resume(Trigger.Request(), Trigger.Response())
+        assert response.success and node.mode == WAITING, response.message
+        valid = list(mech.inverse(0.02, 0.0, mech.home_z))
+        node._on_joint_states(JointState(name=NAMES, position=valid))
+        cycles(node, 1)
+        assert node.mode == RUNNING and commanded(node) == tuple(valid)
     finally:
         node.destroy_node()
 

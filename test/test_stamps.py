@@ -215,3 +215,32 @@ def test_a_stream_stamped_on_another_clock_is_tracked_through_the_node(context):
         assert float(values['stamp_clock_drift_ppm']) == pytest.approx(0.0, abs=1.0)
     finally:
         node.destroy_node()
+
+
+def test_a_stamp_under_a_second_is_a_stamp_and_an_unstamped_goal_keeps_its_arrival(context):
+    """
+    On a clock that started near 0 (a simulator's), a stamp of 0 s and some nanoseconds is used.
+
+    Only a stamp of exactly zero is unset. And an unstamped goal is taken at its arrival, not
+    at the later cycle that works it off.
+    """
+    start = 200_000_000  # the node starts at 0.2 s
+    node = make_node(context, clock_start_ns=start)
+    try:
+        home_z = node.controller.mechanism.home_z
+        ref = node.controller.tracker.reference
+        msg = pose_goal_msg(0.01, 0.0, home_z, frame_id='prs3_base')
+        msg.header.stamp.sec, msg.header.stamp.nanosec = 0, 300_000_000  # 0.1 s ahead of it
+        deliver(node, msg)
+        assert ref.newest_t == pytest.approx(0.1, abs=1e-12)
+        assert node._stamps.fallbacks == 0
+        # unstamped, arriving at 0.4 s, taken by a cycle 3.5 periods later
+        node.sim_clock.ns = 400_000_000
+        unstamped = pose_goal_msg(0.02, 0.0, home_z, frame_id='prs3_base')
+        node._on_goal(unstamped)
+        node.sim_clock.ns += 7_000_000
+        node._on_cycle()
+        assert ref.newest_t == pytest.approx(0.2, abs=1e-12)
+        assert node._stamps.fallbacks == 1
+    finally:
+        node.destroy_node()
