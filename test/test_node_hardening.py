@@ -132,6 +132,88 @@ def test_defect_3_a_node_waiting_for_joint_states_starts_only_at_a_valid_one(con
         node.destroy_node()
 
 
+def test_brake_to_rest_stops_a_moving_head_where_braking_takes_it_and_holds(node):
+    """
+    Every way the commands stop brakes the head to rest where its fastest stop ends, not at a goal.
+
+    Its cycles are the node's own (at the control period, the node's clock a period on for
+    each); from a move at speed the stop keeps the limits and the head holds afterwards.
+    """
+    mech = node.controller.mechanism
+    target = mech.inverse(0.2, -0.1, mech.home_z)
+    goal(node, 0.2, -0.1)
+    cycles(node, 40)  # 80 ms into a move of about half a second: at speed
+    assert node.controller.moving and max(map(abs, node._messages.joints.velocity)) > 0.01
+    stop = node.controller.trajectory.stop_plan()
+    braked_at = stop.at_time(stop.duration)[0]
+    period_ns = node._period_ns
+    sent = []
+    publish = node._pub_joints.publish
+
+    def advancing_clock() -> int:  # one read a cycle: a period on each
+        node.sim_clock.ns += period_ns
+        return node.sim_clock.ns
+
+    def record(msg):
+        sent.append((tuple(node._messages.joints.position), tuple(node._messages.joints.velocity)))
+        publish(msg)
+
+    node._now_ns, node._pub_joints.publish = advancing_clock, record
+    assert node.brake_to_rest('test stop') is True
+    assert not node.controller.moving and node.controller.held
+    final = commanded(node)
+    assert final == pytest.approx(braked_at, abs=1e-9)
+    assert max(abs(a - b) for a, b in zip(final, target)) > 1e-3  # short of the goal
+    assert sent and max(map(abs, sent[-1][1])) == 0.0
+    goal(node, 0.0, 0.0)  # held: refused until resume
+    assert node.controller.last_rejection.limit == 'held'
+
+
+def test_goals_in_a_command_conflict_are_refused_with_the_conflict_named(node):
+    """While another publisher commands the joints, no goal is taken (none plans behind it)."""
+    cycles(node, 3)
+    node.mode, node._conflict = CONFLICT, '/joint_commands has 2 publishers (/other)'
+    node.controller.halt()
+    before = commanded(node)
+    goal(node, 0.1, 0.05)
+    rejection = node.controller.last_rejection
+    assert rejection.limit == 'conflict' and '/other' in str(rejection)
+    assert not node.controller.moving
+    cycles(node, 5)
+    assert commanded(node) == before
+    assert node._rejection.limit == 'conflict' and '/other' in node._rejection.reason
+
+
+def test_another_commander_found_while_waiting_keeps_the_node_from_starting(context):
+    """
+    A node waiting for joint_states that finds another publisher on its commands does not start.
+
+    Otherwise the first valid measurement would start it commanding beside the other one, until
+    the next check a conflict-check period later.
+    """
+    import time
+
+    import rclpy
+
+    node = make_node(context, start_from='joint_states')
+    intruder = rclpy.create_node('intruder', context=node.context)
+    try:
+        intruder.create_publisher(JointState, 'joint_commands', 10)
+        for _ in range(500):  # the graph learns of it (a condition, not a time, is waited for)
+            if node.count_publishers('/joint_commands') == 2:
+                break
+            time.sleep(0.01)
+        cycles(node, 10)  # checked every 10th cycle at 500 Hz
+        assert node.mode == CONFLICT
+        mech = node.controller.mechanism
+        node._on_joint_states(JointState(name=NAMES, position=list(mech.inverse(*mech.home))))
+        cycles(node, 10)
+        assert node.mode == CONFLICT and node.commands_published == 0
+    finally:
+        intruder.destroy_node()
+        node.destroy_node()
+
+
 def test_a_refused_measurement_is_no_place_to_restart_from_after_a_conflict(context):
     """
     The last valid measurement before a refused one is stale: a resume after a conflict waits.
