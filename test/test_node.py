@@ -54,9 +54,14 @@ def test_a_non_finite_cycle_is_never_published(node):
         return dataclasses.replace(out, x=math.nan)
 
     node.controller.step = broken
+    published = node.commands_published
     cycles(node)
     assert node.controller.non_finite_cycles == 1
     assert list(node._messages.joints.position) == good
+    # the last valid cycle is sent again, stamped now: the drive's command stream goes on
+    assert node.commands_published == published + 1
+    stamp = node._messages.joints.header.stamp
+    assert stamp.sec * 1_000_000_000 + stamp.nanosec == node.sim_clock.ns
     assert all(
         math.isfinite(v)
         for v in (node._messages.offset.pose.position.x, node._messages.pose.pose.position.x)

@@ -468,11 +468,79 @@ def test_a_managed_node_is_inactive_until_activated_and_refuses_goals_meanwhile(
             'goal rejected: inactive (managed node): activate it to command',
         )
         assert values['rejected_limit'] == 'inactive' and values['goals_accepted'] == '0'
+        homing = node._on_home(Trigger.Request(), Trigger.Response())  # nor ~/home
+        assert not homing.success and homing.message == 'not commanding: inactive'
+        assert not node.controller.moving
         node.trigger_activate()
         if node._timer is not None:
             node.destroy_timer(node._timer)
         cycles(node, 501)
         assert head(node)[:2] == (0, 'at rest')
+    finally:
+        node.destroy_node()
+
+
+def test_a_managed_node_starts_at_a_fresh_measurement_and_takes_goals_again_when_reactivated(
+    context,
+):
+    """
+    Activated, it starts where the joints were measured; inactive again, goals are refused.
+
+    And a deactivation's brake leaves the head held: the next activation lifts the hold, or
+    every goal after it would be refused as "held".
+    """
+    from node_harness import SimClock
+    from prs3_ros.lifecycle_node import Prs3LifecycleNode
+    from prs3_ros.node import RUNNING
+    from rclpy.parameter import Parameter
+
+    clock = SimClock()
+    node = Prs3LifecycleNode(
+        context=context,
+        now_ns=clock,
+        parameter_overrides=[Parameter('start_from', value='joint_states')],
+    )
+    node.sim_clock = clock
+
+    def activate():
+        node.trigger_activate()
+        if node._timer is not None:
+            node.destroy_timer(node._timer)
+
+    try:
+        node.trigger_configure()
+        node.destroy_timer(node._timer)  # the test drives the cycles
+        mech = node.controller.mechanism
+        home = list(mech.inverse(*mech.home))
+        node._on_joint_states(JointState(name=list(NAMES), position=home))
+        measured = tuple(mech.inverse(0.03, -0.02, mech.home_z))  # the joints moved since
+        node._on_joint_states(JointState(name=list(NAMES), position=list(measured)))
+        activate()
+        cycles(node)
+        assert node.mode == RUNNING and tuple(node._messages.joints.position) == measured
+        deliver(node, stamped_goal(node, 0.1, 0.0, mech.home_z))
+        cycles(node, 40)
+        period_ns, read = node._period_ns, node._now_ns
+
+        def advancing_clock() -> int:  # the brake's own cycles: a period on each
+            clock.ns += period_ns
+            return clock.ns
+
+        node._now_ns = advancing_clock
+        node.trigger_deactivate()
+        node._now_ns = read
+        assert not node.controller.moving and node.controller.held  # braked on the way
+        deliver(node, stamped_goal(node, 0.0, 0.1, mech.home_z))
+        assert node.controller.last_rejection.limit == 'inactive'
+        node._on_joint_states(
+            JointState(name=list(NAMES), position=list(node._messages.joints.position))
+        )
+        activate()
+        assert not node.controller.held
+        deliver(node, stamped_goal(node, 0.0, 0.1, mech.home_z))
+        cycles(node, 700)
+        target = mech.inverse(0.0, 0.1, mech.home_z)
+        assert max(abs(a - b) for a, b in zip(node._messages.joints.position, target)) < 1e-9
     finally:
         node.destroy_node()
 
@@ -484,12 +552,18 @@ def test_another_publisher_on_the_commands_is_an_error_naming_both(node):
 
     intruder = rclpy.create_node('intruder', context=node.context)
     try:
+        deliver(node, stamped_goal(node, 0.2, 0.0, node.controller.mechanism.home_z))
+        cycles(node, 20)
+        assert node.controller.moving
         intruder.create_publisher(JointState, 'joint_commands', 10)
         for _ in range(500):  # the graph learns of it (a condition, not a time, is waited for)
             if node.count_publishers('/joint_commands') == 2:
                 break
             time.sleep(0.01)
         cycles(node, 10)  # the commands are checked every 10th cycle at 500 Hz
+        # stopped where the drive holds the last command: nothing runs on behind the conflict
+        assert not node.controller.moving
+        assert node.controller.joints.state.position == tuple(node._messages.joints.position)
         level, message, values = head(node)
         assert (level, values['mode']) == (2, 'command conflict')
         assert message == (
@@ -499,5 +573,8 @@ def test_another_publisher_on_the_commands_is_an_error_naming_both(node):
         published = node.commands_published
         cycles(node, 20)
         assert node.commands_published == published  # it stopped commanding
+        refused = node._on_resume(Trigger.Request(), Trigger.Response())
+        assert not refused.success and '/intruder' in refused.message
+        assert node.mode == 'command conflict'
     finally:
         intruder.destroy_node()
