@@ -35,7 +35,17 @@ import time
 
 REPO = Path(__file__).resolve().parents[1]
 
-#: name: (file, original text, planted text, test files)
+STAMPS_NODE = (
+    'test/test_stamps.py::'
+    'test_a_stamp_under_a_second_is_a_stamp_and_an_unstamped_goal_keeps_its_arrival'
+)
+HARDENING = 'test/test_node_hardening.py::'
+VALUES = 'test/test_node_values.py::'
+REACTIVATED = (
+    'test_a_managed_node_starts_at_a_fresh_measurement_and_takes_goals_again_when_reactivated'
+)
+
+#: name: (file, original text, planted text, test files or test ids)
 BUGS = {
     'rotate_rz_minus_phi': (
         'prs3_ros/kinematics.py',
@@ -99,6 +109,94 @@ BUGS = {
         '2.0 * last[2] - before[2])',
         '        guess = last[:3]',
         ['test/test_controller.py'],
+    ),
+    # found by a hand-made mutation of the node (2026-12-25): each survived every test then
+    'subsecond_stamp_taken_as_unset': (
+        'prs3_ros/node.py',
+        '        if sec or nanosec:\n',
+        '        if sec:\n',
+        [STAMPS_NODE],
+    ),
+    'unstamped_goal_timed_at_its_cycle': (
+        'prs3_ros/node.py',
+        'self._stamps.time_of(given, self._clock_s(arrival_ns))',
+        'self._stamps.time_of(given, self._clock_s())',
+        [STAMPS_NODE],
+    ),
+    'refused_measurement_keeps_the_last': (
+        'prs3_ros/node.py',
+        '            self._measured = None\n',
+        '',
+        [HARDENING + 'test_a_refused_measurement_is_no_place_to_restart_from_after_a_conflict'],
+    ),
+    'goals_taken_in_a_conflict': (
+        'prs3_ros/node.py',
+        '        if self.mode == CONFLICT:\n            raise',
+        '        if False:\n            raise',
+        [HARDENING + 'test_goals_in_a_command_conflict_are_refused_with_the_conflict_named'],
+    ),
+    'conflict_found_while_waiting_ignored': (
+        'prs3_ros/node.py',
+        '        if others and self.mode != CONFLICT:',
+        '        if others and self.mode == RUNNING:',
+        [HARDENING + 'test_another_commander_found_while_waiting_keeps_the_node_from_starting'],
+    ),
+    'brake_to_rest_without_the_hold': (
+        'prs3_ros/node.py',
+        '        self.controller.hold(reason)\n',
+        '',
+        [HARDENING + 'test_brake_to_rest_stops_a_moving_head_where_braking_takes_it_and_holds'],
+    ),
+    'conflict_does_not_halt': (
+        'prs3_ros/node.py',
+        '            self.mode, self._conflict = CONFLICT, others\n'
+        '            self.controller.halt()\n',
+        '            self.mode, self._conflict = CONFLICT, others\n',
+        [VALUES + 'test_another_publisher_on_the_commands_is_an_error_naming_both'],
+    ),
+    'resume_with_the_other_publisher_there': (
+        'prs3_ros/node.py',
+        '            others = self._other_publishers()\n            if others:',
+        '            others = self._other_publishers()\n            if False:',
+        [VALUES + 'test_another_publisher_on_the_commands_is_an_error_naming_both'],
+    ),
+    'home_while_inactive': (
+        'prs3_ros/node.py',
+        '            if self.mode != RUNNING or not self._commanding:',
+        '            if self.mode != RUNNING:',
+        [VALUES + 'test_a_managed_node_is_inactive_until_activated_and_refuses_goals_meanwhile'],
+    ),
+    'failed_output_check_sends_nothing': (
+        'prs3_ros/node.py',
+        '                out = self._last_out\n',
+        '                out = None\n',
+        ['test/test_node.py::test_a_non_finite_cycle_is_never_published'],
+    ),
+    'reactivation_keeps_the_hold': (
+        'prs3_ros/lifecycle_node.py',
+        '        self.controller.resume()\n',
+        '',
+        [VALUES + REACTIVATED],
+    ),
+    'activation_ignores_the_fresh_measurement': (
+        'prs3_ros/lifecycle_node.py',
+        '                self._restart_at(measured)',
+        '                self.mode = RUNNING',
+        [VALUES + REACTIVATED],
+    ),
+    'deactivation_keeps_commanding': (
+        'prs3_ros/lifecycle_node.py',
+        "        self.brake_to_rest('deactivate')\n        self._commanding = False\n",
+        "        self.brake_to_rest('deactivate')\n",
+        [VALUES + REACTIVATED],
+    ),
+    'backward_jitter_gains_time': (
+        'prs3_ros/controller.py',
+        '            if (\n                self._clock_given is not None\n'
+        '                and now_s < self._clock',
+        '            if (\n                False\n                and now_s < self._clock',
+        ['test/test_controller_states.py::'
+         'test_a_clock_that_jitters_back_gains_no_time_and_one_that_restarts_counts_on'],
     ),
 }
 
