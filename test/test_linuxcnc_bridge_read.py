@@ -197,6 +197,110 @@ def test_each_sample_goes_out_as_the_stamped_goal_message_of_its_setpoint(head_x
         assert math.isclose(q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w, 1.0, abs_tol=1e-15)
 
 
+def test_samples_read_later_than_the_latency_bound_are_dropped_and_the_rest_go_out_in_order():
+    """
+    After the reader stood still for 0.4 s, what it finds at once is its own age apart.
+
+    Each sample older than ``--max-latency-s`` (0.25 s) when read is counted late and not
+    published (the node would take it at its arrival, the stream long gone by then); the
+    younger ones of the same read go out, and every published stamp is later than the last.
+    """
+    now = [1_700_000_000.0]
+    reads = [0]
+    read = threading.Semaphore(0)
+
+    def clock():  # once per read; the read after line 299 comes 0.4 s late
+        reads[0] += 1
+        now[0] += 0.001 if reads[0] != 301 else 0.4
+        read.release()
+        return now[0]
+
+    bridge = stand_in(clock)
+    r, w = os.pipe()
+
+    def write():
+        with os.fdopen(w, 'wb', buffering=0) as out:
+            for i in range(300):  # one line a millisecond, each read at once
+                out.write((line(i) + '\n').encode())
+                read.acquire()
+            # the reader stands still while the servo thread writes 400 more
+            out.write(''.join(line(i) + '\n' for i in range(300, 700)).encode())
+            read.acquire()
+            for i in range(700, 900):
+                out.write((line(i) + '\n').encode())
+                read.acquire()
+
+    writer = threading.Thread(target=write)
+    writer.start()
+    with os.fdopen(r, 'rb') as source:
+        lb.LinuxCncBridge._read(bridge, source)
+    writer.join()
+    columns = bridge._samples.copy()
+    late = [lat > 0.25 for lat in columns['latency_s']]
+    assert bridge.late_dropped == sum(late) > 100  # 0.4 s back to 0.25 s: 150 of them
+    assert all(not p for p, is_late in zip(columns['published'], late) if is_late)
+    assert bridge.published == len(bridge.sent) == sum(columns['published'])
+    published = [s for s, p in zip(columns['stamp_ns'], columns['published']) if p]
+    assert all(b > a for a, b in zip(published, published[1:]))
+    assert published[-1] == columns['stamp_ns'][-1]  # on time again by the end
+    # the stall's younger samples went out too, not only those read on time after it
+    young = [
+        p for p, lat in zip(columns['published'], columns['latency_s']) if 0.005 < lat <= 0.25
+    ]
+    assert len(young) > 200 and all(young)
+
+
+def test_stamps_a_re_anchoring_steps_back_are_held_until_they_pass_the_last_published():
+    """
+    100 samples lost, the one after them 3 ms late: the clock re-anchors on it, then steps down.
+
+    The samples after it arrive on the servo thread's pace again, so at the end of the next
+    block the anchor steps down to the earliest arrival, 3 ms: stamps step back behind ones
+    already published. The node would take such goals at their arrival time; the bridge holds
+    them back, counted, until the stamps pass the last published one.
+    """
+    now = [1_700_000_000.0]
+    reads = [0]
+    read = threading.Semaphore(0)
+
+    def clock():  # once per read, a line per read
+        reads[0] += 1
+        k = reads[0]
+        now[0] += 0.004 if k == 601 else (0.0 if k in (602, 603) else 0.001)
+        read.release()
+        return now[0]
+
+    bridge = stand_in(clock)
+    r, w = os.pipe()
+
+    def write():
+        with os.fdopen(w, 'wb', buffering=0) as out:
+            for i in [*range(600), *range(700, 1600)]:  # 600..699 lost
+                out.write((line(i) + '\n').encode())
+                read.acquire()
+
+    writer = threading.Thread(target=write)
+    writer.start()
+    with os.fdopen(r, 'rb') as source:
+        lb.LinuxCncBridge._read(bridge, source)
+    writer.join()
+    assert bridge.stream.clock.reanchors >= 1 and bridge.stream.stats.lost_index_gaps == 100
+    columns = bridge._samples.copy()
+    stamps, sent = list(columns['stamp_ns']), list(columns['published'])
+    assert any(b <= a for a, b in zip(stamps, stamps[1:]))  # the clock did step back
+    assert bridge.backstep_dropped > 0
+    published = [t for t, p in zip(stamps, sent) if p]
+    assert all(b > a for a, b in zip(published, published[1:]))
+    assert bridge.published == len(published) == len(bridge.sent)
+    # held back only while behind: each one not published is at or before the last that was
+    last = -1
+    for t, p, lat in zip(stamps, sent, columns['latency_s']):
+        if p:
+            last = t
+        elif lat <= 0.25 and last >= 0:
+            assert t <= last
+
+
 def test_the_nodes_poses_are_kept_from_bytes_as_from_messages():
     """The raw subscription's bytes and a message give the same row; garbage is ignored."""
     from rclpy.serialization import serialize_message
