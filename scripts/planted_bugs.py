@@ -45,6 +45,9 @@ REACTIVATED = (
     'test_a_managed_node_starts_at_a_fresh_measurement_and_takes_goals_again_when_reactivated'
 )
 
+BRIDGE_READ = 'test/test_linuxcnc_bridge_read.py::'
+BACKSTEP = 'test_stamps_a_re_anchoring_steps_back_are_held_until_they_pass_the_last_published'
+
 #: name: (file, original text, planted text, test files or test ids)
 BUGS = {
     'rotate_rz_minus_phi': (
@@ -110,7 +113,8 @@ BUGS = {
         '        guess = last[:3]',
         ['test/test_controller.py'],
     ),
-    # found by a hand-made mutation of the node (2026-12-25): each survived every test then
+    # found by a hand-made mutation of the node and the bridge (2026-12-25): each survived
+    # every test then
     'subsecond_stamp_taken_as_unset': (
         'prs3_ros/node.py',
         '        if sec or nanosec:\n',
@@ -189,6 +193,25 @@ BUGS = {
         "        self.brake_to_rest('deactivate')\n        self._commanding = False\n",
         "        self.brake_to_rest('deactivate')\n",
         [VALUES + REACTIVATED],
+    ),
+    'late_samples_published': (
+        'prs3_ros/linuxcnc_bridge.py',
+        '                late = latency > max_latency\n',
+        '                late = False\n',
+        [BRIDGE_READ + 'test_samples_read_later_than_the_latency_bound_are_dropped_and_the_rest_'
+         'go_out_in_order'],
+    ),
+    'stepped_back_stamps_published': (
+        'prs3_ros/linuxcnc_bridge.py',
+        '                back = stamp_ns <= last_ns\n',
+        '                back = False\n',
+        [BRIDGE_READ + BACKSTEP],
+    ),
+    'last_published_stamp_not_kept': (
+        'prs3_ros/linuxcnc_bridge.py',
+        '                last_ns = stamp_ns\n',
+        '',
+        [BRIDGE_READ + BACKSTEP],
     ),
     'backward_jitter_gains_time': (
         'prs3_ros/controller.py',
