@@ -280,14 +280,26 @@ def write_figures(out_dir: str | Path) -> list[Path]:
 
 
 # ---------------------------------------------------------------------- workspace
+def _tilt_grid(limit_rad: float, step_deg: float) -> np.ndarray:
+    """
+    Return 0, every ``step_deg`` either side of it, and the limit itself (radians).
+
+    Zero is the middle point and the limits are the ends, so the edge poses are tested, not
+    rounded away, whatever the limit (a grid spread evenly from limit to limit had an even
+    count for some limits: no zero tilt, and the square's search ran off its end).
+    """
+    step = math.radians(step_deg)
+    inner = np.arange(1, int(limit_rad / step) + 2) * step
+    inner = inner[inner < limit_rad - 1e-12]
+    side = np.append(inner, limit_rad)
+    return np.concatenate([-side[::-1], [0.0], side])
+
+
 def workspace_report(mech: Mechanism, z: float, step_deg: float = 0.5) -> dict[str, Any]:
     """Reachable tilt region at height ``z`` (metres) on a (psi, theta) grid with ``step_deg``."""
-    # Both grids run exactly to the tilt limits (radians), so the edge poses are tested, not
-    # rounded away.
-    n_psi = int(round(2 * math.degrees(mech.tilt_max[0]) / step_deg)) + 1
-    n_theta = int(round(2 * math.degrees(mech.tilt_max[1]) / step_deg)) + 1
-    g_psi = np.linspace(-mech.tilt_max[0], mech.tilt_max[0], n_psi)
-    g_theta = np.linspace(-mech.tilt_max[1], mech.tilt_max[1], n_theta)
+    g_psi = _tilt_grid(mech.tilt_max[0], step_deg)
+    g_theta = _tilt_grid(mech.tilt_max[1], step_deg)
+    n_psi, n_theta = g_psi.size, g_theta.size
     batch = mech.inverse_batch(g_psi[:, None], g_theta[None, :], z)
     ok = batch.status == Status.OK
     deg_psi, deg_theta = np.degrees(g_psi), np.degrees(g_theta)
