@@ -113,8 +113,8 @@ BUGS = {
         '        guess = last[:3]',
         ['test/test_controller.py'],
     ),
-    # found by a hand-made mutation of the node and the bridge (2026-12-25): each survived
-    # every test then
+    # found by a hand-made mutation of the node, the bridge and the analysis (2026-12-25): each
+    # survived every test then
     'subsecond_stamp_taken_as_unset': (
         'prs3_ros/node.py',
         '        if sec or nanosec:\n',
@@ -212,6 +212,18 @@ BUGS = {
         '                last_ns = stamp_ns\n',
         '',
         [BRIDGE_READ + BACKSTEP],
+    ),
+    'table_phi_in_radians': (
+        'prs3_ros/analysis.py',
+        "('phi_max_deg', 2, 180.0 / math.pi)",
+        "('phi_max_deg', 2, 1.0)",
+        ['test/test_analysis_values.py'],
+    ),
+    'workspace_square_takes_the_larger_axis': (
+        'prs3_ros/analysis.py',
+        '            square = float(min(deg_psi[cp + k], deg_theta[ct + k]))',
+        '            square = float(max(deg_psi[cp + k], deg_theta[ct + k]))',
+        ['test/test_analysis_values.py'],
     ),
     'backward_jitter_gains_time': (
         'prs3_ros/controller.py',
