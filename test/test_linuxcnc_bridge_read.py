@@ -98,6 +98,42 @@ def read_through_a_pipe(bridge, data: bytes) -> None:
     writer.join()
 
 
+def read_paced(chunks, steps, *, text=line, prepare=None):
+    """
+    Run the read loop on ``chunks`` of line numbers, each written when the last was read.
+
+    The clock, read once a read, advances ``steps(k)`` seconds at the k-th read (from 1);
+    ``text(i)`` is line i (without its newline); ``prepare(bridge)`` sets the stand-in up.
+    """
+    now = [1_700_000_000.0]
+    reads = [0]
+    read = threading.Semaphore(0)
+
+    def clock():
+        reads[0] += 1
+        now[0] += steps(reads[0])
+        read.release()
+        return now[0]
+
+    bridge = stand_in(clock)
+    if prepare is not None:
+        prepare(bridge)
+    r, w = os.pipe()
+
+    def write():
+        with os.fdopen(w, 'wb', buffering=0) as out:
+            for chunk in chunks:
+                out.write(''.join(text(i) + '\n' for i in chunk).encode())
+                read.acquire()
+
+    writer = threading.Thread(target=write)
+    writer.start()
+    with os.fdopen(r, 'rb') as source:
+        lb.LinuxCncBridge._read(bridge, source)
+    writer.join()
+    return bridge
+
+
 def test_a_backlog_read_slowly_in_full_buffers_is_not_published():
     """
     A reader whose work spaces its reads 60 ms apart, through a 30 000-sample backlog.
@@ -145,35 +181,22 @@ def test_each_sample_goes_out_as_the_stamped_goal_message_of_its_setpoint(head_x
     """
     from rclpy.serialization import deserialize_message
 
-    now = [1_700_000_000.0]
-    read = threading.Semaphore(0)
-
-    def clock():  # once per read: a line read, the next may be written
-        now[0] += 0.001
-        read.release()
-        return now[0]
-
     def values(i):  # X Y Z A B of sample i, as the line prints them (%f)
         return tuple(float(f'{c * i:f}') for c in (0.3, -0.4, -0.5, 0.1, -0.2))
 
-    bridge = stand_in(clock)
-    if head_xy:  # X, Y, Z the tip (its own origin), A, B the tool axis
-        mapping = AxisMapping(mode='head_xy', z_origin_m=0.25, xy_origin_m=(0.01, -0.02))
-        bridge.stream = SampleStream(SampleStreamSettings(mapping=mapping))
-        bridge.head_xy = True
-    r, w = os.pipe()
+    def prepare(bridge):
+        if head_xy:  # X, Y, Z the tip (its own origin), A, B the tool axis
+            mapping = AxisMapping(mode='head_xy', z_origin_m=0.25, xy_origin_m=(0.01, -0.02))
+            bridge.stream = SampleStream(SampleStreamSettings(mapping=mapping))
+            bridge.head_xy = True
 
-    def write():  # one line a millisecond, as the servo thread makes them
-        with os.fdopen(w, 'wb', buffering=0) as out:
-            for i in range(400):
-                out.write((f'{i} ' + ' '.join(f'{v:f}' for v in values(i)) + ' 0 \n').encode())
-                read.acquire()
-
-    writer = threading.Thread(target=write)
-    writer.start()
-    with os.fdopen(r, 'rb') as source:
-        lb.LinuxCncBridge._read(bridge, source)
-    writer.join()
+    # one line a millisecond, as the servo thread makes them, each read at once
+    bridge = read_paced(
+        [[i] for i in range(400)],
+        lambda k: 0.001,
+        text=lambda i: f'{i} ' + ' '.join(f'{v:f}' for v in values(i)) + ' 0 ',
+        prepare=prepare,
+    )
     assert bridge.published == len(bridge.sent) > 100
     columns = bridge._samples.copy()
     stamps = [s for s, p in zip(columns['stamp_ns'], columns['published']) if p]
@@ -205,36 +228,10 @@ def test_samples_read_later_than_the_latency_bound_are_dropped_and_the_rest_go_o
     published (the node would take it at its arrival, the stream long gone by then); the
     younger ones of the same read go out, and every published stamp is later than the last.
     """
-    now = [1_700_000_000.0]
-    reads = [0]
-    read = threading.Semaphore(0)
-
-    def clock():  # once per read; the read after line 299 comes 0.4 s late
-        reads[0] += 1
-        now[0] += 0.001 if reads[0] != 301 else 0.4
-        read.release()
-        return now[0]
-
-    bridge = stand_in(clock)
-    r, w = os.pipe()
-
-    def write():
-        with os.fdopen(w, 'wb', buffering=0) as out:
-            for i in range(300):  # one line a millisecond, each read at once
-                out.write((line(i) + '\n').encode())
-                read.acquire()
-            # the reader stands still while the servo thread writes 400 more
-            out.write(''.join(line(i) + '\n' for i in range(300, 700)).encode())
-            read.acquire()
-            for i in range(700, 900):
-                out.write((line(i) + '\n').encode())
-                read.acquire()
-
-    writer = threading.Thread(target=write)
-    writer.start()
-    with os.fdopen(r, 'rb') as source:
-        lb.LinuxCncBridge._read(bridge, source)
-    writer.join()
+    chunks = [[i] for i in range(300)]  # one line a millisecond, each read at once
+    chunks.append(list(range(300, 700)))  # the reader stands still while 400 more are written
+    chunks += [[i] for i in range(700, 900)]
+    bridge = read_paced(chunks, lambda k: 0.4 if k == 301 else 0.001)
     columns = bridge._samples.copy()
     late = [lat > 0.25 for lat in columns['latency_s']]
     assert bridge.late_dropped == sum(late) > 100  # 0.4 s back to 0.25 s: 150 of them
@@ -259,31 +256,12 @@ def test_stamps_a_re_anchoring_steps_back_are_held_until_they_pass_the_last_publ
     already published. The node would take such goals at their arrival time; the bridge holds
     them back, counted, until the stamps pass the last published one.
     """
-    now = [1_700_000_000.0]
-    reads = [0]
-    read = threading.Semaphore(0)
+    chunks = [[i] for i in [*range(600), *range(700, 1600)]]  # 600..699 lost
 
-    def clock():  # once per read, a line per read
-        reads[0] += 1
-        k = reads[0]
-        now[0] += 0.004 if k == 601 else (0.0 if k in (602, 603) else 0.001)
-        read.release()
-        return now[0]
+    def steps(k):  # the line after the gap 3 ms late, the two after it in the same instant
+        return 0.004 if k == 601 else (0.0 if k in (602, 603) else 0.001)
 
-    bridge = stand_in(clock)
-    r, w = os.pipe()
-
-    def write():
-        with os.fdopen(w, 'wb', buffering=0) as out:
-            for i in [*range(600), *range(700, 1600)]:  # 600..699 lost
-                out.write((line(i) + '\n').encode())
-                read.acquire()
-
-    writer = threading.Thread(target=write)
-    writer.start()
-    with os.fdopen(r, 'rb') as source:
-        lb.LinuxCncBridge._read(bridge, source)
-    writer.join()
+    bridge = read_paced(chunks, steps)
     assert bridge.stream.clock.reanchors >= 1 and bridge.stream.stats.lost_index_gaps == 100
     columns = bridge._samples.copy()
     stamps, sent = list(columns['stamp_ns']), list(columns['published'])

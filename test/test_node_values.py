@@ -443,7 +443,8 @@ def test_a_new_control_rate_restarts_the_periods_and_is_reported(node, monkeypat
     assert values['rate_hz'] == '100' and values['late_cycles_recent'] == '0 of 10'
 
 
-def test_a_managed_node_is_inactive_until_activated_and_refuses_goals_meanwhile(context):
+def managed_node(context, start_from: str):
+    """Return a lifecycle node on a clock of the test's own, unconfigured."""
     from node_harness import SimClock
     from prs3_ros.lifecycle_node import Prs3LifecycleNode
     from rclpy.parameter import Parameter
@@ -452,9 +453,14 @@ def test_a_managed_node_is_inactive_until_activated_and_refuses_goals_meanwhile(
     node = Prs3LifecycleNode(
         context=context,
         now_ns=clock,
-        parameter_overrides=[Parameter('start_from', value='home')],
+        parameter_overrides=[Parameter('start_from', value=start_from)],
     )
     node.sim_clock = clock
+    return node
+
+
+def test_a_managed_node_is_inactive_until_activated_and_refuses_goals_meanwhile(context):
+    node = managed_node(context, 'home')
     try:
         node.trigger_configure()
         node.destroy_timer(node._timer)  # the test drives the cycles
@@ -489,18 +495,10 @@ def test_a_managed_node_starts_at_a_fresh_measurement_and_takes_goals_again_when
     And a deactivation's brake leaves the head held: the next activation lifts the hold, or
     every goal after it would be refused as "held".
     """
-    from node_harness import SimClock
-    from prs3_ros.lifecycle_node import Prs3LifecycleNode
     from prs3_ros.node import RUNNING
-    from rclpy.parameter import Parameter
 
-    clock = SimClock()
-    node = Prs3LifecycleNode(
-        context=context,
-        now_ns=clock,
-        parameter_overrides=[Parameter('start_from', value='joint_states')],
-    )
-    node.sim_clock = clock
+    node = managed_node(context, 'joint_states')
+    clock = node.sim_clock
 
     def activate():
         node.trigger_activate()
