@@ -14,6 +14,8 @@
 
 """The node in process, driven cycle by cycle on a clock of the test's own."""
 
+import contextlib
+
 from prs3_ros.node import Prs3Node
 from rclpy.parameter import Parameter
 from rclpy.serialization import serialize_message
@@ -63,3 +65,24 @@ def deliver(node: Prs3Node, msg, *, tool: bool = False) -> None:
     """
     (node._on_tool_goal if tool else node._on_goal)(serialize_message(msg))
     node._take_goals()
+
+
+@contextlib.contextmanager
+def own_cycles(node: Prs3Node):
+    """
+    Inside, each read of the node's clock moves it a control period on.
+
+    For what runs the node's cycles itself, one clock read a cycle (``brake_to_rest``, which a
+    deactivation or a shutdown calls): its cycles then see the time they would see live.
+    """
+    read = node._now_ns
+
+    def advancing() -> int:
+        node.sim_clock.ns += node._period_ns
+        return node.sim_clock.ns
+
+    node._now_ns = advancing
+    try:
+        yield
+    finally:
+        node._now_ns = read

@@ -20,7 +20,7 @@ deterministic. Defect numbers refer to the hardening issue.
 """
 
 from diagnostic_msgs.msg import DiagnosticStatus
-from node_harness import cycles, deliver, make_node
+from node_harness import cycles, deliver, make_node, own_cycles
 from prs3_ros.config import ConfigError
 from prs3_ros.conversions import pose_goal_msg
 from prs3_ros.node import CONFLICT, RUNNING, WAITING
@@ -146,25 +146,16 @@ def test_brake_to_rest_stops_a_moving_head_where_braking_takes_it_and_holds(node
     assert node.controller.moving and max(map(abs, node._messages.joints.velocity)) > 0.01
     stop = node.controller.trajectory.stop_plan()
     braked_at = stop.at_time(stop.duration)[0]
-    period_ns = node._period_ns
-    sent = []
-    publish = node._pub_joints.publish
-
-    def advancing_clock() -> int:  # one read a cycle: a period on each
-        node.sim_clock.ns += period_ns
-        return node.sim_clock.ns
-
-    def record(msg):
-        sent.append((tuple(node._messages.joints.position), tuple(node._messages.joints.velocity)))
-        publish(msg)
-
-    node._now_ns, node._pub_joints.publish = advancing_clock, record
-    assert node.brake_to_rest('test stop') is True
+    published = node.commands_published
+    with own_cycles(node):
+        assert node.brake_to_rest('test stop') is True
     assert not node.controller.moving and node.controller.held
     final = commanded(node)
     assert final == pytest.approx(braked_at, abs=1e-9)
     assert max(abs(a - b) for a, b in zip(final, target)) > 1e-3  # short of the goal
-    assert sent and max(map(abs, sent[-1][1])) == 0.0
+    # the stop went out, cycle by cycle, its last command at rest
+    assert node.commands_published > published
+    assert max(map(abs, node._messages.joints.velocity)) == 0.0
     goal(node, 0.0, 0.0)  # held: refused until resume
     assert node.controller.last_rejection.limit == 'held'
 

@@ -27,7 +27,7 @@ import os
 import statistics
 import types
 
-from node_harness import cycles, make_node
+from node_harness import cycles, make_node, own_cycles
 import numpy as np
 from prs3_ros.conversions import pose_goal_msg
 import prs3_ros.node as node_module
@@ -498,7 +498,6 @@ def test_a_managed_node_starts_at_a_fresh_measurement_and_takes_goals_again_when
     from prs3_ros.node import RUNNING
 
     node = managed_node(context, 'joint_states')
-    clock = node.sim_clock
 
     def activate():
         node.trigger_activate()
@@ -518,15 +517,8 @@ def test_a_managed_node_starts_at_a_fresh_measurement_and_takes_goals_again_when
         assert node.mode == RUNNING and tuple(node._messages.joints.position) == measured
         deliver(node, stamped_goal(node, 0.1, 0.0, mech.home_z))
         cycles(node, 40)
-        period_ns, read = node._period_ns, node._now_ns
-
-        def advancing_clock() -> int:  # the brake's own cycles: a period on each
-            clock.ns += period_ns
-            return clock.ns
-
-        node._now_ns = advancing_clock
-        node.trigger_deactivate()
-        node._now_ns = read
+        with own_cycles(node):  # the deactivation's brake runs its cycles itself
+            node.trigger_deactivate()
         assert not node.controller.moving and node.controller.held  # braked on the way
         deliver(node, stamped_goal(node, 0.0, 0.1, mech.home_z))
         assert node.controller.last_rejection.limit == 'inactive'
