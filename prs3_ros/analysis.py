@@ -299,11 +299,10 @@ def workspace_report(mech: Mechanism, z: float, step_deg: float = 0.5) -> dict[s
     """Reachable tilt region at height ``z`` (metres) on a (psi, theta) grid with ``step_deg``."""
     g_psi = _tilt_grid(mech.tilt_max[0], step_deg)
     g_theta = _tilt_grid(mech.tilt_max[1], step_deg)
-    n_psi, n_theta = g_psi.size, g_theta.size
     batch = mech.inverse_batch(g_psi[:, None], g_theta[None, :], z)
     ok = batch.status == Status.OK
     deg_psi, deg_theta = np.degrees(g_psi), np.degrees(g_theta)
-    cp, ct = n_psi // 2, n_theta // 2
+    cp, ct = g_psi.size // 2, g_theta.size // 2  # zero tilt
     square = 0.0
     for k in range(0, min(cp, ct) + 1):
         lo_p, hi_p, lo_t, hi_t = cp - k, cp + k + 1, ct - k, ct + k + 1
