@@ -279,6 +279,41 @@ def test_stamps_a_re_anchoring_steps_back_are_held_until_they_pass_the_last_publ
             assert t <= last
 
 
+def test_a_stamp_equal_to_the_last_published_is_held_as_one_behind_it():
+    """
+    A re-anchoring that lands a sample exactly on the last published stamp holds it back.
+
+    The node takes a goal not later than the one before at its arrival time, so a tie is as
+    much a step back as an earlier stamp: the stream's clock is made to give line 500 the stamp
+    line 499 went out with.
+    """
+    stamps_s = {}
+
+    def prepare(bridge):
+        feed = bridge.stream.feed
+
+        def tied(text, arrival_s, **kw):
+            sample = feed(text, arrival_s, **kw)
+            if sample is not None and sample.anchored:
+                if sample.index == 500:
+                    sample = sample._replace(stamp_s=stamps_s[499])
+                stamps_s[sample.index] = sample.stamp_s
+            return sample
+
+        bridge.stream.feed = tied
+
+    bridge = read_paced([[i] for i in range(800)], lambda k: 0.001, prepare=prepare)
+    columns = bridge._samples.copy()
+    stamps, sent = list(columns['stamp_ns']), list(columns['published'])
+    assert 499 in stamps_s and 500 in stamps_s  # both anchored: the tie was made
+    tie = stamps.index(round(stamps_s[499] * 1e9))
+    assert stamps[tie + 1] == stamps[tie] and sent[tie] and not sent[tie + 1]
+    assert bridge.backstep_dropped == 1
+    published = [t for t, p in zip(stamps, sent) if p]
+    assert all(b > a for a, b in zip(published, published[1:]))
+    assert bridge.published == len(published) == len(stamps) - 1
+
+
 def test_the_nodes_poses_are_kept_from_bytes_as_from_messages():
     """The raw subscription's bytes and a message give the same row; garbage is ignored."""
     from rclpy.serialization import serialize_message
