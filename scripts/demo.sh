@@ -27,6 +27,7 @@ failed() {  # report every process that has died, with its own last words
   keep_logs=1
   sleep 0.5
   for name in "${names[@]}"; do
+    [ -n "${pids[$name]:-}" ] || continue  # not started yet
     if ! kill -0 "${pids[$name]}" 2>/dev/null; then
       echo "prs3 demo: $name stopped:" >&2; tail -n 5 "$logdir/$name.log" >&2
     fi
@@ -42,6 +43,13 @@ python -m prs3_ros.node --ros-args --params-file "$config" > "$logdir/node.log" 
 pids[node]=$!
 python -m prs3_ros.mock_drive --config "$config" > "$logdir/mock_drive.log" 2>&1 &
 pids[mock_drive]=$!
+# the mock CNC starts streaming once the node commands (it refuses goals while it waits for the
+# drive's first joint_states, which on a loaded machine can take a second or two)
+for _ in $(seq 300); do
+  grep -q "started at the measured joints\|commanding home" "$logdir/node.log" && break
+  for name in node mock_drive; do kill -0 "${pids[$name]}" 2>/dev/null || failed; done
+  sleep 0.1
+done
 python -m prs3_ros.mock_cnc --config "$config" --pattern "$pattern" --rate-hz 200 --amplitude-rad 0.2 \
   --period-s 4 --malformed-every 400 --wait-for-subscriber > "$logdir/mock_cnc.log" 2>&1 &
 pids[mock_cnc]=$!

@@ -23,6 +23,7 @@ import json
 import math
 import os
 import random
+import re
 import signal
 import subprocess
 import sys
@@ -283,6 +284,11 @@ def test_defect_9_the_demo_fails_loudly(tmp_path):
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert 'd[mm]' in proc.stdout and 'parasitic x' in proc.stdout, proc.stdout
     assert 'breaks every 400th goal on purpose' in proc.stdout and 'refused ' in proc.stdout
+    # only the mock's broken goals are refused (4 s at 200 Hz: 2, a third with a second's
+    # slack): the stream starts once the node commands, not while it waits for the drive's
+    # first joint_states (a loaded machine had shown 'refused 254' from the first line on)
+    refused = [int(m) for m in re.findall(r'\| refused (\d+) \|', proc.stdout)]
+    assert refused and max(refused) <= 3, proc.stdout
     assert sorted(tmp_path.glob('prs3-demo.*')) == kept  # a run that ends well leaves nothing
 
 
