@@ -294,8 +294,8 @@ PARAMETERS: dict[str, ParamSpec] = {
     ),
     'stream.stamp_tolerance_s': ParamSpec(
         0.5,
-        'stream: a goal stamp further than this from its arrival time is replaced by the '
-        'arrival time, with a WARN [s]',
+        'stream: a goal stamp further than this from its arrival time is on another clock, '
+        'whose offset and drift are learned (its goals take their arrival times until then) [s]',
         (1e-3, 60.0),
     ),
     'in_position_tolerance_m': ParamSpec(
