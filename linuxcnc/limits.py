@@ -137,20 +137,28 @@ def head_limits(mech: Mechanism, v_max: float, a_max: float, j_max: float) -> He
     v_tilt = SHARE * v_max / speed
     tilt_budget = TIP_BUDGET_M / 0.12
     a_tilt = (tilt_budget / lag_k) ** (1.0 / 3.0)
-    # slider acceleration at the chosen limits, with the velocity-product term dJ/dt q'
+    # slider acceleration at the chosen limits, with the velocity-product term dJ/dt q': per
+    # slider ``g a + c``, g the part per unit A/B acceleration, c the velocity term (at full A/B
+    # speed, which does not scale with the acceleration)
     h = 1e-6
-    worst_acc = 0.0
-    for psi, theta, jac in jacobians[:: max(1, len(jacobians) // 400)]:
+    terms = []
+    for psi, theta, jac in jacobians:
         dj_dpsi = (mech.jacobian(psi + h, theta, z0) - mech.jacobian(psi - h, theta, z0)) / (2 * h)
         dj_dth = (mech.jacobian(psi, theta + h, z0) - mech.jacobian(psi, theta - h, z0)) / (2 * h)
         for sa, sb in itertools.product((-1.0, 1.0), repeat=2):
             qd = np.array([sa * v_tilt, sb * v_tilt, 0.0])
-            qdd = np.array([sa * a_tilt, sb * a_tilt, 0.0])
             jdot = dj_dpsi * qd[0] + dj_dth * qd[1]
-            worst_acc = max(worst_acc, float(np.max(np.abs(jac @ qdd + jdot @ qd))))
-    if worst_acc > SHARE * a_max:  # the lag budget allows more than the acceleration share
-        a_tilt *= SHARE * a_max / worst_acc
-        worst_acc = SHARE * a_max
+            terms.append((jac @ np.array([sa, sb, 0.0]), jdot @ qd))
+    g = np.concatenate([t[0] for t in terms])
+    c = np.concatenate([t[1] for t in terms])
+    share = SHARE * a_max
+    # where the lag budget allows more than the acceleration share: the largest acceleration
+    # that keeps every |g a + c| within it (each slider's bound, a >= 0)
+    moving = np.abs(g) > 0.0
+    a_share = float(np.min((share - np.sign(g[moving]) * c[moving]) / np.abs(g[moving])))
+    if a_tilt > a_share:
+        a_tilt = max(a_share, 0.0)
+    worst_acc = float(np.max(np.abs(g * a_tilt + c)))
     v_z = SHARE * v_max / hz
     a_z = min((3.0 * j_max**2 * TIP_BUDGET_M) ** (1.0 / 3.0), SHARE * a_max) / hz
     lo, hi = zero_tilt_z_range(mech)
