@@ -46,6 +46,10 @@ REACTIVATED = (
 )
 
 BRIDGE_READ = 'test/test_linuxcnc_bridge_read.py::'
+MOCK_CNC = 'test/test_mock_cnc.py::'
+ECHO = 'test/test_echo.py::'
+SUMMARY = 'test/test_linuxcnc_bridge_summary.py::'
+LIMITS = 'test/test_linuxcnc_limits.py::'
 BACKSTEP = 'test_stamps_a_re_anchoring_steps_back_are_held_until_they_pass_the_last_published'
 
 #: name: (file, original text, planted text, test files or test ids)
@@ -232,6 +236,314 @@ BUGS = {
         '            if (\n                False\n                and now_s < self._clock',
         ['test/test_controller_states.py::'
          'test_a_clock_that_jitters_back_gains_no_time_and_one_that_restarts_counts_on'],
+    ),
+    'cnc_circle_half_speed': (
+        'prs3_ros/mock_cnc.py',
+        'w = 2.0 * math.pi / period *',
+        'w = math.pi / period *',
+        [
+            MOCK_CNC
+            + 'test_the_mocks_circle_is_its_start_alone_then_the_circle_of_its_period_from_rest',
+        ],
+    ),
+    'cnc_walk_accepts_unreachable': (
+        'prs3_ros/mock_cnc.py',
+        '            except WorkspaceError:\n                continue',
+        '            except WorkspaceError:\n                pass',
+        [MOCK_CNC + 'test_the_mocks_random_walk_is_seeded_and_stays_reachable_at_its_height'],
+    ),
+    'cnc_walk_unseeded': (
+        'prs3_ros/mock_cnc.py',
+        'rng = random.Random(seed)',
+        'rng = random.Random()',
+        [MOCK_CNC + 'test_the_mocks_random_walk_is_seeded_and_stays_reachable_at_its_height'],
+    ),
+    'cnc_z_arg_ignored': (
+        'prs3_ros/mock_cnc.py',
+        'self.z = mech.home_z if args.z is None else args.z',
+        'self.z = mech.home_z',
+        [MOCK_CNC + 'test_the_mocks_step_is_one_goal_a_hold_at_its_height_and_once_is_one_goal'],
+    ),
+    'cnc_once_sends_two': (
+        'prs3_ros/mock_cnc.py',
+        'if a.once and self.sent:',
+        'if a.once and self.sent > 1:',
+        [MOCK_CNC + 'test_the_mocks_step_is_one_goal_a_hold_at_its_height_and_once_is_one_goal'],
+    ),
+    'cnc_step_period_from_rate': (
+        'prs3_ros/mock_cnc.py',
+        "period = args.hold_s if args.pattern == 'step' else 1.0 / args.rate_hz",
+        'period = 1.0 / args.rate_hz',
+        [MOCK_CNC + 'test_the_mocks_step_is_one_goal_a_hold_at_its_height_and_once_is_one_goal'],
+    ),
+    'cnc_xy_quaternion_axes_swapped': (
+        'prs3_ros/mock_cnc.py',
+        'quaternion_from_angles(psi, theta, 0.0)',
+        'quaternion_from_angles(theta, psi, 0.0)',
+        [
+            MOCK_CNC
+            + 'test_the_mocks_tool_goals_hold_the_tip_in_the_machine_frame_and_follow_the_circle',
+        ],
+    ),
+    'cnc_xy_goal_in_base_frame': (
+        'prs3_ros/mock_cnc.py',
+        'frame_id=self.machine_frame,',
+        'frame_id=self.frame,',
+        [
+            MOCK_CNC
+            + 'test_the_mocks_tool_goals_hold_the_tip_in_the_machine_frame_and_follow_the_circle',
+        ],
+    ),
+    'cnc_malformed_unstamped': (
+        'prs3_ros/mock_cnc.py',
+        '    msg.header.stamp = good.header.stamp\n    msg.pose = good.pose',
+        '    msg.pose = good.pose',
+        [MOCK_CNC + 'test_every_nth_mock_message_is_broken_in_turn_and_keeps_its_stamp'],
+    ),
+    'echo_first_line_at_first_command': (
+        'prs3_ros/echo.py',
+        'if self.count % self.every:',
+        'if (self.count - 1) % self.every:',
+        [ECHO + 'test_a_line_every_nth_command_numbered_by_it_and_five_joints_labelled_as_axes'],
+    ),
+    'echo_five_axis_label': (
+        'prs3_ros/echo.py',
+        "'d[mm]' if len(msg.position) == 3 else",
+        "'d[mm]' if len(msg.position) else",
+        [ECHO + 'test_a_line_every_nth_command_numbered_by_it_and_five_joints_labelled_as_axes'],
+    ),
+    'echo_loop_never_cleared': (
+        'prs3_ros/echo.py',
+        "self.loop = '' if not level else f'loop {text}'",
+        "self.loop = f'loop {text}' if level else self.loop",
+        [ECHO + 'test_a_warning_leaves_the_line_once_the_head_and_its_loop_are_ok_again'],
+    ),
+    'echo_level_stale_as_error': (
+        'prs3_ros/echo.py',
+        "3: 'STALE'",
+        "3: 'ERROR'",
+        [ECHO + 'test_a_warning_leaves_the_line_once_the_head_and_its_loop_are_ok_again'],
+    ),
+    'echo_duration_from_start': (
+        'prs3_ros/echo.py',
+        'node.first is not None and time.monotonic() >= node.first + args.duration_s',
+        'node.first is not None and time.monotonic() >= args.duration_s',
+        [ECHO + 'test_main_takes_every_at_least_1_and_stops_its_duration_after_the_first_command'],
+    ),
+    'drive_position_own_index': (
+        'prs3_ros/mock_drive.py',
+        'self.position[k] = float(msg.position[i])',
+        'self.position[k] = float(msg.position[k])',
+        ['test/test_mock_drive.py'],
+    ),
+    'drive_unnamed_joint_crash': (
+        'prs3_ros/mock_drive.py',
+        'if i is not None and i < len(msg.position):',
+        'if i < len(msg.position):',
+        ['test/test_mock_drive.py'],
+    ),
+    'drive_unstamped': (
+        'prs3_ros/mock_drive.py',
+        '        self.msg.header.stamp = self.get_clock().now().to_msg()\n',
+        '',
+        ['test/test_mock_drive.py'],
+    ),
+    'drive_xy_home_order': (
+        'prs3_ros/mock_drive.py',
+        'home = xy + list(mech.inverse_tuple(*mech.home))',
+        'home = list(mech.inverse_tuple(*mech.home)) + xy',
+        ['test/test_mock_drive.py'],
+    ),
+    'drive_zero_rate_accepted': (
+        'prs3_ros/mock_drive.py',
+        'if not args.rate_hz > 0.0:',
+        'if args.rate_hz < 0.0:',
+        ['test/test_mock_drive.py'],
+    ),
+    'drive_names_ignore_config': (
+        'prs3_ros/mock_drive.py',
+        "names = list(params.get('joint_names', DEFAULTS['joint_names']))",
+        "names = list(DEFAULTS['joint_names'])",
+        ['test/test_mock_drive.py'],
+    ),
+    'te_last_pose_skipped': (
+        'prs3_ros/linuxcnc_bridge.py',
+        '(p_ns <= s_ns[-1])',
+        '(p_ns < s_ns[-1])',
+        [
+            SUMMARY
+            + 'test_poses_on_the_first_and_last_sample_are_compared_and_a_'
+            'nanosecond_beyond_is_not',
+        ],
+    ),
+    'te_keep_ignores_delay': (
+        'prs3_ros/linuxcnc_bridge.py',
+        'keep = (p_ns - shift >= s_ns[0])',
+        'keep = (p_ns >= s_ns[0])',
+        [
+            SUMMARY
+            + 'test_poses_on_the_first_and_last_sample_are_compared_and_a_'
+            'nanosecond_beyond_is_not',
+        ],
+    ),
+    'te_samples_not_sorted': (
+        'prs3_ros/linuxcnc_bridge.py',
+        'np.asarray(samples[name], dtype=float)[order])',
+        'np.asarray(samples[name], dtype=float))',
+        [SUMMARY + 'test_samples_in_any_order_are_interpolated_in_stamp_order'],
+    ),
+    'te_tilt_rms_is_mean': (
+        'prs3_ros/linuxcnc_bridge.py',
+        'tilt_rms_rad=float(np.sqrt(np.mean(tilt * tilt))),',
+        'tilt_rms_rad=float(np.mean(tilt)),',
+        [
+            SUMMARY
+            + 'test_the_rms_errors_are_root_mean_squares_and_the_worst_are_placed_at_their_pose',
+        ],
+    ),
+    'te_tip_max_at_tilt_worst': (
+        'prs3_ros/linuxcnc_bridge.py',
+        'tip_max_at_s=float(tp[int(np.argmax(tip_err))]),',
+        'tip_max_at_s=float(tp[worst]),',
+        [
+            SUMMARY
+            + 'test_the_rms_errors_are_root_mean_squares_and_the_worst_are_placed_at_their_pose',
+        ],
+    ),
+    'te_axis_not_normalised': (
+        'prs3_ros/linuxcnc_bridge.py',
+        '    ax, ay, az = ax / norm, ay / norm, az / norm\n',
+        '',
+        [SUMMARY + 'test_the_tool_axis_is_a_direction_whatever_its_length'],
+    ),
+    'summary_tip_in_um': (
+        'prs3_ros/linuxcnc_bridge.py',
+        'f\'{errors["tip_max_m"] * 1e3:.4f} mm, rms',
+        'f\'{errors["tip_max_m"] * 1e6:.4f} mm, rms',
+        [SUMMARY + 'test_the_summary_line_gives_the_errors_in_rad_and_mm_and_the_tool_in_mm'],
+    ),
+    'summary_lost_gaps_only': (
+        'prs3_ros/linuxcnc_bridge.py',
+        "'lost': st.lost_index_gaps + st.lost_overruns,",
+        "'lost': st.lost_index_gaps,",
+        [SUMMARY + 'test_the_counts_report_each_loss_and_each_drop_apart'],
+    ),
+    'refusals_stale_reason': (
+        'prs3_ros/linuxcnc_bridge.py',
+        "if self.count and 'goal_rejected' in values:",
+        "if 'goal_rejected' in values:",
+        [SUMMARY + 'test_a_reason_heard_before_the_program_is_not_given_for_later_refusals'],
+    ),
+    'finish_refused_exit_1': (
+        'prs3_ros/linuxcnc_bridge.py',
+        '                EXIT_NOT_FOLLOWED,\n            )',
+        '                EXIT_FAILED,\n            )',
+        [SUMMARY + 'test_a_program_whose_goals_the_node_refused_ends_with_exit_code_3'],
+    ),
+    'finish_refused_ignored_when_unheard_none': (
+        'prs3_ros/linuxcnc_bridge.py',
+        'if self.refusals.heard else None',
+        'if self.refusals.heard else 0',
+        [SUMMARY + 'test_a_program_followed_ends_with_0_and_one_linuxcnc_failed_with_1'],
+    ),
+    'tool_length_key_wrong': (
+        'prs3_ros/linuxcnc_bridge.py',
+        "params.get('machine.tool_length_m', DEFAULT_TOOL_LENGTH_M)",
+        "params.get('tool_length_m', DEFAULT_TOOL_LENGTH_M)",
+        [SUMMARY + 'test_the_head_mode_tip_is_measured_at_the_configs_tool'],
+    ),
+    'diag_late_ok': (
+        'prs3_ros/linuxcnc_bridge.py',
+        "            level, message = WARN, f'{state}: {self.late_dropped} late samples not publ"
+        "ished'",
+        "            level, message = OK, f'{state}: {self.late_dropped} late samples not publis"
+        "hed'",
+        [SUMMARY + 'test_diagnostics_warn_of_late_samples_and_say_how_many'],
+    ),
+    'check_period_override_ignored': (
+        'prs3_ros/linuxcnc_bridge.py',
+        '        period = args.period_s\n',
+        '',
+        [
+            SUMMARY
+            + 'test_the_period_argument_overrides_the_ini_and_the_delay_may_be_half_a_second',
+        ],
+    ),
+    'check_compensate_without_program': (
+        'prs3_ros/linuxcnc_bridge.py',
+        "        if args.program is None:\n            raise ConfigError(\n                '--co"
+        'mpensate needs',
+        "        if False:\n            raise ConfigError(\n                '--compensate needs",
+        [SUMMARY + 'test_compensation_needs_a_program_to_run_the_feeder_beside'],
+    ),
+    'ini_default_linear_inch': (
+        'prs3_ros/linuxcnc_bridge.py',
+        "ini.get('TRAJ', 'LINEAR_UNITS', fallback='mm')",
+        "ini.get('TRAJ', 'LINEAR_UNITS', fallback='inch')",
+        [SUMMARY + 'test_an_ini_without_period_or_units_is_a_1_ms_mm_and_degree_machine'],
+    ),
+    'offset_lead_sign': (
+        'prs3_ros/linuxcnc_bridge.py',
+        '            x += (x - last[1]) / dt * horizon',
+        '            x -= (x - last[1]) / dt * horizon',
+        [SUMMARY + 'test_with_a_lead_the_offset_of_a_ramp_is_fed_where_the_ramp_will_be'],
+    ),
+    'offset_lead_no_age': (
+        'prs3_ros/linuxcnc_bridge.py',
+        'horizon = (self.get_clock().now().nanoseconds - stamp) * 1e-9 + lead',
+        'horizon = lead',
+        [SUMMARY + 'test_with_a_lead_the_offset_of_a_ramp_is_fed_where_the_ramp_will_be'],
+    ),
+    'lim_causal_lag_6': (
+        'linuxcnc/limits.py',
+        'return abs(step_m_s2) ** 3 / (3.0 * jerk_m_s3**2)',
+        'return abs(step_m_s2) ** 3 / (6.0 * jerk_m_s3**2)',
+        [
+            LIMITS
+            + 'test_the_jerk_lag_is_what_a_jerk_limited_follower_trails_an_acceleration_step_by',
+        ],
+    ),
+    'lim_inverse_is_jacobian': (
+        'linuxcnc/limits.py',
+        'lag_k = max(lag_k, float(np.linalg.norm((inv @ lags)[:2])))',
+        'lag_k = max(lag_k, float(np.linalg.norm((jac @ lags)[:2])))',
+        [LIMITS + 'test_an_a_b_acceleration_step_at_its_limit_lags_0_01_mm_at_the_tool_tip'],
+    ),
+    'lim_tilt_budget_times_tool': (
+        'linuxcnc/limits.py',
+        'tilt_budget = TIP_BUDGET_M / 0.12',
+        'tilt_budget = TIP_BUDGET_M * 0.12',
+        [LIMITS + 'test_an_a_b_acceleration_step_at_its_limit_lags_0_01_mm_at_the_tool_tip'],
+    ),
+    'lim_z_margin_sign': (
+        'linuxcnc/limits.py',
+        'z_range_m=(lo - z0 + Z_MARGIN_M, hi - z0 - Z_MARGIN_M)',
+        'z_range_m=(lo - z0 - Z_MARGIN_M, hi - z0 - Z_MARGIN_M)',
+        [LIMITS + 'test_the_z_range_ends_5_mm_before_the_first_slider_meets_a_stroke_end'],
+    ),
+    'lim_coupling_no_lever': (
+        'linuxcnc/limits.py',
+        '        return -np.array([x + lever[0], y + lever[1]])',
+        '        return -np.array([x, y])',
+        [LIMITS + 'test_holding_the_tip_through_a_full_rate_a_b_move_takes_this_x_y_speed'],
+    ),
+    'lim_no_jdot': (
+        'linuxcnc/limits.py',
+        'terms.append((jac @ np.array([sa, sb, 0.0]), jdot @ qd))',
+        'terms.append((jac @ np.array([sa, sb, 0.0]), 0.0 * (jdot @ qd)))',
+        [LIMITS + 'test_the_slider_acceleration_at_the_a_b_limits_includes_the_velocity_term'],
+    ),
+    'lim_acc_cap_not_applied': (
+        'linuxcnc/limits.py',
+        '    if a_tilt > a_share:\n        a_tilt = max(a_share, 0.0)\n',
+        '    if False:\n        a_tilt = max(a_share, 0.0)\n',
+        [LIMITS + 'test_a_slider_acceleration_share_that_binds_lowers_the_a_b_acceleration_to_it'],
+    ),
+    'lim_share_scales_the_velocity_term': (
+        'linuxcnc/limits.py',
+        '        a_tilt = max(a_share, 0.0)\n',
+        '        a_tilt *= share / float(np.max(np.abs(g * a_tilt + c)))\n',
+        [LIMITS + 'test_where_the_share_binds_the_sliders_stay_within_it_at_full_a_b_speed'],
     ),
 }
 
