@@ -50,6 +50,7 @@ MOCK_CNC = 'test/test_mock_cnc.py::'
 ECHO = 'test/test_echo.py::'
 SUMMARY = 'test/test_linuxcnc_bridge_summary.py::'
 LIMITS = 'test/test_linuxcnc_limits.py::'
+JUDGE = 'test/test_replay_judge.py::'
 BACKSTEP = 'test_stamps_a_re_anchoring_steps_back_are_held_until_they_pass_the_last_published'
 
 #: name: (file, original text, planted text, test files or test ids)
@@ -544,6 +545,111 @@ BUGS = {
         '        a_tilt = max(a_share, 0.0)\n',
         '        a_tilt *= share / float(np.max(np.abs(g * a_tilt + c)))\n',
         [LIMITS + 'test_where_the_share_binds_the_sliders_stay_within_it_at_full_a_b_speed'],
+    ),
+    'bound_tip_by_tilt_gain': (
+        'bench/replay.py',
+        'float(np.linalg.norm(tip_g @ lag))',
+        'float(np.linalg.norm(tilt_g @ lag))',
+        [JUDGE + 'test_a_steps_bound_is_the_time_optimal_followers_lag_mapped_with_its_sign'],
+    ),
+    'runs_gap_from_chain_first': (
+        'bench/replay.py',
+        'b[0] - chains[-1][-1][0] <= RUN_GAP_S',
+        'b[0] - chains[-1][0][0] <= RUN_GAP_S',
+        [JUDGE + 'test_a_run_chains_transitions_each_within_the_gap_of_the_one_before'],
+    ),
+    'runs_gap_strict': (
+        'bench/replay.py',
+        'b[0] - chains[-1][-1][0] <= RUN_GAP_S',
+        'b[0] - chains[-1][-1][0] < RUN_GAP_S',
+        [JUDGE + 'test_a_run_chains_transitions_each_within_the_gap_of_the_one_before'],
+    ),
+    'runs_own_bound_first': (
+        'bench/replay.py',
+        'return max(max(b[column] for b in chain), follower)',
+        'return max(chain[0][column], follower)',
+        [JUDGE + 'test_a_run_chains_transitions_each_within_the_gap_of_the_one_before'],
+    ),
+    'runs_kinds_first': (
+        'bench/replay.py',
+        "kinds = ', '.join(dict.fromkeys(b[1] for b in chain))",
+        'kinds = chain[0][1]',
+        [JUDGE + 'test_a_run_chains_transitions_each_within_the_gap_of_the_one_before'],
+    ),
+    'runs_group_tip_first': (
+        'bench/replay.py',
+        'else max(out[i][4] for i in group)',
+        'else out[group[0]][4]',
+        [JUDGE + 'test_overlapping_runs_share_the_largest_tip_bound_too'],
+    ),
+    'judge_worst_first': (
+        'bench/replay.py',
+        'worst = max(ratios, key=lambda e: e[2] / e[3], default=None)',
+        'worst = ratios[0] if ratios else None',
+        [JUDGE + 'test_the_runs_verdict_takes_twice_the_bound_and_names_the_worst_ratio'],
+    ),
+    'judge_no_late_cycles': (
+        'bench/replay.py',
+        'late_cycles = dict(late, late_every=LATE_EVERY)',
+        'late_cycles = dict(late)',
+        [JUDGE + 'test_the_judge_replays_the_five_runs_its_docstring_names'],
+    ),
+    'judge_limits_first_two_runs': (
+        'bench/replay.py',
+        '        for label, r in runs\n        for k, v in r.use.items()',
+        '        for label, r in runs[:2]\n        for k, v in r.use.items()',
+        [JUDGE + 'test_a_limit_exceeded_or_no_rest_in_any_run_is_a_miss_that_names_it'],
+    ),
+    'judge_limits_no_jerk': (
+        'bench/replay.py',
+        "if k in ('v', 'a', 'j') and v > 1 + 1e-9",
+        "if k in ('v', 'a') and v > 1 + 1e-9",
+        [JUDGE + 'test_a_limit_exceeded_or_no_rest_in_any_run_is_a_miss_that_names_it'],
+    ),
+    'judge_rest_dropped': (
+        'bench/replay.py',
+        "    bad += [f'{label}: not at rest on the end' for label, r in runs if not r.at_rest]\n",
+        '',
+        [JUDGE + 'test_a_limit_exceeded_or_no_rest_in_any_run_is_a_miss_that_names_it'],
+    ),
+    'main_exit_zero': (
+        'bench/replay.py',
+        '    return 1 if missed else 0\n',
+        '    return 0\n',
+        [JUDGE + 'test_the_judges_exit_code_is_1_where_an_aim_is_missed'],
+    ),
+    'events_one_period_early': (
+        'bench/replay.py',
+        '        t = (s + 1) * p\n',
+        '        t = s * p\n',
+        [
+            JUDGE
+            + 'test_transitions_are_found_at_the_switches_of_the_acceleration_with_their_kinds',
+        ],
+    ),
+    'rapid_back_through_rest': (
+        'bench/replay.py',
+        'while begin > 0 and speed[begin - 1] < speed[begin]:',
+        'while begin > 0 and speed[begin - 1] <= speed[begin]:',
+        [JUDGE + 'test_in_a_program_ending_in_a_rapid_only_the_last_moves_transitions_are_rapid'],
+    ),
+    'rapid_g30_forgotten': (
+        'bench/replay.py',
+        'HOME_CODES = {28, 30}',
+        'HOME_CODES = {28}',
+        [JUDGE + 'test_the_home_and_setting_codes_are_read_as_linuxcnc_runs_them'],
+    ),
+    'rapid_g52_moves': (
+        'bench/replay.py',
+        'SETTING_CODES = {10, 43.1, 52, 92}',
+        'SETTING_CODES = {10, 92}',
+        [JUDGE + 'test_the_home_and_setting_codes_are_read_as_linuxcnc_runs_them'],
+    ),
+    'event_window_not_cut': (
+        'bench/replay.py',
+        'end = min(t + EVENT_WINDOW_S, ev_t[i + 1] if i + 1 < len(ev_t) else math.inf)',
+        'end = t + EVENT_WINDOW_S',
+        [JUDGE + 'test_a_run_is_measured_by_its_largest_error_and_a_transition_until_the_next'],
     ),
 }
 
