@@ -23,30 +23,20 @@ INI's limits against what the script derives (rounded down from it). ROS-free.
 """
 
 import configparser
-import importlib.util
 import itertools
 import math
 from pathlib import Path
 import re
-import sys
 
 import numpy as np
 from prs3_ros.config import load_parameters, machine_from_params
 import pytest
+from scripts_under_test import load_script
 
 REPO = Path(__file__).resolve().parents[1]
 
 
-def load_limits():
-    """Import ``linuxcnc/limits.py`` (a script, not a module of the package)."""
-    spec = importlib.util.spec_from_file_location('prs3_limits', REPO / 'linuxcnc' / 'limits.py')
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # its dataclass looks its module up
-    spec.loader.exec_module(module)
-    return module
-
-
-limits = load_limits()
+limits = load_script('prs3_limits', 'linuxcnc/limits.py')
 
 
 @pytest.fixture(scope='module')

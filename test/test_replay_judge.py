@@ -22,26 +22,15 @@ each aim by a known margin (the replay itself is stubbed: a full one is
 ``test/test_tracking_linuxcnc.py``'s).
 """
 
-import importlib.util
 import sys
 
 import numpy as np
 import pytest
 from ros_probe import REPO
+from scripts_under_test import load_script
 
 
-def _load_replay():
-    """Import ``bench/replay.py`` (the module another test file imported, where it did)."""
-    if 'replay' in sys.modules and hasattr(sys.modules['replay'], 'lag_runs'):
-        return sys.modules['replay']
-    spec = importlib.util.spec_from_file_location('replay', REPO / 'bench' / 'replay.py')
-    module = importlib.util.module_from_spec(spec)
-    sys.modules['replay'] = module  # its dataclasses look their module up
-    spec.loader.exec_module(module)
-    return module
-
-
-replay = _load_replay()
+replay = load_script('replay', 'bench/replay.py')
 
 P = 1e-3  # LinuxCNC's servo period (s)
 

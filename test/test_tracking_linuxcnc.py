@@ -27,28 +27,18 @@ least-squares solve: the running-sum fit is the fit.
 """
 
 from dataclasses import replace
-import importlib.util
 import math
 import random
-import sys
 
 import numpy as np
 from prs3_ros.linuxcnc import linuxcnc_missing
 from prs3_ros.tracking import StreamReference
 import pytest
 from ros_probe import REPO
+from scripts_under_test import load_script
 
 
-def _load_replay():
-    """Import ``bench/replay.py``, the harness whose table the bench prints."""
-    spec = importlib.util.spec_from_file_location('replay', REPO / 'bench' / 'replay.py')
-    module = importlib.util.module_from_spec(spec)
-    sys.modules['replay'] = module  # its dataclasses look their module up
-    spec.loader.exec_module(module)
-    return module
-
-
-replay = _load_replay()
+replay = load_script('replay', 'bench/replay.py')
 
 
 def held(r):
