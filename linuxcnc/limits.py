@@ -156,8 +156,14 @@ def head_limits(mech: Mechanism, v_max: float, a_max: float, j_max: float) -> He
     # that keeps every |g a + c| within it (each slider's bound, a >= 0)
     moving = np.abs(g) > 0.0
     a_share = float(np.min((share - np.sign(g[moving]) * c[moving]) / np.abs(g[moving])))
+    if a_share <= 0.0:  # the velocity term alone takes the whole share: no acceleration left
+        raise ValueError(
+            f'at full A/B speed ({v_tilt:.4g} rad/s) the sliders need '
+            f'{float(np.max(np.abs(c))):.4g} m/s^2 without any A/B acceleration, the share '
+            f'being {share:.4g}: these slider limits leave A/B no acceleration'
+        )
     if a_tilt > a_share:
-        a_tilt = max(a_share, 0.0)
+        a_tilt = a_share
     worst_acc = float(np.max(np.abs(g * a_tilt + c)))
     v_z = SHARE * v_max / hz
     a_z = min((3.0 * j_max**2 * TIP_BUDGET_M) ** (1.0 / 3.0), SHARE * a_max) / hz

@@ -536,13 +536,13 @@ BUGS = {
     ),
     'lim_acc_cap_not_applied': (
         'linuxcnc/limits.py',
-        '    if a_tilt > a_share:\n        a_tilt = max(a_share, 0.0)\n',
-        '    if False:\n        a_tilt = max(a_share, 0.0)\n',
+        '    if a_tilt > a_share:\n        a_tilt = a_share\n',
+        '    if False:\n        a_tilt = a_share\n',
         [LIMITS + 'test_a_slider_acceleration_share_that_binds_lowers_the_a_b_acceleration_to_it'],
     ),
     'lim_share_scales_the_velocity_term': (
         'linuxcnc/limits.py',
-        '        a_tilt = max(a_share, 0.0)\n',
+        '        a_tilt = a_share\n',
         '        a_tilt *= share / float(np.max(np.abs(g * a_tilt + c)))\n',
         [LIMITS + 'test_where_the_share_binds_the_sliders_stay_within_it_at_full_a_b_speed'],
     ),

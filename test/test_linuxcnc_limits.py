@@ -284,3 +284,11 @@ def test_the_ini_s_axis_limits_are_the_derived_ones_rounded_down(head, capsys):
     for axis in ('AXIS_X', 'AXIS_Y', 'JOINT_0', 'JOINT_1'):
         within(axis, 'MAX_VELOCITY', float(found[1]))
         within(axis, 'MAX_ACCELERATION', float(found[2]))
+
+
+def test_slider_limits_whose_speed_alone_takes_the_acceleration_share_are_refused(head):
+    """A hundredth of PM I's slider acceleration: dJ/dt q' at full A/B speed exceeds the share."""
+    mech, (v_max, a_max, j_max), _ = head
+    with pytest.raises(ValueError, match='leave A/B no acceleration'):
+        limits.head_limits(mech, v_max, a_max / 100, j_max)
+    limits.head_limits(mech, v_max / 10, a_max / 100, j_max)  # slower, some is left
