@@ -102,22 +102,48 @@ def spin_until(
     ``context``: rclpy's default context where None.
 
     The executor runs for ``slice_s`` at a time (``spin_until_future_complete`` on a future that
-    never completes), not one callback per call: ``spin_once`` returns to Python after every
-    callback, and that round trip (about 16 us, ``rclpy.ok()`` and the executor's own context
-    check) was paid for every goal of a 1 kHz stream or a flood. ``stop`` and ``until`` are
-    therefore seen within ``slice_s``.
+    completes when the loop is to end), not one callback per call: ``spin_once`` returns to Python
+    after every callback, and that round trip (about 16 us, ``rclpy.ok()`` and the executor's own
+    context check) was paid for every goal of a 1 kHz stream or a flood. ``stop`` and ``until``
+    are seen within ``slice_s`` even where the callbacks overrun: the EventsExecutor's timeout is
+    not reached while a timer's callback takes longer than its period (a 1 ms timer whose callback
+    took 1.2 ms kept it inside one slice for a minute, and SIGTERM went unseen), so a watcher
+    thread looks every ``slice_s`` and completes the slice's future, which stops the executor
+    after the callback it is in.
     """
+    import threading
+
     import rclpy
     from rclpy.executors import ExternalShutdownException
     from rclpy.task import Future
 
     ok = (context if context is not None else rclpy.get_default_context()).ok
-    while not stop.is_set() and ok() and not (until is not None and until()):
-        try:
+
+    def ended() -> bool:
+        return stop.is_set() or not ok() or (until is not None and bool(until()))
+
+    current: list = [None]  # the slice's future
+    finished = threading.Event()
+
+    def watch() -> None:
+        while not finished.wait(slice_s):
+            future = current[0]
+            if future is not None and not future.done() and ended():
+                future.set_result(True)
+
+    watcher = threading.Thread(target=watch, name='prs3-spin-watch', daemon=True)
+    watcher.start()
+    try:
+        while not ended():
             # a fresh future each slice: the executor leaves a done callback on the one it is given
-            executor.spin_until_future_complete(Future(), timeout_sec=slice_s)
-        except ExternalShutdownException:  # the context went down during the slice
-            return
+            current[0] = Future()
+            try:
+                executor.spin_until_future_complete(current[0], timeout_sec=slice_s)
+            except ExternalShutdownException:  # the context went down during the slice
+                return
+    finally:
+        finished.set()
+        watcher.join()
 
 
 def run(

@@ -110,3 +110,34 @@ def test_a_set_stop_flag_runs_no_callback(node_and_executor):
     stop.set()
     spin_until(executor, stop, context=ctx)
     assert fired[0] == 0
+
+
+@pytest.mark.parametrize('by', ['until', 'stop'])
+def test_the_loop_ends_while_a_timers_callbacks_overrun_its_period(node_and_executor, by):
+    """
+    A 1 ms timer whose callback takes 1.5 ms: the end is seen within a slice all the same.
+
+    The EventsExecutor's own timeout is not reached while such a timer is always due (a slice
+    lasted a minute, SIGTERM unseen). The callback overruns for its first 3000 calls only, so
+    that a loop blind to its end still returns, late: the count of calls tells which it was.
+    """
+    node, executor, ctx = node_and_executor
+    fired = [0]
+    stop = threading.Event()
+
+    def overrun():
+        fired[0] += 1
+        if fired[0] == 5:
+            stop.set()
+        if fired[0] <= 3000:
+            t = time.perf_counter()
+            while time.perf_counter() - t < 0.0015:
+                pass
+
+    node.create_timer(0.001, overrun)
+    if by == 'until':
+        spin_until(executor, threading.Event(), lambda: fired[0] >= 5, context=ctx)
+    else:
+        spin_until(executor, stop, context=ctx)
+    # within a slice of the end: some thirty calls of 1.5 ms (a loaded machine: fewer)
+    assert 5 <= fired[0] < 1000, fired[0]
