@@ -96,3 +96,69 @@ def test_ring_stats_percentiles_match_numpy_and_forget_the_oldest():
     assert stats.count_above(ordered[-10]) == 9
     stats.clear()
     assert len(stats) == 0 and stats.summary() == {}
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason='SCHED_FIFO is granted here only to root')
+def test_the_priority_range_ends_are_granted_and_restore_normal_undoes_it():
+    assert run_probe(99)[0] == ['True', 'True', 'True', '99']
+    assert run_probe(1)[0] == ['True', 'True', 'True', '1']
+    code = (
+        f'import os, sys; sys.path.insert(0, {str(REPO)!r}); '
+        'from prs3_ros.realtime import make_realtime, restore_normal; '
+        'make_realtime(50, lock_memory=False); restore_normal(); '
+        'print(os.sched_getscheduler(0) == os.SCHED_OTHER, os.sched_getparam(0).sched_priority)'
+    )
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=60)
+    assert out.stdout.split() == ['True', '0'], out.stderr
+
+
+def locked_kib():
+    status = Path('/proc/self/status').read_text()
+    return int(next(v for v in status.splitlines() if v.startswith('VmLck:')).split()[1])
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason='mlockall is granted here only to root')
+def test_memory_allocated_after_the_lock_is_locked_too():
+    """MCL_FUTURE: what the control loop allocates later cannot page out either."""
+    code = (
+        f'import sys; sys.path.insert(0, {str(REPO)!r}); '
+        f'sys.path.insert(0, {str(REPO / "test")!r})'
+        '; from prs3_ros.realtime import make_realtime; from test_realtime import locked_kib; '
+        'r = make_realtime(10); before = locked_kib(); block = bytearray(64 << 20); '
+        'print(r.memory_locked, locked_kib() - before)'
+    )
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=60)
+    locked, grown = out.stdout.split()
+    assert locked == 'True' and int(grown) >= 64 << 10, out.stderr
+
+
+def test_the_summary_says_what_was_obtained_and_what_was_refused():
+    from prs3_ros.realtime import RealtimeReport
+
+    assert RealtimeReport(80, False, False, ('a', 'b')).summary == (
+        'normal scheduling (refused: a; b)'
+    )
+    assert RealtimeReport(80, False, True, ('a',)).summary == 'memory locked (refused: a)'
+    assert RealtimeReport(80, True, False, ('b',)).summary == 'SCHED_FIFO 80 (refused: b)'
+
+
+def test_no_c_library_is_a_refusal_to_lock_reported(monkeypatch):
+    import ctypes.util
+
+    monkeypatch.setattr(os, 'sched_setscheduler', lambda *a: None)  # this process stays normal
+    monkeypatch.setattr(os, 'sched_getscheduler', lambda pid: os.SCHED_FIFO)
+    monkeypatch.setattr(ctypes.util, 'find_library', lambda name: None)
+    r = make_realtime(50)
+    assert r.scheduled and not r.memory_locked
+    assert r.problems == ('mlockall: no C library found',)
+
+
+def test_a_refused_memory_lock_is_reported(monkeypatch):
+    import prs3_ros.realtime as rt
+
+    monkeypatch.setattr(os, 'sched_setscheduler', lambda *a: None)  # this process stays normal
+    monkeypatch.setattr(os, 'sched_getscheduler', lambda pid: os.SCHED_FIFO)
+    monkeypatch.setattr(rt, '_mlockall', lambda: 'mlockall: refused here')
+    r = make_realtime(50)
+    assert not r.memory_locked and r.problems == ('mlockall: refused here',)
+    assert r.summary == 'SCHED_FIFO 50 (refused: mlockall: refused here)'
