@@ -795,6 +795,149 @@ BUGS = {
         '--program "$program"',
         ['test/test_linuxcnc_scripts.py'],
     ),
+    'cal_no_readback': (
+        'prs3_ros/calibrate.py',
+        '    mechanism_from_params(load_parameters(out))  # the node must load it as it is\n',
+        '',
+        [
+            'test/test_calibrate_cli.py::'
+            'test_a_head_the_node_would_refuse_is_an_error_not_a_written_config',
+        ],
+    ),
+    'cal_section_exact_key': (
+        'prs3_ros/calibrate.py',
+        "k.rstrip('/').endswith(NODE_NAME)]",
+        'k == NODE_NAME]',
+        [
+            'test/test_calibrate_cli.py::'
+            'test_the_written_config_replaces_the_heads_section_only_and_keeps_the_others',
+        ],
+    ),
+    'cal_tool_offset_ignored': (
+        'prs3_ros/calibrate.py',
+        'return tuple(args.tool_offset) if args.tool_offset else settings.tool_offset',
+        'return settings.tool_offset',
+        [
+            'test/test_calibrate_cli.py::'
+            'test_tip_measurements_are_planned_simulated_and_fitted_with_the_tool_offset_given',
+        ],
+    ),
+    'cal_fit_tool_for_poses': (
+        'prs3_ros/calibrate.py',
+        'tool = _tool(args, settings) if (~samples.is_pose).any() else None',
+        'tool = _tool(args, settings) if samples.is_pose.any() else None',
+        [
+            'test/test_calibrate_cli.py::'
+            'test_tip_measurements_are_planned_simulated_and_fitted_with_the_tool_offset_given',
+        ],
+    ),
+    'cal_sim_mm_shown_um': (
+        'prs3_ros/calibrate.py',
+        '{spoiled[v] * 1e3:.2f} mm',
+        '{spoiled[v] * 1e6:.2f} mm',
+        [
+            'test/test_calibrate_cli.py::'
+            'test_simulate_reports_its_noise_kind_and_blunders_in_millimetres',
+        ],
+    ),
+    'cal_cmp_text_mm': (
+        'prs3_ros/calibrate.py',
+        'f\'{v["position_max_m"] * 1e6:.2f} um, \'',
+        'f\'{v["position_max_m"] * 1e3:.2f} um, \'',
+        [
+            'test/test_calibrate_cli.py::'
+            'test_compare_over_the_whole_tilt_range_has_nothing_beyond_and_says_micrometres',
+        ],
+    ),
+    'cal_exit_bad_1': (
+        'prs3_ros/calibrate.py',
+        'EXIT_BAD_INPUT = 2',
+        'EXIT_BAD_INPUT = 1',
+        ['test/test_calibrate_cli.py::test_a_bad_input_is_exit_code_2_and_one_line_on_stderr'],
+    ),
+    'cal_param_std_mm': (
+        'prs3_ros/calibrate.py',
+        '+- {result.std[k] * 1e6:7.2f}',
+        '+- {result.std[k] * 1e3:7.2f}',
+        [
+            'test/test_calibrate_cli.py::'
+            'test_the_text_report_has_the_json_reports_figures_in_micrometres',
+        ],
+    ),
+    'rt_99_refused': (
+        'prs3_ros/realtime.py',
+        'if not 1 <= priority <= 99:',
+        'if not 1 <= priority < 99:',
+        [
+            'test/test_realtime.py::'
+            'test_the_priority_range_ends_are_granted_and_restore_normal_undoes_it',
+        ],
+    ),
+    'rt_mcl_future_dropped': (
+        'prs3_ros/realtime.py',
+        'libc.mlockall(_MCL_CURRENT | _MCL_FUTURE)',
+        'libc.mlockall(_MCL_CURRENT)',
+        ['test/test_realtime.py::test_memory_allocated_after_the_lock_is_locked_too'],
+    ),
+    'rt_mlock_refusal_unreported': (
+        'prs3_ros/realtime.py',
+        '            if why is not None:\n                problems.append(why)\n',
+        '',
+        ['test/test_realtime.py::test_a_refused_memory_lock_is_reported'],
+    ),
+    'sig_flag_not_set': (
+        'prs3_ros/signals.py',
+        'def _on_signal(signum, frame) -> None:\n    STOP.set()\n',
+        'def _on_signal(signum, frame) -> None:\n',
+        ['test/test_runtime_start.py::test_a_signal_sets_the_stop_flag_and_raises_nothing'],
+    ),
+    'rt_params_file_last_index': (
+        'prs3_ros/runtime.py',
+        'if i + 1 >= len(args):',
+        'if i + 1 > len(args):',
+        [
+            'test/test_runtime_start.py::'
+            'test_every_params_file_is_checked_and_a_missing_path_is_a_config_error',
+        ],
+    ),
+    'rt_on_stop_inverted': (
+        'prs3_ros/runtime.py',
+        'if on_stop is not None and stop.is_set() and rclpy.ok():',
+        'if on_stop is not None and not stop.is_set() and rclpy.ok():',
+        [
+            'test/test_runtime_start.py::'
+            'test_run_ends_on_until_of_its_node_without_on_stop_and_shuts_rclpy_down',
+            'test/test_runtime_start.py::'
+            'test_run_ends_on_sigterm_with_on_stop_while_rclpy_is_up',
+        ],
+    ),
+    'rt_no_gc_freeze': (
+        'prs3_ros/runtime.py',
+        '        gc.collect()\n        gc.freeze()\n',
+        '        gc.collect()\n',
+        [
+            'test/test_runtime_start.py::'
+            'test_run_ends_on_until_of_its_node_without_on_stop_and_shuts_rclpy_down',
+        ],
+    ),
+    'entry_node_no_catch': (
+        'prs3_ros/entry.py',
+        '    """Run ``prs3_node``."""\n    catch_signals()\n',
+        '    """Run ``prs3_node``."""\n',
+        [
+            'test/test_runtime_start.py::'
+            'test_each_entry_point_catches_the_signals_then_runs_its_own_executable',
+        ],
+    ),
+    'spin_watcher_never_ends_a_slice': (
+        'prs3_ros/runtime.py',
+        '                future.set_result(True)\n',
+        '                pass\n',
+        [
+            'test/test_runtime_spin.py::'
+            'test_the_loop_ends_while_a_timers_callbacks_overrun_its_period',
+        ],
+    ),
 }
 
 
