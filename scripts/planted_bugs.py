@@ -938,6 +938,111 @@ BUGS = {
             'test_the_loop_ends_while_a_timers_callbacks_overrun_its_period',
         ],
     ),
+    'bench_acc_over_vel_limit': (
+        'bench/linuxcnc.py',
+        'a = np.max(np.abs(acc) / np.array(limits.max_acceleration), axis=0)',
+        'a = np.max(np.abs(acc) / np.array(limits.max_velocity), axis=0)',
+        [
+            'test/test_bench_figures.py::'
+            'test_the_slider_ratios_are_each_derivative_over_its_own_limit_of_its_own_joint',
+        ],
+    ),
+    'bench_steady_no_300ms': (
+        'bench/linuxcnc.py',
+        'out |= (p_ns >= a - 5_000_000) & (p_ns <= b + 300_000_000)',
+        'out |= (p_ns >= a - 5_000_000) & (p_ns <= b)',
+        [
+            'test/test_bench_figures.py::'
+            'test_clean_leaves_out_the_stalls_and_steady_also_the_holes_and_the_late_cycles',
+        ],
+    ),
+    'bench_hole_30ms': (
+        'bench/linuxcnc.py',
+        'if b - a > 3_000_000]',
+        'if b - a > 30_000_000]',
+        [
+            'test/test_bench_figures.py::'
+            'test_clean_leaves_out_the_stalls_and_steady_also_the_holes_and_the_late_cycles',
+        ],
+    ),
+    'bench_pose_gap_all_stamps': (
+        'bench/linuxcnc.py',
+        'gaps = np.diff(stamps[inside]) * 1e-9',
+        'gaps = np.diff(stamps) * 1e-9',
+        [
+            'test/test_bench_figures.py::'
+            'test_pose_gaps_over_3_ms_are_counted_between_the_first_and_last_sample',
+        ],
+    ),
+    'bench_delay_sign': (
+        'bench/linuxcnc.py',
+        "samples['stamp_ns'] = samples['stamp_ns'] + round(delay_s * 1e9)",
+        "samples['stamp_ns'] = samples['stamp_ns'] - round(delay_s * 1e9)",
+        [
+            'test/test_bench_figures.py::'
+            'test_with_a_delay_the_setpoints_are_the_ones_that_much_earlier',
+        ],
+    ),
+    'bench_end_at_rest_first': (
+        'bench/linuxcnc.py',
+        "'end_at_rest': max(map(abs, final[2])) == 0.0,",
+        "'end_at_rest': max(map(abs, joints[0][2])) == 0.0,",
+        [
+            'test/test_bench_figures.py::'
+            'test_the_stream_end_is_the_last_commands_distance_and_its_rest',
+        ],
+    ),
+    'bench_row_lost_late_swapped': (
+        'bench/linuxcnc.py',
+        '{s["samples"]} / {s["lost"]} / {s["late_dropped"]}',
+        '{s["samples"]} / {s["late_dropped"]} / {s["lost"]}',
+        ['test/test_bench_figures.py::test_a_table_row_has_every_figure_in_its_column'],
+    ),
+    'bench_node_late_1_period': (
+        'bench/node.py',
+        "'late': int(np.sum(gaps > 1.5 / rate_hz)),",
+        "'late': int(np.sum(gaps > 1.0 / rate_hz)),",
+        [
+            'test/test_bench_figures.py::'
+            'test_over_dds_counts_a_period_over_1_5_as_late_and_takes_the_last_own_figures',
+        ],
+    ),
+    'bench_node_own_first': (
+        'bench/node.py',
+        "own = [d[3] for d in diags if 'compute_p99_us' in d[3]][-1]",
+        "own = [d[3] for d in diags if 'compute_p99_us' in d[3]][0]",
+        [
+            'test/test_bench_figures.py::'
+            'test_over_dds_counts_a_period_over_1_5_as_late_and_takes_the_last_own_figures',
+        ],
+    ),
+    'bench_flood_longest_seconds': (
+        'bench/node.py',
+        "'longest_periods': float(gaps.max() * rate_hz) if gaps.size else float('nan'),",
+        "'longest_periods': float(gaps.max()) if gaps.size else float('nan'),",
+        [
+            'test/test_bench_figures.py::'
+            'test_the_flood_counts_the_cycles_inside_it_its_longest_period_and_the_misses',
+        ],
+    ),
+    'bench_flood_missed_total': (
+        'bench/node.py',
+        "'missed': int(loop.get('missed_cycles', 0)) - before,",
+        "'missed': int(loop.get('missed_cycles', 0)),",
+        [
+            'test/test_bench_figures.py::'
+            'test_the_flood_counts_the_cycles_inside_it_its_longest_period_and_the_misses',
+        ],
+    ),
+    'bench_floor_ratio_no_plus1': (
+        'bench/node.py',
+        "late_ratio = (node['late'] + 1) / (floor['late'] + 1)",
+        "late_ratio = node['late'] / max(1, floor['late'])",
+        [
+            'test/test_bench_figures.py::'
+            'test_the_floor_comparison_gives_the_ratios_and_late_cycles_plus_one',
+        ],
+    ),
 }
 
 
