@@ -1043,6 +1043,66 @@ BUGS = {
             'test_the_floor_comparison_gives_the_ratios_and_late_cycles_plus_one',
         ],
     ),
+    'analysis_text_x_column_shows_y': (
+        'prs3_ros/analysis.py',
+        'f\'+-{row["range_deg"]:>3} deg | {fmt(g["x_max_mm"], "10.4f")} \'',
+        'f\'+-{row["range_deg"]:>3} deg | {fmt(g["y_max_mm"], "10.4f")} \'',
+        ['test/test_analysis_cli.py'],
+    ),
+    'analysis_text_table_names_swapped': (
+        'prs3_ros/analysis.py',
+        "{'pm1': 'PM I (Table 3)', 'pm2': 'PM II (Table 5)'}",
+        "{'pm1': 'PM II (Table 5)', 'pm2': 'PM I (Table 3)'}",
+        ['test/test_analysis_cli.py'],
+    ),
+    'analysis_ws_z_ignored': (
+        'prs3_ros/analysis.py',
+        'z = mech.home_z if args.z_m is None else args.z_m',
+        'z = mech.home_z',
+        ['test/test_analysis_cli.py'],
+    ),
+    'analysis_ws_range_one_axis': (
+        'prs3_ros/analysis.py',
+        'tilt_max=(limit, limit)',
+        'tilt_max=(limit, mech.tilt_max[1])',
+        ['test/test_analysis_cli.py'],
+    ),
+    'analysis_ws_text_fraction_units': (
+        'prs3_ros/analysis.py',
+        'fmt(public["reachable_fraction"] * 100, ".1f")} % \'',
+        'fmt(public["reachable_fraction"], ".1f")} % \'',
+        ['test/test_analysis_cli.py'],
+    ),
+    'analysis_oserror_not_caught': (
+        'prs3_ros/analysis.py',
+        'except (ValueError, OSError) as exc:',
+        'except ValueError as exc:',
+        ['test/test_analysis_cli.py'],
+    ),
+    'analysis_tcp_default_tool': (
+        'prs3_ros/analysis.py',
+        "{'machine.tool_length_m': 0.12}",
+        "{'machine.tool_length_m': 0.1}",
+        ['test/test_analysis_cli.py'],
+    ),
+    'analysis_head_config_ignored': (
+        'prs3_ros/analysis.py',
+        'params = load_parameters(args.config) if args.config else {}',
+        'params = {}',
+        ['test/test_analysis_cli.py'],
+    ),
+    'analysis_plot_fig16_pm1': (
+        'prs3_ros/analysis.py',
+        "('fig16_pm2_x.png', 'pm2', 0,",
+        "('fig16_pm2_x.png', 'pm1', 0,",
+        ['test/test_analysis_cli.py'],
+    ),
+    'analysis_optimizer_psi_bound_narrow': (
+        'prs3_ros/analysis.py',
+        'bounds=[(-bound, bound), (-bound, bound)]',
+        'bounds=[(-0.9 * bound, 0.9 * bound), (-bound, bound)]',
+        ['test/test_analysis_cli.py'],
+    ),
 }
 
 
