@@ -107,13 +107,18 @@ def spin_until(
     context check) was paid for every goal of a 1 kHz stream or a flood. ``stop`` and ``until``
     are seen within ``slice_s`` even where the callbacks overrun: the EventsExecutor's timeout is
     not reached while a timer's callback takes longer than its period (a 1 ms timer whose callback
-    took 1.2 ms kept it inside one slice for a minute, and SIGTERM went unseen), so a watcher
-    thread looks every ``slice_s`` and completes the slice's future, which stops the executor
-    after the callback it is in.
+    took 1.2 ms kept it inside one slice for a minute, and SIGTERM went unseen). So a guard timer
+    on the executor's first node, on the steady clock (``use_sim_time`` does not stop it), looks
+    every ``slice_s`` and completes the slice's future, which stops the executor after the
+    callback it is in. It runs among the node's callbacks, in this thread: a watcher thread
+    instead took the GIL from the control loop every slice (under SCHED_FIFO it made the node late
+    on 0.56-0.73 % of its 1 kHz cycles against 0.15 %). An executor without a node has a watcher
+    thread.
     """
     import threading
 
     import rclpy
+    from rclpy.clock import Clock, ClockType
     from rclpy.executors import ExternalShutdownException
     from rclpy.task import Future
 
@@ -123,16 +128,27 @@ def spin_until(
         return stop.is_set() or not ok() or (until is not None and bool(until()))
 
     current: list = [None]  # the slice's future
+
+    def look() -> None:
+        future = current[0]
+        if future is not None and not future.done() and ended():
+            future.set_result(True)
+
+    nodes = list(executor.get_nodes())
     finished = threading.Event()
+    guard = watcher = None
+    if nodes:
+        guard = nodes[0].create_timer(
+            slice_s, look, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
+    else:
 
-    def watch() -> None:
-        while not finished.wait(slice_s):
-            future = current[0]
-            if future is not None and not future.done() and ended():
-                future.set_result(True)
+        def watch() -> None:
+            while not finished.wait(slice_s):
+                look()
 
-    watcher = threading.Thread(target=watch, name='prs3-spin-watch', daemon=True)
-    watcher.start()
+        watcher = threading.Thread(target=watch, name='prs3-spin-watch', daemon=True)
+        watcher.start()
     try:
         while not ended():
             # a fresh future each slice: the executor leaves a done callback on the one it is given
@@ -143,7 +159,10 @@ def spin_until(
                 return
     finally:
         finished.set()
-        watcher.join()
+        if watcher is not None:
+            watcher.join()
+        if guard is not None:
+            nodes[0].destroy_timer(guard)
 
 
 def run(

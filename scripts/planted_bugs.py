@@ -931,8 +931,8 @@ BUGS = {
     ),
     'spin_watcher_never_ends_a_slice': (
         'prs3_ros/runtime.py',
-        '                future.set_result(True)\n',
-        '                pass\n',
+        '            future.set_result(True)\n',
+        '            pass\n',
         [
             'test/test_runtime_spin.py::'
             'test_the_loop_ends_while_a_timers_callbacks_overrun_its_period',
