@@ -25,10 +25,11 @@ import math
 from pathlib import Path
 import re
 
+from analysis_support import keep_saved_figures, reachable
 import numpy as np
 from prs3_ros import analysis
 from prs3_ros.config import load_parameters, mechanism_from_params
-from prs3_ros.kinematics import pm1, pm2, WorkspaceError
+from prs3_ros.kinematics import pm1, pm2
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
@@ -110,14 +111,6 @@ def test_the_text_table_prints_the_json_values_under_the_right_names(capsys):
         pattern = re.compile(r'  \+-(\d+) deg: the grid maximum (\S+)')
         noted = {(int(a), k) for a, k in (pattern.match(n).groups() for n in notes)}
         assert noted == missed, out
-
-
-def reachable(mech, psi, theta, z):
-    try:
-        mech.inverse_tuple(psi, theta, z)
-    except WorkspaceError:
-        return False
-    return True
 
 
 def test_the_workspace_options_reach_the_report(capsys, tmp_path):
@@ -217,16 +210,7 @@ def test_tcp_json_is_the_table_and_the_default_is_pm1_xy(capsys):
 
 def test_head_draws_the_configured_mechanism(tmp_path, monkeypatch, capsys):
     """--config pm2.yaml: the panels are titled with PM II's name and its parasitic offset."""
-    from matplotlib.figure import Figure
-
-    saved = []
-    original = Figure.savefig
-
-    def keep(fig, *args, **kwargs):
-        saved.append(fig)
-        return original(fig, *args, **kwargs)
-
-    monkeypatch.setattr(Figure, 'savefig', keep)
+    saved = keep_saved_figures(monkeypatch)
     png = tmp_path / 'head.png'
     argv = ['head', '--config', str(REPO / 'config' / 'pm2.yaml'), '--pose', '20', '20',
             '--png', str(png)]  # fmt: skip

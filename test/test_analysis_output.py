@@ -22,6 +22,7 @@ import itertools
 from pathlib import Path
 import re
 
+from analysis_support import keep_saved_figures
 from prs3_ros import analysis, calibrate
 from prs3_ros.config import load_parameters, machine_from_params
 import pytest
@@ -123,16 +124,7 @@ def test_plot_out_dir_has_a_help_and_says_its_default(capsys):
 @pytest.fixture
 def drawn_head(tmp_path, monkeypatch):
     """Draw the README's head figure and keep the matplotlib figure it saved."""
-    from matplotlib.figure import Figure
-
-    saved = []
-    original = Figure.savefig
-
-    def keep(fig, *args, **kwargs):
-        saved.append(fig)
-        return original(fig, *args, **kwargs)
-
-    monkeypatch.setattr(Figure, 'savefig', keep)
+    saved = keep_saved_figures(monkeypatch)
     png = tmp_path / 'head.png'
     argv = ['head', '--config', str(REPO / 'config' / 'pm1.yaml'), '--png', str(png)]
     assert analysis.main(argv) == 0

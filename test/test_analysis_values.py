@@ -22,10 +22,10 @@ pose, and the closed-form twist of PM I at the corner of the tilt square.
 import math
 from pathlib import Path
 
+from analysis_support import reachable
 import numpy as np
 from prs3_ros.analysis import paper_table, workspace_report
 from prs3_ros.config import load_parameters, mechanism_from_params
-from prs3_ros.kinematics import WorkspaceError
 import pytest
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'pm1.yaml'
@@ -50,14 +50,6 @@ def mechanism(tilt_max=None):
     if tilt_max is not None:
         params['limits.tilt_max_rad'] = list(tilt_max)
     return mechanism_from_params(params)
-
-
-def reachable(mech, psi, theta, z):
-    try:
-        mech.inverse_tuple(psi, theta, z)
-    except WorkspaceError:
-        return False
-    return True
 
 
 @pytest.mark.parametrize('tilt_max', [(0.1, 0.25), (0.2, 0.3), (0.5, 0.3)])
