@@ -112,11 +112,9 @@ def spin_until(
     every ``slice_s`` and completes the slice's future, which stops the executor after the
     callback it is in. It runs among the node's callbacks, in this thread: a watcher thread
     instead took the GIL from the control loop every slice (under SCHED_FIFO it made the node late
-    on 0.56-0.73 % of its 1 kHz cycles against 0.15 %). An executor without a node has a watcher
-    thread.
+    on 0.56-0.73 % of its 1 kHz cycles against 0.15 %). An executor without a node has no
+    callback to overrun, nor a guard.
     """
-    import threading
-
     import rclpy
     from rclpy.clock import Clock, ClockType
     from rclpy.executors import ExternalShutdownException
@@ -135,20 +133,11 @@ def spin_until(
             future.set_result(True)
 
     nodes = list(executor.get_nodes())
-    finished = threading.Event()
-    guard = watcher = None
+    guard = None
     if nodes:
         guard = nodes[0].create_timer(
             slice_s, look, clock=Clock(clock_type=ClockType.STEADY_TIME)
         )
-    else:
-
-        def watch() -> None:
-            while not finished.wait(slice_s):
-                look()
-
-        watcher = threading.Thread(target=watch, name='prs3-spin-watch', daemon=True)
-        watcher.start()
     try:
         while not ended():
             # a fresh future each slice: the executor leaves a done callback on the one it is given
@@ -158,9 +147,6 @@ def spin_until(
             except ExternalShutdownException:  # the context went down during the slice
                 return
     finally:
-        finished.set()
-        if watcher is not None:
-            watcher.join()
         if guard is not None:
             nodes[0].destroy_timer(guard)
 
