@@ -23,6 +23,19 @@ from ruckig import InputParameter, Result, Ruckig, Trajectory
 from scipy.spatial.transform import Rotation
 
 
+#: The refusal (``limit``) the node gives each kind of goal the mock CNC breaks on purpose: a NaN
+#: or an infinity is not finite, a zero quaternion no rotation, the wrong frame the frame, a tilt
+#: beyond the limits the tilt, a height out of reach a slider beyond its stroke.
+MALFORMED_REFUSALS = {
+    'nan': 'non_finite',
+    'inf': 'non_finite',
+    'zero_quaternion': 'quaternion',
+    'wrong_frame': 'frame',
+    'tilt': 'tilt',
+    'unreachable_z': 'stroke',
+}
+
+
 def platform_rotation(psi, theta, phi):
     """Return ``T = Ry(theta) Rx(psi) Rz(phi)``: scipy's intrinsic Y-X-Z Euler angles."""
     return Rotation.from_euler('YXZ', [theta, psi, phi]).as_matrix()

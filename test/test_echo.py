@@ -35,6 +35,11 @@ def status(name: str, level: bytes, message: str, **values) -> DiagnosticStatus:
     return st
 
 
+def diagnostics(*statuses: DiagnosticStatus) -> DiagnosticArray:
+    """Return a /diagnostics message holding these statuses."""
+    return DiagnosticArray(status=list(statuses))
+
+
 def lines_of(node: Monitor, commands) -> list[str]:
     """Return the lines ``node`` prints for these joint commands (positions, velocities)."""
     out = io.StringIO()
@@ -64,27 +69,27 @@ def test_a_warning_leaves_the_line_once_the_head_and_its_loop_are_ok_again(conte
     node = Monitor(1, context=context)
     command = ([0.1, 0.2, 0.15], [0.0] * 3)
     try:
-        warn = DiagnosticArray()
-        warn.status = [
-            status(HEAD, DiagnosticStatus.WARN, 'goal rejected: tilt', goals_rejected='2'),
-            status(LOOP, DiagnosticStatus.WARN, '9 of the last 2000 cycles late'),
-        ]
-        node.on_diag(warn)
+        node.on_diag(
+            diagnostics(
+                status(HEAD, DiagnosticStatus.WARN, 'goal rejected: tilt', goals_rejected='2'),
+                status(LOOP, DiagnosticStatus.WARN, '9 of the last 2000 cycles late'),
+            )
+        )
         (line,) = lines_of(node, [command])
         assert line.endswith(
             '| refused 2 | WARN: goal rejected: tilt | loop WARN: 9 of the last 2000 cycles late'
         ), line
-        ok = DiagnosticArray()
-        ok.status = [
-            status(HEAD, DiagnosticStatus.OK, 'tracking', goals_rejected='2'),
-            status(LOOP, DiagnosticStatus.OK, 'on time'),
-        ]
-        node.on_diag(ok)
+        node.on_diag(
+            diagnostics(
+                status(HEAD, DiagnosticStatus.OK, 'tracking', goals_rejected='2'),
+                status(LOOP, DiagnosticStatus.OK, 'on time'),
+            )
+        )
         (line,) = lines_of(node, [command])
         assert line.endswith('| refused 2 | OK'), line
-        stale = DiagnosticArray()
-        stale.status = [status(HEAD, DiagnosticStatus.STALE, 'no joint_states for 1.0 s')]
-        node.on_diag(stale)
+        node.on_diag(
+            diagnostics(status(HEAD, DiagnosticStatus.STALE, 'no joint_states for 1.0 s'))
+        )
         (line,) = lines_of(node, [command])
         assert line.endswith('| refused 2 | STALE: no joint_states for 1.0 s'), line
     finally:

@@ -501,25 +501,3 @@ def test_the_heads_refusals_are_counted_from_its_status_in_the_bridges_namespace
     ]
     assert (root.count, root.reason, root.stamp_ns, root.heard) == (7, 'leg 3 low', 11, True)
     assert (ns.count, ns.reason, ns.stamp_ns, ns.heard) == (0, '', 12, True)
-
-
-def test_the_summary_names_the_goals_the_node_refused():
-    counts = {
-        'samples': 10,
-        'lost': 0,
-        'published': 8,
-        'backlog_dropped': 2,
-        'unanchored_dropped': 0,
-        'late_dropped': 0,
-        'backstep_dropped': 0,
-    }
-    quiet = lb.summary_line('p.ngc', counts, {}, head_xy=False)
-    assert 'refused' not in quiet
-    loud = lb.summary_line(
-        'p.ngc', {**counts, 'goals_refused': 3, 'refusal': 'leg 2 high'}, {}, head_xy=False
-    )
-    assert loud == quiet + '; 3 goals refused by the node (leg 2 high)'
-    unheard = lb.summary_line('p.ngc', {**counts, 'goals_refused': None}, {}, head_xy=False)
-    assert unheard == quiet + "; the head's status not heard (goals refused: unknown)"
-    none = lb.summary_line('p.ngc', {**counts, 'goals_refused': 0}, {}, head_xy=False)
-    assert none == quiet

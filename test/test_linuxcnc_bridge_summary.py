@@ -495,3 +495,17 @@ def test_with_a_lead_the_offset_of_a_ramp_is_fed_where_the_ramp_will_be():
         ahead = (k * 2e-3 + 1.0) + age + lead
         assert sent[k] == pytest.approx((-v * ahead, v * ahead), rel=1e-9), k
     assert bridge.offsets_fed == 3
+
+
+def test_the_summary_names_the_goals_the_node_refused():
+    """A refusal count, its reason, an unheard head and none: each its own ending."""
+    quiet = lb.summary_line('p.ngc', COUNTS, {}, head_xy=False)
+    assert 'refused' not in quiet
+    loud = lb.summary_line(
+        'p.ngc', {**COUNTS, 'goals_refused': 3, 'refusal': 'leg 2 high'}, {}, head_xy=False
+    )
+    assert loud == quiet + '; 3 goals refused by the node (leg 2 high)'
+    unheard = lb.summary_line('p.ngc', {**COUNTS, 'goals_refused': None}, {}, head_xy=False)
+    assert unheard == quiet + "; the head's status not heard (goals refused: unknown)"
+    none = lb.summary_line('p.ngc', {**COUNTS, 'goals_refused': 0}, {}, head_xy=False)
+    assert none == quiet

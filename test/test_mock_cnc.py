@@ -30,6 +30,7 @@ from prs3_ros.controller import SpindleHeadController
 from prs3_ros.five_axis import FiveAxisController
 from prs3_ros.mock_cnc import build_parser, MockCnc, pattern_start, pattern_value, random_walk
 import pytest
+from references import MALFORMED_REFUSALS
 from ros_probe import REPO
 
 
@@ -173,6 +174,19 @@ def mock_from_main(context, monkeypatch, *argv: str):
     return node, clock, sent
 
 
+def ticked(node, clock, count: int, step_ns: int) -> list[int]:
+    """Advance the clock by ``step_ns`` and tick, ``count`` times; destroy the node; the times."""
+    ticks = []
+    try:
+        for _ in range(count):
+            clock.ns += step_ns
+            node.tick()
+            ticks.append(clock.ns)
+    finally:
+        node.destroy_node()
+    return ticks
+
+
 def stamp_ns(msg) -> int:
     """Return a message's header stamp in nanoseconds."""
     return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
@@ -249,13 +263,8 @@ def test_the_mocks_step_is_one_goal_a_hold_at_its_height_and_once_is_one_goal(
         *('--config', config, '--pattern', 'step', '--once', '--z', '0.33'),
         *('--psi', '0.1', '--theta', '0.05'),
     )
-    try:
-        for _ in range(4):
-            clock.ns += 2_000_000_000
-            node.tick()
-        assert node.done
-    finally:
-        node.destroy_node()
+    ticked(node, clock, 4, 2_000_000_000)
+    assert node.done
     assert len(sent) == 1
     assert goal_from_pose(sent[0], base_frame='prs3_base') == pytest.approx((0.1, 0.05, 0.33))
 
@@ -296,12 +305,7 @@ def test_the_mocks_random_walk_is_seeded_and_stays_reachable_at_its_height(conte
             *('--config', str(REPO / 'config' / 'pm1.yaml'), '--pattern', 'random'),
             *('--z', str(z), '--step-rad', str(step), '--seed', seed, '--approach-s', '0'),
         )
-        try:
-            for _ in range(300):
-                clock.ns += 5_000_000
-                node.tick()
-        finally:
-            node.destroy_node()
+        ticked(node, clock, 300, 5_000_000)
         goals = [goal_from_pose(m, base_frame='prs3_base') for m in sent]
         assert len(goals) == 300 and all(g[2] == pytest.approx(z, abs=1e-12) for g in goals)
         runs.append([g[:2] for g in goals])
@@ -364,24 +368,9 @@ def test_every_nth_mock_message_is_broken_in_turn_and_keeps_its_stamp(context, m
         *('--config', str(REPO / 'config' / 'pm1.yaml'), '--pattern', 'random'),
         *('--malformed-every', '3', '--approach-s', '0'),
     )
-    ticks = []
-    try:
-        for _ in range(36):
-            clock.ns += 5_000_000
-            node.tick()
-            ticks.append(clock.ns)
-    finally:
-        node.destroy_node()
+    ticks = ticked(node, clock, 36, 5_000_000)
     ctl, _, s = controller('pm1.yaml')
     walk = random_walk(s.mechanism, seed=1, step_rad=0.004, z=s.mechanism.home_z)
-    reasons = {
-        'nan': 'non_finite',
-        'inf': 'non_finite',
-        'zero_quaternion': 'quaternion',
-        'wrong_frame': 'frame',
-        'tilt': 'tilt',
-        'unreachable_z': 'stroke',
-    }
     assert len(sent) == 36
     for k, (msg, tick) in enumerate(zip(sent, ticks), start=1):
         good = next(walk)
@@ -394,6 +383,6 @@ def test_every_nth_mock_message_is_broken_in_turn_and_keeps_its_stamp(context, m
         assert (msg.header.frame_id != 'prs3_base') == (kind == 'wrong_frame'), k
         with pytest.raises((InvalidMessage, GoalRejected)) as err:
             ctl.submit(*goal_from_pose(msg, base_frame='prs3_base'))
-        assert err.value.limit == reasons[kind], (k, kind)
+        assert err.value.limit == MALFORMED_REFUSALS[kind], (k, kind)
     assert MALFORMED_KINDS[0] == 'nan'
     assert [math.isnan(m.pose.position.z) for m in sent[2::3]] == [j % 6 == 0 for j in range(12)]

@@ -30,6 +30,7 @@ from prs3_ros.conversions import goal_from_pose, InvalidMessage, pose_goal_msg, 
 from prs3_ros.kinematics import WorkspaceError
 import pytest
 from rclpy.parameter import Parameter
+from references import MALFORMED_REFUSALS
 from sensor_msgs.msg import JointState
 
 REPO = Path(__file__).resolve().parents[1]
@@ -210,16 +211,8 @@ def test_the_mock_step_pattern_and_its_malformed_goals_are_refused_with_the_reas
     np.testing.assert_allclose([g[:2] for g in goals], [(0.15, -0.1), (-0.15, 0.1), (0.15, -0.1)])
     ctl = SpindleHeadController(mech, load_limits(), cycle_time_s=0.002)
     good = pose_goal_msg(0.1, 0.05, mech.home_z, frame_id='prs3_base')
-    expected = {
-        'nan': 'non_finite',
-        'inf': 'non_finite',
-        'zero_quaternion': 'quaternion',
-        'wrong_frame': 'frame',
-        'tilt': 'tilt',
-        'unreachable_z': 'stroke',
-    }
-    assert set(expected) == set(MALFORMED_KINDS)
-    for kind, limit in expected.items():
+    assert set(MALFORMED_REFUSALS) == set(MALFORMED_KINDS)
+    for kind, limit in MALFORMED_REFUSALS.items():
         bad = malformed(kind, pose_goal_msg(0.1, 0.05, mech.home_z, frame_id='prs3_base'), mech)
         with pytest.raises((InvalidMessage, GoalRejected)) as err:
             ctl.submit(*goal_from_pose(bad, base_frame='prs3_base'))
